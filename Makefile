@@ -1,0 +1,33 @@
+# Two targets, each sets itself up on a fresh Debian machine with Python 3.11:
+#   make demo   the main job on the embedded clips
+#   make test   the test suite
+PYTHON ?= python3
+VENV   := .venv
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: demo test llvm clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install -q --upgrade pip
+	$(VENV)/bin/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+# Mitsuba's llvm_ad_rgb needs libLLVM >= 17 (15/16 crash in the path tracer).
+# As root with apt and none present, install Debian's libllvm19; otherwise
+# warn: rendering then falls back to scalar_rgb.
+llvm:
+	@if ls /usr/lib/*/libLLVM-1[7-9]*.so* /usr/lib/*/libLLVM.so.1[7-9]* /usr/lib/*/libLLVM-2[0-9]*.so* >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get install -y -q libllvm19 >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q libllvm19 >/dev/null 2>&1; } \
+	  || echo "warning: could not install libllvm19; Mitsuba will fall back to scalar_rgb"; \
+	else echo "warning: no libLLVM >= 17 found; Mitsuba will fall back to scalar_rgb"; fi
+
+demo: $(STAMP) llvm
+	$(VENV)/bin/mocapbench clips
+
+test: $(STAMP) llvm
+	$(VENV)/bin/python -m pytest -q
+
+clean:
+	rm -rf $(VENV) .mocapbench

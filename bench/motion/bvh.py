@@ -1,0 +1,312 @@
+"""BVH reader and writer.
+
+Reader: any rotation channel order per joint, position channels on any joint,
+``End Site`` leaves (named ``<parent>_End``), ``Frame Time``. Lengths are
+converted to metres with a given ``unit_scale`` or one detected from the
+performer's rest-pose size (metres, centimetres, millimetres, inches or CMU
+units, where x 0.056444 = m). A leading T-pose frame, as cgspeed's CMU exports
+have, is detected and dropped unless ``keep_tpose=True``.
+
+Position channels give the joint's local position (they replace its OFFSET),
+as Blender and MotionBuilder read them. Rotation channels ``Zrotation
+Yrotation Xrotation`` mean ``R = Rz @ Ry @ Rx`` (intrinsic, scipy "ZYX").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..atomic import atomic_write_text
+from .core import ClipError, LocalPose, Motion, Skeleton, motion_from_local
+
+#: Metres per file unit for the units we recognise.
+UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.056444}
+_TYPICAL_HEIGHT_M = 1.7
+_AXES = {"X": 0, "Y": 1, "Z": 2}
+
+
+@dataclass
+class _Joint:
+    name: str
+    parent: int
+    offset: np.ndarray
+    channels: list[str]
+    line: int
+
+
+class _Tokens:
+    """Whitespace tokens with their line numbers."""
+
+    def __init__(self, path: Path, lines: list[str]):
+        self.path = path
+        self.items = [(tok, i + 1) for i, line in enumerate(lines) for tok in line.split()]
+        self.pos = 0
+
+    def next(self, what: str) -> tuple[str, int]:
+        if self.pos >= len(self.items):
+            line = self.items[-1][1] if self.items else 1
+            raise ClipError(self.path, f"file ends while reading the hierarchy (expected {what})", line=line)
+        tok = self.items[self.pos]
+        self.pos += 1
+        return tok
+
+    def expect(self, word: str) -> int:
+        tok, line = self.next(word)
+        if tok != word:
+            raise ClipError(self.path, f"expected '{word}', found '{tok}'", line=line)
+        return line
+
+    def number(self, what: str) -> float:
+        tok, line = self.next(what)
+        try:
+            value = float(tok)
+        except ValueError:
+            raise ClipError(self.path, f"expected a number for {what}, found '{tok}'", line=line) from None
+        if not np.isfinite(value):
+            raise ClipError(self.path, f"non-finite {what}: {tok}", line=line)
+        return value
+
+
+def _parse_hierarchy(tokens: _Tokens) -> list[_Joint]:
+    path = tokens.path
+    tokens.expect("HIERARCHY")
+    tok, line = tokens.next("ROOT")
+    if tok != "ROOT":
+        raise ClipError(path, f"expected 'ROOT', found '{tok}'", line=line)
+    joints: list[_Joint] = []
+
+    def joint_body(name: str, parent: int, line: int, end_site: bool):
+        tokens.expect("{")
+        tokens.expect("OFFSET")
+        offset = np.array([tokens.number("OFFSET") for _ in range(3)])
+        channels: list[str] = []
+        index = len(joints)
+        joints.append(_Joint(name, parent, offset, channels, line))
+        if end_site:
+            tokens.expect("}")
+            return
+        tokens.expect("CHANNELS")
+        count_tok, cline = tokens.next("channel count")
+        if not count_tok.isdigit():
+            raise ClipError(path, f"expected a channel count, found '{count_tok}'", line=cline)
+        for _ in range(int(count_tok)):
+            ch, chl = tokens.next("channel name")
+            if len(ch) != 9 or ch[0] not in _AXES or ch[1:] not in ("position", "rotation"):
+                raise ClipError(path, f"unknown channel '{ch}'", line=chl)
+            channels.append(ch)
+        while True:
+            tok, tline = tokens.next("JOINT, End Site or '}'")
+            if tok == "}":
+                return
+            if tok == "JOINT":
+                child, cl = tokens.next("joint name")
+                joint_body(child, index, cl, end_site=False)
+            elif tok == "End":
+                tokens.expect("Site")
+                joint_body(f"{name}_End", index, tline, end_site=True)
+            else:
+                raise ClipError(path, f"expected JOINT, End Site or '}}', found '{tok}'", line=tline)
+
+    name, line = tokens.next("root name")
+    joint_body(name, -1, line, end_site=False)
+    names = [j.name for j in joints]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup:
+        raise ClipError(path, f"joint name '{dup}' appears twice")
+    return joints
+
+
+def _parse_motion(path: Path, lines: list[str], start: int, num_channels: int) -> tuple[np.ndarray, float]:
+    """Frames [F, C] and frame time (s) from the MOTION section starting at 0-based line `start`."""
+    header = [(i, lines[i].strip()) for i in range(start + 1, min(start + 3, len(lines)))]
+    if len(header) < 2 or not header[0][1].startswith("Frames:") or not header[1][1].startswith("Frame Time:"):
+        raise ClipError(path, "MOTION must be followed by 'Frames: N' and 'Frame Time: T'", line=start + 2)
+    try:
+        n_frames = int(header[0][1].split(":", 1)[1])
+    except ValueError:
+        raise ClipError(path, f"bad frame count '{header[0][1]}'", line=header[0][0] + 1) from None
+    try:
+        frame_time = float(header[1][1].split(":", 1)[1])
+    except ValueError:
+        raise ClipError(path, f"bad frame time '{header[1][1]}'", line=header[1][0] + 1) from None
+    if n_frames <= 0:
+        raise ClipError(path, "the clip has zero frames", line=header[0][0] + 1)
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise ClipError(path, f"frame time must be positive, got {frame_time}", line=header[1][0] + 1)
+    first = start + 3
+    body = [(i + 1, ln.split()) for i, ln in enumerate(lines[first:], start=first) if ln.strip()]
+    if len(body) < n_frames:
+        last = body[-1][0] if body else first
+        raise ClipError(path, f"truncated: header says {n_frames} frames, file has {len(body)}", line=last)
+    if len(body) > n_frames:
+        raise ClipError(path, f"{len(body) - n_frames} more motion lines than the {n_frames} frames declared",
+                        line=body[n_frames][0])
+    for lineno, values in body:
+        if len(values) != num_channels:
+            raise ClipError(path, f"expected {num_channels} values, got {len(values)}", line=lineno)
+    try:
+        data = np.array([v for _, v in body], dtype=np.float64)
+    except ValueError:
+        for lineno, values in body:
+            for v in values:
+                try:
+                    float(v)
+                except ValueError:
+                    raise ClipError(path, f"non-numeric value '{v}'", line=lineno) from None
+        raise
+    bad = np.argwhere(~np.isfinite(data))
+    if bad.size:
+        raise ClipError(path, f"NaN or Inf value in channel {int(bad[0, 1])}", line=body[bad[0, 0]][0])
+    return data, frame_time
+
+
+def _local_pose(joints: list[_Joint], data: np.ndarray, scale: float) -> LocalPose:
+    """Local rotations and translations [F, J, ...] from channel data (vectorised over frames)."""
+    f, n = data.shape[0], len(joints)
+    rotations = np.tile([0.0, 0.0, 0.0, 1.0], (f, n, 1))
+    translations = np.repeat(np.array([j.offset for j in joints])[None] * scale, f, axis=0)
+    col = 0
+    for k, joint in enumerate(joints):  # per joint, each step vectorised over all frames
+        rot_axes = "".join(ch[0] for ch in joint.channels if ch.endswith("rotation"))
+        rot_cols = [col + i for i, ch in enumerate(joint.channels) if ch.endswith("rotation")]
+        pos = [(col + i, _AXES[ch[0]]) for i, ch in enumerate(joint.channels) if ch.endswith("position")]
+        if rot_axes:
+            rotations[:, k] = Rotation.from_euler(rot_axes.upper(), data[:, rot_cols], degrees=True).as_quat()
+        for c, axis in pos:
+            translations[:, k, axis] = data[:, c] * scale
+        col += len(joint.channels)
+    return LocalPose(rotations, translations)
+
+
+def detect_unit_scale(skeleton_rest_m: np.ndarray) -> tuple[str, float]:
+    """The unit whose conversion makes the rest-pose extent closest to a person's height.
+
+    skeleton_rest_m: float[J, 3] rest positions in file units (scale 1).
+    """
+    extent = float(np.max(np.ptp(skeleton_rest_m, axis=0)))
+    if extent <= 0:
+        return "m", 1.0
+    unit = min(UNIT_SCALES, key=lambda u: abs(np.log(extent * UNIT_SCALES[u] / _TYPICAL_HEIGHT_M)))
+    return unit, UNIT_SCALES[unit]
+
+
+def _tpose_first_frame(positions: np.ndarray) -> bool:
+    """True when frame 0 jumps far from a clip that is otherwise continuous.
+
+    cgspeed exports start with a T-pose: the mean root-relative joint step
+    0 -> 1 is over 5 cm and over 5x the 99th percentile of the other steps.
+    """
+    if positions.shape[0] < 3:
+        return False
+    rel = positions - positions[:, :1]
+    steps = np.linalg.norm(np.diff(rel, axis=0), axis=-1).mean(axis=1)
+    return bool(steps[0] > max(0.05, 5.0 * np.percentile(steps[1:], 99)))
+
+
+def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose: bool = False,
+             name: str | None = None) -> Motion:
+    """Read a BVH file into a Motion (metres, Y up, frames at i / fps).
+
+    unit_scale: metres per file unit, a unit name from UNIT_SCALES, or None to detect.
+    keep_tpose: keep a detected leading T-pose frame instead of dropping it.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(errors="strict")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ClipError(path, f"cannot read: {exc}") from exc
+    lines = text.splitlines()
+    motion_at = next((i for i, ln in enumerate(lines) if ln.strip() == "MOTION"), None)
+    if motion_at is None:
+        raise ClipError(path, "no MOTION section")
+    joints = _parse_hierarchy(_Tokens(path, lines[:motion_at]))
+    data, frame_time = _parse_motion(path, lines, motion_at, sum(len(j.channels) for j in joints))
+
+    raw = Skeleton(tuple(j.name for j in joints), np.array([j.parent for j in joints]),
+                   np.array([j.offset for j in joints]))
+    if unit_scale is None:
+        unit, scale = detect_unit_scale(raw.rest_positions_m())
+    elif isinstance(unit_scale, str):
+        if unit_scale not in UNIT_SCALES:
+            raise ClipError(path, f"unknown unit '{unit_scale}' (known: {', '.join(UNIT_SCALES)})")
+        unit, scale = unit_scale, UNIT_SCALES[unit_scale]
+    else:
+        unit, scale = "given", float(unit_scale)
+    skeleton = Skeleton(raw.joint_names, raw.parents, raw.offsets_m * scale)
+    fps = 1.0 / frame_time
+    if abs(fps - round(fps)) < 1e-3 * fps:  # "Frame Time: .0083333" is 120 fps
+        fps = float(round(fps))
+    local = _local_pose(joints, data, scale)
+    source = {"name": name or path.stem, "format": "bvh", "path": str(path), "unit": unit, "unit_scale": scale,
+              "tpose_dropped": False}
+    motion = motion_from_local(skeleton, local, fps, source)
+    if not keep_tpose and _tpose_first_frame(motion.positions_m):
+        source["tpose_dropped"] = True
+        local = LocalPose(local.rotations[1:], local.translations_m[1:])
+        motion = motion_from_local(skeleton, local, fps, source)
+    return motion
+
+
+def _fmt(values: np.ndarray) -> str:
+    return " ".join(f"{v:.9g}" if abs(v) >= 1e-12 else "0" for v in values)
+
+
+def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path:
+    """Write a Motion with local rotations as BVH (atomically), lengths in metres / unit_scale.
+
+    Joints named ``<parent>_End`` that are leaves become End Sites; any other leaf
+    is written as a joint with an End Site of zero length, so names survive a
+    round trip. Every joint gets Z Y X rotation channels; the root, and any
+    joint whose local translation varies, also gets position channels.
+    """
+    if motion.local is None:
+        raise ValueError(f"{motion.name}: cannot write BVH without local rotations (positions-only motion)")
+    sk, local = motion.skeleton, motion.local
+    children = [[] for _ in range(sk.num_joints)]
+    for j in range(1, sk.num_joints):
+        children[sk.parents[j]].append(j)
+    end_site = [not children[j] and j > 0 and sk.joint_names[j] == f"{sk.joint_names[sk.parents[j]]}_End"
+                for j in range(sk.num_joints)]
+    moving = np.ptp(local.translations_m, axis=0).max(axis=1) > 1e-12
+    has_pos = [j == 0 or bool(moving[j]) for j in range(sk.num_joints)]
+    out: list[str] = ["HIERARCHY"]
+    order: list[int] = []
+
+    def emit(j: int, depth: int):
+        pad = "\t" * depth
+        if end_site[j]:
+            out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}\tOFFSET {_fmt(sk.offsets_m[j] / unit_scale)}", f"{pad}}}"])
+            return
+        order.append(j)
+        out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.joint_names[j]}")
+        out.append(f"{pad}{{")
+        offset = np.zeros(3) if j == 0 else sk.offsets_m[j]
+        out.append(f"{pad}\tOFFSET {_fmt(offset / unit_scale)}")
+        chans = (["Xposition", "Yposition", "Zposition"] if has_pos[j] else []) + ["Zrotation", "Yrotation", "Xrotation"]
+        out.append(f"{pad}\tCHANNELS {len(chans)} {' '.join(chans)}")
+        for c in children[j]:
+            emit(c, depth + 1)
+        if not children[j]:
+            out.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET 0 0 0", f"{pad}\t}}"])
+        out.append(f"{pad}}}")
+
+    emit(0, 0)
+    idx = np.array(order)
+    n = motion.num_frames
+    euler = Rotation.from_quat(local.rotations[:, idx].reshape(-1, 4)).as_euler("ZYX", degrees=True)
+    euler = euler.reshape(n, len(idx), 3)
+    cols = []
+    for k, j in enumerate(idx):
+        if has_pos[j]:
+            cols.append(local.translations_m[:, j] / unit_scale)
+        cols.append(euler[:, k])
+    table = np.concatenate(cols, axis=1)
+    out += ["MOTION", f"Frames: {n}", f"Frame Time: {1.0 / motion.fps:.10g}"]
+    out += [_fmt(row) for row in table]
+    path = Path(path)
+    atomic_write_text(path, "\n".join(out) + "\n")
+    return path

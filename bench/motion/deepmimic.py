@@ -1,0 +1,196 @@
+"""Reader for the DeepMimic clips shipped in pybullet's data package.
+
+A clip is JSON ``{"Loop": ..., "Frames": [[dt, ...], ...]}`` with 44 values per
+row: ``dt`` (s, time to the next row), root position (m, Y up), root rotation,
+chest, neck, right hip, right knee angle, right ankle, right shoulder, right
+elbow angle, then the left hip .. left elbow. Rotations are quaternions
+``(w, x, y, z)``; knees and elbows are angles (rad) about the local z axis.
+
+The skeleton comes from ``pybullet_data/humanoid/humanoid.urdf`` (joint origins,
+scaled by DeepMimic's global scaling 0.25). Two joints the humanoid lacks are
+derived from its collision geometry: each toe is the front-bottom centre of the
+foot box, the head top is the top of the head sphere.
+"""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .core import ClipError, LocalPose, Motion, Skeleton, motion_from_local
+from .resample import sample_local
+
+#: DeepMimic's ``globalScaling`` for humanoid.urdf: URDF units x 0.25 = metres.
+URDF_SCALE = 0.25
+
+#: Row layout after dt and the root position: (joint, number of values).
+_ROW_JOINTS = (
+    ("root", 4), ("chest", 4), ("neck", 4),
+    ("right_hip", 4), ("right_knee", 1), ("right_ankle", 4), ("right_shoulder", 4), ("right_elbow", 1),
+    ("left_hip", 4), ("left_knee", 1), ("left_ankle", 4), ("left_shoulder", 4), ("left_elbow", 1),
+)
+ROW_LENGTH = 1 + 3 + sum(n for _, n in _ROW_JOINTS)  # 44
+
+
+def pybullet_data_dir() -> Path:
+    """pybullet's data folder (installed with the pybullet wheel)."""
+    try:
+        import pybullet_data
+    except ImportError as exc:  # pragma: no cover - pybullet is a core dependency
+        raise ClipError(None, "pybullet is not installed; the embedded DeepMimic clips ship with it") from exc
+    return Path(pybullet_data.getDataPath())
+
+
+def clip_paths() -> dict[str, Path]:
+    """The embedded clips by short name (``walk``, ``run``, ``backflip`` ...)."""
+    folder = pybullet_data_dir() / "data" / "motions"
+    return {p.stem.removeprefix("humanoid3d_"): p for p in sorted(folder.glob("humanoid3d_*.txt"))}
+
+
+def _vec(text: str | None) -> np.ndarray:
+    return np.array([float(v) for v in (text or "0 0 0").split()])
+
+
+@lru_cache(maxsize=None)
+def humanoid_skeleton(urdf_path: str | None = None) -> Skeleton:
+    """The humanoid's joint tree from the URDF, in metres, plus derived toe and head-top joints."""
+    path = Path(urdf_path) if urdf_path else pybullet_data_dir() / "humanoid" / "humanoid.urdf"
+    # The shipped file carries NUL and CR bytes, which XML parsers reject.
+    text = path.read_bytes().replace(b"\x00", b"").replace(b"\r", b"").decode("utf-8")
+    robot = ET.fromstring(text)
+    names, parents, offsets = ["root"], [-1], [np.zeros(3)]
+    link_to_joint = {"root": "root"}
+    for joint in robot.findall("joint"):
+        name, parent = joint.get("name"), joint.find("parent").get("link")
+        if name == "root":
+            continue
+        names.append(name)
+        parents.append(names.index(link_to_joint[parent]))
+        offsets.append(_vec(joint.find("origin").get("xyz")) * URDF_SCALE)
+        link_to_joint[joint.find("child").get("link")] = name
+    geometry = {}
+    for link in robot.findall("link"):
+        coll = link.find("collision")
+        if coll is not None:
+            geometry[link.get("name")] = (_vec(coll.find("origin").get("xyz")), coll.find("geometry")[0])
+    for side in ("left", "right"):
+        centre, box = geometry[f"{side}_ankle"]
+        size = _vec(box.get("size"))
+        names.append(f"{side}_toe")  # front-bottom centre of the foot box (foot points along +x)
+        parents.append(names.index(f"{side}_ankle"))
+        offsets.append((centre + np.array([size[0] / 2, -size[1] / 2, 0.0])) * URDF_SCALE)
+    centre, sphere = geometry["neck"]
+    names.append("head_top")  # top of the head sphere
+    parents.append(names.index("neck"))
+    offsets.append((centre + np.array([0.0, float(sphere.get("radius")), 0.0])) * URDF_SCALE)
+    order = np.argsort([_depth(parents, j) for j in range(len(names))], kind="stable")
+    remap = {int(old): new for new, old in enumerate(order)}
+    return Skeleton(
+        tuple(names[i] for i in order),
+        np.array([-1 if parents[i] < 0 else remap[parents[i]] for i in order]),
+        np.array([offsets[i] for i in order]),
+    )
+
+
+def _depth(parents: list[int], j: int) -> int:
+    d = 0
+    while parents[j] >= 0:
+        j, d = parents[j], d + 1
+    return d
+
+
+def _row_lines(text: str) -> np.ndarray:
+    """1-based line of each frame row: where each '[' opening depth 2 sits."""
+    chars = np.frombuffer(text.encode(), dtype=np.uint8)
+    step = (chars == ord("[")).astype(np.int64) - (chars == ord("]"))
+    opens = np.flatnonzero((chars == ord("[")) & (np.cumsum(step) == 2))
+    newlines = np.flatnonzero(chars == ord("\n"))
+    return np.searchsorted(newlines, opens) + 1
+
+
+def _parse_frames(path: Path) -> np.ndarray:
+    try:
+        text = path.read_text()
+        data = json.loads(text)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ClipError(path, f"cannot read: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise ClipError(path, f"not valid JSON: {exc.msg}", line=exc.lineno) from exc
+    frames = data.get("Frames") if isinstance(data, dict) else None
+    if not isinstance(frames, list):
+        raise ClipError(path, "no 'Frames' list")
+    if not frames:
+        raise ClipError(path, "the clip has zero frames")
+    lines = _row_lines(text)
+
+    def fail(i: int, cause: str):
+        raise ClipError(path, f"frame {i}: {cause}", line=int(lines[i]) if i < len(lines) else None)
+
+    for i, row in enumerate(frames):
+        if not isinstance(row, list) or len(row) != ROW_LENGTH:
+            fail(i, f"expected {ROW_LENGTH} values, got {len(row) if isinstance(row, list) else type(row).__name__}")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row):
+            fail(i, "non-numeric value")
+    arr = np.array(frames, dtype=np.float64)
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        fail(int(bad[0, 0]), f"NaN or Inf value in column {int(bad[0, 1])}")
+    return arr
+
+
+def read_deepmimic(path: str | Path, name: str | None = None) -> Motion:
+    """Read one DeepMimic clip into a Motion on the humanoid skeleton.
+
+    Per-row ``dt`` is honoured: the nominal rate is 1 / median dt (rounded to an
+    integer rate when within 1 %); a clip whose rows do not all sit on that grid
+    is slerp-resampled from the rows' cumulative times onto it.
+    """
+    path = Path(path)
+    rows = _parse_frames(path)
+    skeleton = humanoid_skeleton()
+    n, j = rows.shape[0], skeleton.num_joints
+    dt = rows[:, 0]
+    if np.any(dt[:-1] <= 0):
+        raise ClipError(path, f"frame {int(np.argmax(dt[:-1] <= 0))}: dt must be positive (got {dt[np.argmax(dt[:-1] <= 0)]})")
+    times = np.concatenate([[0.0], np.cumsum(dt[:-1])])
+
+    rotations = np.tile([0.0, 0.0, 0.0, 1.0], (n, j, 1))
+    col = 4  # after dt and root position
+    for joint, width in _ROW_JOINTS:
+        k = skeleton.index(joint)
+        if width == 4:
+            wxyz = rows[:, col:col + 4]
+            norm = np.linalg.norm(wxyz, axis=1)
+            if np.any(norm < 1e-6):
+                raise ClipError(path, f"frame {int(np.argmax(norm < 1e-6))}: zero quaternion for {joint}")
+            rotations[:, k] = wxyz[:, [1, 2, 3, 0]] / norm[:, None]
+        else:  # revolute knee / elbow about local z
+            rotations[:, k] = Rotation.from_rotvec(rows[:, col, None] * np.array([0.0, 0.0, 1.0])).as_quat()
+        col += width
+    translations = np.repeat(skeleton.offsets_m[None], n, axis=0)
+    translations[:, 0] = rows[:, 1:4]
+    local = LocalPose(rotations, translations)
+
+    step = np.median(dt[:-1]) if n > 1 else 1.0 / 30.0
+    fps = 1.0 / step
+    if abs(fps - round(fps)) < 0.01 * fps:
+        fps = float(round(fps))
+    # Rows whose dt all match the nominal rate (to 1 %, i.e. file rounding) are
+    # taken as they are; a clip with mixed dt (roll) is slerped onto the grid.
+    if n > 1 and np.any(np.abs(dt[:-1] * fps - 1.0) > 0.01):
+        # within 1 % of a frame counts as reaching it (files round dt to 6 digits)
+        uniform = np.arange(int(np.floor(times[-1] * fps + 0.01)) + 1) / fps
+        local = sample_local(local, times, uniform)
+    source = {
+        "name": name or path.stem.removeprefix("humanoid3d_"),
+        "format": "deepmimic",
+        "path": str(path),
+        "keyframes": n,
+        "keyframe_dt_s": sorted({round(float(d), 6) for d in dt[:-1]}),
+    }
+    return motion_from_local(skeleton, local, fps, source)

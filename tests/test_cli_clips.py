@@ -1,0 +1,46 @@
+import subprocess
+import sys
+
+import numpy as np
+
+from bench.cli import main
+from bench.motion.bvh import read_bvh
+from bench.motion.deepmimic import clip_paths, read_deepmimic
+
+
+def test_clips_lists_embedded_and_folder_clips(capsys, cmu_dir):
+    assert main(["clips", "--clips", str(cmu_dir)]) == 0
+    out = capsys.readouterr().out
+    for name in list(clip_paths()) + ["131_01", "131_02", "131_03"]:
+        assert name in out
+    assert "18 clips" in out and "mocap.cs.cmu.edu" in out
+
+
+def test_clips_reads_folders_from_the_environment(capsys, cmu_dir, monkeypatch):
+    monkeypatch.setenv("MOCAPBENCH_CLIPS", str(cmu_dir))
+    assert main(["clips"]) == 0
+    assert "131_03" in capsys.readouterr().out
+
+
+def test_export_writes_a_readable_bvh(tmp_path, capsys):
+    out = tmp_path / "kick.bvh"
+    assert main(["clips", "--export", "kick", str(out)]) == 0
+    back, original = read_bvh(out), read_deepmimic(clip_paths()["kick"])
+    idx = [back.skeleton.index(n) for n in original.skeleton.joint_names]
+    assert np.abs(back.positions_m[:, idx] - original.positions_m).max() < 1e-6
+
+
+def test_bad_input_prints_one_line_and_exits_2(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    for args, cause in (([ "--clips", str(empty)], "no clips (*.bvh) in this folder"),
+                        (["--clips", str(bad)], "broken.bvh: no MOTION section"),
+                        (["--export", "nope", str(tmp_path / "x.bvh")], "unknown clip 'nope'")):
+        proc = subprocess.run([sys.executable, "-m", "bench.cli", "clips", *args], capture_output=True, text=True)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and cause in lines[0], proc.stderr
+    assert not (tmp_path / "x.bvh").exists()
