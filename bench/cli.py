@@ -16,6 +16,8 @@ from .errors import InputError
 #: Modules that add subcommands, in the order `--help` lists them.
 COMMAND_MODULES = (
     "bench.motion.catalog",
+    "bench.rigs",
+    "bench.analysis",
 )
 
 

@@ -50,10 +50,18 @@ def test_sub_frame_positions_interpolate_between_frames(walk):
 
 def test_positions_only_motion_falls_back_with_a_warning(walk):
     canon = to_canonical(walk)
-    assert canon.local is None
+    bare = Motion(canon.positions_m, canon.fps, canon.skeleton, source={"name": "bare"})
     with pytest.warns(UserWarning, match="interpolating positions linearly"):
-        half = resample(canon, 60)
+        half = resample(bare, 60)
     np.testing.assert_allclose(half.positions_m[::2], canon.positions_m)
+
+
+def test_canonical_motion_still_resamples_by_slerp(walk, recwarn):
+    canon = to_canonical(walk)
+    up = resample(canon, 120)
+    assert not [w for w in recwarn if "linearly" in str(w.message)]
+    np.testing.assert_allclose(up.positions_m, to_canonical(resample(walk, 120)).positions_m, atol=1e-12)
+    assert np.ptp(up.bone_lengths_m(), axis=0).max() < 1e-6  # linear interpolation would shorten bones
 
 
 def test_contacts_do_not_depend_on_frame_rate():

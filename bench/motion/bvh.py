@@ -263,8 +263,9 @@ def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path
     round trip. Every joint gets Z Y X rotation channels; the root, and any
     joint whose local translation varies, also gets position channels.
     """
-    if motion.local is None:
-        raise ValueError(f"{motion.name}: cannot write BVH without local rotations (positions-only motion)")
+    if motion.local is None or motion.joint_weights is not None:
+        raise ValueError(f"{motion.name}: BVH needs the source tree with local rotations "
+                         "(write the clip as read, not a positions-only or canonical motion)")
     sk, local = motion.skeleton, motion.local
     children = [[] for _ in range(sk.num_joints)]
     for j in range(1, sk.num_joints):

@@ -95,24 +95,33 @@ def canonical_skeleton() -> Skeleton:
     return Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, np.zeros((len(CANONICAL_JOINTS), 3)))
 
 
-def _select(positions: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    out = positions[..., np.maximum(idx, 0), :]
-    hips = positions[..., idx[[4, 8]], :]
-    out[..., 0, :] = hips.mean(axis=-2)  # pelvis = mid-hips
-    return out
+def canonical_weights(skeleton: Skeleton, path=None) -> np.ndarray:
+    """float[18, K]: each canonical joint as a weighted sum of the source's K joints
+    (one-hot rows; the pelvis is half of each hip)."""
+    idx = canonical_source_indices(skeleton, path)
+    weights = np.zeros((len(CANONICAL_JOINTS), skeleton.num_joints))
+    weights[np.arange(1, len(idx)), idx[1:]] = 1.0
+    weights[0, idx[[4, 8]]] = 0.5  # pelvis = mid-hips
+    return weights
 
 
 def to_canonical(motion: Motion) -> Motion:
-    """The motion on the canonical 18-joint skeleton (positions only).
+    """The motion on the canonical 18-joint skeleton.
 
     The skeleton's rest offsets come from the source's rest pose, so bone
-    lengths are the performer's own.
+    lengths are the performer's own. Where the source has local rotations the
+    result keeps them (with the source tree and the joint weights), so it can
+    still be re-sampled by slerp.
     """
     if motion.skeleton.joint_names == CANONICAL_JOINTS:
         return motion
-    idx = canonical_source_indices(motion.skeleton, motion.source.get("path"))
-    rest = _select(motion.skeleton.rest_positions_m()[None], idx)[0]
+    weights = canonical_weights(motion.skeleton, motion.source.get("path"))
+    rest = weights @ motion.skeleton.rest_positions_m()
     offsets = rest - np.where(CANONICAL_PARENTS[:, None] >= 0, rest[np.maximum(CANONICAL_PARENTS, 0)], 0.0)
     skeleton = Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, offsets)
-    source = dict(motion.source, canonical_from=[motion.skeleton.joint_names[i] if i >= 0 else "mid-hips" for i in idx])
-    return Motion(positions_m=_select(motion.positions_m, idx), fps=motion.fps, skeleton=skeleton, source=source)
+    names = motion.skeleton.joint_names
+    source = dict(motion.source, canonical_from=["mid-hips"] + [names[int(np.argmax(w))] for w in weights[1:]])
+    return Motion(positions_m=np.einsum("jk,nkc->njc", weights, motion.positions_m), fps=motion.fps,
+                  skeleton=skeleton, local=motion.local, source=source,
+                  kinematic_skeleton=motion.kinematic_skeleton or motion.skeleton,
+                  joint_weights=weights if motion.joint_weights is None else weights @ motion.joint_weights)

@@ -136,6 +136,10 @@ class Motion:
     local: the local transforms ``positions_m`` was computed from, where the
         source has rotations (needed for rotation-slerp re-sampling); None otherwise.
     source: free-form metadata: ``name``, ``format``, ``path``, reader settings.
+    kinematic_skeleton: the tree ``local`` drives, when it is not ``skeleton``
+        (a canonical motion keeps its source's tree so it can still be slerped).
+    joint_weights: float[J, K], this motion's joints as weighted sums of the K
+        joints of ``kinematic_skeleton`` (one-hot rows; the pelvis averages the hips).
     """
 
     positions_m: np.ndarray
@@ -143,6 +147,8 @@ class Motion:
     skeleton: Skeleton
     local: LocalPose | None = None
     source: dict = field(default_factory=dict)
+    kinematic_skeleton: Skeleton | None = None
+    joint_weights: np.ndarray | None = None
 
     def __post_init__(self):
         pos = np.asarray(self.positions_m, dtype=np.float64)
@@ -151,6 +157,13 @@ class Motion:
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise ValueError(f"fps must be positive, got {self.fps}")
         object.__setattr__(self, "positions_m", pos)
+
+    def positions_from_local(self, local: LocalPose) -> np.ndarray:
+        """float[M, J, 3]: this motion's joints for other local transforms of its tree (FK, then weights)."""
+        pos = forward_kinematics(self.kinematic_skeleton or self.skeleton, local.rotations, local.translations_m)
+        if self.joint_weights is None:
+            return pos
+        return np.einsum("jk,mkc->mjc", self.joint_weights, pos)
 
     @property
     def num_frames(self) -> int:

@@ -9,11 +9,12 @@ lengths stay exact at every sample.
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .core import LocalPose, Motion, forward_kinematics
+from .core import LocalPose, Motion
 
 
 def _brackets(times_s: np.ndarray, new_times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -74,8 +75,7 @@ def positions_at(motion: Motion, times_s: np.ndarray) -> np.ndarray:
             stacklevel=2,
         )
         return lerp(motion.times_s, motion.positions_m, times_s)
-    local = sample_local(motion.local, motion.times_s, times_s)
-    return forward_kinematics(motion.skeleton, local.rotations, local.translations_m)
+    return motion.positions_from_local(sample_local(motion.local, motion.times_s, times_s))
 
 
 def resample(motion: Motion, fps: float) -> Motion:
@@ -88,5 +88,4 @@ def resample(motion: Motion, fps: float) -> Motion:
     if motion.local is None:
         return Motion(positions_at(motion, new_times), fps, motion.skeleton, None, source)
     local = sample_local(motion.local, motion.times_s, new_times)
-    positions = forward_kinematics(motion.skeleton, local.rotations, local.translations_m)
-    return Motion(positions, float(fps), motion.skeleton, local, source)
+    return replace(motion, positions_m=motion.positions_from_local(local), fps=float(fps), local=local, source=source)

@@ -1,0 +1,12 @@
+"""Observers: what a perfect (or imperfect) tracker reports for each joint in each camera."""
+
+from .oracle import (
+    DEFAULT_CAPSULE_RADII_M, Observations, ObserverResult, OracleConfig, bone_radii_m, configs_from_preset,
+    frame_times_s, observe_oracle, observe_positions, occluded_by_capsules, perturb_rig, segment_segment_distance,
+)
+
+__all__ = [
+    "DEFAULT_CAPSULE_RADII_M", "Observations", "ObserverResult", "OracleConfig", "bone_radii_m",
+    "configs_from_preset", "frame_times_s", "observe_oracle", "observe_positions", "occluded_by_capsules",
+    "perturb_rig", "segment_segment_distance",
+]

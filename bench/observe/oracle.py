@@ -1,0 +1,402 @@
+"""The oracle observer: the seed's eq. 1 observation model on ground-truth joints.
+
+For every video frame, camera and joint the oracle projects the ground-truth
+joint (at mid-exposure, DESIGN.md) through the *true* camera, optionally adds
+Gaussian pixel noise, and reports the centre of the box of side ``box_px`` on a
+grid of such boxes that contains it (boxes centred on multiples of ``box_px``,
+so with 1 px boxes the report is the pixel centre, at integer coordinates). The
+half-width ``d_px = box_px / 2`` is the seed's ``d``: without noise,
+``|projection - reported| <= d`` on each axis, exactly eq. 1. ``box_px = 0``
+reports the projection itself.
+
+A joint is *not seen* (uv = NaN, confidence 0) when it is behind the camera,
+outside the image, dropped out (probability ``dropout``), or self-occluded in
+``occlusion = "missing"`` mode. In ``"flag"`` mode an occluded joint is still
+reported, with ``occluded = True`` and confidence ``flagged_confidence``.
+
+Self-occlusion: the body is one capsule per bone (radius per segment below,
+metres, keyed by the bone's child joint). Joint j is occluded in a camera when
+the sight line from the camera centre to j passes through a capsule of a bone
+that does not contain j — exactly when the distance between that segment and
+the bone's axis segment is below the bone's radius (analytic segment-segment
+distance, vectorised over frames x cameras x joints x bones). Bones ending at j
+are skipped, and so are capsules that contain j itself: a joint embedded in a
+neighbouring body part (the hip inside the pelvis) counts as lying on its surface.
+
+Calibration error: the observations always come from the true cameras; the
+``task_rig`` handed to a method is perturbed (focal length scaled by
+``1 + focal_error_pct/100``, a rotation of ``rotation_error_deg`` about a random
+axis through the camera centre, the centre moved ``translation_error_mm`` in a
+random direction), seeded per camera.
+
+Rolling shutter is not modelled here: every joint of a frame is sampled at the
+frame's mid-exposure time (the renderer models it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..atomic import atomic_path
+from ..camera import Rig
+from ..motion.core import Motion, Skeleton
+from ..motion.resample import positions_at
+from ..seeding import rng_for
+
+#: Capsule radius (m) per body segment, keyed by the segment's child joint in the canonical
+#: skeleton (with the left_/right_ prefix removed). Rough adult values: the torso is a
+#: 26 cm thick cylinder, thighs 14 cm, forearms 7 cm across.
+DEFAULT_CAPSULE_RADII_M: dict[str, float] = {
+    "spine": 0.13,     # pelvis -> chest: lower torso
+    "neck": 0.12,      # chest -> neck: upper torso
+    "head": 0.09,      # neck -> head top
+    "hip": 0.08,       # pelvis -> hip: the pelvis block
+    "knee": 0.07,      # thigh
+    "ankle": 0.05,     # shin
+    "toe": 0.04,       # foot
+    "shoulder": 0.05,  # neck -> shoulder: clavicle / trapezius
+    "elbow": 0.045,    # upper arm
+    "wrist": 0.035,    # forearm
+}
+
+OCCLUSION_MODES = ("missing", "flag", "off")
+
+
+@dataclass(frozen=True)
+class OracleConfig:
+    """Oracle observer settings (units in the names).
+
+    box_px: side of the observation box, px (seed: 1); 0 = exact projections.
+    noise_px: standard deviation of isotropic Gaussian noise added to the projection, px.
+    dropout: probability that a joint is not reported, independently per frame, camera, joint.
+    occlusion: "missing" (occluded joints are NaN), "flag" (reported, flagged) or "off".
+    flagged_confidence: confidence reported for a flagged occluded joint (a weight in [0, 1]).
+    capsule_radii_m: segment radius overrides (keys of DEFAULT_CAPSULE_RADII_M).
+    focal_error_pct, rotation_error_deg, translation_error_mm: calibration error of the rig
+        handed to the method (the observations use the true rig).
+    """
+
+    box_px: float = 1.0
+    noise_px: float = 0.0
+    dropout: float = 0.0
+    occlusion: str = "missing"
+    flagged_confidence: float = 0.5
+    capsule_radii_m: dict = field(default_factory=dict)
+    focal_error_pct: float = 0.0
+    rotation_error_deg: float = 0.0
+    translation_error_mm: float = 0.0
+
+    def __post_init__(self):
+        for name in ("box_px", "noise_px", "rotation_error_deg", "translation_error_mm"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"OracleConfig.{name} must be finite and >= 0, got {v}")
+        if not (0.0 <= self.dropout <= 1.0):
+            raise ValueError(f"OracleConfig.dropout must be in [0, 1], got {self.dropout}")
+        if not (0.0 <= self.flagged_confidence <= 1.0):
+            raise ValueError(f"OracleConfig.flagged_confidence must be in [0, 1], got {self.flagged_confidence}")
+        if self.occlusion not in OCCLUSION_MODES:
+            raise ValueError(f"OracleConfig.occlusion must be one of {OCCLUSION_MODES}, got {self.occlusion!r}")
+        if not (np.isfinite(self.focal_error_pct) and self.focal_error_pct > -100):
+            raise ValueError(f"OracleConfig.focal_error_pct must be > -100, got {self.focal_error_pct}")
+        bad = sorted(set(self.capsule_radii_m) - set(DEFAULT_CAPSULE_RADII_M))
+        if bad:
+            raise ValueError(f"OracleConfig.capsule_radii_m: unknown segment {bad[0]!r} "
+                             f"(known: {', '.join(DEFAULT_CAPSULE_RADII_M)})")
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> "OracleConfig":
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(raw) - known)
+        if bad:
+            raise ValueError(f"unknown observer setting {bad[0]!r} (known: {', '.join(sorted(known))})")
+        return cls(**raw)
+
+    def as_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def configs_from_preset(observer: dict) -> list[OracleConfig]:
+    """A preset's ``[observer]`` table -> one OracleConfig per ``noise_px`` level (a list or a number)."""
+    raw = dict(observer)
+    levels = raw.pop("noise_px", [0.0])
+    levels = levels if isinstance(levels, list) else [levels]
+    return [OracleConfig.from_dict({**raw, "noise_px": float(n)}) for n in levels]
+
+
+@dataclass(frozen=True, eq=False)
+class Observations:
+    """What a tracker reports: the `Observations` contract of DESIGN.md.
+
+    uv_px: float[F, C, J, 2] reported joint positions, px; NaN = not seen.
+    d_px: float[F, C, J] half-width of the uncertainty box (seed eq. 1), px; NaN where not seen.
+    confidence: float[F, C, J] in [0, 1]; 0 where not seen.
+    occluded: bool[F, C, J] the joint is self-occluded in that view (reported or not, per mode).
+    times_s: float[F] time of each frame's observation (mid-exposure), s.
+    camera_names: C names (the rig's order); joint_names: J names.
+    noise_px: standard deviation of the Gaussian noise added before boxing, px (0 = eq. 1 holds exactly).
+    """
+
+    uv_px: np.ndarray
+    d_px: np.ndarray
+    confidence: np.ndarray
+    occluded: np.ndarray
+    times_s: np.ndarray
+    camera_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    noise_px: float = 0.0
+
+    def __post_init__(self):
+        uv = np.asarray(self.uv_px, dtype=np.float64)
+        if uv.ndim != 4 or uv.shape[-1] != 2:
+            raise ValueError(f"uv_px must be [F, C, J, 2], got {uv.shape}")
+        f, c, j = uv.shape[:3]
+        for name, dtype in (("d_px", np.float64), ("confidence", np.float64), ("occluded", bool)):
+            arr = np.asarray(getattr(self, name), dtype=dtype)
+            if arr.shape != (f, c, j):
+                raise ValueError(f"{name} must be [{f}, {c}, {j}], got {arr.shape}")
+            object.__setattr__(self, name, arr)
+        times = np.asarray(self.times_s, dtype=np.float64)
+        if times.shape != (f,):
+            raise ValueError(f"times_s must be [{f}], got {times.shape}")
+        if len(self.camera_names) != c or len(self.joint_names) != j:
+            raise ValueError(f"{len(self.camera_names)} camera / {len(self.joint_names)} joint names for "
+                             f"{c} cameras / {j} joints")
+        object.__setattr__(self, "uv_px", uv)
+        object.__setattr__(self, "times_s", times)
+        object.__setattr__(self, "camera_names", tuple(self.camera_names))
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+
+    @property
+    def visible(self) -> np.ndarray:
+        """bool[F, C, J]: the joint was reported (uv is finite)."""
+        return np.isfinite(self.uv_px[..., 0])
+
+    @property
+    def num_frames(self) -> int:
+        return self.uv_px.shape[0]
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write as a compressed .npz, atomically."""
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, uv_px=self.uv_px, d_px=self.d_px, confidence=self.confidence,
+                                    occluded=self.occluded, times_s=self.times_s,
+                                    camera_names=np.array(self.camera_names), joint_names=np.array(self.joint_names),
+                                    noise_px=np.array(self.noise_px))
+        return path
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> "Observations":
+        with np.load(path, allow_pickle=False) as z:
+            return cls(uv_px=z["uv_px"], d_px=z["d_px"], confidence=z["confidence"], occluded=z["occluded"],
+                       times_s=z["times_s"], camera_names=tuple(str(s) for s in z["camera_names"]),
+                       joint_names=tuple(str(s) for s in z["joint_names"]), noise_px=float(z["noise_px"]))
+
+
+@dataclass(frozen=True, eq=False)
+class ObserverResult:
+    """The observer's output. Only ``observations`` and ``task_rig`` may reach a method;
+    ``true_rig``, ``gt_positions_m`` and ``gt_uv_px`` are ground truth for the metrics.
+
+    gt_positions_m: float[F, J, 3] joints at the observation times, m.
+    gt_uv_px: float[F, C, J, 2] exact projections through the true rig (NaN behind a camera), px.
+    """
+
+    observations: Observations
+    task_rig: Rig
+    true_rig: Rig
+    gt_positions_m: np.ndarray
+    gt_uv_px: np.ndarray
+    config: OracleConfig
+
+
+# ---- geometry ---------------------------------------------------------------------------------
+
+def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Shortest distance between segments [p1, q1] and [p2, q2], broadcast over leading axes (m).
+
+    Closed form (the clamped two-parameter minimisation, Ericson, *Real-Time Collision
+    Detection* 5.1.9), branch-free with ``np.where`` so it vectorises; degenerate
+    (zero-length) segments are handled.
+    """
+    eps = 1e-18
+    d1 = q1 - p1
+    d2 = q2 - p2
+    r = p1 - p2
+    a = np.einsum("...i,...i->...", d1, d1)
+    e = np.einsum("...i,...i->...", d2, d2)
+    f = np.einsum("...i,...i->...", d2, r)
+    c = np.einsum("...i,...i->...", d1, r)
+    b = np.einsum("...i,...i->...", d1, d2)
+    a_ok, e_ok = a > eps, e > eps
+    a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    # general case: s from the unclamped minimum (0 for parallel segments), then t, then re-clamp s
+    s = np.where(denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    t = (b * s + f) / e_safe
+    s = np.where(t < 0, np.clip(-c / a_safe, 0, 1), np.where(t > 1, np.clip((b - c) / a_safe, 0, 1), s))
+    t = np.clip(t, 0, 1)
+    # degenerate segments
+    s = np.where(a_ok, s, 0.0)
+    t = np.where(a_ok, t, np.clip(f / e_safe, 0, 1))
+    s = np.where(a_ok & ~e_ok, np.clip(-c / a_safe, 0, 1), s)
+    t = np.where(e_ok, t, 0.0)
+    diff = (p1 + s[..., None] * d1) - (p2 + t[..., None] * d2)
+    return np.linalg.norm(diff, axis=-1)
+
+
+def bone_radii_m(skeleton: Skeleton, overrides: dict | None = None) -> np.ndarray:
+    """float[B] capsule radius per bone of ``skeleton.bones`` (by the child joint's segment name), m."""
+    radii = {**DEFAULT_CAPSULE_RADII_M, **(overrides or {})}
+    out = []
+    for _, child in skeleton.bones:
+        name = skeleton.joint_names[child]
+        seg = name.split("_", 1)[1] if name.startswith(("left_", "right_")) else name
+        if seg not in radii:
+            raise KeyError(f"no capsule radius for joint {name!r} (segment {seg!r}); pass capsule_radii_m")
+        out.append(radii[seg])
+    return np.array(out, dtype=np.float64)
+
+
+def occluded_by_capsules(centres_m: np.ndarray, positions_m: np.ndarray, skeleton: Skeleton,
+                         radii_m: np.ndarray, max_elements: int = 20_000_000) -> np.ndarray:
+    """bool[F, C, J]: joint hidden from camera centre c by a capsule of the body.
+
+    centres_m: float[C, 3] camera centres; positions_m: float[F, J, 3] joints (m);
+    radii_m: float[B] capsule radius per ``skeleton.bones``. Vectorised over
+    frames x cameras x joints x bones, in chunks of frames to bound memory.
+    """
+    bones = skeleton.bones
+    f_n, j_n = positions_m.shape[:2]
+    c_n, b_n = centres_m.shape[0], bones.shape[0]
+    # bones that end at joint j are part of j's own limb: never its occluders
+    own = (bones[None, :, 0] == np.arange(j_n)[:, None]) | (bones[None, :, 1] == np.arange(j_n)[:, None])  # [J, B]
+    out = np.zeros((f_n, c_n, j_n), dtype=bool)
+    chunk = max(1, int(max_elements // max(1, c_n * j_n * b_n * 3)))
+    for start in range(0, f_n, chunk):  # chunks of frames, not one frame at a time
+        pos = positions_m[start:start + chunk]                     # [f, J, 3]
+        a_end = pos[:, bones[:, 0]][:, None, None]                  # [f, 1, 1, B, 3]
+        b_end = pos[:, bones[:, 1]][:, None, None]
+        eye = centres_m[None, :, None, None, :]                     # [1, C, 1, 1, 3]
+        joint = pos[:, None, :, None, :]                            # [f, 1, J, 1, 3]
+        sight = segment_segment_distance(eye, joint, a_end, b_end)  # [f, C, J, B]
+        # does capsule b contain joint j? (then j lies on that body part's surface)
+        inside = segment_segment_distance(joint, joint, a_end, b_end)  # [f, 1, J, B]
+        hit = (sight < radii_m) & ~(inside < radii_m) & ~own[None, None]
+        out[start:start + chunk] = hit.any(axis=-1)
+    return out
+
+
+def frame_times_s(motion: Motion, fps: float, exposure_s: float) -> np.ndarray:
+    """float[F] mid-exposure times of the video frames whose exposure lies inside the clip, s.
+
+    Frame i is exposed over ``[i/fps, i/fps + exposure_s]`` (DESIGN.md).
+    """
+    n = int(np.floor((motion.duration_s - exposure_s) * fps + 1e-9)) + 1
+    if n < 1:
+        raise ValueError(f"clip {motion.name!r} ({motion.duration_s:.3f} s) is shorter than one exposure")
+    return np.arange(n) / fps + exposure_s / 2
+
+
+# ---- calibration error ------------------------------------------------------------------------
+
+def _random_unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def perturb_rig(rig: Rig, config: OracleConfig, seed: int, clip: str) -> Rig:
+    """The rig a method is handed: each camera's calibration perturbed per ``config`` (seeded per camera)."""
+    if config.focal_error_pct == 0 and config.rotation_error_deg == 0 and config.translation_error_mm == 0:
+        return rig
+    cams = []
+    for cam in rig:
+        rng = rng_for(seed, clip, cam.name, "calibration")
+        axis, direction = _random_unit(rng), _random_unit(rng)
+        K = cam.K.copy()
+        K[0, 0] *= 1 + config.focal_error_pct / 100
+        K[1, 1] *= 1 + config.focal_error_pct / 100
+        dR = Rotation.from_rotvec(np.radians(config.rotation_error_deg) * axis).as_matrix()
+        R = dR @ cam.R
+        R = Rotation.from_matrix(R).as_matrix()  # re-orthonormalise
+        centre = cam.center_m + direction * config.translation_error_mm / 1000
+        cams.append(cam.replaced(K=K, R=R, t=-R @ centre))
+    meta = dict(rig.metadata, calibration_error={"focal_pct": config.focal_error_pct,
+                                                 "rotation_deg": config.rotation_error_deg,
+                                                 "translation_mm": config.translation_error_mm})
+    return Rig(tuple(cams), meta)
+
+
+# ---- the observer -------------------------------------------------------------------------------
+
+def _box_centre(uv_px: np.ndarray, box_px: float) -> np.ndarray:
+    if box_px == 0:
+        return uv_px.copy()
+    return box_px * np.round(uv_px / box_px)
+
+
+def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, skeleton: Skeleton,
+                      config: OracleConfig = OracleConfig(), seed: int = 0, clip: str = "clip") -> ObserverResult:
+    """Oracle observations of given joint positions.
+
+    positions_m: float[F, J, 3] ground-truth joints at the observation times (m);
+    times_s: float[F]; rig: the true cameras; seed/clip: the random streams are
+    ``(seed, clip, camera, stage)`` for stages "noise" and "dropout".
+    """
+    pos = np.asarray(positions_m, dtype=np.float64)
+    f_n, j_n = pos.shape[:2]
+    c_n = len(rig)
+    gt_uv = rig.project(pos).transpose(1, 0, 2, 3)  # [F, C, J, 2]
+    in_img = np.stack([cam.in_image(gt_uv[:, c]) for c, cam in enumerate(rig)], axis=1)
+    noisy = gt_uv.copy()
+    drop = np.zeros((f_n, c_n, j_n), dtype=bool)
+    for c, cam in enumerate(rig):  # one seeded stream per camera (a loop over cameras, not frames)
+        if config.noise_px > 0:
+            noisy[:, c] += rng_for(seed, clip, cam.name, "noise").normal(scale=config.noise_px, size=(f_n, j_n, 2))
+        if config.dropout > 0:
+            drop[:, c] = rng_for(seed, clip, cam.name, "dropout").random((f_n, j_n)) < config.dropout
+    uv = _box_centre(noisy, config.box_px)
+    if config.occlusion != "off":
+        radii = bone_radii_m(skeleton, config.capsule_radii_m)
+        centres = np.stack([cam.center_m for cam in rig])
+        occluded = occluded_by_capsules(centres, pos, skeleton, radii)
+    else:
+        occluded = np.zeros((f_n, c_n, j_n), dtype=bool)
+    seen = in_img & ~drop
+    if config.occlusion == "missing":
+        seen &= ~occluded
+    confidence = np.where(seen, np.where(occluded, config.flagged_confidence, 1.0), 0.0)
+    uv[~seen] = np.nan
+    d = np.where(seen, config.box_px / 2, np.nan)
+    obs = Observations(uv_px=uv, d_px=d, confidence=confidence, occluded=occluded, times_s=times_s,
+                       camera_names=rig.names, joint_names=skeleton.joint_names, noise_px=config.noise_px)
+    return ObserverResult(observations=obs, task_rig=perturb_rig(rig, config, seed, clip), true_rig=rig,
+                          gt_positions_m=pos, gt_uv_px=gt_uv, config=config)
+
+
+def observe_oracle(motion: Motion, rig: Rig, config: OracleConfig = OracleConfig(), seed: int = 0) -> ObserverResult:
+    """Oracle observations of a clip filmed by ``rig`` (cameras must share fps and exposure).
+
+    Frames are the rig's video frames inside the clip; the ground truth of each is
+    the pose at mid-exposure, interpolated from the clip (rotation slerp where it has rotations).
+    """
+    fps = {cam.fps for cam in rig}
+    exposure = {cam.exposure_s for cam in rig}
+    if len(fps) != 1 or len(exposure) != 1:
+        raise ValueError(f"the rig's cameras must share fps and exposure (got fps {sorted(fps)}, "
+                         f"exposure {sorted(exposure)} s)")
+    times = frame_times_s(motion, fps.pop(), exposure.pop())
+    pos = positions_at(motion, times)
+    return observe_positions(pos, times, rig, motion.skeleton, config, seed, motion.name)
+
+
+def with_box(config: OracleConfig, box_px: float) -> OracleConfig:
+    """``config`` with another box size (for sweeps)."""
+    return replace(config, box_px=box_px)
+

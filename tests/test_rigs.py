@@ -1,0 +1,125 @@
+"""bench.rigs: rig and preset files, auto-framing, framing errors, the `rigs` CLI."""
+
+import argparse
+
+import numpy as np
+import pytest
+
+from bench.motion import to_canonical
+from bench.motion.deepmimic import clip_paths, read_deepmimic
+from bench.rigs import (
+    FramingError, RigError, clip_extent, clip_facing, frame_rig, list_presets, list_rigs, load_preset, load_rig,
+    register_cli,
+)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return to_canonical(read_deepmimic(clip_paths()["walk"]))
+
+
+@pytest.fixture(scope="module")
+def kick():
+    return to_canonical(read_deepmimic(clip_paths()["kick"]))
+
+
+def test_shipped_rigs_and_presets_exist():
+    assert {"mono-front", "mono-side", "stereo", "quad", "ring8"} <= set(list_rigs())
+    assert {"quick", "standard"} <= set(list_presets())
+    counts = {r: len(load_rig(r).cameras) for r in ("mono-front", "mono-side", "stereo", "quad", "ring8")}
+    assert counts == {"mono-front": 1, "mono-side": 1, "stereo": 2, "quad": 4, "ring8": 8}
+
+
+@pytest.mark.parametrize("rig_name", ["mono-front", "mono-side", "stereo", "quad", "ring8"])
+def test_auto_framing_keeps_every_joint_in_every_image(rig_name, walk, kick):
+    for motion in (walk, kick):
+        rig = frame_rig(load_rig(rig_name), motion)
+        centre, radius = clip_extent(motion.positions_m)
+        for cam in rig:
+            uv = cam.project(motion.positions_m)
+            assert cam.in_image(uv).all()
+            assert (cam.world_to_camera(motion.positions_m)[..., 2] > 0).all()
+            # looks at the clip centre, and is not absurdly far: the sphere fills a good part of the image
+            np.testing.assert_allclose(cam.project(centre), [(cam.width_px - 1) / 2, (cam.height_px - 1) / 2], atol=1e-6)
+            assert np.linalg.norm(cam.center_m - centre) < 6 * radius
+        assert rig.metadata["clip"] == motion.name and rig.metadata["rig"] == rig_name
+
+
+def horizontal_bearing(cam, centre, facing):
+    d = cam.center_m - centre
+    left = np.cross([0, 1, 0], facing)
+    return np.degrees(np.arctan2(d @ left, d @ facing))
+
+
+def test_cameras_sit_where_the_rig_says(walk):
+    centre, _ = clip_extent(walk.positions_m)
+    facing = clip_facing(walk)
+    assert facing[0] > 0.9  # the walk heads along +x
+    front = frame_rig(load_rig("mono-front"), walk)["front"]
+    side = frame_rig(load_rig("mono-side"), walk)["side"]
+    assert abs(horizontal_bearing(front, centre, facing)) < 1e-6
+    assert abs(horizontal_bearing(side, centre, facing) - 90) < 1e-6
+    stereo = frame_rig(load_rig("stereo"), walk)
+    sep = horizontal_bearing(stereo["left"], centre, facing) - horizontal_bearing(stereo["right"], centre, facing)
+    assert abs(sep - 60) < 1e-6
+    np.testing.assert_allclose(front.center_m[1], 1.3)
+
+
+def test_overrides_change_every_camera():
+    spec = load_rig("ring8", overrides={"width_px": 64, "height_px": 48})
+    assert {(c.width_px, c.height_px) for c in spec.cameras} == {(64, 48)}
+
+
+def test_rig_that_cannot_frame_the_clip_is_reported(tmp_path, walk):
+    path = tmp_path / "too-close.toml"
+    path.write_text('description = "x"\n[camera]\ndistance_m = 0.6\n[[cameras]]\nname = "near"\nazimuth_deg = 0.0\n')
+    with pytest.raises(FramingError) as exc:
+        frame_rig(load_rig(path), walk)
+    msg = str(exc.value)
+    assert "too-close.toml" in msg and "'walk'" in msg and "'near'" in msg and "frame" in msg
+
+
+@pytest.mark.parametrize("text, field", [
+    ('[[cameras]]\nname = "a"\n', "cameras[0].azimuth_deg"),
+    ('[[cameras]]\nname = "a"\nazimuth_deg = 0.0\nhfvo_deg = 50.0\n', "cameras[0].hfvo_deg"),
+    ('[camera]\nwidth_px = 0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "cameras[0].width_px"),
+    ('[camera]\nhfov_deg = 200.0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "cameras[0].hfov_deg"),
+    ('description = "no cameras"\n', "cameras"),
+])
+def test_bad_rig_file_names_file_and_field(tmp_path, text, field):
+    path = tmp_path / "bad-rig.toml"
+    path.write_text(text)
+    with pytest.raises(RigError) as exc:
+        load_rig(path)
+    assert "bad-rig.toml" in str(exc.value) and exc.value.field == field
+
+
+def test_quick_preset_is_tiny_and_standard_is_the_full_set():
+    quick = load_preset("quick")
+    assert len(quick.clips) <= 2 and len(quick.rigs) <= 2
+    sizes = {(c.width_px, c.height_px) for spec in quick.load_rigs() for c in spec.cameras}
+    assert all(w * h <= 160 * 120 for w, h in sizes)
+    standard = load_preset("standard")
+    assert set(standard.rigs) == {"mono-front", "mono-side", "stereo", "quad", "ring8"}
+    known = set(clip_paths())
+    assert set(quick.clips) <= known and set(standard.clips) <= known
+    from bench.observe import configs_from_preset
+    assert [c.noise_px for c in configs_from_preset(quick.observer)] == quick.observer["noise_px"]
+
+
+def test_bad_preset_names_the_missing_rig(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text('clips = ["walk"]\nrigs = ["no-such-rig"]\n')
+    with pytest.raises(RigError, match=r"p\.toml: rigs: rig 'no-such-rig'"):
+        load_preset(path)
+
+
+def test_rigs_cli_lists_rigs_and_presets(capsys):
+    parser = argparse.ArgumentParser()
+    register_cli(parser.add_subparsers())
+    args = parser.parse_args(["rigs"])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    for name in ("mono-front", "mono-side", "stereo", "quad", "ring8", "quick", "standard"):
+        assert name in out
+    assert "1280x1024" in out and "100" in out
