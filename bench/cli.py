@@ -13,15 +13,20 @@ import sys
 from . import __version__
 from .errors import InputError
 
-#: Modules that add subcommands, in the order `--help` lists them.
-COMMAND_MODULES = (
-    "bench.motion.catalog",
-    "bench.rigs",
-    "bench.analysis",
-)
+#: Subcommand -> the module whose ``register_cli`` defines it, in `--help` order.
+#: Only the module of the command being run is imported (fast start-up).
+COMMANDS = {
+    "clips": "bench.motion.catalog",
+    "rigs": "bench.rigs",
+    "analyze": "bench.analysis",
+    "metrics": "bench.metrics",
+    "methods": "bench.plugins",
+    "check-plugin": "bench.plugins",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with `command`, only that command's module is imported."""
     parser = argparse.ArgumentParser(
         prog="mocapbench",
         description="A physically-rendered synthetic benchmark for video-based motion capture: real mocap clips "
@@ -30,13 +35,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mocapbench {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    modules = [COMMANDS[command]] if command in COMMANDS else list(dict.fromkeys(COMMANDS.values()))
+    for name in modules:
         importlib.import_module(name).register_cli(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -1,0 +1,146 @@
+import importlib
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.errors import InputError
+from bench.plugins import (Prediction, Reconstructor, Requirements, available_methods, check_plugin,
+                           conformance_task, get_method)
+
+PLUGIN_SRC = Path(__file__).parent / "plugins" / "example_plugin"
+
+
+@pytest.fixture(scope="module")
+def external_plugin(tmp_path_factory):
+    """Install the example package the way a user would (pip), into a folder put on sys.path."""
+    target = tmp_path_factory.mktemp("site")
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+                    "--target", str(target), str(PLUGIN_SRC)], check=True)
+    sys.path.insert(0, str(target))
+    importlib.invalidate_caches()
+    yield target
+    sys.path.remove(str(target))
+    sys.modules.pop("mocapbench_example", None)
+
+
+def test_external_plugin_is_found_through_its_entry_point(external_plugin):
+    methods = available_methods()
+    assert "example-fixed-depth" in methods
+    assert methods["example-fixed-depth"] == "mocapbench-example-plugin"
+    assert methods["dlt"] == "mocapbench"  # shipped methods register the same way
+    method = get_method("example-fixed-depth")
+    assert type(method).__module__ == "mocapbench_example"
+    assert all(r.verdict == "pass" for r in check_plugin(method)), check_plugin(method)
+
+
+def test_external_plugin_gives_a_real_answer(external_plugin):
+    method = get_method("example-fixed-depth")
+    task, gt = conformance_task(method)
+    pred = method.reconstruct(task).positions_m
+    np.testing.assert_allclose(pred[0], gt[0], atol=0.01)  # frame 0: initial depths, 1-px boxes
+    assert np.linalg.norm(pred - gt, axis=-1).mean() < 0.2  # fixed depths drift, but stay near the walker
+
+
+class _Base(Reconstructor):
+    requirements = Requirements(min_cameras=2, needs_initial_pose=True)
+
+    def _hold(self, task):
+        return np.repeat(task.initial_pose_m[None], task.num_frames, axis=0)
+
+
+class WrongShape(_Base):
+    name = "wrong-shape"
+
+    def reconstruct(self, task):
+        return Prediction(self._hold(task)[:, :5])
+
+
+class Noisy(_Base):
+    name = "nondeterministic"
+
+    def reconstruct(self, task):
+        return Prediction(self._hold(task) + np.random.default_rng().normal(0, 0.01, (task.num_frames, task.num_joints, 3)))
+
+
+class PartlyNaN(_Base):
+    name = "partly-nan"
+
+    def reconstruct(self, task):
+        pos = self._hold(task)
+        pos[3, 2, 1] = np.nan  # one coordinate, not a whole failed frame
+        return Prediction(pos)
+
+
+class Infinite(_Base):
+    name = "inf"
+
+    def reconstruct(self, task):
+        pos = self._hold(task)
+        pos[5] = np.inf
+        return Prediction(pos)
+
+
+class CrashesOnMissing(_Base):
+    name = "crashes-on-missing"
+
+    def reconstruct(self, task):
+        if np.isnan(task.observations.uv_px).any():
+            raise ValueError("cannot handle NaN")
+        return Prediction(self._hold(task))
+
+
+class Slow(_Base):
+    name = "slow"
+
+    def reconstruct(self, task):
+        import time
+
+        time.sleep(0.02 * task.num_frames)
+        return Prediction(self._hold(task))
+
+
+@pytest.mark.parametrize("method, failing", [
+    (WrongShape(), {"shape"}), (Noisy(), {"deterministic"}), (PartlyNaN(), {"values", "missing observations"}),
+    (Infinite(), {"values", "missing observations"}), (CrashesOnMissing(), {"missing observations"}),
+    (Slow(), {"time per frame"}),
+])
+def test_conformance_kit_fails_broken_methods(method, failing):
+    verdicts = {r.check: r.verdict for r in check_plugin(method, max_ms_per_frame=10)}
+    assert {c for c, v in verdicts.items() if v == "fail"} == failing, verdicts
+
+
+def test_conformance_kit_passes_a_correct_trivial_method():
+    class Hold(_Base):
+        name = "hold"
+
+        def reconstruct(self, task):
+            return Prediction(self._hold(task))
+
+    assert {r.verdict for r in check_plugin(Hold())} == {"pass"}
+
+
+def test_requirements_decide_where_a_method_runs():
+    mono = Requirements(min_cameras=1, max_cameras=1, needs_initial_pose=True)
+    assert mono.fits(1, True) == (True, "")
+    assert not mono.fits(2, True)[0] and "at most 1" in mono.fits(2, True)[1]
+    assert not mono.fits(1, False)[0]
+    assert not Requirements(min_cameras=2).fits(1, False)[0]
+
+
+def test_unknown_method_and_bad_spec_are_user_errors():
+    with pytest.raises(InputError, match="unknown method 'nope'"):
+        get_method("nope")
+    with pytest.raises(InputError, match="cannot parse"):
+        get_method("dlt(")
+
+
+def test_task_holds_no_ground_truth():
+    task, gt = conformance_task(_Base())
+    fields = {f for f in vars(task)}
+    assert fields == {"observations", "rig", "skeleton", "bone_lengths_m", "fps", "seed", "initial_pose_m", "task_id"}
+    # observations are boxes around the truth, not the truth
+    uv_err = np.abs(task.observations.uv_px - np.stack([c.project(gt) for c in task.rig], axis=1))
+    assert np.nanmax(uv_err) <= 0.5 + 1e-9 and np.nanmax(uv_err) > 0.1

@@ -1,0 +1,276 @@
+"""The shipped baselines on small synthetic and real (DeepMimic kick) tasks."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from bench.camera import Camera, Rig, intrinsics_from_fov
+from bench.motion import to_canonical
+from bench.motion.deepmimic import clip_paths, read_deepmimic
+from bench.plugins import Prediction, Reconstructor, Task, get_method
+
+
+@dataclass(frozen=True)
+class Obs:
+    """Observations as `bench.observe.Observations` holds them (methods only read these fields)."""
+
+    uv_px: np.ndarray
+    d_px: np.ndarray
+    confidence: np.ndarray
+
+
+@pytest.fixture(scope="module")
+def kick():
+    return to_canonical(read_deepmimic(clip_paths()["kick"]))
+
+
+def make_rig(gt, views=("side", "front", "diag"), dist=(0.0, 0.0, 0.0, 0.0, 0.0)) -> Rig:
+    """Cameras 4 m from the mean pelvis: side (along the hips), front (facing the performer), diagonal."""
+    P = gt.positions_m
+    centre = np.array([P[:, 0, 0].mean(), 1.0, P[:, 0, 2].mean()])
+    lat = P[0, 4] - P[0, 8]
+    lat[1] = 0
+    lat /= np.linalg.norm(lat)
+    face = np.cross(lat, [0.0, 1.0, 0.0])
+    axes = {"side": lat, "front": face, "diag": (lat - face + np.array([0, 0.5, 0])) / 1.5}
+    K = intrinsics_from_fov(50.0, 640, 480)
+    return Rig(tuple(Camera.look_at(v, centre + 4.0 * axes[v], centre, K, 640, 480,
+                                    dist=dist if i == 0 else (0.0,) * 5) for i, v in enumerate(views)))
+
+
+def observe(rig, X, d_px=0.0, noise_px=0.0, quantise=False, seed=0) -> Obs:
+    uv = np.stack([cam.project(X) for cam in rig], axis=1)  # [F, C, J, 2]
+    if noise_px:
+        uv = uv + np.random.default_rng(seed).normal(0.0, noise_px, uv.shape)
+    if quantise:
+        uv = np.round(uv)
+    return Obs(uv, np.full(uv.shape[:3], float(d_px)), np.ones(uv.shape[:3]))
+
+
+def make_task(gt, rig, obs, frames=slice(None), initial=True) -> Task:
+    P = gt.positions_m[frames]
+    return Task(observations=obs, rig=rig, skeleton=gt.skeleton, bone_lengths_m=gt.bone_lengths_m()[0],
+                fps=gt.fps, seed=0, initial_pose_m=P[0].copy() if initial else None, task_id="test")
+
+
+def mpjpe(X, Y):
+    return float(np.linalg.norm(X - Y, axis=-1).mean())
+
+
+# ------------------------------------------------------------------------------------- dlt
+
+@pytest.mark.parametrize("solver", ["inverse", "svd"])
+def test_dlt_exact_with_distortion(kick, solver):
+    from reconstructors.dlt import DLT
+
+    rig = make_rig(kick, dist=(-0.2, 0.05, 0.001, -0.001, 0.0))
+    P = kick.positions_m
+    pred = DLT(solver).reconstruct(make_task(kick, rig, observe(rig, P)))
+    assert pred.positions_m.shape == P.shape
+    assert np.abs(pred.positions_m - P).max() < 1e-6
+
+
+def test_dlt_missing_views(kick):
+    from reconstructors.dlt import DLT
+
+    rig = make_rig(kick)
+    P = kick.positions_m[:10]
+    obs = observe(rig, P)
+    obs.uv_px[:, 0, :6] = np.nan  # 2 views left for joints 0-5: still exact
+    obs.uv_px[3, 1:, 7] = np.nan  # frame 3, joint 7: 1 view -> frame given up
+    pred = get_method("dlt").reconstruct(make_task(kick, rig, obs, slice(0, 10)))
+    X = pred.positions_m
+    assert np.all(np.isnan(X[3]))
+    ok = np.arange(10) != 3
+    assert np.abs(X[ok] - P[ok]).max() < 1e-6
+    assert pred.info["joints_triangulated"][3] == kick.skeleton.num_joints - 1
+
+
+# ------------------------------------------------------------------------------------- skeleton-fit
+
+def test_skeleton_fit_bones_and_beats_dlt(kick):
+    rig = make_rig(kick)
+    P = kick.positions_m[:20]
+    task = make_task(kick, rig, observe(rig, P, d_px=1.0, noise_px=1.0), slice(0, 20))
+    fit = get_method("skeleton-fit").reconstruct(task).positions_m
+    dlt = get_method("dlt").reconstruct(task).positions_m
+    bones = kick.skeleton.bones
+    lengths = np.linalg.norm(fit[:, bones[:, 1]] - fit[:, bones[:, 0]], axis=-1)
+    assert np.abs(lengths - task.bone_lengths_m).max() < 1e-4
+    assert mpjpe(fit, P) < 0.95 * mpjpe(dlt, P)
+
+
+# ------------------------------------------------------------------------------------- seed-constraint
+
+def _check_feasible(task, X, box_tol_px=1e-3, bone_tol_m=1e-4):
+    """Every returned frame: each observed joint inside its box in every camera, every bone length."""
+    ok = np.all(np.isfinite(X), axis=(1, 2))
+    uv, d = task.observations.uv_px, task.observations.d_px
+    for c, cam in enumerate(task.rig):
+        proj = cam.project(X[ok])
+        seen = np.all(np.isfinite(uv[ok, c]), axis=-1)
+        excess = np.max(np.abs(proj - uv[ok, c]), axis=-1) - d[ok, c]
+        assert np.all(np.nan_to_num(excess[seen], nan=np.inf) <= box_tol_px)
+    bones = task.skeleton.bones
+    lengths = np.linalg.norm(X[ok][:, bones[:, 1]] - X[ok][:, bones[:, 0]], axis=-1)
+    assert np.abs(lengths - task.bone_lengths_m).max() <= bone_tol_m
+    return ok
+
+
+@pytest.mark.parametrize("name", ["seed-constraint-p0", "seed-constraint-p1", "seed-constraint-limits"])
+def test_seed_constraint_feasible_monocular(kick, name):
+    rig = make_rig(kick, views=("side",))
+    P = kick.positions_m[:25]
+    task = make_task(kick, rig, observe(rig, P, d_px=0.5, quantise=True), slice(0, 25))
+    pred = get_method(name).reconstruct(task)
+    ok = _check_feasible(task, pred.positions_m)
+    assert ok.sum() >= 20  # gives up on few frames
+    assert np.array_equal(pred.positions_m[0], P[0])
+    assert np.all(pred.info["max_box_violation_px"][ok] <= 1e-3)
+    assert np.all(pred.info["max_bone_violation_m"][ok] <= 1e-4)
+
+
+def test_seed_constraint_missing_and_multiview(kick):
+    rig = make_rig(kick, views=("side", "front"))
+    P = kick.positions_m[:15]
+    obs = observe(rig, P, d_px=0.5, quantise=True)
+    obs.uv_px[5:9, :, 13] = np.nan  # left elbow unseen for 4 frames
+    obs.uv_px[:, 1, 6] = np.nan  # the front camera never sees the left ankle
+    task = make_task(kick, rig, obs, slice(0, 15))
+    pred = get_method("seed-constraint-p0").reconstruct(task)
+    ok = _check_feasible(task, pred.positions_m)
+    assert ok.sum() >= 12
+    # two views pin depth: close to the truth (the monocular case is not)
+    assert mpjpe(pred.positions_m[ok], P[ok]) < 0.02
+
+
+# ------------------------------------------------------------------------------------- lowpass
+
+class _Signal(Reconstructor):
+    """Returns a fixed trajectory (ignores the task): a test double for the wrapper."""
+
+    name = "signal"
+
+    def __init__(self, X):
+        self.X = X
+
+    def reconstruct(self, task):
+        return Prediction(self.X.copy(), {"inner": True})
+
+
+def test_lowpass_removes_high_keeps_low(kick):
+    from reconstructors.lowpass import Lowpass
+
+    fps, F = 60.0, 240
+    t = np.arange(F) / fps
+    low, high = np.sin(2 * np.pi * 1.0 * t), 0.3 * np.sin(2 * np.pi * 12.0 * t)
+    X = np.zeros((F, 2, 3))
+    X[..., 0] = (low + high)[:, None]
+    X[100] = np.nan  # a given-up frame splits the runs
+    task = Task(observations=None, rig=None, skeleton=kick.skeleton, bone_lengths_m=np.zeros(1), fps=fps, seed=0)
+    method = Lowpass(_Signal(X), 4)
+    assert method.label == "lowpass(signal,4Hz)"
+    Y = method.reconstruct(task).positions_m
+    assert np.all(np.isnan(Y[100])) and np.all(np.isfinite(np.delete(Y, 100, axis=0)))
+    inner = np.r_[30:70, 140:200]  # away from run ends (filtfilt edge transients)
+    resid = Y[inner, 0, 0] - low[inner]
+    assert np.abs(resid).max() < 0.01  # the 12 Hz part (0.3) is gone, the 1 Hz part kept
+    assert np.abs(Y[inner, 0, 0] - X[inner, 0, 0]).max() > 0.25  # it really filtered
+
+
+def test_lowpass_spec_wraps_registry_method():
+    method = get_method("lowpass(dlt, 6)")
+    assert method.label == "lowpass(dlt,6Hz)"
+    assert method.requirements.min_cameras == 2
+
+
+# ------------------------------------------------------------------------------------- taylor
+
+def _planar_task(kick, tilt_m=0.0):
+    """A pose flattened onto the plane z_cam = 5 m of a camera looking along -z (world),
+    optionally with the right-leg chain pushed tilt_m towards the camera."""
+    cam = Camera.look_at("c", (0.0, 1.0, 5.0), (0.0, 1.0, 0.0), intrinsics_from_fov(40.0, 640, 480), 640, 480)
+    X = kick.positions_m[:3].copy()
+    X[..., 2] = 0.0
+    X[:, 9:12, 2] += tilt_m  # knee, ankle, toe of the right leg
+    bones = kick.skeleton.bones
+    lengths = np.linalg.norm(X[0, bones[:, 1]] - X[0, bones[:, 0]], axis=-1)
+    # keep lengths constant across frames: rebuild frames 1-2 from frame 0 shifted sideways
+    X[1] = X[0] + [0.02, 0.0, 0.0]
+    X[2] = X[0] + [0.04, 0.0, 0.0]
+    rig = Rig((cam,))
+    obs = observe(rig, X)
+    task = Task(observations=obs, rig=rig, skeleton=kick.skeleton, bone_lengths_m=lengths, fps=30.0, seed=0,
+                initial_pose_m=X[0].copy())
+    return task, X
+
+
+def test_taylor_fronto_parallel_exact(kick):
+    task, X = _planar_task(kick)
+    pred = get_method("taylor").reconstruct(task).positions_m
+    assert np.abs(pred - X).max() < 1e-6
+
+
+def test_taylor_depth_sign_from_initial_pose(kick):
+    task, X = _planar_task(kick, tilt_m=0.15)  # the right shin leaves the plane: scaled orthography is approximate
+    pred = get_method("taylor").reconstruct(task).positions_m
+    cam = task.rig[0]
+    dz_true = cam.world_to_camera(X)[:, 9, 2] - cam.world_to_camera(X)[:, 8, 2]
+    dz_pred = cam.world_to_camera(pred)[:, 9, 2] - cam.world_to_camera(pred)[:, 8, 2]
+    assert np.all(dz_true < 0)
+    assert np.all(np.sign(dz_pred) == np.sign(dz_true))  # the knee is nearer the camera, as in frame 0
+    # without the initial pose the fixed rule (child farther) takes the other fork
+    no_init = Task(**{**task.__dict__, "initial_pose_m": None})
+    pred = get_method("taylor").reconstruct(no_init).positions_m
+    dz_rule = cam.world_to_camera(pred)[:, 9, 2] - cam.world_to_camera(pred)[:, 8, 2]
+    assert np.all(dz_rule > 0)
+
+
+# ---------------------------------------------------------------- the conformance problem, in canonical order
+
+def _walk_task(num_cameras=2, source_order=False):
+    """The conformance kit's walk problem (2 cameras 4 m away, 1-px oracle boxes, initial pose);
+    ``source_order``: the observations' joints permuted (a task whose joint axis is not the skeleton's)."""
+    from dataclasses import replace
+
+    from bench.plugins import _synthetic_problem, task_from_observer
+
+    result, motion = _synthetic_problem(num_cameras, 0.0, 0)
+    task = task_from_observer(result, motion, seed=0, with_initial_pose=True)
+    if source_order:
+        perm = np.roll(np.arange(task.num_joints), 3)
+        obs = task.observations
+        obs = replace(obs, uv_px=obs.uv_px[:, :, perm], d_px=obs.d_px[:, :, perm],
+                      confidence=obs.confidence[:, :, perm], occluded=obs.occluded[:, :, perm],
+                      joint_names=tuple(obs.joint_names[i] for i in perm))
+        task = replace(task, observations=obs)
+    return task, result.gt_positions_m
+
+
+@pytest.fixture(scope="module")
+def walk2():
+    return _walk_task(2)
+
+
+@pytest.mark.parametrize("method,max_failed,bound_mm", [
+    ("seed-constraint-p0", 2, 40.0), ("seed-constraint-p1", 3, 40.0), ("seed-constraint-limits", 3, 40.0),
+    ("skeleton-fit", 0, 30.0), ("dlt", 0, 30.0), ("taylor", 0, 400.0)])
+def test_walk_two_views(walk2, method, max_failed, bound_mm):
+    """On 2 views with 1-px boxes the truth is feasible: the constraint solver must converge
+    (the undamped Gauss-Newton step diverged: 37 of 38 frames failed), and every method must be
+    near the truth."""
+    task, gt = walk2
+    pos = get_method(method).reconstruct(task).positions_m
+    failed = int(np.isnan(pos).all(axis=(1, 2)).sum())
+    assert failed <= max_failed
+    assert 1000 * np.nanmean(np.linalg.norm(pos - gt, axis=-1)) < bound_mm
+
+
+@pytest.mark.parametrize("method", ["seed-constraint-p0", "skeleton-fit", "taylor"])
+def test_joint_order_mismatch_raises(method):
+    """Observations in another joint order than the skeleton's pair bones with the wrong joints
+    (303 mm / 3467 mm errors, infeasible frames): a skeleton-based method must refuse."""
+    task, _ = _walk_task(2, source_order=True)
+    with pytest.raises(ValueError, match="skeleton"):
+        get_method(method).reconstruct(task)
