@@ -1,0 +1,33 @@
+"""Metrics: position, skeleton, temporal (accel, jitter, wobble, drift, pops), contact
+(foot-slide) and ambiguity (wrong forks, reprojection, failures), in one registry.
+
+``evaluate(gt, pred, context)`` is what the runner calls; ``REGISTRY`` holds every metric's
+declaration (name, unit, higher-is-better, needs, groups). Importing this package
+registers all metrics.
+"""
+
+# Import order is registry (and report) order: position, temporal, contact, then skeleton/ambiguity.
+from . import position, temporal, contact, ambiguity  # noqa: F401, I001 - registration side effects
+from .bands import band_powers, band_signals, zero_phase_lowpass
+from .base import (REGISTRY, Metric, MetricContext, MetricSettings, Score, Workspace, evaluate, register,
+                   resolve_metrics, scores_table)
+
+__all__ = [
+    "REGISTRY", "Metric", "MetricContext", "MetricSettings", "Score", "Workspace", "band_powers",
+    "band_signals", "evaluate", "register", "register_cli", "resolve_metrics", "run_selftest",
+    "scores_table", "zero_phase_lowpass",
+]
+
+
+def run_selftest(*args, **kwargs):
+    """See `bench.metrics.selftest.run_selftest` (imported lazily: it reads clips)."""
+    from .selftest import run_selftest as run
+
+    return run(*args, **kwargs)
+
+
+def register_cli(subparsers):
+    """See `bench.metrics.selftest.register_cli`."""
+    from .selftest import register_cli as reg
+
+    return reg(subparsers)

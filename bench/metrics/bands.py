@@ -1,0 +1,199 @@
+"""Zero-phase band decomposition of an error signal into drift, wobble and jitter.
+
+Bands (defaults in `MetricSettings`): drift below ``drift_cutoff_hz`` (1 Hz), wobble between
+it and ``jitter_cutoff_hz`` (6 Hz), jitter above. Two zero-phase Butterworth low-passes
+(``scipy.signal.sosfiltfilt``'s algorithm, order ``filter_order`` each way) at the two cut-offs give
+
+    low  = L1(e)             (drift band signal)
+    mid  = L6(e) - L1(e)     (wobble band signal)
+    high = e - L6(e)         (jitter band signal)
+
+so ``low + mid + high = e`` exactly. Band *power* is the band's share of the error power,
+``P_band = <e, band(e)>`` (sum over samples and axes): a zero-phase filter has a real,
+non-negative response G(f), so ``<e, L(e)> = ∫ G(f) |E(f)|² df`` weighs the power spectrum
+by the filters, and G_low + G_mid + G_high = 1 makes ``P_low + P_mid + P_high = ‖e‖²``
+for any signal. That is the identity drift² + wobble² + jitter² = MSE. (The squared norms
+of the band signals, ``‖band‖²``, would not add up: at a cut-off each side passes amplitude
+1/2, so a tone there would lose half its power.) Inside a band (G ≈ 1) the band power
+equals the power of the band-passed signal, i.e. band RMS is the RMS of the error in
+that band.
+
+Short runs: a run shorter than three periods of a cut-off (``MIN_PERIODS``), or than
+sosfiltfilt's edge padding,
+cannot resolve that cut-off; filtering it anyway lets edge transients dominate, and band
+powers go negative (a 17-frame random walk put -33 % of its power in drift and 129 % in
+wobble). Such a run's low-pass is its mean instead (an orthogonal projection, so powers
+stay non-negative; on random walks, white noise and tones of 1-2000 frames the most
+negative band share left is -0.8 %, inside the identity's 3 % tolerance): at 60 fps a run under 180 frames has drift = its mean error, the rest
+split at 6 Hz when it has at least 30 frames, otherwise all jitter above its mean. A
+cut-off at or above Nyquist leaves the bands above it empty.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.signal import butter, sosfilt, sosfilt_zi
+
+
+#: A run is filtered at a cut-off only when it spans at least this many of its periods.
+MIN_PERIODS = 3.0
+
+
+@lru_cache(maxsize=64)
+def lowpass_sos(cutoff_hz: float, fps: float, order: int) -> np.ndarray | None:
+    """Second-order sections of a Butterworth low-pass; None when the cut-off is at or above Nyquist
+    (the filter would pass everything)."""
+    if cutoff_hz >= 0.5 * fps:
+        return None
+    return butter(order, cutoff_hz, btype="low", fs=fps, output="sos")
+
+
+@lru_cache(maxsize=64)
+def _steady_state(cutoff_hz: float, fps: float, order: int) -> np.ndarray:
+    """float[S, 2]: sosfilt_zi of the low-pass (the state of a filter at rest on a unit step)."""
+    return sosfilt_zi(lowpass_sos(cutoff_hz, fps, order))
+
+
+def _filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, padlen: int) -> np.ndarray:
+    """``scipy.signal.sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=padlen)``, with the
+    steady-state ``zi`` precomputed: sosfiltfilt recomputes it on every call, which dominated
+    the cost for clips split into many valid runs. Same algorithm, same result (tested)."""
+    if padlen > 0:  # odd extension about both end points
+        head = 2 * x[:1] - x[padlen:0:-1]
+        tail = 2 * x[-1:] - x[-2:-padlen - 2:-1]
+        ext = np.concatenate([head, x, tail], axis=0)
+    else:
+        ext = x
+    shape = (zi.shape[0], 2) + (1,) * (x.ndim - 1)
+    zi = zi.reshape(shape)
+    y, _ = sosfilt(sos, ext, axis=0, zi=zi * ext[:1])
+    y, _ = sosfilt(sos, y[::-1], axis=0, zi=zi * y[-1:])
+    y = y[::-1]
+    return y[padlen: y.shape[0] - padlen] if padlen > 0 else y
+
+
+def _default_padlen(sos: np.ndarray) -> int:
+    # sosfiltfilt's own default (scipy.signal._filter_design / _signaltools)
+    return 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+
+
+def zero_phase_lowpass(signal: np.ndarray, cutoff_hz: float, fps: float, order: int,
+                       short_runs: str = "mean") -> np.ndarray:
+    """Zero-phase Butterworth low-pass along axis 0 (``sosfiltfilt``'s algorithm: odd edge padding,
+    steady-state initial conditions, forward then backward).
+
+    Runs too short for the cut-off (see the module notes) return their mean with
+    ``short_runs="mean"`` (band powers need it); ``"filter"`` filters them anyway with the
+    padding shrunk to ``n - 1`` (and returns runs under 3 samples unchanged), for smoothing.
+    signal: float[n, ...] sampled at ``fps``. Returns float[n, ...]. Cut-offs at or above
+    Nyquist come back unchanged (nothing to remove).
+    """
+    key = (float(cutoff_hz), float(fps), int(order))
+    sos = lowpass_sos(*key)
+    n = signal.shape[0]
+    if sos is None:
+        return signal.copy()
+    if short_runs == "filter":  # smoothing only (foot-slide): shrink the padding, keep filtering
+        if n < 3:
+            return signal.copy()
+        return _filtfilt(sos, _steady_state(*key), signal, min(_default_padlen(sos), n - 1))
+    if n <= _default_padlen(sos) or n < MIN_PERIODS * fps / cutoff_hz:
+        # Too short to resolve the cut-off: filtfilt's edge transients would dominate (and make
+        # band powers negative). The only part of the signal surely below the cut-off is its mean.
+        return np.broadcast_to(signal.mean(axis=0, keepdims=True), signal.shape).copy()
+    return _filtfilt(sos, _steady_state(*key), signal, _default_padlen(sos))
+
+
+def band_signals(error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, jitter_cutoff_hz: float = 6.0,
+                 order: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(low, mid, high) float[n, ...] band signals of error[n, ...] (one run of consecutive
+    frames at ``fps``); ``low + mid + high == error``."""
+    low = zero_phase_lowpass(error, drift_cutoff_hz, fps, order)
+    below_jitter = zero_phase_lowpass(error, jitter_cutoff_hz, fps, order)
+    return low, below_jitter - low, error - below_jitter
+
+
+def band_powers(error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, jitter_cutoff_hz: float = 6.0,
+                order: int = 6) -> np.ndarray:
+    """float[4, ...]: (drift, wobble, jitter, total) power of error[n, ..., 3], summed over
+    frames and the last (xyz) axis, m² for an error in m; rows 0-2 add up to row 3 exactly."""
+    low, mid, high = band_signals(error, fps, drift_cutoff_hz, jitter_cutoff_hz, order)
+    return np.stack([np.einsum("n...i,n...i->...", error, band) for band in (low, mid, high, error)])
+
+
+def _filtfilt_batched(sos: np.ndarray, zi: np.ndarray, segments: list[np.ndarray], padlen: int) -> list[np.ndarray]:
+    """`_filtfilt` of many segments (each float[n_i, ...], equal trailing shape) in few ``sosfilt`` calls.
+
+    Segments of similar length share one call: each becomes a column of a zero-padded
+    [max length, G, ...] array, left-aligned for the forward pass and re-reversed per column for
+    the backward pass. ``sosfilt`` is causal along axis 0 and independent per column, so the
+    padding never reaches a segment's samples: the result equals `_filtfilt` segment by segment.
+    """
+    out: list[np.ndarray | None] = [None] * len(segments)
+    order = sorted(range(len(segments)), key=lambda i: segments[i].shape[0])
+    groups, current = [], []
+    for i in order:  # greedy buckets: padded length at most 1.5x the shortest member's
+        if current and segments[i].shape[0] + 2 * padlen > 1.5 * (segments[current[0]].shape[0] + 2 * padlen):
+            groups.append(current)
+            current = []
+        current.append(i)
+    if current:
+        groups.append(current)
+    shape = (zi.shape[0], 2, 1) + (1,) * (segments[0].ndim - 1)
+    zi = zi.reshape(shape)
+    for group in groups:
+        exts = []
+        for i in group:
+            x = segments[i]
+            if padlen > 0:
+                exts.append(np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]]))
+            else:
+                exts.append(x)
+        length = max(e.shape[0] for e in exts)
+        buf = np.zeros((length, len(group)) + exts[0].shape[1:])
+        for g, e in enumerate(exts):
+            buf[:e.shape[0], g] = e
+        y, _ = sosfilt(sos, buf, axis=0, zi=zi * buf[:1])
+        for g, e in enumerate(exts):  # reverse each column within its own length
+            buf[:e.shape[0], g] = y[e.shape[0] - 1::-1, g]
+        y, _ = sosfilt(sos, buf, axis=0, zi=zi * buf[:1])
+        for g, (i, e) in enumerate(zip(group, exts)):
+            n = e.shape[0]
+            out[i] = y[n - 1 - padlen: padlen - 1 if padlen > 0 else None: -1, g] if padlen > 0 else y[n - 1::-1, g]
+    return out
+
+
+def lowpass_runs(signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: float, fps: float, order: int,
+                 short_runs: str = "mean") -> list[np.ndarray]:
+    """`zero_phase_lowpass` of ``signal[start:stop]`` for every (start, stop) in ``runs``, the runs
+    that need filtering batched (`_filtfilt_batched`). signal: float[F, ...]. Returns one
+    float[stop - start, ...] per run (same values as calling `zero_phase_lowpass` on each)."""
+    key = (float(cutoff_hz), float(fps), int(order))
+    sos = lowpass_sos(*key)
+    out: list[np.ndarray | None] = [None] * len(runs)
+    todo, segs = [], []
+    padlen = None
+    for r, (start, stop) in enumerate(runs):
+        x = signal[start:stop]
+        n = stop - start
+        if sos is None:
+            out[r] = x.copy()
+        elif short_runs == "filter":
+            if n < 3:
+                out[r] = x.copy()
+            elif min(_default_padlen(sos), n - 1) < _default_padlen(sos):
+                out[r] = _filtfilt(sos, _steady_state(*key), x, n - 1)  # rare: shrunk padding
+            else:
+                todo.append(r)
+                segs.append(x)
+        elif n <= _default_padlen(sos) or n < MIN_PERIODS * fps / cutoff_hz:
+            out[r] = np.broadcast_to(x.mean(axis=0, keepdims=True), x.shape)
+        else:
+            todo.append(r)
+            segs.append(x)
+    if todo:
+        for r, y in zip(todo, _filtfilt_batched(sos, _steady_state(*key), segs, _default_padlen(sos))):
+            out[r] = y
+    return out

@@ -1,0 +1,336 @@
+"""The metric registry, the evaluation context and the shared per-evaluation workspace.
+
+A metric (TrackEval style) is a declaration plus a function:
+
+- ``name``, ``unit`` (mm, mm/frame², m/s², m/s³, mm/s, mm/frame, degrees, px, %, 1/min),
+  ``higher_is_better``,
+- ``needs``: the inputs beyond gt/pred it cannot do without (``fps``, ``contacts``,
+  ``cameras``, ``observations``),
+- ``groups``: the joint groups it reports (names from ``MetricContext.groups``),
+- ``compute(ws, joints) -> value`` or ``(value, detail)``: ``ws`` is the `Workspace` of one
+  evaluation (it caches what several metrics share, e.g. the band decomposition),
+  ``joints`` the int indices of one group.
+
+Inputs everywhere: ``gt[F, J, 3]`` and ``pred[F, J, 3]`` world positions in metres
+(Y up). A frame is *valid* when every joint of both is finite; pred NaN rows are the
+frames a method gave up on. Invalid frames are excluded from every metric but
+``failure_rate``; temporal metrics use only windows of consecutive valid frames.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bench.motion.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, FOOT_JOINTS, JOINT_GROUPS
+
+#: Inputs a metric may declare it needs.
+NEEDS = frozenset({"fps", "contacts", "cameras", "observations"})
+ALL_GROUPS: tuple[str, ...] = ("all", "torso", "legs", "arms")
+
+
+@dataclass(frozen=True)
+class MetricSettings:
+    """Thresholds and filter settings; every one physical (Hz, m/s, mm, degrees), none per frame.
+
+    drift_cutoff_hz: upper edge of the drift band (low band), Hz.
+    jitter_cutoff_hz: lower edge of the jitter band (high band) = upper edge of the
+        wobble band, Hz.
+    foot_slide_cutoff_hz: low-pass applied to foot trajectories before foot-slide speeds,
+        Hz: a slide is sustained over a stance (0.2-1 s), a tremble is jitter.
+    filter_order: Butterworth order of each low-pass (applied forward and backward by
+        ``sosfiltfilt``, so the effective order is twice this). 6, because a 3 Hz wobble is
+        only an octave below the 6 Hz edge: order 4 lets 6 % of its amplitude into jitter,
+        order 6 1.6 %.
+    pop_threshold_m_s: an error jump ‖e[t] - e[t-1]‖ counts as a pop above
+        ``pop_threshold_m_s / fps`` metres, so the count does not depend on the frame rate.
+    fork_angle_deg: a bone is a wrong fork when its depth sign is flipped *and* its
+        direction is off by more than this angle, degrees.
+    pck_threshold_mm: PCK3D threshold, mm. auc_max_mm, auc_steps: AUC thresholds
+        ``linspace(0, auc_max_mm, auc_steps)``.
+    band_identity_tolerance: allowed relative mismatch of drift² + wobble² + jitter²
+        against the total mean squared error (asserted on every evaluation).
+    """
+
+    drift_cutoff_hz: float = 1.0
+    jitter_cutoff_hz: float = 6.0
+    filter_order: int = 6
+    foot_slide_cutoff_hz: float = 2.0
+    pop_threshold_m_s: float = 2.0
+    fork_angle_deg: float = 30.0
+    pck_threshold_mm: float = 150.0
+    auc_max_mm: float = 150.0
+    auc_steps: int = 31
+    band_identity_tolerance: float = 0.03
+
+    def __post_init__(self):
+        if not 0 < self.drift_cutoff_hz < self.jitter_cutoff_hz:
+            raise ValueError(f"need 0 < drift_cutoff_hz < jitter_cutoff_hz, got {self.drift_cutoff_hz}, "
+                             f"{self.jitter_cutoff_hz}")
+        if self.filter_order < 1 or self.pop_threshold_m_s <= 0 or self.auc_steps < 2:
+            raise ValueError("filter_order >= 1, pop_threshold_m_s > 0 and auc_steps >= 2 are required")
+
+
+@dataclass(frozen=True)
+class MetricContext:
+    """What metrics may know besides gt and pred.
+
+    fps: evaluation frame rate, frames/s (needed by every temporal metric).
+    joint_names: J names of the joint axis (default: the canonical 18).
+    bones: int[B, 2] (parent, child) joint indices; default from the canonical tree
+        (or none for a non-canonical joint set).
+    groups: group name -> joint indices; default ``JOINT_GROUPS`` for the canonical
+        joints, ``{"all": every joint}`` otherwise.
+    contacts: bool[F, K] ground-truth contact per foot joint and frame (or a
+        ``FootContacts`` with ``.contact``), aligned with ``foot_joints``.
+    foot_joints: K joint names the contact columns refer to (default FOOT_JOINTS).
+    cameras: sequence of C cameras, duck-typed: ``.R`` float[3, 3], ``.t`` float[3]
+        (OpenCV world→camera, ``x_cam = R @ x + t``), ``.project(points[..., 3]) -> uv[..., 2]`` px.
+    observations: duck-typed: ``.uv_px`` float[F, C, J, 2] (NaN = not seen), ``.d_px``
+        float[F, C, J], ``.confidence`` float[F, C, J]; camera axis aligned with ``cameras``.
+    settings: thresholds and filter settings.
+    """
+
+    fps: float | None = None
+    joint_names: tuple[str, ...] = CANONICAL_JOINTS
+    bones: np.ndarray | None = None
+    groups: Mapping[str, Sequence[int]] | None = None
+    contacts: Any = None
+    foot_joints: tuple[str, ...] = FOOT_JOINTS
+    cameras: Sequence[Any] | None = None
+    observations: Any = None
+    settings: MetricSettings = field(default_factory=MetricSettings)
+
+    def __post_init__(self):
+        names = tuple(self.joint_names)
+        object.__setattr__(self, "joint_names", names)
+        if self.fps is not None and not (np.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        if self.bones is None:
+            bones = (np.stack([CANONICAL_PARENTS[1:], np.arange(1, len(names))], axis=1)
+                     if names == CANONICAL_JOINTS else np.zeros((0, 2), dtype=np.int64))
+        else:
+            bones = np.asarray(self.bones, dtype=np.int64).reshape(-1, 2)
+        object.__setattr__(self, "bones", bones)
+        if self.groups is None:
+            groups = JOINT_GROUPS if names == CANONICAL_JOINTS else {"all": tuple(range(len(names)))}
+        else:
+            groups = self.groups
+        object.__setattr__(self, "groups", {k: tuple(int(i) for i in v) for k, v in groups.items()})
+        if self.contacts is not None:
+            contact = getattr(self.contacts, "contact", self.contacts)
+            object.__setattr__(self, "contacts", np.asarray(contact, dtype=bool))
+
+    @classmethod
+    def for_motion(cls, gt_motion, cameras=None, observations=None, settings: MetricSettings | None = None,
+                   contacts=None) -> "MetricContext":
+        """Context for a ground-truth `Motion` on the canonical skeleton: its fps, bones and
+        foot contacts (``bench.motion.contacts.foot_contacts`` unless ``contacts`` is given)."""
+        from bench.motion.contacts import foot_contacts
+
+        if contacts is None and gt_motion.skeleton.joint_names == CANONICAL_JOINTS:
+            contacts = foot_contacts(gt_motion).contact
+        return cls(fps=float(gt_motion.fps), joint_names=gt_motion.skeleton.joint_names,
+                   bones=gt_motion.skeleton.bones, contacts=contacts, cameras=cameras,
+                   observations=observations, settings=settings or MetricSettings())
+
+    def available(self) -> frozenset[str]:
+        """The declared needs this context can satisfy."""
+        have = set()
+        if self.fps is not None:
+            have.add("fps")
+        if self.contacts is not None:
+            have.add("contacts")
+        if self.cameras is not None and len(self.cameras) > 0:
+            have.add("cameras")
+        if self.observations is not None:
+            have.add("observations")
+        return frozenset(have)
+
+
+@dataclass(frozen=True)
+class Score:
+    """One value per (metric, joint group), in the metric's unit.
+
+    detail: extra facts for reports, e.g. the frame and joint of the largest pop.
+    """
+
+    metric: str
+    group: str
+    value: float
+    unit: str
+    higher_is_better: bool
+    detail: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A registered metric: its declaration and ``compute(ws, joints) -> value | (value, detail)``."""
+
+    name: str
+    unit: str
+    higher_is_better: bool
+    needs: frozenset[str]
+    groups: tuple[str, ...]
+    family: str
+    description: str
+    compute: Callable[["Workspace", np.ndarray], Any]
+
+    def __call__(self, gt: np.ndarray, pred: np.ndarray, context: MetricContext, group: str = "all") -> Score:
+        """Score this one metric on one group (a fresh workspace; `evaluate` shares one)."""
+        return _score(self, Workspace(gt, pred, context), group)
+
+
+REGISTRY: dict[str, Metric] = {}
+
+
+def register(name: str, unit: str, *, family: str, higher_is_better: bool = False, needs: Iterable[str] = (),
+             groups: tuple[str, ...] = ALL_GROUPS, description: str = ""):
+    """Decorator registering ``compute(ws, joints)`` as metric ``name``."""
+    needs = frozenset(needs)
+    if not needs <= NEEDS:
+        raise ValueError(f"{name}: unknown needs {sorted(needs - NEEDS)}")
+
+    def wrap(fn):
+        if name in REGISTRY:
+            raise ValueError(f"metric {name!r} registered twice")
+        REGISTRY[name] = Metric(name, unit, higher_is_better, needs, groups, family,
+                                description or (fn.__doc__ or "").strip().split("\n")[0], fn)
+        return fn
+
+    return wrap
+
+
+class Workspace:
+    """One evaluation's inputs and its shared, lazily computed intermediates.
+
+    gt, pred: float[F, J, 3] metres. valid: bool[F] (all joints of gt and pred finite).
+    ``memo(key, fn)`` caches a quantity several metrics use (computed once per evaluation).
+    """
+
+    def __init__(self, gt: np.ndarray, pred: np.ndarray, context: MetricContext):
+        gt = np.asarray(gt, dtype=np.float64)
+        pred = np.asarray(pred, dtype=np.float64)
+        if gt.ndim != 3 or gt.shape[-1] != 3 or gt.shape != pred.shape:
+            raise ValueError(f"gt {gt.shape} and pred {pred.shape} must both be [F, J, 3]")
+        if gt.shape[1] != len(context.joint_names):
+            raise ValueError(f"{gt.shape[1]} joints but the context names {len(context.joint_names)}")
+        if context.contacts is not None and context.contacts.shape != (gt.shape[0], len(context.foot_joints)):
+            raise ValueError(f"contacts {context.contacts.shape} do not match [{gt.shape[0]}, "
+                             f"{len(context.foot_joints)}] (frames, foot joints)")
+        self.gt, self.pred, self.ctx = gt, pred, context
+        self.settings = context.settings
+        self.fps = context.fps
+        self.valid = np.isfinite(pred).all(axis=(1, 2)) & np.isfinite(gt).all(axis=(1, 2))
+        self._memo: dict[str, Any] = {}
+
+    @property
+    def num_frames(self) -> int:
+        return self.gt.shape[0]
+
+    def memo(self, key: str, fn: Callable[[], Any]) -> Any:
+        if key not in self._memo:
+            self._memo[key] = fn()
+        return self._memo[key]
+
+    def joint_index(self, name: str) -> int | None:
+        try:
+            return self.ctx.joint_names.index(name)
+        except ValueError:
+            return None
+
+    def window_valid(self, width: int) -> np.ndarray:
+        """bool[F - width + 1]: windows of ``width`` consecutive frames that are all valid."""
+        def fn():
+            f = self.num_frames
+            if f < width:
+                return np.zeros(0, dtype=bool)
+            ok = self.valid[: f - width + 1].copy()
+            for k in range(1, width):  # width <= 4: a loop over window offsets, not frames
+                ok &= self.valid[k: f - width + 1 + k]
+            return ok
+        return self.memo(f"window{width}", fn)
+
+    def runs(self) -> list[tuple[int, int]]:
+        """Maximal runs of consecutive valid frames as (start, stop) half-open ranges."""
+        def fn():
+            edges = np.diff(np.concatenate([[0], self.valid.astype(np.int8), [0]]))
+            return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+        return self.memo("runs", fn)
+
+    def valid_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(gt, pred) float[n, J, 3] on valid frames only."""
+        return self.memo("valid_positions", lambda: (self.gt[self.valid], self.pred[self.valid]))
+
+    def errors(self) -> np.ndarray:
+        """float[F, J, 3]: e = pred - gt on every frame (NaN rows on invalid frames), m."""
+        return self.memo("errors", lambda: self.pred - self.gt)
+
+    def valid_errors(self) -> np.ndarray:
+        """float[n, J, 3]: e = pred - gt on valid frames only, m."""
+        return self.memo("valid_errors", lambda: self.errors()[self.valid])
+
+    def bones_in(self, joints: np.ndarray) -> np.ndarray:
+        """Indices of the bones whose child joint is in ``joints`` (a bone belongs to its child's group)."""
+        return np.flatnonzero(np.isin(self.ctx.bones[:, 1], joints))
+
+
+def group_mean(per_item_sum: np.ndarray, per_item_count: np.ndarray | int, items: np.ndarray) -> float:
+    """Mean over the selected items from per-item sums and counts (NaN when nothing was counted)."""
+    total = float(np.sum(per_item_sum[items]))
+    count = float(np.sum(per_item_count[items]) if np.ndim(per_item_count) else per_item_count * len(items))
+    return total / count if count > 0 else float("nan")
+
+
+def _score(metric: Metric, ws: Workspace, group: str) -> Score:
+    joints = np.asarray(ws.ctx.groups[group], dtype=np.int64)
+    out = metric.compute(ws, joints)
+    value, detail = out if isinstance(out, tuple) else (out, {})
+    return Score(metric.name, group, float(value), metric.unit, metric.higher_is_better, dict(detail))
+
+
+def resolve_metrics(names: Iterable[str] | None, context: MetricContext) -> list[Metric]:
+    """The metrics to run: all whose needs the context meets (names=None), or exactly ``names``
+    (raising ValueError for an unknown name or an unmet need)."""
+    have = context.available()
+    if names is None:
+        return [m for m in REGISTRY.values() if m.needs <= have]
+    chosen = []
+    for name in names:
+        if name not in REGISTRY:
+            raise ValueError(f"unknown metric {name!r}; registered: {', '.join(REGISTRY)}")
+        metric = REGISTRY[name]
+        if not metric.needs <= have:
+            raise ValueError(f"metric {name!r} needs {', '.join(sorted(metric.needs - have))}, "
+                             "which the context does not provide")
+        chosen.append(metric)
+    return chosen
+
+
+def evaluate(gt: np.ndarray, pred: np.ndarray, context: MetricContext,
+             metrics: Iterable[str] | None = None) -> list[Score]:
+    """Score a prediction against ground truth.
+
+    gt, pred: float[F, J, 3] world positions, metres (pred NaN rows = failed frames).
+    context: fps, contacts, cameras/observations, joint names/bones/groups, settings.
+    metrics: names to run; None runs every registered metric whose needs are met.
+    Returns one `Score` per (metric, group) for the groups the metric declares and the
+    context defines, in registry order.
+    """
+    ws = Workspace(gt, pred, context)
+    scores = []
+    for metric in resolve_metrics(metrics, context):
+        for group in metric.groups:
+            if group in context.groups:
+                scores.append(_score(metric, ws, group))
+    return scores
+
+
+def scores_table(scores: Iterable[Score]):
+    """Scores as a pandas DataFrame (metric, group, value, unit, higher_is_better, detail)."""
+    import pandas as pd
+
+    return pd.DataFrame([s.__dict__ for s in scores])

@@ -1,0 +1,95 @@
+"""Foot-slide: how much the predicted feet move while the ground-truth feet are planted.
+
+Contact labels come from the ground truth (``MetricContext.contacts``, bool[F, K] per foot
+joint — by default ankles and toes — from height and speed thresholds in m and m/s).
+Horizontal = the world x and z axes (Y is up). Each foot joint is scored on its own
+contact frames. Reported over the foot joints (group "all").
+
+- ``foot_slide`` (mm/s): horizontal speed of the predicted foot joint *relative to the
+  ground-truth foot* on its contact frames, i.e. how fast the prediction slides away from
+  where the planted foot really is. Relative, because ground-truth feet under
+  threshold-based contact labels still roll and creep (about 0.1 m/s on CMU walking): an
+  absolute speed would give a perfect method that much "slide", and a slide along the
+  walking direction would partly cancel the foot's own motion. Both trajectories'
+  difference is low-passed first (zero-phase, ``foot_slide_cutoff_hz``, default 2 Hz) within
+  each valid run, so a foot that trembles in place is counted by the jitter metrics and a
+  foot that *slides* is counted here; speed by central differences.
+- ``foot_slide_abs`` (mm/s): the absolute horizontal speed of the predicted foot on contact
+  frames (same low-pass), the form used where there is no ground truth; a perfect method
+  scores the ground truth's own value.
+- ``foot_slide_per_frame`` (mm/frame): the literature's form, the mean horizontal
+  displacement ‖x_h[t+1] - x_h[t]‖ of the raw prediction between consecutive frames that
+  are both contact frames (it depends on the frame rate and includes jitter).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .bands import lowpass_runs
+from .base import Workspace, register
+
+MM = 1000.0
+HORIZONTAL = [0, 2]  # x and z: Y is up
+
+
+def foot_indices(ws: Workspace) -> np.ndarray:
+    """int[K]: joint index of each contact column."""
+    idx = [ws.joint_index(name) for name in ws.ctx.foot_joints]
+    if None in idx:
+        missing = [n for n, i in zip(ws.ctx.foot_joints, idx) if i is None]
+        raise ValueError(f"foot joints {missing} are not in the joint set")
+    return np.asarray(idx, dtype=np.int64)
+
+
+def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
+    """(sum of horizontal speeds over foot-joint contact frames in valid runs, m/s; their count).
+
+    relative: speed of pred - gt (True) or of pred (False). Both are computed together (one
+    batched low-pass of [F, K, 2 (relative, absolute), 2 (x, z)] over the runs)."""
+    def fn():
+        feet = foot_indices(ws)
+        s = ws.settings
+        runs = [(a, b) for a, b in ws.runs() if b - a >= 2 and ws.ctx.contacts[a:b].any()]
+        totals, count = np.zeros(2), 0
+        if not runs:
+            return {True: (0.0, 0), False: (0.0, 0)}
+        pred_h = ws.pred[:, feet][:, :, HORIZONTAL]  # [F, K, 2]
+        both = np.stack([pred_h - ws.gt[:, feet][:, :, HORIZONTAL], pred_h], axis=2)  # [F, K, 2, 2]
+        smooth = lowpass_runs(both, runs, s.foot_slide_cutoff_hz, ws.fps, s.filter_order, short_runs="filter")
+        for (start, stop), sm in zip(runs, smooth):  # a loop over valid runs
+            contact = ws.ctx.contacts[start:stop]
+            speed = np.linalg.norm(np.gradient(sm, axis=0), axis=-1) * ws.fps  # [n, K, 2]
+            totals += speed[contact].sum(axis=0)
+            count += int(contact.sum())
+        return {True: (float(totals[0]), count), False: (float(totals[1]), count)}
+    return ws.memo("slide_speeds", fn)[relative]
+
+
+@register("foot_slide", "mm/s", family="contact", needs={"fps", "contacts"}, groups=("all",),
+          description="horizontal speed of the predicted ankles and toes relative to the ground truth's "
+                      "on ground-truth contact frames (low-passed at 2 Hz), mm/s")
+def foot_slide(ws: Workspace, joints: np.ndarray) -> float:
+    total, count = _slide_speeds(ws, relative=True)
+    return MM * total / count if count else float("nan")
+
+
+@register("foot_slide_abs", "mm/s", family="contact", needs={"fps", "contacts"}, groups=("all",),
+          description="absolute horizontal speed of the predicted ankles and toes on ground-truth contact "
+                      "frames (low-passed at 2 Hz), mm/s")
+def foot_slide_abs(ws: Workspace, joints: np.ndarray) -> float:
+    total, count = _slide_speeds(ws, relative=False)
+    return MM * total / count if count else float("nan")
+
+
+@register("foot_slide_per_frame", "mm/frame", family="contact", needs={"contacts"}, groups=("all",),
+          description="mean horizontal displacement of the predicted ankles and toes between consecutive "
+                      "ground-truth contact frames, mm/frame")
+def foot_slide_per_frame(ws: Workspace, joints: np.ndarray) -> float:
+    feet = foot_indices(ws)
+    contact = ws.ctx.contacts
+    ok = ws.window_valid(2)[:, None] & contact[1:] & contact[:-1]  # [F-1, K]
+    if not ok.any():
+        return float("nan")
+    step = np.diff(ws.pred[:, feet][:, :, HORIZONTAL], axis=0)  # [F-1, K, 2]
+    return MM * float(np.linalg.norm(step[ok], axis=-1).mean())

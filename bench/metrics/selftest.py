@@ -1,0 +1,311 @@
+"""Proof by injection: each artefact of the seed (section 2.1) moves its own metric.
+
+A real clip's ground truth (CMU 131_01 walking at 60 fps when ``../shared/mocap/cmu`` is
+present, else the embedded DeepMimic walk at 120 fps) is corrupted one artefact at a time:
+
+==========  ==============================================================  ===============
+artefact    injection                                                        own metric
+==========  ==============================================================  ===============
+pop         right wrist displaced 90 mm for one frame (mid-clip)             pops_per_min
+jitter      white noise, 3 mm standard deviation per axis, every joint       jitter_rms
+wobble      3 Hz sinusoid of 60 mm amplitude (sideways, x) on both knees     wobble_rms
+foot_slide  left ankle and toe slide 0.3 m/s along x for the central 0.3 s   foot_slide
+            of each ground-truth contact, easing back in between
+offset      constant 50 mm along x, every joint                              drift_rms
+==========  ==============================================================  ===============
+
+Response = metric(corrupted) - metric(ground truth itself), group "all". The normalised
+matrix divides each own-metric column by its own artefact's response, so a row reads
+"how much this artefact moves that metric, in units of the artefact the metric is for".
+Asserted: every off-diagonal entry of the normalised matrix is at most 1 / DOMINANCE
+(each artefact moves its own metric at least DOMINANCE = 5 times more than any other
+artefact moves it; 2.5 on clips shorter than 5 s, such as the 1.3 s DeepMimic walk, where a
+1 Hz band edge and the filters' edge transients cannot separate the bands as cleanly), the offset leaves every temporal metric, root-aligned and Procrustes
+error at zero, and the largest pop is reported at the popped frame and joint.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from bench.motion import Motion, resample, to_canonical
+
+from .base import MetricContext, evaluate
+
+DOMINANCE = 5.0
+SHORT_CLIP_DOMINANCE = 2.5
+SHORT_CLIP_S = 5.0
+OWN_METRIC = {"pop": "pops_per_min", "jitter": "jitter_rms", "wobble": "wobble_rms",
+              "foot_slide": "foot_slide", "offset": "drift_rms"}
+#: Metrics a constant offset must leave at zero (to this fraction of the offset in mm: the
+#: band filters' DC gain is 1 only to rounding, and a band RMS is a square root of it).
+OFFSET_BLIND = ("mpjpe_root", "pa_mpjpe", "n_mpjpe", "accel_error", "jerk_excess", "wobble_rms",
+                "jitter_rms", "pops_per_min", "foot_slide", "bone_length_error")
+OFFSET_TOLERANCE = 1e-4
+CMU_CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu" / "131_01.bvh"
+
+
+@dataclass(frozen=True)
+class Injection:
+    """Artefact sizes (SI units) and where they go."""
+
+    pop_joint: str = "right_wrist"
+    pop_direction: tuple[float, float, float] = (0.8, 0.6, 0.0)
+    pop_jump_factor: float = 2.0  # displacement = this x the pop threshold's jump at the clip's fps
+    jitter_std_m: float = 0.0025
+    wobble_hz: float = 3.0
+    wobble_amplitude_m: float = 0.09
+    wobble_ramp_s: float = 0.25  # half-cosine fade in and out, so the burst starts and ends at rest
+    wobble_joints: tuple[str, ...] = ("left_knee", "right_knee")
+    slide_speed_m_s: float = 0.3
+    slide_duration_s: float = 0.2
+    slide_joints: tuple[str, ...] = ("left_ankle", "left_toe")
+    slide_min_gap_s: float = 0.25  # contact gaps shorter than this are label flicker: bridged
+    offset_m: float = 0.1
+    seed: int = 0
+
+
+def selftest_clip() -> Motion:
+    """The selftest's ground truth: CMU 131_01 (walk) at 60 fps if present, else DeepMimic walk at 120 fps."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if CMU_CLIP.is_file():
+            from bench.motion.bvh import read_bvh
+
+            return to_canonical(resample(read_bvh(CMU_CLIP), 60.0))
+        from bench.motion.deepmimic import clip_paths, read_deepmimic
+
+        return to_canonical(resample(read_deepmimic(clip_paths()["walk"]), 120.0))
+
+
+def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, stops) of the True runs of bool[N] (half-open)."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
+def slide_displacement(contact: np.ndarray, fps: float, speed_m_s: float, duration_s: float,
+                       min_gap_s: float) -> np.ndarray:
+    """float[N]: a foot-slide displacement along one axis, metres.
+
+    Within each contact (gaps under ``min_gap_s`` bridged) the foot moves at ``speed_m_s``
+    for the central ``duration_s`` (centred on zero, so the slide adds no offset); between
+    contacts it eases back with a half-cosine, slowly enough to stay far below a pop.
+    """
+    n = contact.shape[0]
+    starts, stops = _segments(contact)
+    if starts.size == 0:
+        return np.zeros(n)
+    real_gap = (starts[1:] - stops[:-1]) >= min_gap_s * fps  # shorter gaps are label flicker: bridged
+    starts = np.concatenate([starts[:1], starts[1:][real_gap]])
+    stops = np.concatenate([stops[:-1][real_gap], stops[-1:]])
+    t = np.arange(n) / fps
+    # Key points (time, displacement): slide from -h to +h around each contact's centre.
+    half = 0.5 * np.minimum((stops - 1 - starts) / fps, duration_s)
+    mid = 0.5 * (starts + stops - 1) / fps
+    key_t = np.stack([starts / fps, mid - half, mid + half, (stops - 1) / fps], axis=1).ravel()
+    key_d = np.stack([-half, -half, half, half], axis=1).ravel() * speed_m_s
+    key_t = np.concatenate([[0.0], key_t, [t[-1]]])
+    key_d = np.concatenate([[0.0], key_d, [0.0]])
+    d = np.interp(t, key_t, key_d)
+    # Ease the returns (between contacts and at the ends) with a half-cosine instead of a ramp.
+    seg = np.clip(np.searchsorted(key_t, t, side="right") - 1, 0, key_t.size - 2)
+    in_return = (seg % 4 == 0)  # intervals [0 → first start], [stop_k → start_k+1], [last stop → end]
+    span = np.maximum(key_t[seg + 1] - key_t[seg], 1e-12)
+    u = (t - key_t[seg]) / span
+    eased = key_d[seg] + (key_d[seg + 1] - key_d[seg]) * 0.5 * (1 - np.cos(np.pi * u))
+    return np.where(in_return, eased, d)
+
+
+def pop_displacement_m(settings: Injection, fps: float, pop_threshold_m_s: float) -> np.ndarray:
+    """float[3]: the pop's displacement, metres: ``pop_jump_factor`` times the jump the pop
+    threshold allows in one frame, so the pop is equally obvious at any frame rate."""
+    direction = np.asarray(settings.pop_direction, dtype=np.float64)
+    return direction / np.linalg.norm(direction) * settings.pop_jump_factor * pop_threshold_m_s / fps
+
+
+def inject(gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection(),
+           pop_threshold_m_s: float = 2.0) -> dict[str, np.ndarray]:
+    """One corrupted copy of gt.positions_m (float[N, J, 3], m) per artefact.
+
+    contact_feet: bool[N, 2] ground-truth (left, right) foot contacts."""
+    g = gt.positions_m
+    n = g.shape[0]
+    t = np.arange(n) / gt.fps
+    ix = gt.skeleton.index
+    out = {}
+
+    pop = g.copy()
+    pop[n // 2, ix(settings.pop_joint)] += pop_displacement_m(settings, gt.fps, pop_threshold_m_s)
+    out["pop"] = pop
+
+    rng = np.random.default_rng(settings.seed)
+    out["jitter"] = g + rng.normal(0.0, settings.jitter_std_m, g.shape)
+
+    wobble = g.copy()
+    knees = [ix(j) for j in settings.wobble_joints]
+    fade = np.clip(np.minimum(t, t[-1] - t) / settings.wobble_ramp_s, 0.0, 1.0)
+    envelope = 0.5 * (1 - np.cos(np.pi * fade))
+    wave = settings.wobble_amplitude_m * envelope * np.sin(2 * np.pi * settings.wobble_hz * t)
+    wobble[:, knees, 0] += wave[:, None]
+    out["wobble"] = wobble
+
+    side = 0 if settings.slide_joints[0].startswith("left") else 1
+    slide = g.copy()
+    d = slide_displacement(contact_feet[:, side], gt.fps, settings.slide_speed_m_s, settings.slide_duration_s,
+                           settings.slide_min_gap_s)
+    slide[:, [ix(j) for j in settings.slide_joints], 0] += d[:, None]
+    out["foot_slide"] = slide
+
+    out["offset"] = g + np.array([settings.offset_m, 0.0, 0.0])
+    return out
+
+
+@dataclass
+class SelftestResult:
+    """response: DataFrame artefact x metric (group "all"), in each metric's unit;
+    normalised: artefact x own metric, each column divided by its own artefact's response;
+    checks: (description, passed) per assertion; clip: what was used."""
+
+    response: pd.DataFrame
+    normalised: pd.DataFrame
+    checks: list[tuple[str, bool]]
+    units: dict[str, str]
+    clip: str
+    dominance: float
+
+    @property
+    def passed(self) -> bool:
+        return all(ok for _, ok in self.checks)
+
+
+def selftest_result(gt: Motion | None = None, settings: Injection = Injection()) -> SelftestResult:
+    """Run the injections on ``gt`` (default `selftest_clip`) and evaluate every check."""
+    from bench.motion.contacts import foot_contacts
+
+    gt = gt if gt is not None else selftest_clip()
+    contacts = foot_contacts(gt)
+    context = MetricContext.for_motion(gt, contacts=contacts.contact)
+    g = gt.positions_m
+    baseline = {s.metric: s for s in evaluate(g, g, context) if s.group == "all"}
+    units = {name: s.unit for name, s in baseline.items()}
+    rows, pop_detail = {}, {}
+    for artefact, corrupted in inject(gt, contacts.feet, settings, context.settings.pop_threshold_m_s).items():
+        scores = {s.metric: s for s in evaluate(g, corrupted, context) if s.group == "all"}
+        rows[artefact] = {name: scores[name].value - baseline[name].value for name in baseline}
+        if artefact == "pop":
+            pop_detail = scores["pop_max_jump"].detail
+    response = pd.DataFrame(rows).T.reindex(columns=list(baseline))
+    own_cols = list(OWN_METRIC.values())
+    diagonal = np.array([response.loc[a, m] for a, m in OWN_METRIC.items()])
+    normalised = response.loc[list(OWN_METRIC), own_cols] / diagonal
+
+    checks = []
+    dominance = DOMINANCE if gt.duration_s >= SHORT_CLIP_S else SHORT_CLIP_DOMINANCE
+    for artefact, metric in OWN_METRIC.items():
+        own = response.loc[artefact, metric]
+        checks.append((f"{artefact} moves {metric} ({own:.3g} {units[metric]})", bool(own > 0)))
+        others = normalised.loc[normalised.index != artefact, metric].abs().fillna(np.inf)  # 0/0: blind
+        worst = others.idxmax()
+        checks.append((f"{metric}: {artefact} moves it >= {dominance:g}x more than any other artefact "
+                       f"(next: {worst}, {others.max():.3f} of it)", bool(others.max() <= 1.0 / dominance)))
+    tolerance = OFFSET_TOLERANCE * settings.offset_m * 1000
+    moved = [m for m in OFFSET_BLIND if abs(response.loc["offset", m]) > tolerance]
+    checks.append((f"offset leaves {', '.join(OFFSET_BLIND)} at zero" + (f" (moved: {moved})" if moved else ""),
+                   not moved))
+    drift = response.loc["offset", "drift_rms"]
+    checks.append((f"offset drift_rms = injected offset ({drift:.3f} mm vs {settings.offset_m * 1000:g} mm)",
+                   bool(abs(drift - settings.offset_m * 1000) < 1e-6)))
+    expected_frame = g.shape[0] // 2
+    found = (pop_detail.get("frame"), pop_detail.get("joint"))
+    checks.append((f"largest pop found at frame {found[0]}, joint {found[1]} "
+                   f"(injected: frame {expected_frame}, {settings.pop_joint})",
+                   found == (expected_frame, settings.pop_joint)))
+    jump = response.loc["pop", "pop_max_jump"]
+    size = float(np.linalg.norm(pop_displacement_m(settings, gt.fps, context.settings.pop_threshold_m_s))) * 1000
+    checks.append((f"largest pop jump = injected displacement ({jump:.3f} mm vs {size:.3f} mm)",
+                   bool(abs(jump - size) < 1e-6)))
+    clip = f"{gt.name} ({gt.num_frames} frames at {gt.fps:g} fps, {gt.duration_s:.1f} s)"
+    return SelftestResult(response, normalised, checks, units, clip, dominance)
+
+
+def format_result(result: SelftestResult, console=None) -> None:
+    """Print the response matrix, the normalised own-metric matrix and the checks (rich)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = console or Console()
+    console.print(f"[bold]metrics selftest[/bold] on {result.clip}")
+    table = Table(title="response matrix: metric(corrupted) - metric(ground truth), group 'all'")
+    table.add_column("metric")
+    table.add_column("unit")
+    for artefact in result.response.index:
+        table.add_column(artefact, justify="right")
+    own = set(OWN_METRIC.values())
+    for metric in result.response.columns:
+        name = f"[bold]{metric}[/bold]" if metric in own else metric
+        table.add_row(name, result.units[metric], *(f"{v:.3f}" for v in result.response[metric]))
+    console.print(table)
+    norm = Table(title="normalised (column / its own artefact's response); off-diagonal must be "
+                       f"<= {1 / result.dominance:g}")
+    norm.add_column("artefact")
+    for metric in result.normalised.columns:
+        norm.add_column(metric, justify="right")
+    for artefact, row in result.normalised.iterrows():
+        norm.add_row(artefact, *(f"{v:.3f}" for v in row))
+    console.print(norm)
+    for text, ok in result.checks:
+        console.print(f"  {'[green]PASS[/green]' if ok else '[red]FAIL[/red]'}  {text}")
+    console.print("[green]selftest passed[/green]" if result.passed else "[red]selftest FAILED[/red]")
+
+
+def run_selftest(gt: Motion | None = None, settings: Injection = Injection(), console=None,
+                 verbose: bool = False) -> tuple[pd.DataFrame, bool]:
+    """The injection selftest: (response matrix artefact x metric, passed). Prints when verbose
+    or a rich console is given."""
+    result = selftest_result(gt, settings)
+    if verbose or console is not None:
+        format_result(result, console)
+    return result.response, result.passed
+
+
+def _list_metrics(console) -> None:
+    from rich.table import Table
+
+    from .base import REGISTRY
+
+    table = Table(title="registered metrics")
+    for col in ("metric", "unit", "better", "needs", "groups", "description"):
+        table.add_column(col)
+    for m in REGISTRY.values():
+        table.add_row(m.name, m.unit, "higher" if m.higher_is_better else "lower", ", ".join(sorted(m.needs)) or "-",
+                      ", ".join(m.groups), m.description)
+    console.print(table)
+
+
+def cli_main(args) -> int:
+    """``mocapbench metrics [--list] [--selftest]``: exit status 0 on success, 1 if the selftest fails."""
+    from rich.console import Console
+
+    console = Console()
+    if args.list or not args.selftest:
+        _list_metrics(console)
+    if args.selftest:
+        _, passed = run_selftest(console=console)
+        return 0 if passed else 1
+    return 0
+
+
+def register_cli(subparsers) -> None:
+    """Add ``metrics`` (``--list``, ``--selftest``) to an argparse subparsers object; sets ``func=cli_main``."""
+    parser = subparsers.add_parser("metrics", help="list the metrics or prove them by injection")
+    parser.add_argument("--list", action="store_true", help="list registered metrics with units")
+    parser.add_argument("--selftest", action="store_true",
+                        help="inject pops, jitter, wobble, foot-slide and an offset into a real clip and check "
+                             "that each moves its own metric")
+    parser.set_defaults(func=cli_main)

@@ -1,0 +1,519 @@
+"""Hand-computed cases for every metric, NaN handling, the band identity, pops and foot-slide units."""
+
+import argparse
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.signal import sosfiltfilt
+
+from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_powers, evaluate
+from bench.metrics.bands import _default_padlen, lowpass_sos, zero_phase_lowpass
+from bench.motion.canonical import CANONICAL_JOINTS, FOOT_JOINTS, JOINT_GROUPS
+
+J = len(CANONICAL_JOINTS)
+IX = CANONICAL_JOINTS.index
+
+
+def value(scores, metric, group="all"):
+    hits = [s for s in scores if s.metric == metric and s.group == group]
+    assert len(hits) == 1, f"{metric}/{group}: {hits}"
+    return hits[0].value
+
+
+def score(metric, gt, pred, context, group="all"):
+    return REGISTRY[metric](gt, pred, context, group).value
+
+
+def still_pose(frames=10):
+    """float[F, 18, 3]: a fixed, non-degenerate canonical pose held for `frames` frames."""
+    rng = np.random.default_rng(7)
+    pose = rng.normal(0.0, 0.3, (J, 3)) + [0.0, 1.0, 0.0]
+    return np.repeat(pose[None], frames, axis=0)
+
+
+@dataclass(frozen=True)
+class Pinhole:
+    """Test camera: OpenCV world→camera x_cam = R x + t, focal f px, principal point (cx, cy)."""
+
+    R: np.ndarray
+    t: np.ndarray
+    f: float = 500.0
+    cx: float = 320.0
+    cy: float = 240.0
+
+    def project(self, points):
+        cam = points @ self.R.T + self.t
+        return self.f * cam[..., :2] / cam[..., 2:3] + [self.cx, self.cy]
+
+
+@dataclass(frozen=True)
+class Obs:
+    uv_px: np.ndarray
+    d_px: np.ndarray
+    confidence: np.ndarray
+
+
+# --- position -------------------------------------------------------------------------------
+
+def test_mpjpe_world_and_groups():
+    gt = still_pose()
+    pred = gt.copy()
+    pred[:, IX("left_wrist"), 0] += 0.036  # 36 mm on one arm joint
+    ctx = MetricContext()
+    scores = evaluate(gt, pred, ctx, ["mpjpe"])
+    assert value(scores, "mpjpe") == pytest.approx(36.0 / J)
+    assert value(scores, "mpjpe", "arms") == pytest.approx(36.0 / len(JOINT_GROUPS["arms"]))
+    assert value(scores, "mpjpe", "legs") == pytest.approx(0.0)
+    assert {s.group for s in scores} == {"all", "torso", "legs", "arms"}
+
+
+def test_root_alignment_removes_translation_but_not_pose_error():
+    gt = still_pose()
+    pred = gt + [0.5, -0.2, 0.1]
+    ctx = MetricContext()
+    assert score("mpjpe", gt, pred, ctx) == pytest.approx(np.linalg.norm([0.5, -0.2, 0.1]) * 1000)
+    assert score("mpjpe_root", gt, pred, ctx) == pytest.approx(0.0, abs=1e-9)
+    pred[:, IX("head"), 1] += 0.09
+    assert score("mpjpe_root", gt, pred, ctx) == pytest.approx(90.0 / J)
+    # moving one hip moves the root (mid-hips) by half of it for every joint
+    pred = gt.copy()
+    pred[:, IX("left_hip"), 0] += 0.02
+    err = np.full(J, 10.0)
+    err[IX("left_hip")] = 10.0  # the hip itself is 20 mm off, minus the 10 mm root shift
+    assert score("mpjpe_root", gt, pred, ctx) == pytest.approx(err.mean())
+
+
+def test_pa_mpjpe_removes_similarity_transform():
+    gt = still_pose()
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees about z
+    pred = 1.7 * gt @ rot.T + [3.0, 0.0, -2.0]
+    assert score("pa_mpjpe", gt, pred, MetricContext()) == pytest.approx(0.0, abs=1e-9)
+    assert score("mpjpe", gt, pred, MetricContext()) > 100.0
+
+
+def test_pa_mpjpe_reflection_case():
+    """A labelled octahedron and its mirror image (x -> -x) cannot be matched by a rotation.
+
+    Centred covariance of gt: diag(1/3, 4/3, 3); of the mirror pair: diag(-1/3, 4/3, 3).
+    Without the fix Procrustes would return the mirror and an error of 0. With it, the
+    weakest direction (x) is flipped back: R = I, s = (4/3 + 3 - 1/3) / (14/3) = 6/7, and
+    the per-joint errors are 13/7, 13/7, 2/7, 2/7, 3/7, 3/7 m: mean 6/7 m."""
+    gt = np.array([[[1, 0, 0], [-1, 0, 0], [0, 2, 0], [0, -2, 0], [0, 0, 3], [0, 0, -3]]], dtype=float)
+    pred = gt * [-1.0, 1.0, 1.0]
+    ctx = MetricContext(joint_names=tuple("abcdef"))
+    assert score("pa_mpjpe", gt, pred, ctx) == pytest.approx(6000.0 / 7.0)
+
+
+def test_n_mpjpe_removes_scale_only():
+    gt = still_pose()
+    root = gt[:, [IX("left_hip"), IX("right_hip")]].mean(axis=1, keepdims=True)
+    pred = root + 2.0 * (gt - root)
+    ctx = MetricContext()
+    assert score("n_mpjpe", gt, pred, ctx) == pytest.approx(0.0, abs=1e-9)
+    expected = np.linalg.norm(gt - root, axis=-1).mean() * 1000  # the root-relative pose, doubled
+    assert score("mpjpe_root", gt, pred, ctx) == pytest.approx(expected)
+
+
+def test_pck_and_auc_hand_computed():
+    # three joints, no hips: the root is joint 0. Errors: 0, 100 mm, 200 mm.
+    gt = np.zeros((4, 3, 3))
+    gt[:, 1, 0], gt[:, 2, 1] = 1.0, 1.0
+    pred = gt.copy()
+    pred[:, 1, 2] += 0.1
+    pred[:, 2, 2] += 0.2
+    ctx = MetricContext(joint_names=("a", "b", "c"))
+    assert score("pck3d_150", gt, pred, ctx) == pytest.approx(200.0 / 3)
+    # thresholds 0, 5, ..., 150 mm: joint a passes all 31, joint b the 11 from 100 mm, joint c none
+    assert score("auc_pck3d", gt, pred, ctx) == pytest.approx(100.0 * (31 + 11 + 0) / 93)
+
+
+# --- skeleton and ambiguity ------------------------------------------------------------------
+
+def test_bone_length_error_and_spread():
+    gt = np.zeros((4, 2, 3))
+    gt[:, 1, 1] = 0.5  # one 0.5 m bone
+    pred = gt.copy()
+    pred[:, 1, 1] = [0.51, 0.49, 0.53, 0.47]  # lengths off by 10, 10, 30, 30 mm
+    ctx = MetricContext(joint_names=("root", "tip"), bones=[[0, 1]])
+    assert score("bone_length_error", gt, pred, ctx) == pytest.approx(20.0)
+    assert score("bone_length_spread", gt, pred, ctx) == pytest.approx(np.std([10, -10, 30, -30]))
+
+
+def test_canonical_bones_belong_to_their_child_group():
+    gt = still_pose()
+    pred = gt.copy()
+    pred[:, IX("left_toe"), 1] += 0.05  # only the ankle->toe bone changes length
+    scores = evaluate(gt, pred, MetricContext(), ["bone_length_error"])
+    assert value(scores, "bone_length_error", "arms") == pytest.approx(0.0)
+    assert value(scores, "bone_length_error", "legs") > 0
+    assert value(scores, "bone_length_error", "all") == pytest.approx(
+        value(scores, "bone_length_error", "legs") * 8 / (J - 1))
+
+
+def _direction(deg_towards_z):
+    a = np.radians(deg_towards_z)
+    return np.array([0.0, np.cos(a), np.sin(a)])
+
+
+def test_wrong_fork_rate():
+    cam = Pinhole(np.eye(3), np.array([0.0, 0.0, 5.0]))  # looks along world +z: depth = z
+    gt = np.zeros((2, 3, 3))
+    gt[:, 1] = [0.0, 1.0, 0.0]
+    gt[:, 2] = gt[:, 1] + 0.5 * _direction(25.0)  # bone 1->2 leans 25 degrees away from the camera
+    pred = gt.copy()
+    pred[0, 2] = pred[0, 1] + 0.5 * _direction(-25.0)  # frame 0: depth flipped, 50 degrees off
+    pred[1, 2] = pred[1, 1] + 0.5 * _direction(-3.0)  # frame 1: depth flipped, only 28 degrees off
+    pred[:, 1, 0] += 0.3  # bone 0->1 turns 17 degrees sideways: no depth flip, not a fork
+    pred[:, 2, 0] += 0.3
+    bones = [[0, 1], [1, 2]]
+    ctx = MetricContext(joint_names=("a", "b", "c"), bones=bones, cameras=[cam])
+    assert score("wrong_fork_rate", gt, pred, ctx) == pytest.approx(25.0)  # 1 of 2 frames x 2 bones
+    strict = MetricContext(joint_names=("a", "b", "c"), bones=bones, cameras=[cam],
+                           settings=MetricSettings(fork_angle_deg=20.0))
+    assert score("wrong_fork_rate", gt, pred, strict) == pytest.approx(50.0)
+    side = Pinhole(np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), np.array([0.0, 0.0, 5.0]))
+    both = MetricContext(joint_names=("a", "b", "c"), bones=bones, cameras=[cam, side])
+    # a camera looking along x sees bone 1->2's depth (x) unchanged: half the (frame, bone, camera) rate
+    assert score("wrong_fork_rate", gt, pred, both) == pytest.approx(12.5)
+
+
+def test_reprojection_error_px_and_unseen_points():
+    cam = Pinhole(np.eye(3), np.array([0.0, 0.0, 4.0]))
+    gt = still_pose(3) * 0.2
+    pred = gt + [0.02, 0.0, 0.0]  # 2 cm sideways
+    uv = cam.project(gt)[:, None]  # [F, 1, J, 2]
+    uv[0, 0, 3] = np.nan  # one unseen point
+    obs = Obs(uv, np.ones(uv.shape[:3]), np.ones(uv.shape[:3]))
+    ctx = MetricContext(cameras=[cam], observations=obs)
+    depth = gt[..., 2] + 4.0
+    expected = 500.0 * 0.02 / depth  # px per joint and frame
+    mask = np.ones_like(expected, dtype=bool)
+    mask[0, 3] = False
+    assert score("reprojection_error", gt, pred, ctx) == pytest.approx(expected[mask].mean())
+
+
+def test_failure_rate_and_nan_frames_are_excluded():
+    gt = still_pose(10)
+    pred = gt.copy()
+    pred[:, IX("head"), 0] += 0.01
+    pred[[2, 7]] = np.nan
+    pred[5, IX("head"), 0] += 5.0  # a bad frame that stays (not NaN)
+    scores = evaluate(gt, pred, MetricContext(fps=30.0), ["failure_rate", "mpjpe"])
+    assert value(scores, "failure_rate") == pytest.approx(20.0)
+    assert value(scores, "mpjpe") == pytest.approx((8 * 10.0 + 5000.0) / 8 / J)
+
+
+def test_temporal_windows_do_not_span_failed_frames():
+    gt = still_pose(12)
+    pred = gt.copy()
+    pred[6:, IX("head"), 0] += 0.5  # a 0.5 m step in the error...
+    pred[5] = np.nan  # ...hidden behind a failed frame: not a pop, no acceleration
+    scores = evaluate(gt, pred, MetricContext(fps=30.0), ["pops_per_min", "accel_error", "jitter_rms"])
+    assert value(scores, "pops_per_min") == 0.0
+    assert value(scores, "accel_error") == pytest.approx(0.0)
+    assert value(scores, "jitter_rms") == pytest.approx(0.0, abs=1e-9)  # each run is a constant error
+    pred[5] = gt[5]
+    assert score("pops_per_min", gt, pred, MetricContext(fps=30.0)) > 0
+
+
+# --- acceleration and jerk ---------------------------------------------------------------------
+
+def test_accel_error_units():
+    fps = 50.0
+    gt = still_pose(8)
+    pred = gt.copy()
+    pred[4, IX("head"), 1] += 0.01  # one 10 mm spike: second differences 10, -20, 10 mm around it
+    ctx = MetricContext(fps=fps)
+    windows = (8 - 2) * J
+    per_frame = (10 + 20 + 10) / windows
+    assert score("accel_error_per_frame", gt, pred, ctx) == pytest.approx(per_frame)
+    assert score("accel_error", gt, pred, ctx) == pytest.approx(per_frame / 1000 * fps ** 2)
+
+
+def test_jerk_of_a_cubic_is_six_c():
+    fps, c = 40.0, 0.3
+    t = np.arange(20) / fps
+    gt = still_pose(20)
+    pred = gt.copy()
+    pred[:, :, 0] += c * t[:, None] ** 3  # every joint: x = c t³, so x''' = 6c m/s³
+    ctx = MetricContext(fps=fps)
+    assert score("jerk", gt, pred, ctx) == pytest.approx(6 * c)
+    assert score("jerk_excess", gt, pred, ctx) == pytest.approx(6 * c)  # the still truth has none
+    assert score("jerk_excess", gt, gt, ctx) == pytest.approx(0.0)
+
+
+# --- bands -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 17, 40, 300, 2000])
+def test_band_identity_on_random_signals(n):
+    rng = np.random.default_rng(n)
+    # white, random-walk (drift-heavy) and mixed signals
+    signals = [rng.normal(size=(n, 4, 3)), np.cumsum(rng.normal(size=(n, 4, 3)), axis=0),
+               rng.normal(size=(n, 4, 3)) + np.sin(np.arange(n) / 60 * 2 * np.pi * 1.0)[:, None, None]]
+    for sig in signals:
+        p = band_powers(sig, 60.0)
+        assert np.allclose(p[:3].sum(axis=0), p[3], rtol=1e-9, atol=1e-12)
+        # no band takes a negative share (beyond filter edge effects well inside the 3 % tolerance)
+        assert np.all(p[:3].sum(axis=1) >= -0.01 * p[3].sum())
+
+
+def test_band_identity_through_evaluate_on_random_error():
+    rng = np.random.default_rng(3)
+    gt = still_pose(600)
+    pred = gt + np.cumsum(rng.normal(0, 0.002, gt.shape), axis=0) + rng.normal(0, 0.005, gt.shape)
+    pred[[100, 101, 350]] = np.nan
+    scores = evaluate(gt, pred, MetricContext(fps=60.0), ["drift_rms", "wobble_rms", "jitter_rms", "error_rms"])
+    for group in JOINT_GROUPS:
+        d, w, j, e = (value(scores, m, group) for m in ("drift_rms", "wobble_rms", "jitter_rms", "error_rms"))
+        assert d ** 2 + w ** 2 + j ** 2 == pytest.approx(e ** 2, rel=0.03)
+        assert min(d, w, j) > 0
+
+
+@pytest.mark.parametrize("freq, band", [(0.25, 0), (3.0, 1), (15.0, 2)])
+def test_a_tone_lands_in_its_band(freq, band):
+    fps = 60.0
+    t = np.arange(1200) / fps
+    sig = np.zeros((1200, 1, 3))
+    sig[:, 0, 0] = 0.01 * np.sin(2 * np.pi * freq * t)
+    p = band_powers(sig, fps)[:, 0]
+    assert p[band] / p[3] > 0.97
+    # and equals the power of the band-passed signal (band RMS = RMS of the error in the band)
+    assert p[band] == pytest.approx(p[3], rel=0.03)
+
+
+def test_constant_error_is_pure_drift():
+    sig = np.full((200, 2, 3), 0.05)
+    p = band_powers(sig, 60.0)
+    assert p[0] == pytest.approx(p[3], rel=1e-9)
+    assert np.abs(p[1:3]).max() < 1e-9 * p[3].max()
+
+
+@pytest.mark.parametrize("n", [3, 8, 29, 30, 100])
+def test_lowpass_matches_sosfiltfilt(n):
+    x = np.random.default_rng(n).normal(size=(n, 6))
+    sos = lowpass_sos(6.0, 60.0, 6)
+    expected = sosfiltfilt(sos, x, axis=0, padlen=min(_default_padlen(sos), n - 1))
+    assert np.allclose(zero_phase_lowpass(x, 6.0, 60.0, 6, short_runs="filter"), expected, atol=1e-12)
+    banded = zero_phase_lowpass(x, 6.0, 60.0, 6)
+    if n >= 30:  # three periods of 6 Hz at 60 fps
+        assert np.allclose(banded, expected, atol=1e-12)
+    else:  # too short to resolve 6 Hz: the mean is all that is surely below it
+        assert np.allclose(banded, x.mean(axis=0))
+
+
+def test_cutoff_above_nyquist_leaves_band_empty():
+    sig = np.random.default_rng(0).normal(size=(50, 1, 3))
+    p = band_powers(sig, 10.0, 1.0, 6.0)  # 6 Hz >= Nyquist (5 Hz): no jitter band at 10 fps
+    assert p[2].sum() == pytest.approx(0.0, abs=1e-12)
+    assert p[:3].sum() == pytest.approx(p[3].sum())
+
+
+# --- pops ---------------------------------------------------------------------------------------
+
+def _pop_clip(fps, pop_frame_time_s=1.0, smooth_speed_m_s=1.0):
+    """2 s of a still pose; error = a smooth 2 Hz sway of the given peak speed on every joint
+    plus a one-frame 0.2 m pop of the left elbow at pop_frame_time_s."""
+    n = int(round(2.0 * fps)) + 1
+    t = np.arange(n) / fps
+    gt = still_pose(n)
+    pred = gt.copy()
+    amp = smooth_speed_m_s / (2 * np.pi * 2.0)
+    pred[:, :, 0] += amp * np.sin(2 * np.pi * 2.0 * t)[:, None]
+    k = int(round(pop_frame_time_s * fps))
+    pred[k, IX("left_elbow")] += [0.0, 0.2, 0.0]
+    return gt, pred, k
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_pops_per_minute_independent_of_fps(fps):
+    gt, pred, k = _pop_clip(fps)
+    ctx = MetricContext(fps=fps, settings=MetricSettings(pop_threshold_m_s=2.0))
+    scores = evaluate(gt, pred, ctx, ["pops_per_min", "pop_max_jump"])
+    assert value(scores, "pops_per_min") == pytest.approx(30.0)  # one pop in 2 s
+    worst = [s for s in scores if s.metric == "pop_max_jump" and s.group == "all"][0]
+    assert worst.detail["frame"] == k and worst.detail["joint"] == "left_elbow"
+    assert value(scores, "pops_per_min", "legs") == 0.0
+    # the smooth sway (1 m/s) alone never pops, at any frame rate
+    gt, pred, _ = _pop_clip(fps)
+    pred[k] = gt[k] + (pred[k - 1] - gt[k - 1] + pred[k + 1] - gt[k + 1]) / 2
+    assert score("pops_per_min", gt, pred, ctx) == 0.0
+
+
+def test_pop_threshold_is_a_speed():
+    gt, pred, _ = _pop_clip(60.0, smooth_speed_m_s=3.0)  # sway faster than the threshold
+    ctx = MetricContext(fps=60.0, settings=MetricSettings(pop_threshold_m_s=2.0))
+    assert score("pops_per_min", gt, pred, ctx) > 30.0
+    ctx = MetricContext(fps=60.0, settings=MetricSettings(pop_threshold_m_s=20.0))
+    assert score("pops_per_min", gt, pred, ctx) == 0.0  # 0.2 m in 1/60 s = 12 m/s < 20 m/s
+
+
+def test_pop_max_jump_value_and_step_frame():
+    gt = still_pose(20)
+    pred = gt.copy()
+    pred[12:, IX("right_knee"), 2] += 0.25  # a step: the error jumps at frame 12 and stays
+    s = REGISTRY["pop_max_jump"](gt, pred, MetricContext(fps=30.0))
+    assert s.value == pytest.approx(250.0)
+    assert s.detail["frame"] == 12 and s.detail["joint"] == "right_knee"
+
+
+# --- foot-slide ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fps", [30.0, 60.0])
+def test_foot_slide_units(fps):
+    n = int(2 * fps)
+    t = np.arange(n) / fps
+    gt = still_pose(n)
+    pred = gt.copy()
+    ankle = IX("left_ankle")
+    pred[:, ankle, 0] += 0.2 * t  # slides 0.2 m/s along x...
+    pred[:, ankle, 1] += 0.5 * t  # ...and rises 0.5 m/s: vertical motion is not slide
+    contacts = np.zeros((n, 4), dtype=bool)
+    contacts[:, FOOT_JOINTS.index("left_ankle")] = True
+    contacts[:, FOOT_JOINTS.index("right_toe")] = True  # a planted, still toe
+    ctx = MetricContext(fps=fps, contacts=contacts)
+    # mean over the two contact joints: (200 + 0) / 2 mm/s, and per frame 200 / fps / 2 mm/frame
+    # (1 %: the low-pass's edge transient on a ramp)
+    assert score("foot_slide", gt, pred, ctx) == pytest.approx(100.0, rel=0.01)
+    assert score("foot_slide_abs", gt, pred, ctx) == pytest.approx(100.0, rel=0.01)
+    assert score("foot_slide_per_frame", gt, pred, ctx) == pytest.approx(100.0 / fps, rel=1e-9)
+    # motion outside contact frames is not slide
+    contacts[:, FOOT_JOINTS.index("left_ankle")] = False
+    ctx = MetricContext(fps=fps, contacts=contacts)
+    assert score("foot_slide", gt, pred, ctx) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_foot_slide_relative_to_a_moving_truth():
+    fps, n = 60.0, 120
+    t = np.arange(n) / fps
+    gt = still_pose(n)
+    gt[:, IX("left_toe"), 2] += 0.1 * t  # the true toe creeps 0.1 m/s while labelled in contact
+    contacts = np.zeros((n, 4), dtype=bool)
+    contacts[:, FOOT_JOINTS.index("left_toe")] = True
+    ctx = MetricContext(fps=fps, contacts=contacts)
+    assert score("foot_slide", gt, gt, ctx) == pytest.approx(0.0, abs=1e-9)
+    assert score("foot_slide_abs", gt, gt, ctx) == pytest.approx(100.0, rel=0.01)
+
+
+# --- registry and evaluate ----------------------------------------------------------------------
+
+def test_registry_declarations():
+    units = {m.unit for m in REGISTRY.values()}
+    assert units <= {"mm", "mm/frame²", "m/s²", "m/s³", "mm/s", "mm/frame", "degrees", "px", "%", "1/min"}
+    assert REGISTRY["pck3d_150"].higher_is_better and not REGISTRY["mpjpe"].higher_is_better
+    assert REGISTRY["foot_slide"].needs == {"fps", "contacts"}
+    assert REGISTRY["reprojection_error"].needs == {"cameras", "observations"}
+
+
+def test_evaluate_skips_unmet_needs_and_rejects_explicit_ones():
+    gt = still_pose(20)
+    scores = evaluate(gt, gt, MetricContext())
+    names = {s.metric for s in scores}
+    assert "mpjpe" in names and "foot_slide" not in names and "jitter_rms" not in names
+    with pytest.raises(ValueError, match="contacts"):
+        evaluate(gt, gt, MetricContext(fps=30.0), ["foot_slide"])
+    with pytest.raises(ValueError, match="unknown metric"):
+        evaluate(gt, gt, MetricContext(), ["nope"])
+    with pytest.raises(ValueError, match=r"\[F, J, 3\]"):
+        evaluate(gt, gt[:, :5], MetricContext())
+
+
+def test_perfect_prediction_scores_zero_error():
+    from bench.metrics.perf import workload
+
+    gt, _, ctx = workload(300)
+    for s in evaluate(gt, gt, ctx):
+        if s.metric in ("pck3d_150", "auc_pck3d"):
+            assert s.value == pytest.approx(100.0)
+        elif s.metric in ("jerk", "foot_slide_abs", "foot_slide_per_frame", "bone_length_spread",
+                          "reprojection_error"):
+            assert s.value >= 0  # properties of the truth itself / of observation noise
+        elif s.metric == "pop_max_jump":
+            assert s.value == pytest.approx(0.0, abs=1e-6)
+        else:
+            assert s.value == pytest.approx(0.0, abs=1e-6), s
+
+
+# --- selftest and CLI ---------------------------------------------------------------------------
+
+def test_selftest_passes_on_the_default_clip():
+    from bench.metrics.selftest import OWN_METRIC, run_selftest
+
+    response, passed = run_selftest()
+    assert passed
+    assert list(response.index) == list(OWN_METRIC)
+
+
+def test_selftest_passes_on_the_embedded_walk():
+    from bench.metrics.selftest import selftest_result
+    from bench.motion import resample, to_canonical
+    from bench.motion.deepmimic import clip_paths, read_deepmimic
+
+    gt = to_canonical(resample(read_deepmimic(clip_paths()["walk"]), 120.0))
+    result = selftest_result(gt)
+    assert result.passed, [text for text, ok in result.checks if not ok]
+
+
+def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
+    """The selftest must notice a metric that stops responding to its artefact."""
+    import bench.metrics.temporal as temporal
+    from bench.metrics.base import REGISTRY as registry
+    from bench.metrics.selftest import selftest_result
+
+    blind = registry["pops_per_min"].__class__(**{**registry["pops_per_min"].__dict__,
+                                                  "compute": lambda ws, joints: 0.0})
+    monkeypatch.setitem(registry, "pops_per_min", blind)
+    gt = _walk120()
+    assert not selftest_result(gt).passed
+    assert temporal.pops_per_min  # the real function is untouched
+
+
+def _walk120():
+    from bench.motion import resample, to_canonical
+    from bench.motion.deepmimic import clip_paths, read_deepmimic
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return to_canonical(resample(read_deepmimic(clip_paths()["walk"]), 120.0))
+
+
+def test_cli_registers_metrics_subcommand(capsys):
+    from bench.metrics import register_cli
+
+    parser = argparse.ArgumentParser()
+    register_cli(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["metrics", "--list"])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "foot_slide" in out and "mm/s" in out
+    assert parser.parse_args(["metrics", "--selftest"]).selftest
+
+
+def test_band_identity_on_a_real_clip(cmu_dir):
+    from bench.motion import resample, to_canonical
+    from bench.motion.bvh import read_bvh
+
+    gt = to_canonical(resample(read_bvh(cmu_dir / "131_01.bvh"), 60.0))
+    rng = np.random.default_rng(0)
+    pred = gt.positions_m + np.cumsum(rng.normal(0, 0.001, gt.positions_m.shape), axis=0)
+    pred += rng.normal(0, 0.004, pred.shape)
+    pred[rng.random(gt.num_frames) < 0.02] = np.nan
+    ctx = MetricContext.for_motion(gt)
+    scores = evaluate(gt.positions_m, pred, ctx)
+    d, w, j, e = (value(scores, m) for m in ("drift_rms", "wobble_rms", "jitter_rms", "error_rms"))
+    assert d ** 2 + w ** 2 + j ** 2 == pytest.approx(e ** 2, rel=0.03)
+
+
+def test_lowpass_runs_matches_per_run_lowpass():
+    """The batched (zero-padded, per-column reversed) filter equals zero_phase_lowpass run by run."""
+    from bench.metrics.bands import lowpass_runs, zero_phase_lowpass
+
+    rng = np.random.default_rng(3)
+    signal = rng.normal(size=(3000, 4, 3)).cumsum(axis=0)
+    runs = [(0, 2), (5, 40), (40, 400), (410, 1200), (1200, 1203), (1210, 3000)]
+    for cutoff, mode in ((1.0, "mean"), (6.0, "mean"), (2.0, "filter"), (40.0, "mean")):
+        batched = lowpass_runs(signal, runs, cutoff, 60.0, 6, short_runs=mode)
+        for (a, b), y in zip(runs, batched):
+            ref = zero_phase_lowpass(signal[a:b], cutoff, 60.0, 6, short_runs=mode)
+            np.testing.assert_allclose(y, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
