@@ -517,3 +517,22 @@ def test_lowpass_runs_matches_per_run_lowpass():
         for (a, b), y in zip(runs, batched):
             ref = zero_phase_lowpass(signal[a:b], cutoff, 60.0, 6, short_runs=mode)
             np.testing.assert_allclose(y, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_horn_procrustes_matches_svd_including_reflections():
+    """The Horn-quaternion PA-MPJPE fit equals the SVD (Umeyama, reflection-fixed) one to 1e-9,
+    on random point sets, mirrored ones (the reflection case) and near-collinear ones (SVD fallback)."""
+    from bench.metrics.position import procrustes_errors, similarity_procrustes
+
+    rng = np.random.default_rng(7)
+    n, j = 3000, 18
+    source = rng.normal(size=(n, j, 3))
+    target = rng.normal(size=(n, j, 3))
+    mirror = np.arange(n) % 3 == 0  # a noisy mirror image: the best orthogonal map is a reflection
+    target[mirror] = source[mirror] * [-1.0, 1.0, 1.0] * 1.3 + rng.normal(scale=0.05, size=(mirror.sum(), j, 3))
+    similar = np.arange(n) % 3 == 1  # a noisy similarity transform
+    target[similar] = 0.7 * source[similar] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T \
+        + 2.0 + rng.normal(scale=0.01, size=(similar.sum(), j, 3))
+    source[-5:] = np.linspace(0, 1, j)[None, :, None] * [1.0, 2.0, 3.0]  # collinear: degenerate rotation
+    reference = np.linalg.norm(similarity_procrustes(source, target) - target, axis=-1)
+    np.testing.assert_allclose(procrustes_errors(source, target), reference, rtol=1e-9, atol=1e-12)

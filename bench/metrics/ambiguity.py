@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Workspace, group_mean, register
+from .position import _norm
 
 MM = 1000.0
 
@@ -20,7 +21,8 @@ def bone_vectors(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     def fn():
         gt, pred = ws.valid_positions()
         b = ws.ctx.bones
-        return gt[:, b[:, 1]] - gt[:, b[:, 0]], pred[:, b[:, 1]] - pred[:, b[:, 0]]
+        return (gt.take(b[:, 1], axis=1) - gt.take(b[:, 0], axis=1),
+                pred.take(b[:, 1], axis=1) - pred.take(b[:, 0], axis=1))
     return ws.memo("bone_vectors", fn)
 
 
@@ -28,7 +30,7 @@ def bone_lengths(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) float[n, B] bone lengths on valid frames, m."""
     def fn():
         gt, pred = bone_vectors(ws)
-        return np.linalg.norm(gt, axis=-1), np.linalg.norm(pred, axis=-1)
+        return _norm(gt), _norm(pred)
     return ws.memo("bone_lengths", fn)
 
 
@@ -59,14 +61,15 @@ def bone_length_spread(ws: Workspace, joints: np.ndarray) -> float:
 def wrong_fork_rate(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
         gt, pred = bone_vectors(ws)
-        cos = np.einsum("nbi,nbi->nb", gt, pred) / np.maximum(
-            np.linalg.norm(gt, axis=-1) * np.linalg.norm(pred, axis=-1), 1e-12)
+        gt_len, pred_len = bone_lengths(ws)
+        cos = np.einsum("nbi,nbi->nb", gt, pred) / np.maximum(gt_len * pred_len, 1e-12)
         far = cos < np.cos(np.radians(ws.settings.fork_angle_deg))  # angle above the threshold
-        wrong = np.zeros(gt.shape[1])
-        for cam in ws.ctx.cameras:  # a loop over cameras
-            axis = np.asarray(cam.R, dtype=np.float64)[2]  # camera z (depth) axis in world coordinates
-            flipped = (gt @ axis) * (pred @ axis) < 0
-            wrong += (flipped & far).sum(axis=0)
+        # camera z (depth) axes in world coordinates, [3, C]: all cameras in one product
+        axes = np.stack([np.asarray(cam.R, dtype=np.float64)[2] for cam in ws.ctx.cameras], axis=1)
+        depth_gt = np.einsum("nbi,ic->nbc", gt, axes)  # [n, B, C] (c_einsum: no BLAS threads)
+        depth_pred = np.einsum("nbi,ic->nbc", pred, axes)
+        flipped = depth_gt * depth_pred < 0
+        wrong = (flipped & far[:, :, None]).sum(axis=(0, 2)).astype(np.float64)
         return wrong, gt.shape[0] * len(ws.ctx.cameras)
     sums, n = ws.memo("wrong_forks", fn)
     return 100.0 * group_mean(sums, n, ws.bones_in(joints))
@@ -81,13 +84,15 @@ def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
         f, j = ws.gt.shape[:2]
         if obs.shape != (f, len(cams), j, 2):
             raise ValueError(f"observations uv_px {obs.shape} do not match [{f}, {len(cams)}, {j}, 2]")
-        pred = ws.pred[ws.valid]
+        _, pred = ws.valid_positions()
+        seen = obs[ws.valid]  # [n, C, J, 2]
         sums, counts = np.zeros(j), np.zeros(j)
         for c, cam in enumerate(cams):  # a loop over cameras
-            seen = obs[ws.valid, c]
-            dist = np.linalg.norm(np.asarray(cam.project(pred)) - seen, axis=-1)  # NaN where not seen
+            d = np.asarray(cam.project(pred)) - seen[:, c]
+            dist = np.sqrt(np.einsum("nji,nji->nj", d, d))  # NaN where not seen
             ok = np.isfinite(dist)
-            sums += np.where(ok, dist, 0.0).sum(axis=0)
+            dist[~ok] = 0.0
+            sums += dist.sum(axis=0)
             counts += ok.sum(axis=0)
         return sums, counts
     sums, counts = ws.memo("reprojection", fn)

@@ -28,6 +28,7 @@ import numpy as np
 
 from .bands import lowpass_runs
 from .base import Workspace, register
+from .position import _norm
 
 MM = 1000.0
 HORIZONTAL = [0, 2]  # x and z: Y is up
@@ -92,4 +93,4 @@ def foot_slide_per_frame(ws: Workspace, joints: np.ndarray) -> float:
     if not ok.any():
         return float("nan")
     step = np.diff(ws.pred[:, feet][:, :, HORIZONTAL], axis=0)  # [F-1, K, 2]
-    return MM * float(np.linalg.norm(step[ok], axis=-1).mean())
+    return MM * float(_norm(step[ok]).mean())

@@ -26,8 +26,15 @@ class _Pinhole:
     centre_px: tuple[float, float] = (640.0, 360.0)
 
     def project(self, points_world_m: np.ndarray) -> np.ndarray:
-        cam = points_world_m @ self.R.T + self.t
-        return self.focal_px * cam[..., :2] / cam[..., 2:3] + np.asarray(self.centre_px)
+        p = np.asarray(points_world_m, dtype=np.float64)
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
+        r, t = self.R, self.t
+        # x_cam = R p + t by components: long elementwise loops, no [.., 3] @ [3, 3] stack
+        depth = r[2, 0] * x + r[2, 1] * y + r[2, 2] * z + t[2]
+        uv = np.empty(p.shape[:-1] + (2,))
+        uv[..., 0] = self.focal_px * (r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + t[0]) / depth + self.centre_px[0]
+        uv[..., 1] = self.focal_px * (r[1, 0] * x + r[1, 1] * y + r[1, 2] * z + t[1]) / depth + self.centre_px[1]
+        return uv
 
 
 def _look_at(eye: np.ndarray, target: np.ndarray) -> _Pinhole:

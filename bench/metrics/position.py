@@ -55,6 +55,160 @@ def similarity_procrustes(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return scale[:, None, None] * (xs @ rot.transpose(0, 2, 1)) + mu_t  # [n, J, 3]: R applied per joint
 
 
+def procrustes_errors(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """float[n, J]: per-joint distance ‖s R source + t - target‖ after the per-frame similarity
+    Procrustes fit (same fit as `similarity_procrustes`), in the inputs' unit.
+
+    source, target: float[n, J, 3]. The rotation comes from Horn's quaternion method
+    (`_rotation_horn`, proper by construction: the reflection case needs no fix, and the
+    scale s = λ / Σ|x_s|² with λ = trace(Rᵀ cov) = d1 + d2 ± d3 is Umeyama's with the fix).
+    Work is done in component layout [3, J, n] (long inner loops; [n, J, 3] broadcasts are
+    several times slower). Frames whose top eigenvalue is nearly degenerate are redone by SVD.
+    """
+    n = source.shape[0]
+    if n == 0:
+        return np.zeros(source.shape[:2])
+    xs = np.ascontiguousarray(source.transpose(2, 1, 0))  # [3, J, n]
+    xt = np.ascontiguousarray(target.transpose(2, 1, 0))
+    mu_s = xs.mean(axis=1)  # [3, n]
+    mu_t = xt.mean(axis=1)
+    xs -= mu_s[:, None]
+    xt -= mu_t[:, None]
+    cov = np.empty((3, 3, n))
+    for a in range(3):
+        for b in range(3):
+            cov[a, b] = np.einsum("jn,jn->n", xt[a], xs[b])
+    rot, lam, ok = _rotation_horn(cov)
+    var_s = np.einsum("ajn,ajn->n", xs, xs)
+    scale = np.divide(lam, var_s, out=np.ones_like(var_s), where=var_s > 0)
+    sq = np.zeros(xs.shape[1:])
+    for a in range(3):
+        d = (rot[a, 0] * xs[0] + rot[a, 1] * xs[1] + rot[a, 2] * xs[2]) * scale - xt[a]
+        sq += d * d
+    err = np.sqrt(sq).T  # [n, J]
+    if not ok.all():
+        bad = ~ok
+        err[bad] = _norm(similarity_procrustes(source[bad], target[bad]) - target[bad])
+    return err
+
+
+def _norm(x: np.ndarray) -> np.ndarray:
+    """float[...]: Euclidean norm over the last axis of x[..., 3] (sqrt of an einsum: ~3x np.linalg.norm)."""
+    return np.sqrt(np.einsum("...i,...i->...", x, x))
+
+
+def _rotation_horn(cov):
+    """Optimal proper rotations for covariances ``cov[3, 3, n]`` (cov[a, b] = Σ_j t_ja s_jb) (Horn / QCP).
+
+    The rotation R maximising trace(Rᵀ cov) is that of the unit quaternion q spanning the top
+    eigenvector of Horn's symmetric, traceless 4x4 key matrix N(cov); the top eigenvalue λ is
+    the maximum itself (= d1 + d2 ± d3, the reflection-fixed singular value sum). λ is the
+    largest root of det(N - λI) = λ⁴ + c2 λ² + c1 λ + c0 (c2 = -2‖cov‖², c1 = -8 det cov,
+    c0 = det N), found by Newton from an upper bound (monotone from above); q is a column of
+    adj(N - λI) (rank 3 there: adj = p'(λ)·q qᵀ-like, so its largest diagonal column is best
+    conditioned). Vectorised over frames as [4, 4, n] component arrays.
+
+    Returns (rot[3, 3, n], lam[n], ok[n]): ok is False where the top eigenvalue is (nearly)
+    degenerate, i.e. the rotation is ill-conditioned; callers redo those frames by SVD.
+    """
+    S = cov
+    (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = S[0], S[1], S[2]
+    n = cov.shape[2]
+    a = np.empty((4, 4, n))
+    a[0, 0] = sxx + syy + szz
+    a[1, 1] = sxx - syy - szz
+    a[2, 2] = -sxx + syy - szz
+    a[3, 3] = -sxx - syy + szz
+    a[0, 1] = a[1, 0] = syz - szy
+    a[0, 2] = a[2, 0] = szx - sxz
+    a[0, 3] = a[3, 0] = sxy - syx
+    a[1, 2] = a[2, 1] = sxy + syx
+    a[1, 3] = a[3, 1] = szx + sxz
+    a[2, 3] = a[3, 2] = syz + szy
+    fro2 = np.einsum("abn,abn->n", S, S)
+    c2 = -2.0 * fro2
+    c1 = -8.0 * (sxx * (syy * szz - syz * szy) - sxy * (syx * szz - syz * szx) + sxz * (syx * szy - syy * szx))
+    c0 = _det4(a)
+    lam = np.sqrt(3.0 * fro2)  # λ = d1 + d2 ± d3 <= sqrt(3 (d1² + d2² + d3²)): an upper bound
+    for _ in range(100):
+        lam2 = lam * lam
+        p = (lam2 + c2) * lam2 + c1 * lam + c0
+        dp = (4.0 * lam2 + 2.0 * c2) * lam + c1
+        step = np.divide(p, dp, out=np.zeros_like(p), where=dp != 0)
+        lam = lam - step
+        if not np.any(np.abs(step) > 1e-15 * lam):
+            break
+    for i in range(4):
+        a[i, i] -= lam
+    adj = _adj4_columns(a)  # [4 (column), 4 (entry), n]
+    diag = np.abs(np.einsum("iin->in", adj))
+    best = np.argmax(diag, axis=0)
+    q = np.take_along_axis(adj, best[None, None, :], axis=0)[0]  # [4, n]
+    qn = np.sqrt(np.einsum("in,in->n", q, q))
+    # conditioning: p'(λ) = Π_{others}(λ - λ_i); relative gap to the second root
+    dp = np.abs((4.0 * lam * lam + 2.0 * c2) * lam + c1)
+    scale = np.maximum(np.sqrt(fro2), 1e-300)
+    ok = (dp > 1e-6 * scale ** 3) & (qn > 0) & np.isfinite(qn)
+    q = q / np.where(qn > 0, qn, 1.0)
+    w, x, y, z = q
+    # the quaternion of N(cov) rotates target onto source; R (source onto target) is its transpose
+    rot = np.empty((3, 3, n))
+    rot[0, 0] = w * w + x * x - y * y - z * z
+    rot[1, 0] = 2.0 * (x * y - w * z)
+    rot[2, 0] = 2.0 * (x * z + w * y)
+    rot[0, 1] = 2.0 * (x * y + w * z)
+    rot[1, 1] = w * w - x * x + y * y - z * z
+    rot[2, 1] = 2.0 * (y * z - w * x)
+    rot[0, 2] = 2.0 * (x * z - w * y)
+    rot[1, 2] = 2.0 * (y * z + w * x)
+    rot[2, 2] = w * w - x * x - y * y + z * z
+    return rot, lam, ok
+
+
+def _minors(a):
+    s0 = a[0, 0] * a[1, 1] - a[1, 0] * a[0, 1]
+    s1 = a[0, 0] * a[1, 2] - a[1, 0] * a[0, 2]
+    s2 = a[0, 0] * a[1, 3] - a[1, 0] * a[0, 3]
+    s3 = a[0, 1] * a[1, 2] - a[1, 1] * a[0, 2]
+    s4 = a[0, 1] * a[1, 3] - a[1, 1] * a[0, 3]
+    s5 = a[0, 2] * a[1, 3] - a[1, 2] * a[0, 3]
+    c5 = a[2, 2] * a[3, 3] - a[3, 2] * a[2, 3]
+    c4 = a[2, 1] * a[3, 3] - a[3, 1] * a[2, 3]
+    c3 = a[2, 1] * a[3, 2] - a[3, 1] * a[2, 2]
+    c2 = a[2, 0] * a[3, 3] - a[3, 0] * a[2, 3]
+    c1 = a[2, 0] * a[3, 2] - a[3, 0] * a[2, 2]
+    c0 = a[2, 0] * a[3, 1] - a[3, 0] * a[2, 1]
+    return (s0, s1, s2, s3, s4, s5), (c0, c1, c2, c3, c4, c5)
+
+
+def _det4(a):
+    (s0, s1, s2, s3, s4, s5), (c0, c1, c2, c3, c4, c5) = _minors(a)
+    return s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
+
+
+def _adj4_columns(a):
+    """adj(a) for a symmetric [4, 4, n] stack: out[k] = column k (= row k by symmetry)."""
+    (s0, s1, s2, s3, s4, s5), (c0, c1, c2, c3, c4, c5) = _minors(a)
+    b = np.empty((4, 4) + a.shape[2:])
+    b[0, 0] = a[1, 1] * c5 - a[1, 2] * c4 + a[1, 3] * c3
+    b[0, 1] = -a[0, 1] * c5 + a[0, 2] * c4 - a[0, 3] * c3
+    b[0, 2] = a[3, 1] * s5 - a[3, 2] * s4 + a[3, 3] * s3
+    b[0, 3] = -a[2, 1] * s5 + a[2, 2] * s4 - a[2, 3] * s3
+    b[1, 0] = -a[1, 0] * c5 + a[1, 2] * c2 - a[1, 3] * c1
+    b[1, 1] = a[0, 0] * c5 - a[0, 2] * c2 + a[0, 3] * c1
+    b[1, 2] = -a[3, 0] * s5 + a[3, 2] * s2 - a[3, 3] * s1
+    b[1, 3] = a[2, 0] * s5 - a[2, 2] * s2 + a[2, 3] * s1
+    b[2, 0] = a[1, 0] * c4 - a[1, 1] * c2 + a[1, 3] * c0
+    b[2, 1] = -a[0, 0] * c4 + a[0, 1] * c2 - a[0, 3] * c0
+    b[2, 2] = a[3, 0] * s4 - a[3, 1] * s2 + a[3, 3] * s0
+    b[2, 3] = -a[2, 0] * s4 + a[2, 1] * s2 - a[2, 3] * s0
+    b[3, 0] = -a[1, 0] * c3 + a[1, 1] * c1 - a[1, 2] * c0
+    b[3, 1] = a[0, 0] * c3 - a[0, 1] * c1 + a[0, 2] * c0
+    b[3, 2] = -a[3, 0] * s3 + a[3, 1] * s1 - a[3, 2] * s0
+    b[3, 3] = a[2, 0] * s3 - a[2, 1] * s1 + a[2, 2] * s0
+    return b  # b[i, j] = inverse row i col j times det; symmetric input -> symmetric adj
+
+
 def _per_joint(ws: Workspace, key: str, errors_fn):
     """Memoised per-joint sums of a per-(frame, joint) error [n, J] and the frame count n."""
     def fn():
@@ -72,8 +226,7 @@ def _mean_mm(ws: Workspace, key: str, errors_fn, joints: np.ndarray) -> float:
           description="mean per-joint position error in world coordinates, mm")
 def mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
-        gt, pred = ws.valid_positions()
-        return np.linalg.norm(pred - gt, axis=-1)
+        return _norm(ws.valid_errors())
     return _mean_mm(ws, "mpjpe", err, joints)
 
 
@@ -81,7 +234,7 @@ def root_errors(ws: Workspace) -> np.ndarray:
     """float[n, J]: root-aligned per-joint error on valid frames, metres."""
     def fn():
         gt, pred = root_aligned(ws)
-        return np.linalg.norm(pred - gt, axis=-1)
+        return _norm(pred - gt)
     return ws.memo("root_errors", fn)
 
 
@@ -96,7 +249,7 @@ def mpjpe_root(ws: Workspace, joints: np.ndarray) -> float:
 def pa_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         gt, pred = ws.valid_positions()
-        return np.linalg.norm(similarity_procrustes(pred, gt) - gt, axis=-1)
+        return procrustes_errors(pred, gt)
     return _mean_mm(ws, "pa_mpjpe", err, joints)
 
 
@@ -108,7 +261,7 @@ def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
         num = np.einsum("nji,nji->n", pred, gt)
         den = np.einsum("nji,nji->n", pred, pred)
         scale = np.divide(num, den, out=np.ones_like(num), where=den > 0)
-        return np.linalg.norm(scale[:, None, None] * pred - gt, axis=-1)
+        return _norm(scale[:, None, None] * pred - gt)
     return _mean_mm(ws, "n_mpjpe", err, joints)
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from .bands import lowpass_runs
 from .base import Workspace, group_mean, register
+from .position import _norm
 
 MM = 1000.0
 
@@ -28,11 +29,9 @@ def _windowed_norms(ws: Workspace, key: str, order: int, use_error: bool) -> tup
     metrics that compare them."""
     def fn():
         ok = ws.window_valid(order + 1)
-        if use_error:
-            d = _difference(ws.pred, order)[ok] - _difference(ws.gt, order)[ok]
-        else:
-            d = _difference(ws.pred, order)[ok]
-        norms = np.linalg.norm(d, axis=-1)
+        # norms on every window (NaN where a window spans an invalid frame), then the valid ones
+        d = _difference(ws.errors() if use_error else ws.pred, order)
+        norms = _norm(d)[ok]
         return norms.sum(axis=0), norms.shape[0]
     return ws.memo(key, fn)
 
@@ -63,7 +62,7 @@ def jerk(ws: Workspace, joints: np.ndarray) -> float:
 def jerk_excess(ws: Workspace, joints: np.ndarray) -> float:
     def gt_jerk():
         ok = ws.window_valid(4)
-        norms = np.linalg.norm(_difference(ws.gt, 3)[ok], axis=-1)
+        norms = _norm(_difference(ws.gt, 3))[ok]
         return norms.sum(axis=0), norms.shape[0]
     pred_sums, n = _windowed_norms(ws, "jerk_pred", 3, use_error=False)
     gt_sums, _ = ws.memo("jerk_gt", gt_jerk)
@@ -140,8 +139,8 @@ def error_jumps(ws: Workspace) -> np.ndarray:
     """float[F - 1, J]: ‖e[t+1] - e[t]‖ per consecutive valid frame pair (0 where a frame is invalid), m."""
     def fn():
         ok = ws.window_valid(2)
-        jumps = np.zeros((max(ws.num_frames - 1, 0), ws.gt.shape[1]))
-        jumps[ok] = np.linalg.norm(_difference(ws.pred, 1)[ok] - _difference(ws.gt, 1)[ok], axis=-1)
+        jumps = _norm(_difference(ws.errors(), 1))  # NaN where a pair spans an invalid frame
+        jumps[~ok] = 0.0
         return jumps
     return ws.memo("error_jumps", fn)
 
