@@ -145,6 +145,80 @@ def test_seed_constraint_missing_and_multiview(kick):
     assert mpjpe(pred.positions_m[ok], P[ok]) < 0.02
 
 
+@pytest.fixture(scope="module")
+def kick_monocular(kick):
+    """The monocular kick (1-px boxes, oracle observer) from the side and from the front, as tasks,
+    with the truth: {view: (task, gt float[F, J, 3])}."""
+    from bench.observe.oracle import OracleConfig, observe_oracle
+    from bench.plugins import task_from_observer
+
+    c = kick.positions_m.reshape(-1, 3).mean(0)
+    K = intrinsics_from_fov(50, 640, 480)
+    out = {}
+    for view, eye in (("side", c + [0, 0.2, 4.0]), ("front", c + [4.0, 0.2, 0])):
+        rig = Rig((Camera.look_at("cam", eye, c, K, 640, 480, fps=30, exposure_s=1e-3),))
+        res = observe_oracle(kick, rig, OracleConfig(box_px=1.0, occlusion="off"), seed=0)
+        out[view] = (task_from_observer(res, kick, seed=0), res.gt_positions_m)
+    return out
+
+
+@pytest.mark.parametrize("view", ["side", "front"])
+def test_seed_constraint_limits_fewer_wrong_forks(kick_monocular, view):
+    """Hinge limits (discrete knee/elbow fork choice) beat both predictors on wrong forks and
+    MPJPE on the monocular kick, from the side and from the front, and stay feasible."""
+    from bench.metrics import MetricContext, evaluate
+
+    task, gt = kick_monocular[view]
+    ctx = MetricContext(fps=task.fps, bones=task.skeleton.bones, cameras=list(task.rig),
+                        observations=task.observations)
+    score = {}
+    for name in ("seed-constraint-p0", "seed-constraint-p1", "seed-constraint-limits"):
+        X = get_method(name).reconstruct(task).positions_m
+        if name == "seed-constraint-limits":
+            ok = _check_feasible(task, X)
+            assert ok.mean() >= 0.9
+        s = {x.metric: x.value for x in evaluate(gt, X, ctx, metrics=["wrong_fork_rate", "mpjpe", "failure_rate"])
+             if x.group == "all"}
+        score[name] = s
+    lim = score["seed-constraint-limits"]
+    for base in ("seed-constraint-p0", "seed-constraint-p1"):
+        assert lim["wrong_fork_rate"] < score[base]["wrong_fork_rate"] - 2.0, (view, score)
+        assert lim["mpjpe"] < score[base]["mpjpe"], (view, score)
+        assert lim["failure_rate"] <= score[base]["failure_rate"] + 5.0, (view, score)
+
+
+def test_seed_constraint_fork_choice_respects_knee_limit(kick_monocular):
+    """Monocular frames bend the knees backwards (the hinge limit the fork choice enforces) far more
+    often than the unconstrained solutions (a frame keeps a violating limb only where no fork
+    combination fits the limits and the boxes)."""
+    from reconstructors.seed_constraint import SeedConstraint
+
+    names = list(kick_monocular["side"][0].skeleton.joint_names)
+    lh, rh = names.index("left_hip"), names.index("right_hip")
+
+    def knee_side(X):  # float[n, 2]: w_hat . unit(lat x u) per knee, n valid frames
+        X = X[np.all(np.isfinite(X), axis=(1, 2))]
+        lat = X[:, lh] - X[:, rh]
+        lat /= np.linalg.norm(lat, axis=-1, keepdims=True)
+        vals = []
+        for side in ("left", "right"):
+            a, b, c = (names.index(f"{side}_{j}") for j in ("hip", "knee", "ankle"))
+            u, w = X[:, b] - X[:, a], X[:, c] - X[:, b]
+            n = np.cross(lat, u)
+            n /= np.linalg.norm(n, axis=-1, keepdims=True)
+            vals.append(np.einsum("ni,ni->n", w, n) / np.linalg.norm(w, axis=-1))
+        return np.stack(vals, axis=1)
+
+    for view in ("side", "front"):
+        task, gt = kick_monocular[view]
+        assert knee_side(gt).min() > 0  # the model holds on the truth
+        bad_lim = np.mean(knee_side(get_method("seed-constraint-limits").reconstruct(task).positions_m) < -1e-2)
+        for predictor in (0, 1):
+            bad = np.mean(knee_side(SeedConstraint(predictor=predictor).reconstruct(task).positions_m) < -1e-2)
+            assert bad_lim < bad, (view, predictor, bad_lim, bad)
+        assert bad_lim <= 0.1, (view, bad_lim)
+
+
 # ------------------------------------------------------------------------------------- lowpass
 
 class _Signal(Reconstructor):
