@@ -23,8 +23,9 @@ llvm:
 	  || echo "warning: could not install libllvm19; Mitsuba will fall back to scalar_rgb"; \
 	else echo "warning: no libLLVM >= 17 found; Mitsuba will fall back to scalar_rgb"; fi
 
+# The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
 demo: $(STAMP) llvm
-	$(VENV)/bin/mocapbench clips
+	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
 test: $(STAMP) llvm
 	$(VENV)/bin/python -m pytest -q

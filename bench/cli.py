@@ -22,6 +22,10 @@ COMMANDS = {
     "metrics": "bench.metrics",
     "methods": "bench.plugins",
     "check-plugin": "bench.plugins",
+    "run": "bench.runner",
+    "report": "bench.report",
+    "gate": "bench.gate",
+    "perf": "bench.perf",
 }
 
 

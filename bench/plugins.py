@@ -14,12 +14,14 @@ in mocapbench's own pyproject.toml) and any installed package's::
     my-method = "my_package.module:MyMethod"
 
 Entries load lazily (on first use). A method spec may take arguments:
-``lowpass(dlt, 6)`` is the factory ``lowpass`` called with ("dlt", 6).
+``lowpass(dlt, 6)`` is the factory ``lowpass`` called with ("dlt", 6); a spec may also
+name an unregistered class directly, ``my_package.module:MyMethod``.
 """
 
 from __future__ import annotations
 
 import ast
+import importlib
 import re
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -152,10 +154,16 @@ def _load_target(name: str) -> Callable[..., Reconstructor] | type[Reconstructor
     eps = _entry_points()
     if name in eps:
         return eps[name].load()
+    if ":" in name:  # "package.module:Class", for a method not (yet) registered
+        module, _, attr = name.partition(":")
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise InputError(f"cannot load method '{name}': {exc}") from None
     raise InputError(f"unknown method '{name}' (available: {', '.join(available_methods())})")
 
 
-_SPEC = re.compile(r"^\s*([A-Za-z0-9_.\-]+)\s*(?:\((.*)\))?\s*$")
+_SPEC = re.compile(r"^\s*([A-Za-z0-9_.:\-]+)\s*(?:\((.*)\))?\s*$")
 
 
 def _split_args(text: str) -> list[str]:
@@ -199,6 +207,32 @@ def get_method(spec: str) -> Reconstructor:
 
 # --------------------------------------------------------------------------- tasks
 
+def make_task(observations: "Observations", rig: "Rig", skeleton: Skeleton, bone_lengths_m: np.ndarray,
+              fps: float, seed: int, initial_pose_m: np.ndarray | None = None, cameras: list[int] | None = None,
+              task_id: str = "") -> Task:
+    """A Task over a subset of cameras (all by default; a monocular track passes one index).
+
+    Raises ValueError when the observations' joints are not the skeleton's, in order.
+    """
+    from .camera import Rig
+    from .observe import Observations
+
+    obs = observations
+    if tuple(obs.joint_names) != tuple(skeleton.joint_names):
+        raise ValueError(f"observations are of joints {obs.joint_names[:4]}..., the skeleton is "
+                         f"{skeleton.joint_names[:4]}...: observe the canonical motion")
+    cams = list(range(len(obs.camera_names))) if cameras is None else list(cameras)
+    sub = Observations(
+        uv_px=obs.uv_px[:, cams], d_px=obs.d_px[:, cams], confidence=obs.confidence[:, cams],
+        occluded=obs.occluded[:, cams], times_s=obs.times_s,
+        camera_names=tuple(obs.camera_names[c] for c in cams), joint_names=obs.joint_names, noise_px=obs.noise_px,
+    )
+    return Task(observations=sub, rig=Rig(tuple(rig[c] for c in cams)), skeleton=skeleton,
+                bone_lengths_m=np.asarray(bone_lengths_m, dtype=np.float64), fps=float(fps), seed=int(seed),
+                initial_pose_m=None if initial_pose_m is None else np.array(initial_pose_m, dtype=np.float64),
+                task_id=task_id)
+
+
 def task_from_observer(result, motion, seed: int, cameras: list[int] | None = None,
                        with_initial_pose: bool = True, task_id: str = "") -> Task:
     """The Task for one method run, from an observer's result.
@@ -208,26 +242,10 @@ def task_from_observer(result, motion, seed: int, cameras: list[int] | None = No
     motion: the canonical ground-truth motion, used only for what the task may
         carry: bone lengths (the performer's skeleton) and the pose at the first
         observed frame (the seed's known initial pose).
-    cameras: indices of the rig's cameras to include (a monocular track passes one).
     """
-    from .camera import Rig
-    from .observe import Observations
-
-    obs = result.observations
-    if tuple(obs.joint_names) != tuple(motion.skeleton.joint_names):
-        raise ValueError(f"observations are of joints {obs.joint_names[:4]}..., the motion's skeleton is "
-                         f"{motion.skeleton.joint_names[:4]}...: observe the canonical motion")
-    cams = list(range(len(obs.camera_names))) if cameras is None else list(cameras)
-    sub = Observations(
-        uv_px=obs.uv_px[:, cams], d_px=obs.d_px[:, cams], confidence=obs.confidence[:, cams],
-        occluded=obs.occluded[:, cams], times_s=obs.times_s,
-        camera_names=tuple(obs.camera_names[c] for c in cams), joint_names=obs.joint_names, noise_px=obs.noise_px,
-    )
-    rig = Rig(tuple(result.task_rig[c] for c in cams))
-    lengths = np.median(motion.bone_lengths_m(), axis=0)
-    initial = result.gt_positions_m[0].copy() if with_initial_pose else None
-    return Task(observations=sub, rig=rig, skeleton=motion.skeleton, bone_lengths_m=lengths,
-                fps=float(result.true_rig[0].fps), seed=int(seed), initial_pose_m=initial, task_id=task_id)
+    return make_task(result.observations, result.task_rig, motion.skeleton,
+                     np.median(motion.bone_lengths_m(), axis=0), result.true_rig[0].fps, seed,
+                     result.gt_positions_m[0] if with_initial_pose else None, cameras, task_id)
 
 
 # --------------------------------------------------------------------------- conformance kit
@@ -273,7 +291,8 @@ def conformance_task(method: Reconstructor, dropout: float = 0.0, seed: int = 0)
     return task, result.gt_positions_m
 
 
-def _values_problem(pos: np.ndarray) -> str:
+def values_problem(pos: np.ndarray) -> str:
+    """Why a prediction's values break the contract (Inf, a partly-NaN frame), or ""."""
     if np.isinf(pos).any():
         return "contains Inf"
     nan = np.isnan(pos)
@@ -311,7 +330,7 @@ def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0) -
                                f"({task.num_frames}, {task.num_joints}, 3) float"))
     if not shape_ok:
         return results
-    problem = _values_problem(pos)
+    problem = values_problem(pos)
     failed = int(np.isnan(pos).all(axis=(1, 2)).sum())
     err_mm = 1000 * np.nanmean(np.linalg.norm(pos - gt, axis=-1)) if failed < task.num_frames else float("nan")
     results.append(CheckResult("values", "fail" if problem else "pass",
@@ -325,9 +344,9 @@ def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0) -
         holey, _ = conformance_task(method, dropout=0.3, seed=1)
         try:
             out = np.asarray(method.reconstruct(holey).positions_m)
-            ok = out.shape == pos.shape and not _values_problem(out)
+            ok = out.shape == pos.shape and not values_problem(out)
             detail = (f"30 % of observations missing: {int(np.isnan(out).all(axis=(1, 2)).sum())} failed frame(s)"
-                      if ok else f"bad output with missing observations: {out.shape}, {_values_problem(out)}")
+                      if ok else f"bad output with missing observations: {out.shape}, {values_problem(out)}")
         except Exception as exc:
             ok, detail = False, f"raised {type(exc).__name__}: {exc}"
         results.append(CheckResult("missing observations", "pass" if ok else "fail", detail))

@@ -142,6 +142,8 @@ class Preset:
     camera_overrides: dict = field(default_factory=dict)
     observer: dict = field(default_factory=dict)
     seeds: tuple[int, ...] = (0,)
+    methods: dict = field(default_factory=dict)  # [methods] table, read by bench.runner
+    run: dict = field(default_factory=dict)      # [run] table (seeds, time_limit_s, ...)
 
     def load_rigs(self) -> list[RigSpec]:
         return [load_rig(r, overrides=self.camera_overrides) for r in self.rigs]
@@ -255,7 +257,7 @@ def list_presets() -> list[str]:
 def load_preset(name_or_path: str | Path) -> Preset:
     path = _resolve(name_or_path, PRESETS_DIR)
     doc = _read_toml(path, "preset")
-    unknown = sorted(set(doc) - {"description", "clips", "rigs", "camera", "observer", "run"})
+    unknown = sorted(set(doc) - {"description", "clips", "rigs", "camera", "observer", "run", "methods"})
     if unknown:
         raise RigError(path, unknown[0], "unknown top-level key")
     for key in ("clips", "rigs"):
@@ -271,7 +273,8 @@ def load_preset(name_or_path: str | Path) -> Preset:
         raise RigError(path, "run.seeds", f"expected a non-empty list of integers, got {seeds!r}")
     preset = Preset(name=path.stem, path=path, description=str(doc.get("description", "")),
                     clips=tuple(doc["clips"]), rigs=tuple(doc["rigs"]), camera_overrides=dict(overrides),
-                    observer=dict(doc.get("observer", {})), seeds=tuple(seeds))
+                    observer=dict(doc.get("observer", {})), seeds=tuple(seeds),
+                    methods=dict(doc.get("methods", {})), run=dict(doc.get("run", {})))
     for r in preset.rigs:  # fail at load time, naming the preset, if a rig is missing or bad
         try:
             load_rig(r, overrides=preset.camera_overrides)

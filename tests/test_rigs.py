@@ -104,7 +104,9 @@ def test_quick_preset_is_tiny_and_standard_is_the_full_set():
     known = set(clip_paths())
     assert set(quick.clips) <= known and set(standard.clips) <= known
     from bench.observe import configs_from_preset
-    assert [c.noise_px for c in configs_from_preset(quick.observer)] == quick.observer["noise_px"]
+    configs = configs_from_preset(quick.observer)
+    assert [(c.box_px, c.noise_px) for c in configs] == [(b, n) for b in quick.observer["box_px"]
+                                                          for n in quick.observer["noise_px"]]
 
 
 def test_bad_preset_names_the_missing_rig(tmp_path):

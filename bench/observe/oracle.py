@@ -120,12 +120,30 @@ class OracleConfig:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+#: Observer settings a preset may list to sweep over (one observer per combination).
+SWEPT_SETTINGS = ("box_px", "noise_px")
+
+
 def configs_from_preset(observer: dict) -> list[OracleConfig]:
-    """A preset's ``[observer]`` table -> one OracleConfig per ``noise_px`` level (a list or a number)."""
+    """A preset's ``[observer]`` table -> one OracleConfig per combination of the listed
+    ``box_px`` and ``noise_px`` values (each a list or a number), box size varying slowest."""
     raw = dict(observer)
-    levels = raw.pop("noise_px", [0.0])
-    levels = levels if isinstance(levels, list) else [levels]
-    return [OracleConfig.from_dict({**raw, "noise_px": float(n)}) for n in levels]
+    swept = [raw.pop(k, [OracleConfig.__dataclass_fields__[k].default]) for k in SWEPT_SETTINGS]
+    swept = [v if isinstance(v, list) else [v] for v in swept]
+    combos = np.array(np.meshgrid(*swept, indexing="ij")).reshape(len(swept), -1).T
+    return [OracleConfig.from_dict({**raw, **{k: float(v) for k, v in zip(SWEPT_SETTINGS, combo)}})
+            for combo in combos]
+
+
+def level_label(config: OracleConfig) -> str:
+    """A short name for an observer setting in result tables: ``box 1px, noise 0px`` (+ dropout/calibration)."""
+    parts = [f"box {config.box_px:g}px", f"noise {config.noise_px:g}px"]
+    if config.dropout:
+        parts.append(f"dropout {100 * config.dropout:g}%")
+    for name, unit in (("focal_error_pct", "%"), ("rotation_error_deg", "deg"), ("translation_error_mm", "mm")):
+        if getattr(config, name):
+            parts.append(f"{name.split('_')[0]} err {getattr(config, name):g}{unit}")
+    return ", ".join(parts)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,129 @@
+"""`mocapbench perf`: the project's performance report, measured, never typed in.
+
+1. The quick preset, cold (a fresh cache): wall time and throughput of every stage —
+   datasets and observations in camera-frames/s, each method's reconstruction and the
+   scoring in frames/s.
+2. Method speed on a longer clip (the DeepMimic kick slerped to 300 fps, 460 frames,
+   18 joints, 1-px oracle boxes): frames/s per method, and points/s for `dlt`.
+3. The metric suite on 10,000 frames x 18 joints (`bench.metrics.perf`): joint-frames/s.
+
+Figures are ratios or throughputs, so they compare across machines of one kind; they
+depend on load (the machine has 2 cores), so each micro-benchmark takes the best of 3.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_write_text
+
+
+def _quick_preset(preset: str) -> tuple[dict, list[tuple]]:
+    from .runner import expand_preset, run
+
+    with tempfile.TemporaryDirectory(prefix="mocapbench-perf-") as tmp:
+        t0 = time.perf_counter()
+        _, info = run(expand_preset(preset), Path(tmp) / "run", Path(tmp) / "cache")
+        wall = time.perf_counter() - t0
+    w, frames = info["wall_s"], info["camera_frames"]
+    rows = [("preset " + preset + ": datasets (framing, GT, contacts)", frames["dataset"], "camera-frames",
+             w["dataset_s"]),
+            ("preset " + preset + ": oracle observations", frames["observe"], "camera-frames", w["observe_s"])]
+    for method, m in sorted(info["methods"].items()):
+        rows.append((f"preset {preset}: {method} (reconstruct, {m['runs']} runs)", m["frames"], "frames",
+                     m["reconstruct_s"]))
+    evaluate_s = sum(m["evaluate_s"] for m in info["methods"].values())
+    rows.append((f"preset {preset}: metrics (all runs)", sum(m["frames"] for m in info["methods"].values()),
+                 "frames", evaluate_s))
+    rows.append((f"preset {preset}: whole run, cold", sum(m["frames"] for m in info["methods"].values()),
+                 "method-frames", wall))
+    return {"wall_s": wall, "info_wall_s": w}, rows
+
+
+def _best_of(fn, repeats: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _method_speed() -> list[tuple]:
+    from .camera import Camera, Rig, intrinsics_from_fov
+    from .motion import resample, to_canonical
+    from .motion.deepmimic import clip_paths, read_deepmimic
+    from .observe.oracle import OracleConfig, observe_oracle
+    from .plugins import get_method, task_from_observer
+
+    motion = to_canonical(resample(read_deepmimic(clip_paths()["kick"]), 300))
+    centre = motion.positions_m.reshape(-1, 3).mean(axis=0)
+    K = intrinsics_from_fov(60.0, 640, 480)
+
+    def rig(n):
+        return Rig(tuple(Camera.look_at(f"c{k}", centre + [4 * np.sin(2 * np.pi * k / n + 0.3), 0.3,
+                                                           4 * np.cos(2 * np.pi * k / n + 0.3)], centre, K, 640, 480,
+                                        fps=300, exposure_s=1e-4) for k in range(n)))
+
+    rows = []
+    for n, methods in ((3, ("dlt", "skeleton-fit")),
+                       (1, ("seed-constraint-p0", "seed-constraint-p1", "seed-constraint-limits", "taylor"))):
+        result = observe_oracle(motion, rig(n), OracleConfig(box_px=1.0, occlusion="off"), seed=0)
+        task = task_from_observer(result, motion, seed=0)
+        for spec in methods:
+            method = get_method(spec)
+            best = _best_of(lambda: method.reconstruct(task))
+            rows.append((f"kick @300 fps, {n} camera(s): {spec}", task.num_frames, "frames", best))
+            if spec == "dlt":
+                rows.append((f"kick @300 fps, {n} cameras: dlt", task.num_frames * task.num_joints, "points", best))
+    return rows
+
+
+def _metrics_speed() -> list[tuple]:
+    from .metrics.perf import measure_throughput
+
+    m = measure_throughput(frames=10000, repeats=3)
+    return [(f"metric suite, 10,000 frames x {m['joints']} joints ({m['metrics']} metrics)",
+             10000 * m["joints"], "joint-frames", m["best_s"])]
+
+
+def perf_report(preset: str = "quick") -> list[dict]:
+    """Every measured row: stage, work, unit, seconds, throughput per second."""
+    _, rows = _quick_preset(preset)
+    rows += _method_speed() + _metrics_speed()
+    return [{"stage": s, "work": int(n), "unit": u, "seconds": float(t), "per_second": float(n / t) if t > 0 else None}
+            for s, n, u, t in rows]
+
+
+def _cmd_perf(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    rows = perf_report(args.preset)
+    table = Table(title="mocapbench perf (this machine; best of 3 for the micro-benchmarks)")
+    for col, justify in (("stage", "left"), ("work", "right"), ("time (s)", "right"), ("throughput", "right")):
+        table.add_column(col, justify=justify)
+    for r in rows:
+        rate = "—" if r["per_second"] is None else f"{r['per_second']:,.0f} {r['unit']}/s"
+        table.add_row(r["stage"], f"{r['work']:,} {r['unit']}", f"{r['seconds']:.3f}", rate)
+    Console(width=max(120, Console().width)).print(table)
+    if args.json:
+        atomic_write_text(args.json, json.dumps(rows, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        "perf", help="time every stage and print throughput (the performance report)",
+        description="Run the preset cold (fresh cache) and time each stage: datasets and observations "
+        "(camera-frames/s), each method's reconstruction and the scoring (frames/s); then method speed on a "
+        "460-frame clip (frames/s; dlt also in points/s) and the metric suite on 10,000 frames (joint-frames/s).")
+    p.add_argument("--preset", default="quick", help="preset to time (default quick)")
+    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    p.set_defaults(func=_cmd_perf)

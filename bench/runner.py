@@ -1,0 +1,485 @@
+"""The benchmark run: a preset expanded into a matrix, every stage cached, one results table.
+
+Matrix: clips x rigs x observers (every combination of the preset's box sizes and noise
+levels) x seeds x methods. A method runs where its requirements fit: the **monocular**
+track gives it one camera of each rig (the first, or each in turn:
+``[methods] monocular_cameras``), the **multi-view** track all cameras of each rig with
+two or more.
+
+Stages and their cache (``$MOCAPBENCH_CACHE``, default ``.mocapbench/``), keyed by content:
+datasets (clip x rig, `bench.dataset`), observations (dataset x observer x seed). A rerun
+skips what exists. Method runs are isolated: an exception, a wrong shape, non-finite
+garbage or a run past ``time_limit_s`` becomes a failure row with the reason; the run goes on.
+
+Output in the run folder: ``results.parquet`` and ``results.csv`` (one row per job x metric x
+joint group, sorted, so the same seed and inputs give byte-identical tables), ``run.json``
+(expanded config, versions, wall time per stage, the jobs) and ``predictions/<job>.npz``
+(per-frame positions, for the report's plots).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .atomic import atomic_path, atomic_write_text
+from .camera import load_calibration_json, save_calibration_json
+from .dataset import Dataset, build_dataset, cache_dir, content_key, load_dataset, save_npz_atomic
+from .errors import InputError
+from .metrics import MetricContext, evaluate
+from .motion.catalog import find_clip
+from .observe import Observations, configs_from_preset, observe_positions
+from .observe.oracle import OracleConfig, level_label
+from .plugins import Prediction, get_method, make_task, values_problem
+from .rigs import load_preset
+
+#: Columns of the results table, in order.
+RESULT_COLUMNS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "version", "seed",
+                  "metric", "group", "value", "unit", "higher_is_better", "status", "reason", "detail"]
+SORT_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed", "metric", "group"]
+TRACKS = ("monocular", "multi-view")
+#: The metric leaderboards rank by (group "all"), and its direction.
+PRIMARY_METRIC = "mpjpe"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A preset expanded: everything that decides the results."""
+
+    preset: str
+    clips: tuple[str, ...]
+    rigs: tuple[str, ...]
+    observers: tuple[dict, ...]          # OracleConfig fields, one per level
+    seeds: tuple[int, ...]
+    monocular: tuple[str, ...]
+    multiview: tuple[str, ...]
+    monocular_cameras: str = "first"     # "first" | "each"
+    time_limit_s: float = 60.0
+    camera_overrides: dict = field(default_factory=dict)
+
+
+def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunConfig:
+    """Read a preset into a RunConfig; `methods` (specs) replaces both method lists when given."""
+    preset = load_preset(name_or_path)
+    table = preset.methods
+    mono, multi = list(table.get("monocular", [])), list(table.get("multiview", []))
+    if methods:  # --method: these specs only, on the preset's tracks for them, else where they fit
+        chosen_mono = [m for m in methods if m in mono]
+        chosen_multi = [m for m in methods if m in multi]
+        for spec in (m for m in methods if m not in mono and m not in multi):
+            req = get_method(spec).requirements
+            if req.min_cameras <= 1:
+                chosen_mono.append(spec)
+            if req.max_cameras is None or req.max_cameras >= 2:
+                chosen_multi.append(spec)
+        mono, multi = chosen_mono, chosen_multi
+    if not mono and not multi:
+        raise InputError(f"{preset.path}: no methods (a [methods] table with monocular / multiview lists)")
+    each = table.get("monocular_cameras", "first")
+    if each not in ("first", "each"):
+        raise InputError(f"{preset.path}: methods.monocular_cameras must be 'first' or 'each', got {each!r}")
+    limit = float(preset.run.get("time_limit_s", 60.0))
+    if not limit > 0:
+        raise InputError(f"{preset.path}: run.time_limit_s must be positive, got {limit}")
+    try:
+        observers = tuple(c.as_dict() for c in configs_from_preset(preset.observer))
+    except ValueError as exc:
+        raise InputError(f"{preset.path}: observer: {exc}") from None
+    for spec in mono + multi:
+        get_method(spec)  # unknown methods fail now, naming the spec
+    return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=observers,
+                     seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi), monocular_cameras=each,
+                     time_limit_s=limit, camera_overrides=dict(preset.camera_overrides))
+
+
+@dataclass(frozen=True)
+class Job:
+    """One method run: everything a worker process needs, as plain data."""
+
+    job_id: str
+    track: str
+    clip: str
+    rig: str
+    cameras: tuple[int, ...]
+    camera_label: str
+    level: str
+    seed: int
+    method: str
+    dataset_dir: str
+    observations_path: str
+    task_rig_path: str
+    time_limit_s: float
+    predictions_path: str
+    num_frames: int
+
+
+class MethodTimeout(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise MethodTimeout()
+
+
+def _base_row(job: Job, version: str) -> dict:
+    return {"track": job.track, "clip": job.clip, "rig": job.rig, "cameras": job.camera_label,
+            "observer": "oracle", "level": job.level, "method": job.method, "version": version, "seed": job.seed}
+
+
+def _failure(job: Job, version: str, reason: str) -> list[dict]:
+    return [dict(_base_row(job, version), metric="failure_rate", group="all", value=100.0, unit="%",
+                 higher_is_better=False, status="failed", reason=reason, detail="")]
+
+
+def run_job(job: Job) -> tuple[list[dict], dict]:
+    """Run one method on its task and score it. Returns (result rows, timings in s).
+
+    Never raises for a method's fault: a crash, a wrong shape, Inf or partly-NaN frames or a
+    run past the time limit become one failure row with the reason.
+    """
+    timings = {"reconstruct_s": 0.0, "evaluate_s": 0.0}
+    method = get_method(job.method)
+    dataset = load_dataset(job.dataset_dir)
+    obs = Observations.load_npz(job.observations_path)
+    task = make_task(obs, load_calibration_json(job.task_rig_path), dataset.skeleton, dataset.bone_lengths_m,
+                     dataset.fps, job.seed, dataset.positions_m[0], list(job.cameras), task_id=job.job_id)
+    use_alarm = hasattr(signal, "setitimer") and _in_main_thread()
+    if use_alarm:
+        previous = signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, job.time_limit_s)
+    t0 = time.perf_counter()
+    try:
+        prediction = method.reconstruct(task)
+    except MethodTimeout:
+        return _failure(job, method.version, f"time limit: still running after {job.time_limit_s:g} s"), timings
+    except Exception as exc:  # isolation: a method's crash is its own result
+        return _failure(job, method.version, f"raised {type(exc).__name__}: {exc}"[:500]), timings
+    finally:
+        if use_alarm:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+        timings["reconstruct_s"] = time.perf_counter() - t0
+    try:
+        pos = np.asarray(getattr(prediction, "positions_m", None))
+    except (TypeError, ValueError):
+        pos = np.asarray(None)
+    expected = (task.num_frames, task.num_joints, 3)
+    if not isinstance(prediction, Prediction) or pos.shape != expected or not np.issubdtype(pos.dtype, np.floating):
+        return _failure(job, method.version, f"wrong output: positions_m {pos.shape} {pos.dtype}, "
+                                             f"expected {expected} float"), timings
+    problem = values_problem(pos)
+    if problem:
+        return _failure(job, method.version, f"bad values: {problem}"), timings
+    save_npz_atomic(job.predictions_path, positions_m=pos.astype(np.float64))
+    t1 = time.perf_counter()
+    ctx = MetricContext(fps=dataset.fps, joint_names=dataset.skeleton.joint_names, bones=dataset.skeleton.bones,
+                        contacts=dataset.contacts, cameras=list(task.rig), observations=task.observations)
+    scores = evaluate(dataset.positions_m, pos, ctx)
+    timings["evaluate_s"] = time.perf_counter() - t1
+    base = _base_row(job, method.version)
+    rows = [dict(base, metric=s.metric, group=s.group, value=float(s.value), unit=s.unit,
+                 higher_is_better=bool(s.higher_is_better), status="ok", reason="",
+                 detail=json.dumps(s.detail, sort_keys=True, default=_jsonable) if s.detail else "")
+            for s in scores]
+    return rows, timings
+
+
+def _jsonable(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return str(value)
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _progress(total: int, label: str):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TextColumn("{task.description}"), transient=False, disable=not sys.stderr.isatty())
+
+
+def prepare(config: RunConfig, run_dir: Path, cache: Path) -> tuple[list[Job], dict]:
+    """Stages 1-2: datasets and observations (cached); returns the method jobs and stage times."""
+    from .rigs import load_rig
+
+    times = {"dataset_s": 0.0, "observe_s": 0.0}
+    frames = {"dataset": 0, "observe": 0}
+    jobs: list[Job] = []
+    for clip_name in config.clips:
+        clip = find_clip(clip_name)
+        for rig_name in config.rigs:
+            t0 = time.perf_counter()
+            dataset = build_dataset(clip, load_rig(rig_name, overrides=config.camera_overrides), cache)
+            times["dataset_s"] += time.perf_counter() - t0
+            frames["dataset"] += dataset.num_frames * len(dataset.rig)
+            for observer in config.observers:
+                oracle = OracleConfig.from_dict(observer)
+                for seed in config.seeds:
+                    t0 = time.perf_counter()
+                    obs_path, rig_path = _observations(dataset, oracle, seed, cache)
+                    times["observe_s"] += time.perf_counter() - t0
+                    frames["observe"] += dataset.num_frames * len(dataset.rig)
+                    jobs += _jobs_for(config, dataset, level_label(oracle), seed, obs_path, rig_path, run_dir)
+    return jobs, {"times": times, "camera_frames": frames}
+
+
+def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path) -> tuple[Path, Path]:
+    key = content_key("observations", dataset.key, oracle.as_dict(), seed)
+    folder = cache / "observations"
+    obs_path, rig_path = folder / f"{dataset.clip}-{dataset.rig_name}-{key}.npz", folder / f"{key}-task-rig.json"
+    if not (obs_path.exists() and rig_path.exists()):
+        result = observe_positions(dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, oracle,
+                                   seed, dataset.clip)
+        save_calibration_json(result.task_rig, rig_path)
+        result.observations.save_npz(obs_path)  # written last: its presence means both are complete
+    return obs_path, rig_path
+
+
+def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_path: Path, rig_path: Path,
+              run_dir: Path) -> list[Job]:
+    n_cams = len(dataset.rig)
+    cells: list[tuple[str, tuple[int, ...], str, str]] = []
+    mono_cams = [0] if config.monocular_cameras == "first" else list(range(n_cams))
+    for spec in config.monocular:
+        cells += [("monocular", (c,), dataset.rig[c].name, spec) for c in mono_cams]
+    if n_cams >= 2:
+        cells += [("multi-view", tuple(range(n_cams)), "all", spec) for spec in config.multiview]
+    jobs = []
+    for track, cams, label, spec in cells:
+        ok, _ = get_method(spec).requirements.fits(len(cams), has_initial_pose=True)
+        if not ok:
+            continue
+        job_id = content_key(track, dataset.key, level, seed, cams, spec)
+        jobs.append(Job(job_id=job_id, track=track, clip=dataset.clip, rig=dataset.rig_name, cameras=cams,
+                        camera_label=label, level=level, seed=seed, method=spec, dataset_dir=str(dataset.path),
+                        observations_path=str(obs_path), task_rig_path=str(rig_path),
+                        time_limit_s=config.time_limit_s,
+                        predictions_path=str(run_dir / "predictions" / f"{job_id}.npz"),
+                        num_frames=dataset.num_frames))
+    return jobs
+
+
+def results_frame(rows: list[dict]):
+    """Rows as the sorted results DataFrame (the table written to results.parquet / .csv)."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    df["seed"] = df["seed"].astype("int64")
+    df["value"] = df["value"].astype("float64")
+    df["higher_is_better"] = df["higher_is_better"].astype(bool)
+    return df.sort_values(SORT_KEYS, kind="stable").reset_index(drop=True)
+
+
+def write_results(df, run_dir: Path) -> None:
+    """results.parquet and results.csv, atomically."""
+    with atomic_path(run_dir / "results.parquet") as tmp:
+        df.to_parquet(tmp, index=False)
+    with atomic_path(run_dir / "results.csv") as tmp:
+        df.to_csv(tmp, index=False)
+
+
+def read_results(run_dir: str | Path):
+    import pandas as pd
+
+    path = Path(run_dir) / "results.parquet"
+    if not path.exists():
+        raise InputError(f"{path}: no results table (is {run_dir} a run folder written by `mocapbench run`?)")
+    return pd.read_parquet(path)
+
+
+def summarize(df, groups: tuple[str, ...] = ("all",)):
+    """Per (track, method, metric, group): the mean over clips, rigs, levels and seeds of the
+    successful runs, with unit and direction; plus each method's failure share (%, runs).
+
+    Returns a DataFrame with columns track, method, metric, group, value, unit, higher_is_better.
+    """
+    import pandas as pd
+
+    ok = df[(df["status"] == "ok") & df["group"].isin(groups)]
+    agg = (ok.groupby(["track", "method", "metric", "group"], sort=True)
+             .agg(value=("value", "mean"), unit=("unit", "first"), higher_is_better=("higher_is_better", "first"))
+             .reset_index())
+    runs = df.drop_duplicates(["track", "clip", "rig", "cameras", "level", "method", "seed"])
+    failed = (runs.assign(failed=(runs["status"] == "failed") * 100.0)
+                  .groupby(["track", "method"], sort=True)["failed"].mean().reset_index())
+    failed = failed.rename(columns={"failed": "value"}).assign(metric="runs_failed", group="all", unit="%",
+                                                                higher_is_better=False)
+    return pd.concat([agg, failed[agg.columns]], ignore_index=True).sort_values(
+        ["track", "method", "metric", "group"]).reset_index(drop=True)
+
+
+def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1,
+        quiet: bool = False) -> tuple[object, dict]:
+    """Run the matrix; writes the run folder. Returns (results DataFrame, run.json dict)."""
+    run_dir = Path(run_dir)
+    cache = cache_dir(cache)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"{run_dir}: run folder is not writable ({exc.strerror})") from None
+    wall0 = time.perf_counter()
+    job_list, prep = prepare(config, run_dir, cache)
+    rows: list[dict] = []
+    method_times: dict[str, dict] = {}
+    t0 = time.perf_counter()
+    with _progress(len(job_list), "methods") as bar:
+        task = bar.add_task("", total=len(job_list))
+
+        def collect(job: Job, out: tuple[list[dict], dict]):
+            job_rows, timing = out
+            rows.extend(job_rows)
+            acc = method_times.setdefault(job.method, {"reconstruct_s": 0.0, "evaluate_s": 0.0, "frames": 0, "runs": 0})
+            acc["reconstruct_s"] += timing["reconstruct_s"]
+            acc["evaluate_s"] += timing["evaluate_s"]
+            acc["frames"] += job.num_frames
+            acc["runs"] += 1
+            bar.update(task, advance=1, description=f"{job.clip} / {job.rig} / {job.method}")
+
+        if jobs <= 1:
+            for job in job_list:
+                collect(job, run_job(job))
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = {pool.submit(run_job, job): job for job in job_list}
+                try:
+                    for fut in as_completed(futures):
+                        collect(futures[fut], fut.result())
+                except BaseException:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+    methods_s = time.perf_counter() - t0
+    df = results_frame(rows)
+    write_results(df, run_dir)
+    info = {
+        "preset": config.preset,
+        "config": asdict(config),
+        "config_key": content_key(asdict(config)),
+        "versions": _versions(),
+        "cache": str(cache),
+        "executor": "in-process" if jobs <= 1 else f"process pool ({jobs} workers)",
+        "wall_s": {**prep["times"], "methods_s": methods_s, "total_s": time.perf_counter() - wall0},
+        "camera_frames": prep["camera_frames"],
+        "methods": method_times,
+        "jobs": [asdict(j) for j in job_list],
+        "failures": int((df["status"] == "failed").sum()),
+    }
+    atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, sort_keys=True, default=_jsonable) + "\n")
+    return df, info
+
+
+def _versions() -> dict:
+    from importlib import metadata
+
+    out = {"mocapbench": __version__, "python": platform.python_version()}
+    for dist in ("numpy", "scipy", "pandas", "pyarrow"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def load_run(run_dir: str | Path) -> tuple[object, dict]:
+    """(results DataFrame, run.json dict) of a run folder."""
+    run_dir = Path(run_dir)
+    df = read_results(run_dir)
+    info_path = run_dir / "run.json"
+    info = json.loads(info_path.read_text()) if info_path.exists() else {}
+    return df, info
+
+
+# --------------------------------------------------------------------------- terminal table
+
+#: Columns of the compact leaderboard: (metric, short header with unit).
+COMPACT_COLUMNS = (("mpjpe", "MPJPE mm"), ("pa_mpjpe", "PA-MPJPE mm"), ("accel_error", "accel m/s²"),
+                   ("jitter_rms", "jitter mm"), ("wobble_rms", "wobble mm"), ("pops_per_min", "pops /min"),
+                   ("foot_slide", "foot-slide mm/s"), ("wrong_fork_rate", "forks %"),
+                   ("reprojection_error", "reproj px"), ("runs_failed", "failed %"))
+
+
+def leaderboard(summary, track: str):
+    """One track's leaderboard: methods (rows, best primary metric first) x COMPACT_COLUMNS."""
+    sub = summary[(summary["track"] == track) & (summary["group"] == "all")]
+    table = sub.pivot_table(index="method", columns="metric", values="value", aggfunc="first")
+    table = table.reindex(columns=[m for m, _ in COMPACT_COLUMNS if m in table.columns])
+    if PRIMARY_METRIC in table.columns:
+        table = table.sort_values(PRIMARY_METRIC, na_position="last", kind="stable")
+    return table
+
+
+def print_leaderboard(df) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    summary = summarize(df)
+    console = Console(width=max(140, Console().width))
+    headers = dict(COMPACT_COLUMNS)
+    for track in TRACKS:
+        table = leaderboard(summary, track)
+        if table.empty:
+            continue
+        out = Table(title=f"{track} track — ranked by MPJPE (mm, mean over clips, rigs, observers, seeds)")
+        out.add_column("method", no_wrap=True)
+        for metric in table.columns:
+            out.add_column(headers[metric], justify="right")
+        for method, row in table.iterrows():
+            out.add_row(method, *[("—" if not np.isfinite(v) else f"{v:.3g}") for v in row.to_numpy(float)])
+        console.print(out)
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _cmd_run(args) -> int:
+    config = expand_preset(args.preset, args.method)
+    df, info = run(config, args.out, args.cache, jobs=args.jobs)
+    print_leaderboard(df)
+    wall = info["wall_s"]
+    print(f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
+          f"(datasets {wall['dataset_s']:.1f} s, observations {wall['observe_s']:.1f} s, "
+          f"methods+metrics {wall['methods_s']:.1f} s); results in {args.out}/results.parquet")
+    if args.report:
+        from .report import build_report
+
+        paths = build_report(args.out, args.report)
+        print("report: " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="run the benchmark matrix of a preset and write the results table",
+        description="Expand a preset (scenes/presets/NAME.toml: clips x rigs x observers x seeds x methods) and "
+        "run it: datasets and observations are cached by content in $MOCAPBENCH_CACHE (default .mocapbench/), "
+        "every method run is isolated (a crash, bad output or time-out becomes failure rows). Writes "
+        "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units), OUT/run.json "
+        "and prints the leaderboard.")
+    p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
+    p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")
+    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes for method runs (default 1: in-process)")
+    p.add_argument("--method", action="append", metavar="SPEC",
+                   help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'")
+    p.add_argument("--report", metavar="DIR", default=None,
+                   help="also write the leaderboard report (Markdown + HTML) into DIR, e.g. reports")
+    p.set_defaults(func=_cmd_run)

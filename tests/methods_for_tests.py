@@ -1,0 +1,52 @@
+"""Deliberately broken methods for the runner's isolation tests (loaded as ``methods_for_tests:Name``)."""
+
+import time
+
+import numpy as np
+
+from bench.plugins import Prediction, Reconstructor, Requirements
+
+
+class _Mono(Reconstructor):
+    requirements = Requirements(min_cameras=1, max_cameras=1, needs_initial_pose=True)
+
+    def _hold(self, task):
+        return np.repeat(task.initial_pose_m[None], task.num_frames, axis=0)
+
+
+class Raises(_Mono):
+    name = "test-raises"
+
+    def reconstruct(self, task):
+        raise RuntimeError("boom")
+
+
+class WrongShape(_Mono):
+    name = "test-wrong-shape"
+
+    def reconstruct(self, task):
+        return Prediction(self._hold(task)[:, :3])
+
+
+class Garbage(_Mono):
+    name = "test-garbage"
+
+    def reconstruct(self, task):
+        pos = self._hold(task)
+        pos[2] = np.inf
+        return Prediction(pos)
+
+
+class Sleeps(_Mono):
+    name = "test-sleeps"
+
+    def reconstruct(self, task):
+        time.sleep(30)
+        return Prediction(self._hold(task))
+
+
+class Hold(_Mono):
+    name = "test-hold"
+
+    def reconstruct(self, task):
+        return Prediction(self._hold(task))

@@ -1,0 +1,186 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bench.cli import main
+from bench.errors import InputError
+from bench.gate import baseline_from_run, compare
+from bench.runner import RESULT_COLUMNS, expand_preset, run, summarize
+
+PRESET = """
+description = "test: one clip, a mono and a stereo rig, tiny images"
+clips = ["walk"]
+rigs = ["mono-front", "stereo"]
+[camera]
+width_px = 160
+height_px = 120
+[observer]
+box_px = [1.0, 4.0]
+noise_px = 0.0
+occlusion = "flag"
+[methods]
+monocular = {mono}
+multiview = ["dlt"]
+[run]
+seeds = [0]
+time_limit_s = 2.0
+"""
+
+
+def write_preset(tmp_path, mono=("seed-constraint-p0",), name="p.toml"):
+    path = tmp_path / name
+    path.write_text(PRESET.format(mono=json.dumps(list(mono))))
+    return path
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("run")
+    config = expand_preset(str(write_preset(tmp)))
+    df, info = run(config, tmp / "out", tmp / "cache")
+    return tmp, config, df, info
+
+
+def test_matrix_runs_methods_where_they_fit(small_run):
+    _, config, df, info = small_run
+    assert list(df.columns) == RESULT_COLUMNS
+    runs = df.drop_duplicates(["track", "rig", "cameras", "level", "method"])
+    # seed-constraint-p0 (monocular) on the first camera of both rigs, dlt only on the stereo rig; 2 box sizes
+    assert sorted(zip(runs.track, runs.rig, runs.method)) == sorted(
+        [("monocular", "mono-front", "seed-constraint-p0")] * 2 + [("monocular", "stereo", "seed-constraint-p0")] * 2
+        + [("multi-view", "stereo", "dlt")] * 2)
+    assert set(df.level) == {"box 1px, noise 0px", "box 4px, noise 0px"}
+    assert (df.status == "ok").all()
+    mpjpe = df[(df.metric == "mpjpe") & (df.group == "all")]
+    assert (mpjpe.unit == "mm").all() and mpjpe.value.between(0, 1000).all()
+    assert set(info["wall_s"]) == {"dataset_s", "observe_s", "methods_s", "total_s"}
+
+
+def test_same_seed_gives_byte_identical_tables_and_the_cache_is_reused(small_run, tmp_path):
+    tmp, config, df, info = small_run
+    before = sorted(p.name for p in (tmp / "cache" / "datasets").iterdir())
+    df2, info2 = run(config, tmp_path / "again", tmp / "cache")
+    assert sorted(p.name for p in (tmp / "cache" / "datasets").iterdir()) == before
+    assert (tmp_path / "again" / "results.parquet").read_bytes() == (tmp / "out" / "results.parquet").read_bytes()
+    assert (tmp_path / "again" / "results.csv").read_bytes() == (tmp / "out" / "results.csv").read_bytes()
+    # cached stages take a fraction of building them
+    assert info2["wall_s"]["dataset_s"] < info["wall_s"]["dataset_s"]
+
+
+def test_process_pool_gives_the_same_table(small_run, tmp_path):
+    tmp, config, _, _ = small_run
+    run(config, tmp_path / "pool", tmp / "cache", jobs=2)
+    assert (tmp_path / "pool" / "results.csv").read_bytes() == (tmp / "out" / "results.csv").read_bytes()
+
+
+def test_broken_methods_cost_only_their_own_rows(small_run, tmp_path):
+    tmp, _, good, _ = small_run
+    broken = ["methods_for_tests:Raises", "methods_for_tests:WrongShape", "methods_for_tests:Garbage",
+              "methods_for_tests:Sleeps"]
+    config = expand_preset(str(write_preset(tmp_path, ["seed-constraint-p0", *broken])))
+    df, info = run(config, tmp_path / "out", tmp / "cache", jobs=2)
+    failed = df[df.status == "failed"]
+    assert set(failed.method) == set(broken)
+    reasons = dict(zip(failed.method, failed.reason))
+    assert "RuntimeError: boom" in reasons["methods_for_tests:Raises"]
+    assert "wrong output" in reasons["methods_for_tests:WrongShape"]
+    assert "Inf" in reasons["methods_for_tests:Garbage"]
+    assert "time limit" in reasons["methods_for_tests:Sleeps"]
+    ok = df[df.status == "ok"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(ok, good.reset_index(drop=True))  # the good rows are untouched
+    assert info["failures"] == len(failed)
+
+
+def test_failed_runs_show_in_the_summary(tmp_path, small_run):
+    tmp = small_run[0]
+    config = expand_preset(str(write_preset(tmp_path, ["methods_for_tests:Raises", "methods_for_tests:Hold"])))
+    df, _ = run(config, tmp_path / "out", tmp / "cache")
+    s = summarize(df)
+    fail = s[(s.metric == "runs_failed")].set_index("method")["value"]
+    assert fail["methods_for_tests:Raises"] == 100.0 and fail["methods_for_tests:Hold"] == 0.0
+
+
+def test_bad_presets_are_user_errors(tmp_path):
+    bad = write_preset(tmp_path, ["no-such-method"])
+    with pytest.raises(InputError, match="unknown method 'no-such-method'"):
+        expand_preset(str(bad))
+    text = PRESET.format(mono='["dlt"]').replace("[methods]", "[methods]\nmonocular_cameras = 'some'")
+    (tmp_path / "b.toml").write_text(text)
+    with pytest.raises(InputError, match="monocular_cameras"):
+        expand_preset(str(tmp_path / "b.toml"))
+
+
+def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small_run, tmp_path, monkeypatch):
+    tmp, config, _, _ = small_run
+    baseline = baseline_from_run(tmp / "out")
+    code, rows, _ = compare(tmp / "out", baseline)
+    assert code == 0 and not [r for r in rows if r["change"] == "regressed"]
+
+    import reconstructors.dlt as dlt
+
+    original = dlt.DLT.reconstruct
+
+    def worse(self, task):  # a "change" that adds 3 cm of error to every joint
+        pred = original(self, task)
+        pred.positions_m = pred.positions_m + np.random.default_rng(0).normal(0, 0.03, pred.positions_m.shape)
+        return pred
+
+    monkeypatch.setattr(dlt.DLT, "reconstruct", worse)
+    run(config, tmp_path / "worse", tmp / "cache")
+    code, rows, _ = compare(tmp_path / "worse", baseline)
+    assert code == 1
+    regressed = {r["key"] for r in rows if r["change"] == "regressed"}
+    assert "multi-view | dlt | mpjpe | all" in regressed
+    assert not [k for k in regressed if "| dlt |" not in k]
+
+
+def test_gate_cannot_compare_another_preset(small_run, tmp_path):
+    tmp, _, _, _ = small_run
+    baseline = baseline_from_run(tmp / "out")
+    baseline["preset"] = "standard"
+    assert compare(tmp / "out", baseline)[0] == 2
+    baseline = baseline_from_run(tmp / "out")
+    baseline["values"]["multi-view | dlt | no_such_metric | all"] = {"value": 1.0, "unit": "mm",
+                                                                    "higher_is_better": False}
+    code, _, reason = compare(tmp / "out", baseline)
+    assert code == 2 and "missing" in reason
+
+
+def test_gate_cli_exit_codes_and_update(small_run, tmp_path, capsys):
+    tmp = small_run[0]
+    base = tmp_path / "baseline.json"
+    assert main(["gate", str(tmp / "out"), "--baseline", str(base), "--update"]) == 0
+    assert main(["gate", str(tmp / "out"), "--baseline", str(base)]) == 0
+    assert "PASS" in capsys.readouterr().out
+    doc = json.loads(base.read_text())
+    doc["values"]["multi-view | dlt | mpjpe | all"]["value"] /= 2  # the baseline was twice as good
+    base.write_text(json.dumps(doc))
+    assert main(["gate", str(tmp / "out"), "--baseline", str(base)]) == 1
+    assert "regressed" in capsys.readouterr().out
+    assert main(["gate", str(tmp / "out"), "--baseline", str(tmp_path / "none.json")]) == 2
+
+
+def test_ctrl_c_leaves_no_half_written_file(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    preset = write_preset(tmp_path, ["methods_for_tests:Sleeps"])
+    preset.write_text(preset.read_text().replace("time_limit_s = 2.0", "time_limit_s = 60.0"))
+    env = dict(os.environ, PYTHONPATH=str(os.path.dirname(__file__)))
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    proc = subprocess.Popen([sys.executable, "-m", "bench.cli", "run", "--preset", str(preset), "--out", str(out),
+                             "--cache", str(cache)], env=env, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not list(cache.glob("observations/*.npz")) and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)  # inside the sleeping method now
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 130, proc.stderr.read()
+    assert not (out / "results.parquet").exists() and not (out / "results.csv").exists()
+    leftovers = [p for p in tmp_path.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
+    assert leftovers == []
