@@ -154,21 +154,14 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
     obs = Observations.load_npz(job.observations_path)
     task = make_task(obs, load_calibration_json(job.task_rig_path), dataset.skeleton, dataset.bone_lengths_m,
                      dataset.fps, job.seed, dataset.positions_m[0], list(job.cameras), task_id=job.job_id)
-    use_alarm = hasattr(signal, "setitimer") and _in_main_thread()
-    if use_alarm:
-        previous = signal.signal(signal.SIGALRM, _alarm)
-        signal.setitimer(signal.ITIMER_REAL, job.time_limit_s)
     t0 = time.perf_counter()
     try:
-        prediction = method.reconstruct(task)
+        prediction = _call_with_time_limit(method.reconstruct, task, job.time_limit_s)
     except MethodTimeout:
         return _failure(job, method.version, f"time limit: still running after {job.time_limit_s:g} s"), timings
     except Exception as exc:  # isolation: a method's crash is its own result
         return _failure(job, method.version, f"raised {type(exc).__name__}: {exc}"[:500]), timings
     finally:
-        if use_alarm:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, previous)
         timings["reconstruct_s"] = time.perf_counter() - t0
     try:
         pos = np.asarray(getattr(prediction, "positions_m", None))
@@ -193,6 +186,42 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
                  detail=json.dumps(s.detail, sort_keys=True, default=_jsonable) if s.detail else "")
             for s in scores]
     return rows, timings
+
+
+def _call_with_time_limit(fn, arg, limit_s: float):
+    """fn(arg), raising MethodTimeout after limit_s seconds.
+
+    In a process's main thread (in-process and process-pool executors) a SIGALRM timer
+    interrupts the method. Elsewhere (Dask runs tasks in worker threads) the method runs
+    in a daemon thread that is abandoned at the limit: the run goes on, the stray thread
+    finishes or dies with its worker process.
+    """
+    if hasattr(signal, "setitimer") and _in_main_thread():
+        previous = signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, limit_s)
+        try:
+            return fn(arg)
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+    import threading
+
+    box: dict = {}
+
+    def target():
+        try:
+            box["value"] = fn(arg)
+        except BaseException as exc:  # handed to the caller below
+            box["error"] = exc
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(limit_s)
+    if thread.is_alive():
+        raise MethodTimeout()
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
 
 
 def _jsonable(value):
@@ -327,8 +356,13 @@ def summarize(df, groups: tuple[str, ...] = ("all",)):
 
 
 def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1,
-        quiet: bool = False) -> tuple[object, dict]:
-    """Run the matrix; writes the run folder. Returns (results DataFrame, run.json dict)."""
+        scheduler: str | None = None, workers: int = 0) -> tuple[object, dict]:
+    """Run the matrix; writes the run folder. Returns (results DataFrame, run.json dict).
+
+    Executor: in-process (jobs=1), a local process pool (jobs=N), or Dask distributed — an
+    existing cluster (scheduler="tcp://host:8786") or a local one (workers=N). Every executor
+    gives the same results table.
+    """
     run_dir = Path(run_dir)
     cache = cache_dir(cache)
     try:
@@ -356,7 +390,9 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
             acc["runs"] += 1
             bar.update(task, advance=1, description=f"{job.clip} / {job.rig} / {job.method}")
 
-        if jobs <= 1:
+        if scheduler is not None or workers:
+            _run_dask(job_list, collect, scheduler, workers)
+        elif jobs <= 1:
             for job in job_list:
                 collect(job, run_job(job))
         else:
@@ -377,7 +413,8 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
         "config_key": content_key(asdict(config)),
         "versions": _versions(),
         "cache": str(cache),
-        "executor": "in-process" if jobs <= 1 else f"process pool ({jobs} workers)",
+        "executor": (f"dask {scheduler}" if scheduler else f"dask local cluster ({workers} workers)" if workers
+                     else "in-process" if jobs <= 1 else f"process pool ({jobs} workers)"),
         "wall_s": {**prep["times"], "methods_s": methods_s, "total_s": time.perf_counter() - wall0},
         "camera_frames": prep["camera_frames"],
         "methods": method_times,
@@ -386,6 +423,43 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
     }
     atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, sort_keys=True, default=_jsonable) + "\n")
     return df, info
+
+
+#: Tries per method job on Dask: a job whose worker dies is re-run elsewhere by the scheduler;
+#: this bounds re-runs after errors that are not the method's (those become failure rows).
+DASK_RETRIES = 3
+
+
+def _run_dask(job_list: list[Job], collect, scheduler: str | None, workers: int) -> None:
+    """Run the jobs on Dask distributed, collecting each result once, in completion order.
+
+    Workers read datasets and observations from the cache folder and write predictions into
+    the run folder, so both must be on storage every worker sees (a shared file system on a
+    cluster). A worker that dies mid-task has its tasks rescheduled on the others; the
+    client keeps one future per job, so no row is lost or duplicated.
+    """
+    from distributed import Client, LocalCluster, as_completed as dask_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(scheduler or cluster)
+    try:
+        futures = {client.submit(run_job, job, key=f"job-{job.job_id}", retries=DASK_RETRIES, pure=False): job
+                   for job in job_list}
+        for fut in dask_completed(futures):
+            job = futures[fut]
+            try:
+                out = fut.result()
+            except Exception as exc:  # failed on every try (not the method's fault: run_job isolates those)
+                out = (_failure(job, get_method(job.method).version,
+                                f"job failed on every try ({DASK_RETRIES + 1}): {type(exc).__name__}: {exc}"[:500]),
+                       {"reconstruct_s": 0.0, "evaluate_s": 0.0})
+            collect(job, out)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def _versions() -> dict:
@@ -452,7 +526,7 @@ def print_leaderboard(df) -> None:
 
 def _cmd_run(args) -> int:
     config = expand_preset(args.preset, args.method)
-    df, info = run(config, args.out, args.cache, jobs=args.jobs)
+    df, info = run(config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
     print_leaderboard(df)
     wall = info["wall_s"]
     print(f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
@@ -478,6 +552,11 @@ def register_cli(subparsers) -> None:
     p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes for method runs (default 1: in-process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run method jobs on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (cache and --out "
+                   "must be on storage every worker sees)")
+    p.add_argument("--workers", type=int, default=0, metavar="N",
+                   help="run method jobs on a local Dask cluster of N worker processes")
     p.add_argument("--method", action="append", metavar="SPEC",
                    help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'")
     p.add_argument("--report", metavar="DIR", default=None,

@@ -50,3 +50,13 @@ class Hold(_Mono):
 
     def reconstruct(self, task):
         return Prediction(self._hold(task))
+
+
+class SlowHold(_Mono):
+    """Holds the initial pose after 0.3 s of 'work': makes a cluster run long enough to kill a worker mid-run."""
+
+    name = "test-slow-hold"
+
+    def reconstruct(self, task):
+        time.sleep(0.3)
+        return Prediction(self._hold(task))

@@ -1,0 +1,84 @@
+"""Scale-out: a real Dask scheduler and two workers on 127.0.0.1 give the in-process table."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from bench.runner import expand_preset, run
+
+from test_runner import write_preset
+
+BIN = Path(sys.executable).parent
+
+
+def _start(args, log):
+    return subprocess.Popen([str(BIN / "dask"), *args], stdout=log, stderr=subprocess.STDOUT,
+                            env=dict(os.environ, PYTHONPATH=str(Path(__file__).parent)), start_new_session=True)
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    sched_file = tmp_path / "scheduler.json"
+    log = open(tmp_path / "dask.log", "w")
+    procs = [_start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                     "--scheduler-file", str(sched_file)], log)]
+    deadline = time.time() + 60
+    while not sched_file.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    address = json.loads(sched_file.read_text())["address"]
+    for k in range(2):
+        procs.append(_start(["worker", address, "--nthreads", "1", "--no-dashboard", "--name", f"w{k}",
+                             "--host", "127.0.0.1", "--local-directory", str(tmp_path / f"w{k}")], log))
+    from distributed import Client
+
+    with Client(address, timeout=60) as client:
+        client.wait_for_workers(2, timeout=60)
+    yield address, procs
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+    log.close()
+
+
+@pytest.mark.slow
+def test_cluster_run_equals_in_process_and_survives_a_dead_worker(cluster, tmp_path):
+    address, procs = cluster
+    config = expand_preset(str(write_preset(tmp_path, ["seed-constraint-p0", "taylor"] +
+                                            [f"lowpass(methods_for_tests:SlowHold, {hz})" for hz in (2, 3, 4, 5)])))
+    run(config, tmp_path / "local", tmp_path / "cache")
+    run(config, tmp_path / "dask", tmp_path / "cache", scheduler=address)
+    local = (tmp_path / "local" / "results.csv").read_bytes()
+    assert (tmp_path / "dask" / "results.csv").read_bytes() == local
+
+    # kill one worker while the second cluster run is under way
+    import threading
+
+    victim = procs[1]
+
+    def kill_soon():  # once the run has finished a few jobs, so others are queued or running
+        predictions = tmp_path / "dask-killed" / "predictions"
+        deadline = time.time() + 60
+        while len(list(predictions.glob("*.npz"))) < 3 and time.time() < deadline:
+            time.sleep(0.05)
+        os.killpg(victim.pid, signal.SIGKILL)
+        victim.wait()
+
+    killer = threading.Thread(target=kill_soon)
+    killer.start()
+    df, info = run(config, tmp_path / "dask-killed", tmp_path / "cache", scheduler=address)
+    killer.join()
+    assert victim.returncode == -signal.SIGKILL  # the worker really died
+    assert len(list((tmp_path / "dask-killed" / "predictions").glob("*.npz"))) == len(info["jobs"])
+    assert (tmp_path / "dask-killed" / "results.csv").read_bytes() == local
+    assert info["failures"] == 0
