@@ -536,3 +536,78 @@ def test_horn_procrustes_matches_svd_including_reflections():
     source[-5:] = np.linspace(0, 1, j)[None, :, None] * [1.0, 2.0, 3.0]  # collinear: degenerate rotation
     reference = np.linalg.norm(similarity_procrustes(source, target) - target, axis=-1)
     np.testing.assert_allclose(procrustes_errors(source, target), reference, rtol=1e-9, atol=1e-12)
+
+
+# --- the batched, time-last fast paths against their per-run references ------------------------
+
+def _runs_with_gaps(lengths):
+    """(start, stop) runs of the given lengths, one failed frame between neighbours."""
+    runs, start = [], 0
+    for m in lengths:
+        runs.append((start, start + m))
+        start += m + 1
+    return runs
+
+
+@pytest.mark.parametrize("fps", [60.0, 120.0, 10.0])
+def test_run_band_powers_matches_per_run_band_signals(fps):
+    """All runs and both cut-offs batched = the per-run band signals' powers, summed (short runs
+    take their mean; at 10 fps the 6 Hz cut-off is at Nyquist and leaves the jitter band empty)."""
+    from bench.metrics.bands import band_signals, run_band_powers
+
+    rng = np.random.default_rng(11)
+    lengths = [1, 2, 5, 21, 22, 29, 30, 31, 60, 179, 180, 181, 361, 400, 1000, 3]
+    err = rng.normal(size=(6, sum(lengths))).cumsum(axis=1) * 1e-3 + 0.01  # [C, n], m
+    got = run_band_powers(err, _runs_with_gaps(lengths), fps, 1.0, 6.0, 6)
+    ref, off = np.zeros((4, 6)), 0
+    for m in lengths:
+        e = err[:, off:off + m].T  # [m, C]
+        ref += np.stack([np.einsum("nc,nc->c", e, band) for band in (*band_signals(e, fps, 1.0, 6.0, 6), e)])
+        off += m
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
+
+
+def test_smooth_runs_equals_lowpass_runs_bitwise():
+    """The time-last batched smoothing (foot-slide) reproduces lowpass_runs(short_runs="filter") exactly."""
+    from bench.metrics.bands import lowpass_runs, smooth_runs
+
+    rng = np.random.default_rng(5)
+    lengths = [1, 2, 3, 4, 10, 21, 22, 23, 50, 51, 300, 2, 700]
+    x = rng.normal(size=(5, sum(lengths))).cumsum(axis=1)  # [C, n]
+    got = smooth_runs(x, np.array(lengths), 2.0, 60.0, 6)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    ref = lowpass_runs(x.T, [(o, o + m) for o, m in zip(offsets, lengths)], 2.0, 60.0, 6, short_runs="filter")
+    np.testing.assert_array_equal(got, np.concatenate(ref).T)
+
+
+def test_count_below_equals_searchsorted():
+    """The AUC's threshold count is np.searchsorted(side="left"), also at and next to every threshold."""
+    from bench.metrics.position import _count_below
+
+    rng = np.random.default_rng(2)
+    for steps, top in ((31, 150.0), (2, 1.0), (7, 0.3), (101, 149.99)):
+        thr = np.linspace(0.0, top, steps)
+        v = np.concatenate([rng.uniform(-10.0, 1.5 * top, 10000), thr, np.nextafter(thr, np.inf),
+                            np.nextafter(thr, -np.inf), [-1e300, 1e300, 0.0, -0.0]])
+        np.testing.assert_array_equal(_count_below(thr, v), np.searchsorted(thr, v, side="left"))
+
+
+def test_valid_windows_are_the_valid_frame_windows():
+    """Windows counted on the valid frames alone are exactly the all-valid windows of the clip."""
+    from bench.metrics.base import Workspace
+
+    rng = np.random.default_rng(4)
+    gt = rng.normal(size=(400, J, 3))
+    pred = gt + rng.normal(scale=0.01, size=gt.shape)
+    pred[rng.random(400) < 0.1] = np.nan
+    ws = Workspace(gt, pred, MetricContext(fps=60.0))
+    frames = ws.valid_frames()
+    for width in (2, 3, 4):
+        full = ws.window_valid(width)  # [F - width + 1], window start frames
+        np.testing.assert_array_equal(frames[:len(frames) - width + 1][ws.valid_windows(width)],
+                                      np.flatnonzero(full))
+    jumps = np.linalg.norm(np.diff(pred - gt, axis=0), axis=-1)  # the pop jumps, by their definition
+    jumps[~ws.window_valid(2)] = 0.0
+    from bench.metrics.temporal import error_jumps
+
+    np.testing.assert_allclose(error_jumps(ws), jumps, rtol=1e-14, atol=0)

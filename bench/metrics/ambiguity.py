@@ -11,26 +11,35 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Workspace, group_mean, register
-from .position import _norm
+from .position import _norm3
 
 MM = 1000.0
 
 
 def bone_vectors(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
-    """(gt, pred) float[n, B, 3]: child - parent per bone on valid frames, m."""
+    """(gt, pred) float[n, B, 3]: child - parent per bone on valid frames, m (views of
+    `bone_vectors_components`)."""
+    gt, pred = bone_vectors_components(ws)
+    return gt.transpose(2, 1, 0), pred.transpose(2, 1, 0)
+
+
+def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
+    """(gt, pred) float[3, B, n]: child - parent per bone on valid frames, component layout, m."""
     def fn():
-        gt, pred = ws.valid_positions()
-        b = ws.ctx.bones
-        return (gt.take(b[:, 1], axis=1) - gt.take(b[:, 0], axis=1),
-                pred.take(b[:, 1], axis=1) - pred.take(b[:, 0], axis=1))
+        gt, pred = ws.valid_components()  # [3, J, n]
+        out = np.empty((2, 3, len(ws.ctx.bones), gt.shape[2]))
+        for b, (parent, child) in enumerate(ws.ctx.bones.tolist()):  # a loop over bones, [3, n] each
+            np.subtract(gt[:, child], gt[:, parent], out=out[0, :, b])
+            np.subtract(pred[:, child], pred[:, parent], out=out[1, :, b])
+        return out[0], out[1]
     return ws.memo("bone_vectors", fn)
 
 
 def bone_lengths(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
-    """(gt, pred) float[n, B] bone lengths on valid frames, m."""
+    """(gt, pred) float[n, B] bone lengths on valid frames, m (views of [B, n] arrays)."""
     def fn():
-        gt, pred = bone_vectors(ws)
-        return _norm(gt), _norm(pred)
+        gt, pred = bone_vectors_components(ws)
+        return _norm3(gt).T, _norm3(pred).T
     return ws.memo("bone_lengths", fn)
 
 
@@ -60,17 +69,18 @@ def bone_length_spread(ws: Workspace, joints: np.ndarray) -> float:
                       "and whose direction is off by more than 30 degrees, %")
 def wrong_fork_rate(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
-        gt, pred = bone_vectors(ws)
-        gt_len, pred_len = bone_lengths(ws)
-        cos = np.einsum("nbi,nbi->nb", gt, pred) / np.maximum(gt_len * pred_len, 1e-12)
+        gt, pred = bone_vectors_components(ws)  # [3, B, n]
+        gt_len, pred_len = bone_lengths(ws)  # [n, B] views of [B, n]
+        dot = gt[0] * pred[0] + gt[1] * pred[1] + gt[2] * pred[2]  # [B, n]
+        cos = dot / np.maximum(gt_len.T * pred_len.T, 1e-12)
         far = cos < np.cos(np.radians(ws.settings.fork_angle_deg))  # angle above the threshold
-        # camera z (depth) axes in world coordinates, [3, C]: all cameras in one product
-        axes = np.stack([np.asarray(cam.R, dtype=np.float64)[2] for cam in ws.ctx.cameras], axis=1)
-        depth_gt = np.einsum("nbi,ic->nbc", gt, axes)  # [n, B, C] (c_einsum: no BLAS threads)
-        depth_pred = np.einsum("nbi,ic->nbc", pred, axes)
-        flipped = depth_gt * depth_pred < 0
-        wrong = (flipped & far[:, :, None]).sum(axis=(0, 2)).astype(np.float64)
-        return wrong, gt.shape[0] * len(ws.ctx.cameras)
+        wrong = np.zeros(gt.shape[1])
+        for cam in ws.ctx.cameras:  # a loop over cameras; z = the camera's depth axis in world coordinates
+            z = np.asarray(cam.R, dtype=np.float64)[2]
+            depth_gt = gt[0] * z[0] + gt[1] * z[1] + gt[2] * z[2]  # [B, n]
+            depth_pred = pred[0] * z[0] + pred[1] * z[1] + pred[2] * z[2]
+            wrong += np.count_nonzero((depth_gt * depth_pred < 0) & far, axis=1)
+        return wrong, gt.shape[2] * len(ws.ctx.cameras)
     sums, n = ws.memo("wrong_forks", fn)
     return 100.0 * group_mean(sums, n, ws.bones_in(joints))
 
@@ -84,15 +94,17 @@ def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
         f, j = ws.gt.shape[:2]
         if obs.shape != (f, len(cams), j, 2):
             raise ValueError(f"observations uv_px {obs.shape} do not match [{f}, {len(cams)}, {j}, 2]")
-        _, pred = ws.valid_positions()
+        _, pred = ws.valid_components()
+        pred = pred.transpose(2, 1, 0)  # [n, J, 3] view whose x, y, z planes are contiguous
         seen = obs[ws.valid]  # [n, C, J, 2]
         sums, counts = np.zeros(j), np.zeros(j)
         for c, cam in enumerate(cams):  # a loop over cameras
-            d = np.asarray(cam.project(pred)) - seen[:, c]
-            dist = np.sqrt(np.einsum("nji,nji->nj", d, d))  # NaN where not seen
+            d = np.asarray(cam.project(pred), dtype=np.float64) - seen[:, c]  # [n, J, 2]
+            d *= d
+            dist = np.add(d[..., 0], d[..., 1])  # [n, J], NaN where not seen (or not projectable)
+            np.sqrt(dist, out=dist)
             ok = np.isfinite(dist)
-            dist[~ok] = 0.0
-            sums += dist.sum(axis=0)
+            sums += np.where(ok, dist, 0.0).sum(axis=0)
             counts += ok.sum(axis=0)
         return sums, counts
     sums, counts = ws.memo("reprojection", fn)
@@ -102,7 +114,7 @@ def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
 @register("failure_rate", "%", family="ambiguity", groups=("all",),
           description="share of frames the method gave up on (NaN), %")
 def failure_rate(ws: Workspace, joints: np.ndarray) -> float:
-    gt_ok = np.isfinite(ws.gt).all(axis=(1, 2))
+    gt_ok = ws.gt_finite
     if not gt_ok.any():
         return float("nan")
     return 100.0 * float(np.mean(~ws.valid[gt_ok]))

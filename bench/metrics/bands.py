@@ -197,3 +197,157 @@ def lowpass_runs(signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: flo
         for r, y in zip(todo, _filtfilt_batched(sos, _steady_state(*key), segs, _default_padlen(sos))):
             out[r] = y
     return out
+
+
+# --- band powers of many runs at once (the metric suite's path) ------------------------------
+
+def _buckets(lengths: np.ndarray, order: np.ndarray, ratio: float, pad: int | np.ndarray) -> list[np.ndarray]:
+    """Split ``order`` (run indices sorted by padded length ``lengths + 2 pad``, pad a scalar or
+    per run) into consecutive groups whose longest padded length is at most ``ratio`` x the
+    shortest's (bounds the zero padding ``sosfilt`` filters)."""
+    size = (lengths + 2 * np.asarray(pad)).tolist()
+    groups, first = [], 0
+    for k in range(1, len(order) + 1):
+        if k == len(order) or size[order[k]] > ratio * size[order[first]]:
+            groups.append(order[first:k])
+            first = k
+    return groups
+
+
+def _filtfilt_reversed(sos: np.ndarray, zi: np.ndarray, ext: np.ndarray, n_ext: np.ndarray) -> np.ndarray:
+    """The backward pass of `_filtfilt` for a bucket of odd-extended runs, left in reversed time.
+
+    ext: float[C, G, L] (channels, runs, extended samples; run g occupies ext[:, g, :n_ext[g]],
+    the rest is finite filler that a causal filter carries only to later samples). Returns
+    float[C, G, L]: out[:, g, t] is the zero-phase output at extended sample ``n_ext[g] - 1 - t``
+    (t < n_ext[g]), bitwise what `_filtfilt` computes (``sosfilt`` runs every channel
+    independently along the last axis, the time-last layout needs no transposition)."""
+    zi = zi[:, None, None, :]  # [S, 1, 1, 2]
+    y, _ = sosfilt(sos, ext, axis=-1, zi=zi * ext[None, :, :, :1])
+    for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length, in place
+        y[:, g, :n] = y[:, g, n - 1::-1].copy()
+    y, _ = sosfilt(sos, y, axis=-1, zi=zi * y[None, :, :, :1])
+    return y
+
+
+def run_band_powers(err: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_cutoff_hz: float,
+                    jitter_cutoff_hz: float, order: int, ratio: float = 1.15) -> np.ndarray:
+    """float[4, C]: (drift, wobble, jitter, total) power per channel, summed over the runs, m².
+
+    err: float[C, n] error channels (e.g. (axis, joint) flattened), time last: the frames of the
+    ``runs`` (start, stop), concatenated in order. runs: only their lengths are used.
+
+    Equals summing `band_powers` of every run: the band signals are the same sample by sample,
+    bitwise (the low-passes are ``zero_phase_lowpass``'s, a run too short for a cut-off takes
+    its mean there); only the order of the final sums differs. Runs long enough to filter are
+    batched by length into buckets shared by both cut-offs: per bucket the odd extensions
+    [C, G, L] are built once, filtered by two ``sosfilt`` passes per cut-off along the
+    contiguous time axis, and the products with the error summed in reversed time (the
+    backward pass's own order: no re-reversal). ratio: bucket size bound (`_buckets`)."""
+    c = err.shape[0]
+    out = np.zeros((4, c))
+    sos_lo = lowpass_sos(float(drift_cutoff_hz), float(fps), int(order))
+    sos_hi = lowpass_sos(float(jitter_cutoff_hz), float(fps), int(order))
+    lengths = np.array([b - a for a, b in runs], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(runs) else np.zeros(0, np.int64)
+    if sos_lo is None or sos_hi is None:  # a cut-off at or above Nyquist (very low fps): per run
+        for off, m in zip(offsets, lengths):
+            out += _run_powers_reference(err[:, off:off + m].T, fps, drift_cutoff_hz, jitter_cutoff_hz, order)
+        return out
+    pad = _default_padlen(sos_lo)
+    assert pad == _default_padlen(sos_hi)  # same order: same padding for both cut-offs
+    # filtered at a cut-off = long enough for it (see zero_phase_lowpass); filt_lo implies filt_hi
+    filt_lo = (lengths > pad) & (lengths >= MIN_PERIODS * fps / drift_cutoff_hz)
+    filt_hi = (lengths > pad) & (lengths >= MIN_PERIODS * fps / jitter_cutoff_hz)
+    means = {}
+
+    def run_mean(r):  # float[C]: the run's mean error, computed as zero_phase_lowpass does ([n, C] axis 0)
+        if r not in means:
+            off, m = offsets[r], lengths[r]
+            means[r] = np.ascontiguousarray(err[:, off:off + m].T).mean(axis=0)
+        return means[r]
+
+    # runs filtered at neither cut-off: low = below = mean, so wobble = 0 and jitter = e - mean
+    for r in np.flatnonzero(~filt_hi):
+        e = err[:, offsets[r]:offsets[r] + lengths[r]]
+        mean = run_mean(r)[:, None]
+        out[0] += (e * mean).sum(axis=1)
+        out[2] += (e * (e - mean)).sum(axis=1)
+        out[3] += (e * e).sum(axis=1)
+    zi_lo = _steady_state(float(drift_cutoff_hz), float(fps), int(order))
+    zi_hi = _steady_state(float(jitter_cutoff_hz), float(fps), int(order))
+    todo = np.flatnonzero(filt_hi)
+    todo = todo[np.argsort(lengths[todo], kind="stable")]
+    # buckets never mix runs filtered at the drift cut-off with runs that take the mean there
+    groups = [g for part in (todo[~filt_lo[todo]], todo[filt_lo[todo]]) for g in _buckets(lengths, part, ratio, pad)
+              if len(part)]
+    for group in groups:
+        m = lengths[group]  # [G]
+        n_ext = m + 2 * pad
+        width = int(n_ext.max())
+        ext = np.zeros((c, len(group), width))
+        e = np.zeros((c, len(group), width))  # the error in reversed time, zero outside each run
+        for g, (off, mg) in enumerate(zip(offsets[group].tolist(), m.tolist())):  # a loop over runs
+            x = err[:, off:off + mg]
+            _odd_extend(x, pad, ext[:, g])
+            e[:, g, pad:pad + mg] = x[:, ::-1]
+        below = _filtfilt_reversed(sos_hi, zi_hi, ext, n_ext)
+        if filt_lo[group[0]]:
+            low = _filtfilt_reversed(sos_lo, zi_lo, ext, n_ext)
+        else:
+            low = np.stack([run_mean(r) for r in group], axis=1)[:, :, None]  # [C, G, 1]
+        out[0] += np.einsum("cgt,cgt->c", e, np.broadcast_to(low, e.shape))
+        out[3] += np.einsum("cgt,cgt->c", e, e)
+        np.subtract(e, below, out=ext)  # the jitter band e - below (ext is not needed any more)
+        out[2] += np.einsum("cgt,cgt->c", e, ext)
+        below -= low  # the wobble band below - low
+        out[1] += np.einsum("cgt,cgt->c", e, below)
+    return out
+
+
+def _run_powers_reference(e: np.ndarray, fps, drift_cutoff_hz, jitter_cutoff_hz, order) -> np.ndarray:
+    """float[4, C] band powers of one run e[n, C] via `band_signals` (the per-run reference)."""
+    low, mid, high = band_signals(e, fps, drift_cutoff_hz, jitter_cutoff_hz, order)
+    return np.stack([np.einsum("nc,nc->c", e, band) for band in (low, mid, high, e)])
+
+
+def smooth_runs(x: np.ndarray, lengths: np.ndarray, cutoff_hz: float, fps: float, order: int) -> np.ndarray:
+    """`zero_phase_lowpass` with ``short_runs="filter"`` of every run of x, time last.
+
+    x: float[C, n], the runs' samples concatenated in order; lengths: int[R] run lengths
+    (summing to n). Returns float[C, n], each run smoothed on its own (bitwise the values of
+    `lowpass_runs`): runs batched by padded length (`_filtfilt_reversed`), each with its own edge
+    padding (shrunk to ``n - 1`` for short runs), runs under 3 samples copied."""
+    key = (float(cutoff_hz), float(fps), int(order))
+    sos = lowpass_sos(*key)
+    if sos is None:
+        return x.copy()
+    zi, pad = _steady_state(*key), _default_padlen(sos)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    out = x.copy()  # runs under 3 samples stay as they are
+    todo = np.flatnonzero(lengths >= 3)
+    pads = np.minimum(pad, lengths - 1)  # the padding shrunk to n - 1 for short runs, per run
+    todo = todo[np.argsort((lengths + 2 * pads)[todo], kind="stable")]
+    c = x.shape[0]
+    for group in _buckets(lengths, todo, 1.15, pads):
+        m, p = lengths[group], pads[group]
+        n_ext = m + 2 * p
+        ext = np.zeros((c, len(group), int(n_ext.max())))
+        runs = list(zip(offsets[group].tolist(), m.tolist(), p.tolist()))
+        for g, (off, mg, pg) in enumerate(runs):  # a loop over runs
+            _odd_extend(x[:, off:off + mg], pg, ext[:, g])
+        y = _filtfilt_reversed(sos, zi, ext, n_ext)
+        for g, (off, mg, pg) in enumerate(runs):  # back to forward time, without the padding
+            out[:, off:off + mg] = y[:, g, pg:pg + mg][:, ::-1]
+    return out
+
+
+def _odd_extend(x: np.ndarray, pad: int, out: np.ndarray) -> None:
+    """Write the odd extension of x[C, m] about both end points (``pad`` samples each side, as
+    `_filtfilt`) into out[C, >= m + 2 pad]."""
+    m = x.shape[1]
+    out[:, pad:pad + m] = x
+    if pad > 0:
+        out[:, :pad] = 2 * x[:, :1] - x[:, pad:0:-1]
+        out[:, pad + m:pad + m + pad] = 2 * x[:, -1:] - x[:, -2:-pad - 2:-1]

@@ -207,7 +207,8 @@ def register(name: str, unit: str, *, family: str, higher_is_better: bool = Fals
 class Workspace:
     """One evaluation's inputs and its shared, lazily computed intermediates.
 
-    gt, pred: float[F, J, 3] metres. valid: bool[F] (all joints of gt and pred finite).
+    gt, pred: float[F, J, 3] metres. valid: bool[F] (all joints of gt and pred finite);
+    gt_finite: bool[F] (all joints of gt finite).
     ``memo(key, fn)`` caches a quantity several metrics use (computed once per evaluation).
     """
 
@@ -224,7 +225,8 @@ class Workspace:
         self.gt, self.pred, self.ctx = gt, pred, context
         self.settings = context.settings
         self.fps = context.fps
-        self.valid = np.isfinite(pred).all(axis=(1, 2)) & np.isfinite(gt).all(axis=(1, 2))
+        self.gt_finite = np.isfinite(gt).all(axis=(1, 2))  # bool[F]
+        self.valid = np.isfinite(pred).all(axis=(1, 2)) & self.gt_finite
         self._memo: dict[str, Any] = {}
 
     @property
@@ -272,6 +274,44 @@ class Workspace:
     def valid_errors(self) -> np.ndarray:
         """float[n, J, 3]: e = pred - gt on valid frames only, m."""
         return self.memo("valid_errors", lambda: self.errors()[self.valid])
+
+    def valid_components(self) -> tuple[np.ndarray, np.ndarray]:
+        """(gt, pred) float[3, J, n] on valid frames in component layout (axis, joint, frame), C-contiguous, m.
+
+        Per-(frame, joint) arithmetic on the [J, n] component planes runs on long contiguous
+        loops over frames; the same on [n, J, 3] broadcasts over a length-3 inner axis is several
+        times slower. ``x.transpose(2, 1, 0)`` is the [n, J, 3] view."""
+        def fn():  # transposing copies of the valid runs straight into the output (no intermediate)
+            j, n = self.gt.shape[1], int(self.valid.sum())
+            out = np.empty((2, 3, j, n))
+            at = 0
+            for start, stop in self.runs():  # a loop over valid runs
+                out[0, :, :, at:at + stop - start] = self.gt[start:stop].transpose(2, 1, 0)
+                out[1, :, :, at:at + stop - start] = self.pred[start:stop].transpose(2, 1, 0)
+                at += stop - start
+            return out[0], out[1]
+        return self.memo("valid_components", fn)
+
+    def valid_frames(self) -> np.ndarray:
+        """int[n]: the frame index of each valid frame (the frame axis of the valid_* arrays)."""
+        return self.memo("valid_frames", lambda: np.flatnonzero(self.valid))
+
+    def valid_windows(self, width: int) -> np.ndarray:
+        """bool[n - width + 1]: windows of ``width`` consecutive *valid* frames that are consecutive
+        frames, i.e. `window_valid` in the valid frames' numbering (the same windows, in order)."""
+        def fn():
+            frames = self.valid_frames()
+            if len(frames) < width:
+                return np.zeros(0, dtype=bool)
+            return frames[width - 1:] - frames[:len(frames) - width + 1] == width - 1
+        return self.memo(f"valid_windows{width}", fn)
+
+    def valid_error_components(self) -> np.ndarray:
+        """float[3, J, n]: `valid_errors` in component layout (time last), C-contiguous, m."""
+        def fn():
+            gt, pred = self.valid_components()
+            return pred - gt
+        return self.memo("valid_error_components", fn)
 
     def bones_in(self, joints: np.ndarray) -> np.ndarray:
         """Indices of the bones whose child joint is in ``joints`` (a bone belongs to its child's group)."""

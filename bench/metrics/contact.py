@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bands import lowpass_runs
+from .bands import smooth_runs
 from .base import Workspace, register
 from .position import _norm
 
@@ -46,23 +46,35 @@ def foot_indices(ws: Workspace) -> np.ndarray:
 def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
     """(sum of horizontal speeds over foot-joint contact frames in valid runs, m/s; their count).
 
-    relative: speed of pred - gt (True) or of pred (False). Both are computed together (one
-    batched low-pass of [F, K, 2 (relative, absolute), 2 (x, z)] over the runs)."""
+    relative: speed of pred - gt (True) or of pred (False). Both are computed together: the
+    runs' frames of [2 (relative, absolute), 2 (x, z), K] channels, time last, are smoothed in
+    one batched low-pass (`smooth_runs`), then differentiated as ``np.gradient`` does per run
+    (central differences, one-sided at each run's ends) in one vectorised pass."""
     def fn():
         feet = foot_indices(ws)
         s = ws.settings
         runs = [(a, b) for a, b in ws.runs() if b - a >= 2 and ws.ctx.contacts[a:b].any()]
-        totals, count = np.zeros(2), 0
         if not runs:
             return {True: (0.0, 0), False: (0.0, 0)}
-        pred_h = ws.pred[:, feet][:, :, HORIZONTAL]  # [F, K, 2]
-        both = np.stack([pred_h - ws.gt[:, feet][:, :, HORIZONTAL], pred_h], axis=2)  # [F, K, 2, 2]
-        smooth = lowpass_runs(both, runs, s.foot_slide_cutoff_hz, ws.fps, s.filter_order, short_runs="filter")
-        for (start, stop), sm in zip(runs, smooth):  # a loop over valid runs
-            contact = ws.ctx.contacts[start:stop]
-            speed = np.linalg.norm(np.gradient(sm, axis=0), axis=-1) * ws.fps  # [n, K, 2]
-            totals += speed[contact].sum(axis=0)
-            count += int(contact.sum())
+        frames = np.concatenate([np.arange(a, b) for a, b in runs])  # [N]
+        lengths = np.array([b - a for a, b in runs])
+        gt_c, pred_c = ws.valid_components()  # [3, J, n]
+        at = np.searchsorted(ws.valid_frames(), frames)  # the runs' frames in the valid numbering
+        pred_h = pred_c[HORIZONTAL][:, feet].take(at, axis=2)  # [2 (x, z), K, N]
+        gt_h = gt_c[HORIZONTAL][:, feet].take(at, axis=2)
+        both = np.stack([pred_h - gt_h, pred_h])  # [2 (relative, absolute), 2, K, N]
+        sm = smooth_runs(both.reshape(-1, len(frames)), lengths, s.foot_slide_cutoff_hz, ws.fps, s.filter_order)
+        grad = np.empty_like(sm)
+        grad[:, 1:-1] = (sm[:, 2:] - sm[:, :-2]) / 2.0  # np.gradient's interior formula
+        first = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+        last = first + lengths - 1
+        grad[:, first] = sm[:, first + 1] - sm[:, first]  # one-sided at each run's ends
+        grad[:, last] = sm[:, last] - sm[:, last - 1]
+        grad = grad.reshape(both.shape)
+        speed = np.sqrt(grad[:, 0] * grad[:, 0] + grad[:, 1] * grad[:, 1]) * ws.fps  # [2, K, N]
+        contact = ws.ctx.contacts[frames].T  # [K, N]
+        totals = np.where(contact, speed, 0.0).sum(axis=(1, 2))
+        count = int(contact.sum())
         return {True: (float(totals[0]), count), False: (float(totals[1]), count)}
     return ws.memo("slide_speeds", fn)[relative]
 

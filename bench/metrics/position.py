@@ -25,11 +25,33 @@ def root_positions(ws: Workspace, positions: np.ndarray) -> np.ndarray:
 
 
 def root_aligned(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
-    """(gt, pred) float[n, J, 3] on valid frames, each relative to its own root (m)."""
+    """(gt, pred) float[n, J, 3] on valid frames, each relative to its own root (m).
+
+    Views of `root_aligned_components` (no copy)."""
+    gt, pred = root_aligned_components(ws)
+    return gt.transpose(2, 1, 0), pred.transpose(2, 1, 0)
+
+
+def root_aligned_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
+    """(gt, pred) float[3, J, n] on valid frames, each relative to its own root, component layout (m)."""
     def fn():
-        gt, pred = ws.valid_positions()
-        return gt - root_positions(ws, gt), pred - root_positions(ws, pred)
+        hips = [ws.joint_index("left_hip"), ws.joint_index("right_hip")]
+        idx = hips if None not in hips else [0]
+        gt, pred = ws.valid_components()
+        # the root as root_positions computes it: the mean over the root joints
+        return gt - gt[:, idx].mean(axis=1, keepdims=True), pred - pred[:, idx].mean(axis=1, keepdims=True)
     return ws.memo("root_aligned", fn)
+
+
+def _norm3(x: np.ndarray) -> np.ndarray:
+    """float[...]: Euclidean norm over the first axis of x[3, ...] (component layout), built in
+    one output array (x² + y², + z², sqrt: the same rounding as the einsum norm of [..., 3])."""
+    out = np.multiply(x[0], x[0])
+    tmp = np.multiply(x[1], x[1])
+    out += tmp
+    np.multiply(x[2], x[2], out=tmp)
+    out += tmp
+    return np.sqrt(out, out=out)
 
 
 def similarity_procrustes(source: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -65,15 +87,22 @@ def procrustes_errors(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     Work is done in component layout [3, J, n] (long inner loops; [n, J, 3] broadcasts are
     several times slower). Frames whose top eigenvalue is nearly degenerate are redone by SVD.
     """
-    n = source.shape[0]
-    if n == 0:
+    if source.shape[0] == 0:
         return np.zeros(source.shape[:2])
     xs = np.ascontiguousarray(source.transpose(2, 1, 0))  # [3, J, n]
     xt = np.ascontiguousarray(target.transpose(2, 1, 0))
-    mu_s = xs.mean(axis=1)  # [3, n]
-    mu_t = xt.mean(axis=1)
-    xs -= mu_s[:, None]
-    xt -= mu_t[:, None]
+    return procrustes_errors_components(xs, xt).T
+
+
+def procrustes_errors_components(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """`procrustes_errors` in component layout: source, target float[3, J, n]; returns float[J, n]."""
+    n = source.shape[2]
+    if n == 0:
+        return np.zeros(source.shape[1:])
+    mu_s = source.mean(axis=1)  # [3, n]
+    mu_t = target.mean(axis=1)
+    xs = source - mu_s[:, None]
+    xt = target - mu_t[:, None]
     cov = np.empty((3, 3, n))
     for a in range(3):
         for b in range(3):
@@ -82,13 +111,20 @@ def procrustes_errors(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     var_s = np.einsum("ajn,ajn->n", xs, xs)
     scale = np.divide(lam, var_s, out=np.ones_like(var_s), where=var_s > 0)
     sq = np.zeros(xs.shape[1:])
-    for a in range(3):
-        d = (rot[a, 0] * xs[0] + rot[a, 1] * xs[1] + rot[a, 2] * xs[2]) * scale - xt[a]
-        sq += d * d
-    err = np.sqrt(sq).T  # [n, J]
+    d, tmp = np.empty_like(sq), np.empty_like(sq)
+    for a in range(3):  # d = s (R x_s)_a - x_t,a, accumulated in place (same operations, fewer temporaries)
+        np.multiply(rot[a, 0], xs[0], out=d)
+        d += np.multiply(rot[a, 1], xs[1], out=tmp)
+        d += np.multiply(rot[a, 2], xs[2], out=tmp)
+        d *= scale
+        d -= xt[a]
+        d *= d
+        sq += d
+    err = np.sqrt(sq, out=sq)  # [J, n]
     if not ok.all():
         bad = ~ok
-        err[bad] = _norm(similarity_procrustes(source[bad], target[bad]) - target[bad])
+        src, tgt = source[:, :, bad].transpose(2, 1, 0), target[:, :, bad].transpose(2, 1, 0)
+        err[:, bad] = _norm(similarity_procrustes(src, tgt) - tgt).T
     return err
 
 
@@ -226,15 +262,15 @@ def _mean_mm(ws: Workspace, key: str, errors_fn, joints: np.ndarray) -> float:
           description="mean per-joint position error in world coordinates, mm")
 def mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
-        return _norm(ws.valid_errors())
+        return _norm3(ws.valid_error_components()).T  # [n, J]
     return _mean_mm(ws, "mpjpe", err, joints)
 
 
 def root_errors(ws: Workspace) -> np.ndarray:
-    """float[n, J]: root-aligned per-joint error on valid frames, metres."""
+    """float[n, J]: root-aligned per-joint error on valid frames, metres (a view of a [J, n] array)."""
     def fn():
-        gt, pred = root_aligned(ws)
-        return _norm(pred - gt)
+        gt, pred = root_aligned_components(ws)
+        return _norm3(pred - gt).T
     return ws.memo("root_errors", fn)
 
 
@@ -248,8 +284,8 @@ def mpjpe_root(ws: Workspace, joints: np.ndarray) -> float:
           description="MPJPE after per-frame similarity Procrustes (rotation, scale, translation; no mirror), mm")
 def pa_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
-        gt, pred = ws.valid_positions()
-        return procrustes_errors(pred, gt)
+        gt, pred = ws.valid_components()
+        return procrustes_errors_components(pred, gt).T
     return _mean_mm(ws, "pa_mpjpe", err, joints)
 
 
@@ -257,12 +293,29 @@ def pa_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
           description="MPJPE after root alignment and the per-frame least-squares scale, mm")
 def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
-        gt, pred = root_aligned(ws)
-        num = np.einsum("nji,nji->n", pred, gt)
-        den = np.einsum("nji,nji->n", pred, pred)
+        gt, pred = root_aligned_components(ws)
+        num = np.einsum("ajn,ajn->n", pred, gt)
+        den = np.einsum("ajn,ajn->n", pred, pred)
         scale = np.divide(num, den, out=np.ones_like(num), where=den > 0)
-        return _norm(scale[:, None, None] * pred - gt)
+        return _norm3(scale * pred - gt).T
     return _mean_mm(ws, "n_mpjpe", err, joints)
+
+
+def _count_below(thresholds: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """int[...]: how many of the evenly spaced, increasing ``thresholds`` lie strictly below each
+    value, i.e. ``np.searchsorted(thresholds, values, side="left")``, exactly, without a search:
+    the arithmetic estimate ceil((v - t0) / step) is off by at most one where v is within
+    rounding of a threshold, and one comparison each way against the thresholds fixes that."""
+    steps = len(thresholds)
+    if steps < 2:
+        return np.searchsorted(thresholds, values, side="left")
+    step = (thresholds[-1] - thresholds[0]) / (steps - 1)
+    k = np.ceil((values - thresholds[0]) / step)
+    np.clip(k, 0, steps, out=k)
+    k = k.astype(np.int64)
+    k -= (k > 0) & (thresholds[np.maximum(k - 1, 0)] >= values)  # estimate one too high
+    k += (k < steps) & (thresholds[np.minimum(k, steps - 1)] < values)  # estimate one too low
+    return k
 
 
 @register("pck3d_150", "%", family="position", higher_is_better=True,
@@ -282,7 +335,7 @@ def auc_pck3d(ws: Workspace, joints: np.ndarray) -> float:
         s = ws.settings
         thresholds = np.linspace(0.0, s.auc_max_mm, s.auc_steps)
         # mean over thresholds of [err <= thr] = share of thresholds at or above the error
-        above = s.auc_steps - np.searchsorted(thresholds, root_errors(ws) * MM - TOL_MM, side="left")
+        above = s.auc_steps - _count_below(thresholds, root_errors(ws) * MM - TOL_MM)
         return above / s.auc_steps
     sums, n = _per_joint(ws, "auc_pck3d", err)
     return 100.0 * group_mean(sums, n, joints)

@@ -9,17 +9,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bands import lowpass_runs
+from .bands import run_band_powers
 from .base import Workspace, group_mean, register
-from .position import _norm
+from .position import _norm3
 
 MM = 1000.0
 
 
-def _difference(x: np.ndarray, order: int) -> np.ndarray:
-    """float[F - order, J, 3]: forward finite difference of the given order along frames
-    (x[t+1]-x[t]; x[t+2]-2x[t+1]+x[t]; x[t+3]-3x[t+2]+3x[t+1]-x[t])."""
-    return np.diff(x, n=order, axis=0)
+def _windowed_norm_sums(ws: Workspace, x: np.ndarray, order: int, diffed: int = 0) -> tuple[np.ndarray, int]:
+    """(per-joint sums [J], window count) of ‖Δ^order x‖ over valid windows, m/frame^order.
+
+    x: float[3, J, n - diffed] on the valid frames in component layout (``diffed`` orders of
+    difference already taken); differences along the contiguous frame axis, of which those
+    spanning a gap between valid runs are dropped (`Workspace.valid_windows`)."""
+    ok = ws.valid_windows(order + 1)
+    norms = _norm3(np.diff(x, n=order - diffed, axis=-1))[:, ok]  # [J, windows]
+    return norms.sum(axis=1), norms.shape[1]
+
+
+def _error_steps(ws: Workspace) -> np.ndarray:
+    """float[3, J, n - 1]: e[k+1] - e[k] between consecutive valid frames (component layout), m."""
+    return ws.memo("error_steps", lambda: np.diff(ws.valid_error_components(), axis=-1))
 
 
 def _windowed_norms(ws: Workspace, key: str, order: int, use_error: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -28,11 +38,9 @@ def _windowed_norms(ws: Workspace, key: str, order: int, use_error: bool) -> tup
     x is the error e (use_error) or pred; pred's and gt's differences are also cached for
     metrics that compare them."""
     def fn():
-        ok = ws.window_valid(order + 1)
-        # norms on every window (NaN where a window spans an invalid frame), then the valid ones
-        d = _difference(ws.errors() if use_error else ws.pred, order)
-        norms = _norm(d)[ok]
-        return norms.sum(axis=0), norms.shape[0]
+        if use_error:  # Δ^order e = Δ^(order-1) of the cached first difference (np.diff is iterated)
+            return _windowed_norm_sums(ws, _error_steps(ws), order, diffed=1)
+        return _windowed_norm_sums(ws, ws.valid_components()[1], order)
     return ws.memo(key, fn)
 
 
@@ -61,9 +69,7 @@ def jerk(ws: Workspace, joints: np.ndarray) -> float:
           description="jerk of the prediction minus the ground truth's jerk on the same windows, m/s³")
 def jerk_excess(ws: Workspace, joints: np.ndarray) -> float:
     def gt_jerk():
-        ok = ws.window_valid(4)
-        norms = _norm(_difference(ws.gt, 3))[ok]
-        return norms.sum(axis=0), norms.shape[0]
+        return _windowed_norm_sums(ws, ws.valid_components()[0], 3)
     pred_sums, n = _windowed_norms(ws, "jerk_pred", 3, use_error=False)
     gt_sums, _ = ws.memo("jerk_gt", gt_jerk)
     return ws.fps ** 3 * (group_mean(pred_sums, n, joints) - group_mean(gt_sums, n, joints))
@@ -75,20 +81,19 @@ def band_power_sums(ws: Workspace) -> tuple[np.ndarray, int]:
     """Memoised (float[4, J] drift/wobble/jitter/total error power per joint summed over every
     valid run, m²; the number of frames in those runs).
 
-    Same as `band_powers` per run, summed; the runs' low-passes are batched (`lowpass_runs`)."""
+    Same as `band_powers` per run, summed: `run_band_powers` filters all joints and axes of all
+    runs together ([3 * J, n] time-last channels), then the xyz channels of each joint are summed."""
     def fn():
         s = ws.settings
         runs = ws.runs()
+        j = ws.gt.shape[1]
         if not runs:
-            return np.zeros((4, ws.gt.shape[1])), 0
-        err = ws.errors()  # [F, J, 3], NaN on invalid frames (never read)
-        low = lowpass_runs(err, runs, s.drift_cutoff_hz, ws.fps, s.filter_order)
-        below = lowpass_runs(err, runs, s.jitter_cutoff_hz, ws.fps, s.filter_order)
-        e = ws.valid_errors()  # [n, J, 3]: the runs' frames, concatenated in order
-        low = np.concatenate(low)
-        below = np.concatenate(below)
-        powers = np.stack([np.einsum("nji,nji->j", e, band) for band in (low, below - low, e - below, e)])
-        return powers, e.shape[0]
+            return np.zeros((4, j)), 0
+        err = ws.valid_error_components()  # [3, J, n]: the runs' frames, concatenated in order
+        n = err.shape[2]
+        powers = run_band_powers(err.reshape(3 * j, n), runs, ws.fps, s.drift_cutoff_hz, s.jitter_cutoff_hz,
+                                 s.filter_order)  # [4, 3 * J], channel axis * J + joint
+        return powers.reshape(4, 3, j).sum(axis=1), n
     return ws.memo("band_powers", fn)
 
 
@@ -138,9 +143,9 @@ def error_rms(ws: Workspace, joints: np.ndarray) -> float:
 def error_jumps(ws: Workspace) -> np.ndarray:
     """float[F - 1, J]: ‖e[t+1] - e[t]‖ per consecutive valid frame pair (0 where a frame is invalid), m."""
     def fn():
-        ok = ws.window_valid(2)
-        jumps = _norm(_difference(ws.errors(), 1))  # NaN where a pair spans an invalid frame
-        jumps[~ok] = 0.0
+        ok = ws.valid_windows(2)  # steps between valid frames that are consecutive frames
+        jumps = np.zeros((max(ws.num_frames - 1, 0), ws.gt.shape[1]))
+        jumps[ws.valid_frames()[:-1][ok]] = _norm3(_error_steps(ws)[:, :, ok]).T
         return jumps
     return ws.memo("error_jumps", fn)
 
@@ -153,7 +158,8 @@ def pops_per_min(ws: Workspace, joints: np.ndarray) -> float:
     pairs = int(ws.window_valid(2).sum())
     if pairs == 0:
         return float("nan")
-    popping = (jumps[:, joints] > ws.settings.pop_threshold_m_s / ws.fps).any(axis=1)
+    over = ws.memo("pop_over", lambda: jumps > ws.settings.pop_threshold_m_s / ws.fps)  # bool[F - 1, J]
+    popping = over[:, joints].any(axis=1)
     events = int(np.count_nonzero(popping[1:] & ~popping[:-1]) + (popping[:1].sum() if popping.size else 0))
     minutes = pairs / ws.fps / 60.0  # time spanned by the valid frame pairs
     return events / minutes
