@@ -111,30 +111,14 @@ def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = N
     key = dataset_key(clip, rig_spec)
     folder = cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{key}"
     if not (folder / "manifest.json").exists():
-        source = clip.load()
-        motion = to_canonical(source)
+        motion = to_canonical(clip.load())
         rig = frame_rig(rig_spec, motion)
-        cam0 = rig[0]
-        times = frame_times_s(motion, cam0.fps, cam0.exposure_s)
-        positions = positions_at(motion, times)
-        uv = rig.project(positions).transpose(1, 0, 2, 3)  # [F, C, J, 2]
-        in_image = np.stack([cam.in_image(uv[:, c]) for c, cam in enumerate(rig)], axis=1)
-        centres = np.stack([cam.center_m for cam in rig])
-        hidden = occluded_by_capsules(centres, positions, motion.skeleton, bone_radii_m(motion.skeleton))
-        clip_contacts = foot_contacts(motion).contact
-        nearest = np.clip(np.round(times * motion.fps).astype(int), 0, motion.num_frames - 1)
 
         def fill(tmp: Path):
-            save_calibration_json(rig, tmp / "calibration.json")
-            with open(tmp / "gt.npz", "wb") as fh:
-                np.savez_compressed(fh, times_s=times, positions_m=positions, uv_px=uv,
-                                    visible=in_image & ~hidden, contacts=clip_contacts[nearest],
-                                    offsets_m=motion.skeleton.offsets_m,
-                                    bone_lengths_m=np.median(motion.bone_lengths_m(), axis=0),
-                                    fps=np.array(cam0.fps))
+            frames = write_ground_truth(tmp, motion, rig)
             manifest = {
                 "kind": "dataset", "key": key, "clip": clip.name, "clip_path": str(clip.path),
-                "rig": rig_spec.name, "rig_path": str(rig_spec.path), "frames": int(times.shape[0]),
+                "rig": rig_spec.name, "rig_path": str(rig_spec.path), "frames": frames,
                 "cameras": list(rig.names), "versions": {"mocapbench": __version__, "dataset": DATASET_VERSION},
                 "files": {name: file_sha256(tmp / name) for name in ("calibration.json", "gt.npz")},
             }
@@ -142,6 +126,25 @@ def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = N
 
         _write_atomic_dir(folder, fill)
     return load_dataset(folder)
+
+
+def write_ground_truth(folder: Path, motion, rig: Rig) -> int:
+    """Write calibration.json and gt.npz of `motion` (canonical) filmed by `rig` into `folder`,
+    atomically; returns the number of frames. Frame i's ground truth is the pose at
+    mid-exposure, slerped from the clip; contacts are the clip's at the nearest clip frame."""
+    cam0 = rig[0]
+    times = frame_times_s(motion, cam0.fps, cam0.exposure_s)
+    positions = positions_at(motion, times)
+    uv = rig.project(positions).transpose(1, 0, 2, 3)  # [F, C, J, 2]
+    in_image = np.stack([cam.in_image(uv[:, c]) for c, cam in enumerate(rig)], axis=1)
+    centres = np.stack([cam.center_m for cam in rig])
+    hidden = occluded_by_capsules(centres, positions, motion.skeleton, bone_radii_m(motion.skeleton))
+    nearest = np.clip(np.round(times * motion.fps).astype(int), 0, motion.num_frames - 1)
+    save_calibration_json(rig, folder / "calibration.json")
+    save_npz_atomic(folder / "gt.npz", times_s=times, positions_m=positions, uv_px=uv, visible=in_image & ~hidden,
+                    contacts=foot_contacts(motion).contact[nearest], offsets_m=motion.skeleton.offsets_m,
+                    bone_lengths_m=np.median(motion.bone_lengths_m(), axis=0), fps=np.array(cam0.fps))
+    return int(times.shape[0])
 
 
 def load_dataset(folder: str | Path) -> Dataset:

@@ -24,6 +24,21 @@ A rig file describes cameras *relative to the clip*, not in world coordinates;
     azimuth_deg = 30.0       # about the vertical through the clip centre: 0 = in front of the
                              # performer, +90 = on the performer's left, 180 = behind
 
+    [sensor]                 # the image sensor of every camera (bench.render.sensor); all keys optional
+    exposure = true          # stage switch: multiply linear radiance by exposure_gain
+    exposure_gain = 1.0      # linear radiance -> sensor value (1.0 = full well), dimensionless
+    vignetting = false       # stage switch: cos^4 falloff with the off-axis angle (from K)
+    vignetting_strength = 1.0  # 0 = none, 1 = full cos^4
+    shot_noise = true        # stage switch: Poisson photon noise on the electron count
+    read_noise = true        # stage switch: Gaussian read noise
+    full_well_e = 10000.0    # electrons at sensor value 1.0, e- (> 0)
+    read_noise_e = 3.0       # read noise standard deviation, e- (>= 0)
+    quantization = true      # stage switch: clip to [0, 1] and round to 2^bits - 1 levels
+    bits = 8                 # ADC bit depth, integer 1..16
+
+``RigSpec.sensor`` holds the validated table with every default filled in (a plain
+dict; `bench.render.sensor.SensorModel.from_rig` builds the model from it).
+
 Auto-framing
 ------------
 The clip's extent is its bounding sphere over *all* frames: centre = middle of
@@ -79,6 +94,14 @@ CAMERA_DEFAULTS: dict[str, Any] = {
 }
 _CAMERA_ONLY_KEYS = ("name", "azimuth_deg")
 
+#: Sensor keys a rig's ``[sensor]`` table may set, with their defaults (units in the module docstring).
+SENSOR_DEFAULTS: dict[str, Any] = {
+    "exposure": True, "exposure_gain": 1.0, "vignetting": False, "vignetting_strength": 1.0,
+    "shot_noise": True, "read_noise": True, "full_well_e": 10000.0, "read_noise_e": 3.0,
+    "quantization": True, "bits": 8,
+}
+SENSOR_MAX_BITS = 16
+
 
 class RigError(InputError):
     """A rig or preset file is invalid. The message names the file and the field."""
@@ -128,6 +151,8 @@ class RigSpec:
     path: Path
     description: str
     cameras: tuple[CameraSpec, ...]
+    #: the validated ``[sensor]`` table, every key of `SENSOR_DEFAULTS` present (not hashed)
+    sensor: dict[str, Any] = field(default_factory=lambda: dict(SENSOR_DEFAULTS), hash=False)
 
 
 @dataclass(frozen=True)
@@ -144,6 +169,7 @@ class Preset:
     seeds: tuple[int, ...] = (0,)
     methods: dict = field(default_factory=dict)  # [methods] table, read by bench.runner
     run: dict = field(default_factory=dict)      # [run] table (seeds, time_limit_s, ...)
+    render: dict = field(default_factory=dict)   # [render] table: which rigs are rendered, how (bench.runner)
 
     def load_rigs(self) -> list[RigSpec]:
         return [load_rig(r, overrides=self.camera_overrides) for r in self.rigs]
@@ -206,6 +232,33 @@ def _camera_spec(raw: dict, path: Path, fld: str) -> CameraSpec:
     )
 
 
+def validate_sensor_table(raw: Any, path: str | Path | None = None, fld: str = "sensor") -> dict[str, Any]:
+    """A rig's ``[sensor]`` table -> a complete dict (defaults filled in), or `RigError` naming the field."""
+    if not isinstance(raw, dict):
+        raise RigError(path, fld, f"expected a table, got {raw!r}")
+    unknown = sorted(set(raw) - set(SENSOR_DEFAULTS))
+    if unknown:
+        raise RigError(path, f"{fld}.{unknown[0]}", f"unknown key (known: {', '.join(SENSOR_DEFAULTS)})")
+    merged = {**SENSOR_DEFAULTS, **raw}
+    out: dict[str, Any] = {}
+    for key, value in merged.items():
+        if isinstance(SENSOR_DEFAULTS[key], bool):
+            if not isinstance(value, bool):
+                raise RigError(path, f"{fld}.{key}", f"expected true or false, got {value!r}")
+            out[key] = value
+    out["exposure_gain"] = _number(merged["exposure_gain"], path, f"{fld}.exposure_gain", lo=0, lo_strict=False)
+    out["vignetting_strength"] = _number(merged["vignetting_strength"], path, f"{fld}.vignetting_strength",
+                                         lo=0, lo_strict=False)
+    if out["vignetting_strength"] > 1:
+        raise RigError(path, f"{fld}.vignetting_strength", f"must be <= 1, got {out['vignetting_strength']}")
+    out["full_well_e"] = _number(merged["full_well_e"], path, f"{fld}.full_well_e", lo=0)
+    out["read_noise_e"] = _number(merged["read_noise_e"], path, f"{fld}.read_noise_e", lo=0, lo_strict=False)
+    out["bits"] = _number(merged["bits"], path, f"{fld}.bits", lo=1, lo_strict=False, integer=True)
+    if out["bits"] > SENSOR_MAX_BITS:
+        raise RigError(path, f"{fld}.bits", f"must be <= {SENSOR_MAX_BITS}, got {out['bits']}")
+    return {key: out[key] for key in SENSOR_DEFAULTS}
+
+
 def _resolve(name_or_path: str | Path, folder: Path) -> Path:
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.parent != Path("."):
@@ -217,9 +270,10 @@ def load_rig(name_or_path: str | Path, overrides: dict | None = None) -> RigSpec
     """Read a rig file (a name in scenes/rigs/ or a path); ``overrides`` win over every camera's values."""
     path = _resolve(name_or_path, RIGS_DIR)
     doc = _read_toml(path, "rig")
-    unknown = sorted(set(doc) - {"description", "camera", "cameras"})
+    unknown = sorted(set(doc) - {"description", "camera", "cameras", "sensor"})
     if unknown:
-        raise RigError(path, unknown[0], "unknown top-level key (expected description, [camera], [[cameras]])")
+        raise RigError(path, unknown[0],
+                       "unknown top-level key (expected description, [camera], [[cameras]], [sensor])")
     defaults = doc.get("camera", {})
     if not isinstance(defaults, dict):
         raise RigError(path, "camera", "expected a table")
@@ -242,7 +296,9 @@ def load_rig(name_or_path: str | Path, overrides: dict | None = None) -> RigSpec
     names = [c.name for c in cams]
     if len(set(names)) != len(names):
         raise RigError(path, "cameras", f"camera names are not unique: {names}")
-    return RigSpec(name=path.stem, path=path, description=str(doc.get("description", "")), cameras=tuple(cams))
+    sensor = validate_sensor_table(doc.get("sensor", {}), path)
+    return RigSpec(name=path.stem, path=path, description=str(doc.get("description", "")), cameras=tuple(cams),
+                   sensor=sensor)
 
 
 def list_rigs() -> list[str]:
@@ -257,7 +313,7 @@ def list_presets() -> list[str]:
 def load_preset(name_or_path: str | Path) -> Preset:
     path = _resolve(name_or_path, PRESETS_DIR)
     doc = _read_toml(path, "preset")
-    unknown = sorted(set(doc) - {"description", "clips", "rigs", "camera", "observer", "run", "methods"})
+    unknown = sorted(set(doc) - {"description", "clips", "rigs", "camera", "observer", "run", "methods", "render"})
     if unknown:
         raise RigError(path, unknown[0], "unknown top-level key")
     for key in ("clips", "rigs"):
@@ -274,7 +330,8 @@ def load_preset(name_or_path: str | Path) -> Preset:
     preset = Preset(name=path.stem, path=path, description=str(doc.get("description", "")),
                     clips=tuple(doc["clips"]), rigs=tuple(doc["rigs"]), camera_overrides=dict(overrides),
                     observer=dict(doc.get("observer", {})), seeds=tuple(seeds),
-                    methods=dict(doc.get("methods", {})), run=dict(doc.get("run", {})))
+                    methods=dict(doc.get("methods", {})), run=dict(doc.get("run", {})),
+                    render=dict(doc.get("render", {})))
     for r in preset.rigs:  # fail at load time, naming the preset, if a rig is missing or bad
         try:
             load_rig(r, overrides=preset.camera_overrides)

@@ -67,6 +67,7 @@ class RunConfig:
     monocular_cameras: str = "first"     # "first" | "each"
     time_limit_s: float = 60.0
     camera_overrides: dict = field(default_factory=dict)
+    render: dict = field(default_factory=dict)   # rigs, scene, preset, overrides (RenderSettings keys)
 
 
 def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunConfig:
@@ -98,9 +99,25 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
         raise InputError(f"{preset.path}: observer: {exc}") from None
     for spec in mono + multi:
         get_method(spec)  # unknown methods fail now, naming the spec
+    render = dict(preset.render)
+    unknown = sorted(set(render) - {"rigs", "scene", "preset", "overrides"})
+    if unknown:
+        raise InputError(f"{preset.path}: render.{unknown[0]}: unknown key (known: rigs, scene, preset, overrides)")
+    if render:
+        missing = sorted(set(render.get("rigs", [])) - set(preset.rigs))
+        if missing:
+            raise InputError(f"{preset.path}: render.rigs: {missing[0]!r} is not one of the preset's rigs")
+        _render_request(render).resolve()  # bad scene / settings fail now, naming the file and field
     return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=observers,
                      seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi), monocular_cameras=each,
-                     time_limit_s=limit, camera_overrides=dict(preset.camera_overrides))
+                     time_limit_s=limit, camera_overrides=dict(preset.camera_overrides), render=render)
+
+
+def _render_request(render: dict, seed: int = 0):
+    from .render import RenderRequest
+
+    return RenderRequest(scene=render.get("scene", "studio"), preset=render.get("preset", "quick"),
+                         overrides=dict(render.get("overrides", {})), seed=seed)
 
 
 @dataclass(frozen=True)
@@ -256,7 +273,18 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path) -> tuple[list[Job], d
         clip = find_clip(clip_name)
         for rig_name in config.rigs:
             t0 = time.perf_counter()
-            dataset = build_dataset(clip, load_rig(rig_name, overrides=config.camera_overrides), cache)
+            rig_spec = load_rig(rig_name, overrides=config.camera_overrides)
+            if rig_name in config.render.get("rigs", []):
+                from .render import build_rendered_dataset
+
+                # rendered frames join the dataset (seeded by the run's first seed); the oracle
+                # observers below read its ground truth, so their results do not change
+                dataset, rendered = build_rendered_dataset(clip, rig_spec, _render_request(config.render, config.seeds[0]),
+                                                           cache)
+                times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
+                frames["render"] = frames.get("render", 0) + rendered["rendered"]
+            else:
+                dataset = build_dataset(clip, rig_spec, cache)
             times["dataset_s"] += time.perf_counter() - t0
             frames["dataset"] += dataset.num_frames * len(dataset.rig)
             for observer in config.observers:

@@ -1,0 +1,246 @@
+"""Rendering datasets: a clip filmed by a framed rig through physically rendered cameras.
+
+`build_rendered_dataset` writes, under the cache, a dataset folder (`bench.dataset` layout:
+calibration.json, gt.npz, manifest.json) plus ``frames/<cam>/<frame>.exr`` (RGB half linear,
+Z camera depth float32 m, id part uint32; K, frame and time in the header), PNG previews
+``previews/<cam>/<frame>.png`` and one GIF per camera ``previews/<cam>.gif``.
+
+Per camera the backend loads the scene once and moves the body in place per frame. Frame
+i is exposed over ``[i/fps, i/fps + exposure_s]``: with motion blur, K sub-frame poses
+(slerped from the clip) at the centres of K equal slices of the exposure, the samples per
+pixel split between them; with rolling shutter, sub-frames span the readout too and each
+row takes those inside its own exposure. Then lens distortion (the image is rendered on an
+undistorted pinhole canvas and resampled, `bench.render.distortion`) and the sensor model
+(`bench.render.sensor`, parameters in the rig).
+
+The studio (floor, lights) is centred on the clip: rendering happens in a frame shifted so
+that the clip's centre is above the origin and its floor at y = 0; cameras are shifted by
+the same offset, so every image is the one the real camera would see.
+
+Resumable and deterministic: frames are rendered into ``<folder>.partial/``, each file
+written atomically; a restarted render skips the frames that exist; every random stream
+(path-tracer seed, sensor noise) is derived from (seed, clip, camera, frame). The folder is
+renamed into place, with its manifest of SHA-256 hashes, when every frame is there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..atomic import atomic_path, atomic_write_text
+from ..camera import Camera
+from ..dataset import cache_dir, content_key, dataset_key, file_sha256, load_dataset, write_ground_truth
+from ..motion import positions_at, to_canonical
+from ..motion.catalog import ClipRef
+from ..motion.contacts import foot_contacts
+from ..observe.oracle import bone_radii_m, frame_times_s
+from ..rigs import RigSpec, clip_extent, frame_rig
+from ..seeding import derive_seed, rng_for
+from .errors import RenderError
+from .scene import BACKENDS, RenderSettings, SceneSettings, load_scene, render_settings
+
+#: Bump when rendered pixels change for the same inputs (invalidates cached renders).
+RENDER_VERSION = "1"
+
+
+@dataclass(frozen=True)
+class RenderRequest:
+    """What to render with: scene file, render preset and overrides (RenderSettings keys), seed."""
+
+    scene: str = "studio"
+    preset: str | None = "quick"
+    overrides: dict = field(default_factory=dict)
+    seed: int = 0
+
+    def resolve(self) -> tuple[SceneSettings, RenderSettings]:
+        scene = load_scene(self.scene)
+        return scene, render_settings(scene, self.preset, **self.overrides)
+
+
+def sub_frame_times_s(frame_start_s: np.ndarray, camera: Camera, settings: RenderSettings) -> np.ndarray:
+    """float[F, K]: the times rendered for each frame (centres of K equal slices).
+
+    Motion blur off: the mid-exposure instant only (K = 1). Rolling shutter on: the slices
+    cover ``[start, start + readout_s + exposure_s]``, else ``[start, start + exposure_s]``.
+    """
+    span = camera.exposure_s + (camera.readout_s if settings.rolling_shutter else 0.0)
+    k = settings.subframes if (settings.motion_blur or settings.rolling_shutter) else 1
+    if k == 1 and not settings.rolling_shutter:
+        return (frame_start_s + camera.exposure_s / 2)[:, None]
+    return frame_start_s[:, None] + span * (np.arange(k) + 0.5) / k
+
+
+def _make_renderer(settings: RenderSettings, scene: SceneSettings, camera: Camera, body, canvas, focus_m: float):
+    K_pin, w, h = canvas
+    if settings.backend == "mitsuba":
+        from .mitsuba_backend import MitsubaRenderer
+
+        return MitsubaRenderer(camera, body, w, h, K_pin, spp=settings.spp, scene=scene,
+                               marker_radiance_scale=scene.markers.radiance_scale,
+                               aperture_radius_m=settings.aperture_radius_m if settings.defocus else 0.0,
+                               focus_distance_m=focus_m if settings.defocus else None)
+    if settings.backend == "raster":
+        from .raster_backend import RasterRenderer
+
+        return RasterRenderer(camera, body, w, h, K_pin)
+    raise RenderError(None, "backend", f"unknown backend {settings.backend!r} (known: {', '.join(BACKENDS)})")
+
+
+def _render_one(renderer, settings: RenderSettings, camera: Camera, poses: np.ndarray, times: np.ndarray,
+                start_s: float, seed: int):
+    """One camera frame from sub-frame poses float[K, J, 3] at times float[K]."""
+    if settings.backend == "raster":  # no path tracing: the mid-exposure pose, sharp
+        return renderer.render(poses[len(poses) // 2])
+    if settings.rolling_shutter and camera.readout_s > 0:
+        return renderer.render_rolling_shutter(poses, times, start_s, camera.exposure_s, camera.readout_s, seed=seed)
+    if len(poses) == 1:
+        return renderer.render(poses[0], seed=seed)
+    return renderer.render_exposure(poses, seed=seed)
+
+
+def _to_preview(rgb: np.ndarray) -> np.ndarray:
+    """uint8[H, W, 3] sRGB preview of linear radiance (clipped at 1)."""
+    x = np.clip(rgb, 0.0, 1.0)
+    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(255 * srgb).astype(np.uint8)
+
+
+def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene: SceneSettings,
+                  settings: RenderSettings, seed: int, progress: bool = True) -> dict:
+    """Render every camera-frame of `motion` through `rig` into ``folder/frames`` (skipping
+    existing ones). Returns timing: camera-frames rendered, skipped, seconds."""
+    import imageio.v3 as iio
+
+    from .body import BodyModel
+    from .distortion import canvas_coordinates, distort_image, pinhole_canvas
+    from .exr import write_exr
+    from .sensor import SensorModel
+
+    sensor = SensorModel.from_rig(rig_spec) if settings.sensor else None
+    contacts = foot_contacts(motion)
+    centre, _ = clip_extent(motion.positions_m)
+    offset = np.array([centre[0], contacts.floor_y_m, centre[2]])  # studio frame: clip above the origin, floor y=0
+    body = BodyModel(motion.skeleton, bone_radii_m(motion.skeleton),
+                     marker_radius_factor=scene.markers.radius_factor)
+    done = skipped = 0
+    t_render = 0.0
+    for cam in rig:
+        out_dir, prev_dir = folder / "frames" / cam.name, folder / "previews" / cam.name
+        starts = np.arange(len(frame_times_s(motion, cam.fps, cam.exposure_s))) / cam.fps
+        times = sub_frame_times_s(starts, cam, settings)                    # [F, K]
+        poses = positions_at(motion, times.reshape(-1)).reshape(times.shape + motion.positions_m.shape[1:])
+        poses = poses - offset
+        shifted = cam.replaced(t=cam.t + cam.R @ offset)                   # same image, studio frame
+        distort = settings.distortion and np.any(cam.dist != 0)
+        canvas = pinhole_canvas(cam) if distort else (cam.K, cam.width_px, cam.height_px)
+        canvas_uv = canvas_coordinates(cam, canvas[0]) if distort else None
+        todo = [i for i in range(len(starts)) if not (out_dir / f"{i:06d}.exr").exists()]
+        skipped += len(starts) - len(todo)
+        if not todo:
+            continue
+        focus = float(np.linalg.norm(cam.center_m - np.array([centre[0], centre[1], centre[2]])))
+        renderer = _make_renderer(settings, scene, shifted, body, canvas, focus)
+        for i in _progress(todo, f"render {clip} / {cam.name}", progress):
+            t0 = time.perf_counter()
+            frame_seed = derive_seed(seed, clip, cam.name, "render", str(i)) % (2 ** 31)
+            out = _render_one(renderer, settings, cam, poses[i], times[i], starts[i], frame_seed)
+            rgb, depth, part = out.rgb, out.depth_m, out.part_id
+            if distort:
+                rgb = distort_image(rgb, cam, canvas[0], "bilinear", canvas_uv=canvas_uv)
+                depth = distort_image(depth, cam, canvas[0], "nearest", canvas_uv=canvas_uv)
+                part = distort_image(part, cam, canvas[0], "nearest", canvas_uv=canvas_uv)
+            if sensor is not None:
+                rgb = sensor.apply(rgb, rng_for(seed, clip, cam.name, "sensor", str(i)), camera=cam)
+            mid_s = float(starts[i] + cam.exposure_s / 2)
+            prev_dir.mkdir(parents=True, exist_ok=True)
+            with atomic_path(prev_dir / f"{i:06d}.png") as tmp:
+                iio.imwrite(tmp, _to_preview(rgb), extension=".png")
+            write_exr(out_dir / f"{i:06d}.exr", rgb, depth, part, K=cam.K, frame=i, time_s=mid_s, camera=cam.name)
+            t_render += time.perf_counter() - t0
+            done += 1
+        if hasattr(renderer, "close"):
+            renderer.close()
+    return {"rendered": done, "skipped": skipped, "render_s": t_render}
+
+
+def _progress(items, label: str, enabled: bool):
+    from rich.progress import track
+
+    return track(items, description=label, transient=True, disable=not (enabled and sys.stderr.isatty()))
+
+
+def _write_gifs(folder: Path, rig) -> None:
+    import imageio.v3 as iio
+
+    for cam in rig:
+        frames = sorted((folder / "previews" / cam.name).glob("*.png"))
+        if frames:
+            with atomic_path(folder / "previews" / f"{cam.name}.gif") as tmp:
+                iio.imwrite(tmp, np.stack([iio.imread(f) for f in frames]), extension=".gif",
+                            duration=int(1000 / cam.fps), loop=0)
+
+
+def rendered_dataset_key(clip: ClipRef, rig: RigSpec, request: RenderRequest) -> str:
+    scene, settings = request.resolve()
+    return content_key("rendered", RENDER_VERSION, dataset_key(clip, rig), scene.to_dict(), settings.to_dict(),
+                       rig.sensor, request.seed)
+
+
+def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest = RenderRequest(),
+                           cache: str | Path | None = None, progress: bool = True) -> tuple[object, dict]:
+    """The rendered dataset of `clip` through `rig_spec`: from the cache, or rendered (resuming
+    a partial render). Returns (Dataset, timing)."""
+    scene, settings = request.resolve()
+    key = rendered_dataset_key(clip, rig_spec, request)
+    final = cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{settings.backend}-{key}"
+    if (final / "manifest.json").exists():
+        return load_dataset(final), {"rendered": 0, "skipped": 0, "render_s": 0.0}
+    partial = final.with_name(final.name + ".partial")
+    try:
+        partial.mkdir(parents=True, exist_ok=True)
+        probe = partial / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise RenderError(partial, None, f"output folder is not writable ({exc.strerror})") from None
+    motion = to_canonical(clip.load())
+    if not np.all(np.isfinite(motion.positions_m)):
+        raise RenderError(clip.path, None, "the clip has NaN or Inf frames")
+    rig = frame_rig(rig_spec, motion)
+    for cam in rig:
+        if not (cam.exposure_s > 0 and cam.exposure_s <= 1.0 / cam.fps):
+            raise RenderError(rig_spec.path, "exposure_s", f"camera {cam.name}: exposure {cam.exposure_s} s must be in "
+                                                           f"(0, 1/fps = {1.0 / cam.fps:.4g} s]")
+    write_ground_truth(partial, motion, rig)
+    timing = render_frames(motion, rig, rig_spec, clip.name, partial, scene, settings, request.seed, progress)
+    _write_gifs(partial, rig)
+    files = sorted(p.relative_to(partial).as_posix() for p in partial.rglob("*") if p.is_file()
+                   and p.name != "manifest.json" and not p.name.endswith(".gif"))
+    manifest = {
+        "kind": "rendered dataset", "key": key, "clip": clip.name, "clip_path": str(clip.path), "rig": rig_spec.name,
+        "rig_path": str(rig_spec.path), "cameras": list(rig.names), "frames": int(len(frame_times_s(
+            motion, rig[0].fps, rig[0].exposure_s))), "scene": scene.to_dict(), "render": settings.to_dict(),
+        "sensor": rig_spec.sensor, "seed": request.seed,
+        "versions": {"mocapbench": __version__, "render": RENDER_VERSION, "variant": _variant(settings)},
+        "files": {name: file_sha256(partial / name) for name in files},
+    }
+    atomic_write_text(partial / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    if not final.exists():  # (another process may have finished the same render first)
+        os.replace(partial, final)
+    return load_dataset(final), timing
+
+
+def _variant(settings: RenderSettings) -> str:
+    if settings.backend != "mitsuba":
+        return settings.backend
+    from .mitsuba_backend import select_variant
+
+    return select_variant()

@@ -1,0 +1,452 @@
+"""Mitsuba 3 path-traced renders of the body through an OpenCV camera.
+
+Tutorial style: the scene is a plain dict loaded **once per camera** (floor, area lights,
+constant environment, one `mi.Mesh` per body part); per frame the body moves **in place**
+(``mi.traverse(scene)``, ``params["<part>.vertex_positions"] = ...``, ``params.update()``).
+
+Camera conversion (`opencv_to_mitsuba_sensor`): Mitsuba's perspective camera looks along
+local +z with local +x to the image *left* and +y *up* (its camera-to-sample transform
+scales x and y by -0.5), so OpenCV's camera frame (x right, y down, z forward) is
+Mitsuba's local frame turned 180 degrees about z: ``to_world = [R^T diag(-1, -1, 1) | C]``.
+``fov`` is the horizontal field of view ``2 atan(W / (2 fx))`` (``fov_axis = "x"``; square
+pixels, no skew). Mitsuba's film pixel ``i`` covers ``[i, i+1]`` and its sample space is
+``[0, 1]^2`` over the film; our pixel centres are integers, so the principal point
+``(cx, cy)`` sits at sample ``((cx + 0.5)/W, (cy + 0.5)/H)``. Mitsuba's
+``principal_point_offset_x/_y`` (perspective.cpp: added to the sample position before
+``sample_to_camera``, in units of the film size) is therefore
+``0.5 - (cx + 0.5)/W`` and ``0.5 - (cy + 0.5)/H``. The ``thinlens`` sensor has no
+principal-point offset; there the film is enlarged so that its centre is the principal
+point and the image is its crop window (needs ``2 cx`` and ``2 cy`` integral, which
+`intrinsics_from_fov` and `pinhole_canvas` give).
+
+Outputs (`RenderOutput`): ``rgb`` float32[H, W, 3] linear radiance from the ``path``
+integrator (box pixel filter); ``depth_m`` float32[H, W] camera z (OpenCV z, m) of the
+surface seen through each pixel centre, **inf** where the ray hits nothing (the floor is
+a surface: finite); ``part_id`` uint32[H, W] the body part seen through each pixel centre
+(``BodyModel.parts[i].part_id``), **0** for background (floor, lights, environment).
+Depth and part id come from one ray per pixel centre cast with ``scene.ray_intersect`` on
+the same (updated) scene rather than from the ``aov`` integrator: the aov film averages
+its ``depth`` / ``shape_index`` channels over the pixel's jittered samples, so integer ids
+become fractional at edges (Mitsuba's own docs say so) and depth mixes surfaces.
+
+Motion blur (`render_exposure`): K sub-frame renders with ``spp // K`` samples each
+(at least 1), radiance averaged; depth and part id from the middle sub-frame ``K // 2``
+(or from ``mid_positions_m`` when given: the pose at mid-exposure).
+
+Rolling shutter (`render_rolling_shutter`): row ``v`` is exposed over
+``[t0 + v/(H-1) readout_s, ... + exposure_s]``. Approximation: the K sub-frames are
+rendered whole at the given times; each row averages the sub-frames whose time lies in
+its window (the nearest one when none does); depth and part id per row come from the
+sub-frame nearest the row's mid-exposure time. Rows thus see the motion at sub-frame
+resolution in time (choose K so that ``(readout_s + exposure_s) / K`` is small).
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import re
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera
+from .body import BodyModel
+from .errors import RenderError
+
+#: Where to look for a libLLVM >= 17 (newest first) when DRJIT_LIBLLVM_PATH is not usable.
+LLVM_SEARCH_GLOBS = (
+    "/usr/lib/x86_64-linux-gnu/libLLVM-*.so*", "/usr/lib/x86_64-linux-gnu/libLLVM.so.*",
+    "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/lib/aarch64-linux-gnu/libLLVM-*.so*",
+    "/usr/local/lib/libLLVM*.so*", "/opt/homebrew/opt/llvm/lib/libLLVM.dylib",
+)
+MIN_LLVM_MAJOR = 17
+
+_fallback_warned = False
+
+
+def _llvm_major(path: str) -> int | None:
+    m = re.search(r"libLLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path))
+    if m is None:
+        m = re.search(r"llvm-(\d+)", path)
+    return int(m.group(1)) if m else None
+
+
+def find_libllvm(min_major: int = MIN_LLVM_MAJOR) -> str | None:
+    """Path of the newest libLLVM with major version >= ``min_major`` on this machine, or None.
+
+    ``DRJIT_LIBLLVM_PATH`` wins when it names an existing file of a good version.
+    """
+    env = os.environ.get("DRJIT_LIBLLVM_PATH")
+    if env and os.path.isfile(env) and (_llvm_major(env) or 0) >= min_major:
+        return env
+    found = []
+    for pattern in LLVM_SEARCH_GLOBS:
+        for path in glob.glob(pattern):
+            major = _llvm_major(path)
+            if major is not None and major >= min_major and os.path.isfile(path):
+                found.append((major, path))
+    if not found:
+        return None
+    found.sort(key=lambda mp: (-mp[0], len(mp[1])))
+    return found[0][1]
+
+
+def select_variant(preferred: str = "llvm_ad_rgb") -> str:
+    """Choose and set the Mitsuba variant; returns its name.
+
+    An ``llvm_*`` variant needs a libLLVM >= 17 (15 and 16 crash in the path tracer):
+    `find_libllvm` finds one and ``DRJIT_LIBLLVM_PATH`` is set to it explicitly before
+    Mitsuba starts its LLVM backend; when none is found the variant falls back to
+    ``scalar_rgb`` with one warning per process. An unknown variant raises `RenderError`.
+    """
+    global _fallback_warned
+    lib = find_libllvm() if preferred.startswith("llvm_") else None
+    if lib is not None:   # before Mitsuba / Dr.Jit start their LLVM backend
+        os.environ["DRJIT_LIBLLVM_PATH"] = lib
+    import mitsuba as mi
+
+    if preferred not in mi.variants():
+        raise RenderError(None, "variant", f"unknown Mitsuba variant {preferred!r}; available: "
+                          f"{', '.join(mi.variants())}")
+    variant = preferred
+    if preferred.startswith("llvm_"):
+        if lib is None:
+            variant = "scalar_rgb"
+            if not _fallback_warned:
+                warnings.warn(f"no libLLVM >= {MIN_LLVM_MAJOR} found (set DRJIT_LIBLLVM_PATH); "
+                              f"rendering with the slow 'scalar_rgb' variant instead of {preferred!r}",
+                              RuntimeWarning, stacklevel=2)
+                _fallback_warned = True
+    if mi.variant() != variant:
+        mi.set_variant(variant)
+    return variant
+
+
+@dataclass
+class RenderOutput:
+    """One rendered camera frame (module docstring for the conventions).
+
+    rgb: float32[H, W, 3] linear radiance; depth_m: float32[H, W] camera z, m (inf = no
+    surface); part_id: uint32[H, W] body part id (0 = background).
+    """
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    part_id: np.ndarray
+
+
+def _check_square_pixels(K: np.ndarray) -> None:
+    if abs(K[0, 1]) > 1e-12 or abs(K[0, 0] - K[1, 1]) > 1e-9 * abs(K[0, 0]):
+        raise RenderError(None, "K", f"Mitsuba's cameras need square pixels without skew "
+                          f"(fx = fy, s = 0); got fx={K[0, 0]}, fy={K[1, 1]}, s={K[0, 1]}")
+
+
+def opencv_to_mitsuba_sensor(camera: Camera, width_px: int, height_px: int, K_px: np.ndarray | None = None,
+                             aperture_radius_m: float = 0.0, focus_distance_m: float | None = None) -> dict:
+    """Mitsuba sensor dict entries (no film/sampler) for an OpenCV camera (module docstring).
+
+    width_px, height_px: the rendered (pinhole) image size; K_px: float[3, 3] its
+    intrinsics (default ``camera.K``); R, t from ``camera``. Returns keys ``type``,
+    ``to_world``, ``fov``, ``fov_axis`` and the principal-point offsets (perspective), or
+    ``aperture_radius``/``focus_distance`` and ``_film_size``/``_crop_offset`` (thinlens:
+    the enlarged film and where the image sits in it).
+    """
+    import mitsuba as mi
+
+    K = np.asarray(camera.K if K_px is None else K_px, dtype=np.float64)
+    _check_square_pixels(K)
+    fx, cx, cy = K[0, 0], K[0, 2], K[1, 2]
+    M = np.eye(4)
+    M[:3, :3] = camera.R.T @ np.diag([-1.0, -1.0, 1.0])
+    M[:3, 3] = camera.center_m
+    out = {"to_world": mi.ScalarTransform4f(M.tolist()), "fov_axis": "x"}
+    if aperture_radius_m > 0:
+        # thinlens: no principal-point offset -> enlarge the film around the principal point
+        fw, fh = 2.0 * max(cx + 0.5, width_px - cx - 0.5), 2.0 * max(cy + 0.5, height_px - cy - 0.5)
+        full_w, full_h = int(round(fw)), int(round(fh))
+        ox, oy = full_w / 2 - (cx + 0.5), full_h / 2 - (cy + 0.5)
+        if abs(full_w - fw) > 1e-6 or abs(full_h - fh) > 1e-6 or abs(ox - round(ox)) > 1e-6 \
+                or abs(oy - round(oy)) > 1e-6:
+            raise RenderError(None, "K", f"thin-lens defocus needs 2 cx and 2 cy integral (Mitsuba's "
+                              f"thinlens has no principal-point offset); got cx={cx}, cy={cy}")
+        if focus_distance_m is None or not focus_distance_m > 0:
+            raise RenderError(None, "focus_distance_m", f"thin-lens defocus needs a focus distance > 0, "
+                              f"got {focus_distance_m}")
+        out.update(type="thinlens", fov=float(np.degrees(2 * np.arctan(full_w / (2 * fx)))),
+                   aperture_radius=float(aperture_radius_m), focus_distance=float(focus_distance_m),
+                   _film_size=(full_w, full_h), _crop_offset=(int(round(ox)), int(round(oy))))
+    else:
+        out.update(type="perspective", fov=float(np.degrees(2 * np.arctan(width_px / (2 * fx)))),
+                   principal_point_offset_x=float(0.5 - (cx + 0.5) / width_px),
+                   principal_point_offset_y=float(0.5 - (cy + 0.5) / height_px))
+    return out
+
+
+def pixel_center_rays(camera: Camera, width_px: int, height_px: int, K_px: np.ndarray | None = None):
+    """Unit world directions float[H*W, 3] through each pixel centre (row-major) and the
+    cosine of each with the optical axis float[H*W] (camera z = t * cos)."""
+    K = np.asarray(camera.K if K_px is None else K_px, dtype=np.float64)
+    v, u = np.mgrid[0:height_px, 0:width_px]
+    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1).astype(np.float64)
+    d_cam = pix @ np.linalg.inv(K).T
+    d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
+    return d_cam @ camera.R, d_cam[:, 2].copy()
+
+
+class MitsubaRenderer:
+    """Path-traced renders of ``body`` through ``camera`` (module docstring).
+
+    width_px, height_px: rendered image size (default the camera's); K_px: float[3, 3]
+    intrinsics of that image (default ``camera.K``; pass `pinhole_canvas`'s K_pin when the
+    camera has distortion). spp: samples per pixel per camera frame. Scene parameters
+    (units in the names; ``scene`` — a `bench.render.scene.SceneSettings` — overrides the
+    keyword defaults): floor (``floor_size_m``, checker colours and square size,
+    ``floor_roughness``), ``lights`` (sequence of (centre_m, target_m, size_m, radiance_rgb)),
+    ``environment_rgb`` (constant radiance), ``body_rgb`` (diffuse reflectance of bones,
+    head, feet; None = the parts' own colours), ``marker_radiance_scale`` (a marker emits
+    that times its colour; 0 = a diffuse marker of its colour). ``max_depth``: path length.
+    aperture_radius_m > 0 with ``focus_distance_m``: thin-lens defocus. variant: Mitsuba
+    variant preference (`select_variant`). positions_m: optional float[J, 3] pose the scene
+    is built with (default: the skeleton's rest pose, lifted 1 m).
+    """
+
+    DEFAULT_LIGHTS = (
+        ((3.0, 4.0, 3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (6.0, 6.0, 5.8)),
+        ((-3.0, 4.0, 3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (6.0, 6.0, 5.8)),
+        ((3.0, 4.0, -3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (4.0, 4.0, 4.2)),
+        ((-3.0, 4.0, -3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (4.0, 4.0, 4.2)),
+    )
+
+    def __init__(self, camera: Camera, body: BodyModel, width_px: int | None = None, height_px: int | None = None,
+                 K_px: np.ndarray | None = None, spp: int = 16, *, scene=None,
+                 floor_size_m: float = 12.0, floor_rgb_a=(0.55, 0.55, 0.55), floor_rgb_b=(0.25, 0.25, 0.27),
+                 floor_square_m: float = 0.5, floor_roughness: float = 0.6, lights=DEFAULT_LIGHTS,
+                 environment_rgb=(0.08, 0.08, 0.09), body_rgb=(0.45, 0.42, 0.40),
+                 marker_radiance_scale: float = 4.0, max_depth: int = 4,
+                 aperture_radius_m: float = 0.0, focus_distance_m: float | None = None,
+                 variant: str = "llvm_ad_rgb", positions_m: np.ndarray | None = None):
+        self.variant = select_variant(variant)
+        import drjit as dr
+        import mitsuba as mi
+
+        self._mi, self._dr = mi, dr
+        if scene is not None:
+            fl = scene.floor
+            floor_size_m, floor_rgb_a, floor_rgb_b = fl.size_m, fl.checker_rgb_a, fl.checker_rgb_b
+            floor_square_m, floor_roughness = fl.checker_square_m, fl.roughness
+            lights = tuple((lt.centre_m, lt.target_m, lt.size_m, lt.radiance_rgb) for lt in scene.lights)
+            environment_rgb, body_rgb = scene.environment_radiance_rgb, scene.body_diffuse_rgb
+            marker_radiance_scale = scene.markers.radiance_scale
+        self.camera, self.body = camera, body
+        self.width_px = int(camera.width_px if width_px is None else width_px)
+        self.height_px = int(camera.height_px if height_px is None else height_px)
+        if self.width_px <= 0 or self.height_px <= 0:
+            raise RenderError(None, "image size", f"must be > 0 px, got {self.width_px}x{self.height_px}")
+        if not (isinstance(spp, (int, np.integer)) and spp > 0):
+            raise RenderError(None, "spp", f"must be an integer > 0, got {spp!r}")
+        self.K_px = np.asarray(camera.K if K_px is None else K_px, dtype=np.float64)
+        self.spp = int(spp)
+
+        sensor = opencv_to_mitsuba_sensor(camera, self.width_px, self.height_px, self.K_px,
+                                          aperture_radius_m, focus_distance_m)
+        film = {"type": "hdrfilm", "rfilter": {"type": "box"}, "pixel_format": "rgb",
+                "width": self.width_px, "height": self.height_px}
+        if "_film_size" in sensor:
+            (fw, fh), (ox, oy) = sensor.pop("_film_size"), sensor.pop("_crop_offset")
+            film.update(width=fw, height=fh, crop_offset_x=ox, crop_offset_y=oy,
+                        crop_width=self.width_px, crop_height=self.height_px)
+        sensor["film"] = film
+        sensor["sampler"] = {"type": "independent", "sample_count": self.spp}
+
+        def rgb(value):
+            return {"type": "rgb", "value": [float(c) for c in value]}
+
+        T = mi.ScalarTransform4f
+        squares = floor_size_m / (2.0 * floor_square_m)   # checkerboard: 2x2 squares per unit uv
+        d: dict = {
+            "type": "scene",
+            "integrator": {"type": "path", "max_depth": int(max_depth)},
+            "sensor": sensor,
+            "environment": {"type": "constant", "radiance": rgb(environment_rgb)},
+            "floor": {"type": "rectangle",
+                      "to_world": T().rotate([1, 0, 0], -90).scale([floor_size_m / 2, floor_size_m / 2, 1]),
+                      "bsdf": {"type": "roughplastic", "alpha": float(max(floor_roughness, 1e-3)),
+                               "diffuse_reflectance": {"type": "checkerboard", "color0": rgb(floor_rgb_a),
+                                                       "color1": rgb(floor_rgb_b),
+                                                       "to_uv": T().scale([squares, squares, 1])}}},
+        }
+        for i, (centre, target, size, radiance) in enumerate(lights):
+            fwd = np.subtract(target, centre)
+            up = [0, 1, 0] if np.linalg.norm(np.cross(fwd, [0, 1, 0])) > 1e-6 * np.linalg.norm(fwd) else [1, 0, 0]
+            d[f"light_{i}"] = {"type": "rectangle",
+                               "to_world": T().look_at(origin=list(map(float, centre)), target=list(map(float, target)),
+                                                       up=up).scale([size[0] / 2, size[1] / 2, 1]),
+                               "bsdf": {"type": "diffuse", "reflectance": rgb((0, 0, 0))},
+                               "emitter": {"type": "area", "radiance": rgb(radiance)}}
+
+        self._keys = []
+        self._meshes = []
+        posed = body.pose(self._rest_positions() if positions_m is None else positions_m)
+        for i, (part, (v, n)) in enumerate(zip(body.parts, posed)):
+            props = mi.Properties()
+            if part.kind == "marker" and marker_radiance_scale > 0:
+                props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb((0, 0, 0))})
+                props["emitter"] = mi.load_dict({"type": "area",
+                                                 "radiance": rgb(np.asarray(part.rgb) * marker_radiance_scale)})
+            else:
+                colour = part.rgb if (part.kind == "marker" or body_rgb is None) else body_rgb
+                props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb(colour)})
+            key = f"part_{i:03d}"
+            mesh = mi.Mesh(key, len(v), len(part.faces), has_vertex_normals=True, props=props)
+            mp = mi.traverse(mesh)
+            mp["faces"] = mi.UInt32(part.faces.astype(np.uint32).ravel())
+            mp["vertex_positions"] = mi.Float(v.ravel())
+            mp["vertex_normals"] = mi.Float(n.ravel())
+            mp.update()
+            d[key] = mesh
+            self._keys.append(key)
+            self._meshes.append(mesh)
+        # optimize=False: the loader's merging of identical objects (here the lights' black
+        # BSDFs) is not deterministic, and it changed the emitter sampling between two builds of
+        # the same scene: same seed, different noise. Without it renders are bit-identical.
+        self.scene = mi.load_dict(d, optimize=False)
+        self.params = mi.traverse(self.scene)
+        self._pos_keys = [f"{k}.vertex_positions" for k in self._keys]
+        self._nrm_keys = [f"{k}.vertex_normals" for k in self._keys]
+
+        # pixel-centre rays for depth and part ids, built once per camera
+        dirs, self._cos = pixel_center_rays(camera, self.width_px, self.height_px, self.K_px)
+        self._dirs = dirs
+        c = camera.center_m
+        if self.variant.startswith("scalar"):
+            self._ray = None
+            self._shape_to_part = {k: part.part_id for k, part in zip(self._keys, body.parts)}
+        else:
+            n_pix = len(dirs)
+            self._ray = mi.Ray3f(mi.Point3f(*[np.full(n_pix, c[a], dtype=np.float32) for a in range(3)]),
+                                 mi.Vector3f(*[dirs[:, a].astype(np.float32) for a in range(3)]))
+            reg = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in self._meshes]
+            lut = np.zeros(max(reg + [0]) + 1 + max(len(self.scene.shapes()), 1) * 4, dtype=np.uint32)
+            for r, part in zip(reg, body.parts):
+                lut[r] = part.part_id
+            self._lut = lut
+        self._pose_loaded = None
+
+    def _rest_positions(self) -> np.ndarray:
+        """A harmless initial pose: the skeleton's rest offsets accumulated, lifted 1 m."""
+        sk = self.body.skeleton
+        offsets = np.asarray(getattr(sk, "offsets_m", np.zeros((sk.num_joints, 3))), dtype=np.float64)
+        pos = np.zeros((sk.num_joints, 3))
+        for j in range(sk.num_joints):  # over joints (18), not vertices
+            p = sk.parents[j]
+            pos[j] = offsets[j] + (pos[p] if p >= 0 else np.array([0.0, 1.0, 0.0]))
+        return pos + np.linspace(0, 1e-3, sk.num_joints)[:, None] * np.array([1.0, 0.0, 0.0])
+
+    # ---- per frame ---------------------------------------------------------------------------
+
+    def set_pose(self, positions_m: np.ndarray) -> None:
+        """Move the body to ``positions_m`` float[J, 3] (m) in place (traverse + update)."""
+        mi = self._mi
+        posed = self.body.pose(positions_m)
+        for kp, kn, (v, n) in zip(self._pos_keys, self._nrm_keys, posed):
+            self.params[kp] = mi.Float(v.ravel())
+            self.params[kn] = mi.Float(n.ravel())
+        self.params.update()
+
+    def _render_rgb(self, spp: int, seed: int) -> np.ndarray:
+        img = self._mi.render(self.scene, spp=int(spp), seed=int(seed) & 0xFFFFFFFF)
+        return np.asarray(img, dtype=np.float32)[..., :3]
+
+    def _cast(self) -> tuple[np.ndarray, np.ndarray]:
+        """(depth_m float32[H, W], part_id uint32[H, W]) through pixel centres, current pose."""
+        mi, dr = self._mi, self._dr
+        h, w = self.height_px, self.width_px
+        if self._ray is None:   # scalar variant: one ray at a time
+            c = self.camera.center_m
+            depth = np.full(h * w, np.inf, dtype=np.float32)
+            part = np.zeros(h * w, dtype=np.uint32)
+            for i, dvec in enumerate(self._dirs):
+                si = self.scene.ray_intersect(mi.Ray3f(mi.Point3f(*c), mi.Vector3f(*dvec)))
+                if si.is_valid():
+                    depth[i] = si.t * self._cos[i]
+                    part[i] = self._shape_to_part.get(si.shape.id(), 0)
+            return depth.reshape(h, w), part.reshape(h, w)
+        si = self.scene.ray_intersect(self._ray)
+        valid = np.asarray(si.is_valid(), dtype=bool)
+        t = np.asarray(si.t, dtype=np.float64)
+        ids = np.asarray(dr.reinterpret_array(mi.UInt32, si.shape), dtype=np.int64)
+        ids = np.where(valid & (ids < len(self._lut)), ids, 0)
+        depth = np.where(valid, t * self._cos, np.inf).astype(np.float32)
+        part = np.where(valid, self._lut[ids], 0).astype(np.uint32)
+        return depth.reshape(h, w), part.reshape(h, w)
+
+    def render(self, positions_m: np.ndarray, seed: int = 0, spp: int | None = None) -> RenderOutput:
+        """One sharp frame of the pose ``positions_m`` float[J, 3] (m)."""
+        self.set_pose(positions_m)
+        rgb = self._render_rgb(self.spp if spp is None else spp, seed)
+        depth, part = self._cast()
+        return RenderOutput(rgb, depth, part)
+
+    def render_exposure(self, positions_m_sub: np.ndarray, seed: int = 0,
+                        mid_positions_m: np.ndarray | None = None) -> RenderOutput:
+        """Motion-blurred frame: K sub-frame poses float[K, J, 3] (m) over the exposure.
+
+        Each sub-frame gets ``max(1, spp // K)`` samples (seed ``seed * K + k``); the radiance
+        is their mean. Depth and part id: the pose ``mid_positions_m`` when given, else the
+        middle sub-frame ``K // 2``.
+        """
+        sub = np.asarray(positions_m_sub, dtype=np.float64)
+        if sub.ndim != 3 or sub.shape[0] < 1:
+            raise ValueError(f"positions_m_sub must be float[K, J, 3], got shape {sub.shape}")
+        k_n = sub.shape[0]
+        spp_k = max(1, self.spp // k_n)
+        acc = None
+        mid = k_n // 2
+        depth = part = None
+        for k in range(k_n):  # over sub-frames
+            self.set_pose(sub[k])
+            img = self._render_rgb(spp_k, seed * k_n + k)
+            acc = img if acc is None else acc + img
+            if k == mid and mid_positions_m is None:
+                depth, part = self._cast()
+        if mid_positions_m is not None:
+            self.set_pose(mid_positions_m)
+            depth, part = self._cast()
+        return RenderOutput((acc / k_n).astype(np.float32), depth, part)
+
+    def render_rolling_shutter(self, positions_m_sub: np.ndarray, times_s: np.ndarray, t0_s: float,
+                               exposure_s: float, readout_s: float, seed: int = 0) -> RenderOutput:
+        """Rolling-shutter frame (module docstring for the approximation).
+
+        positions_m_sub: float[K, J, 3] poses at ``times_s`` float[K] (s), which should span
+        ``[t0_s, t0_s + readout_s + exposure_s]``; row v is exposed over
+        ``[t0_s + v/(H-1) readout_s, + exposure_s]``.
+        """
+        sub = np.asarray(positions_m_sub, dtype=np.float64)
+        times = np.asarray(times_s, dtype=np.float64)
+        if sub.ndim != 3 or times.shape != (sub.shape[0],):
+            raise ValueError(f"positions_m_sub float[K, J, 3] and times_s float[K] must agree, "
+                             f"got {sub.shape} and {times.shape}")
+        k_n, h = sub.shape[0], self.height_px
+        row_start = t0_s + readout_s * np.arange(h) / max(h - 1, 1)           # [H]
+        inside = (times[None] >= row_start[:, None]) & (times[None] <= row_start[:, None] + exposure_s)  # [H, K]
+        mid_t = row_start + 0.5 * exposure_s
+        nearest = np.argmin(np.abs(times[None] - mid_t[:, None]), axis=1)     # [H]
+        weight = inside.astype(np.float64)
+        empty = ~inside.any(axis=1)
+        weight[empty, nearest[empty]] = 1.0
+        weight /= weight.sum(axis=1, keepdims=True)
+        spp_k = max(1, self.spp // k_n)
+        rgb = np.zeros((h, self.width_px, 3))
+        depth = np.full((h, self.width_px), np.inf, dtype=np.float32)
+        part = np.zeros((h, self.width_px), dtype=np.uint32)
+        for k in range(k_n):  # over sub-frames
+            self.set_pose(sub[k])
+            rgb += weight[:, k, None, None] * self._render_rgb(spp_k, seed * k_n + k)
+            rows = nearest == k
+            if rows.any():
+                d_k, p_k = self._cast()
+                depth[rows], part[rows] = d_k[rows], p_k[rows]
+        return RenderOutput(rgb.astype(np.float32), depth, part)

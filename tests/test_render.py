@@ -1,0 +1,124 @@
+"""Rendered datasets: deterministic, resumable after SIGKILL, complete on disk, bad input named."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from bench.motion.catalog import ClipRef, find_clip
+from bench.render import RenderRequest, build_rendered_dataset
+from bench.render.errors import RenderError
+from bench.render.exr import read_exr
+from bench.rigs import load_rig
+
+TINY = {"width_px": 64, "height_px": 48}
+
+
+def tiny_rig(name="stereo"):
+    return load_rig(name, overrides=TINY)
+
+
+def render(cache, clip="walk", rig="stereo", **request):
+    return build_rendered_dataset(find_clip(clip), tiny_rig(rig), RenderRequest(**request), cache, progress=False)
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("render")
+    dataset, timing = render(cache)
+    return cache, dataset, timing
+
+
+def test_every_camera_frame_is_an_exr_with_its_metadata(rendered):
+    _, ds, timing = rendered
+    manifest = json.loads((ds.path / "manifest.json").read_text())
+    assert timing["rendered"] == ds.num_frames * len(ds.rig)
+    for c, cam in enumerate(ds.rig):
+        files = sorted((ds.path / "frames" / cam.name).glob("*.exr"))
+        assert len(files) == ds.num_frames
+        frame = read_exr(files[5])
+        assert frame.rgb.shape == (48, 64, 3) and frame.part_id.dtype == np.uint32
+        assert frame.header["frame"] == 5 and frame.header["camera"] == cam.name
+        assert frame.header["time_s"] == pytest.approx(ds.times_s[5])
+        np.testing.assert_allclose(frame.header["K"], cam.K)
+        # the body is in the picture where the ground truth says: markers' ids near their projections
+        seen = np.isin(frame.part_id, np.arange(1, 200)).mean()
+        assert 0.01 < seen < 0.9
+        assert (ds.path / "previews" / f"{cam.name}.gif").stat().st_size > 1000
+    assert all(len(h) == 64 for h in manifest["files"].values())
+    assert manifest["render"]["spp"] == 4 and manifest["versions"]["variant"] in ("llvm_ad_rgb", "scalar_rgb")
+
+
+def test_same_seed_same_bytes(rendered, tmp_path):
+    cache, ds, _ = rendered
+    again, _ = render(tmp_path)
+    a = json.loads((ds.path / "manifest.json").read_text())["files"]
+    b = json.loads((again.path / "manifest.json").read_text())["files"]
+    assert a == b
+
+
+def test_a_second_call_uses_the_cache(rendered):
+    cache, ds, _ = rendered
+    again, timing = render(cache)
+    assert again.path == ds.path and timing["rendered"] == 0
+
+
+@pytest.mark.slow
+def test_kill_and_resume_gives_the_uninterrupted_hashes(rendered, tmp_path):
+    _, ds, _ = rendered
+    code = ("import sys; sys.path.insert(0, %r)\n"
+            "from test_render import render\n"
+            "render(%r)\n") % (os.path.dirname(__file__), str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    deadline = time.time() + 120
+    partial = None
+    while time.time() < deadline:
+        found = list(tmp_path.glob("datasets/*.partial/frames/*/*.exr"))
+        if len(found) >= 10:
+            partial = found
+            break
+        time.sleep(0.05)
+    assert partial, "the render did not start"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not list(tmp_path.glob("datasets/*/manifest.json"))  # killed before it finished
+    resumed, timing = render(tmp_path)
+    assert timing["skipped"] >= 10 and timing["rendered"] > 0
+    a = json.loads((ds.path / "manifest.json").read_text())["files"]
+    b = json.loads((resumed.path / "manifest.json").read_text())["files"]
+    assert a == b
+    assert not list(tmp_path.rglob("*.tmp")) and not list(tmp_path.glob("datasets/*.partial"))
+
+
+def test_bad_input_is_named(tmp_path):
+    with pytest.raises(RenderError, match="backend"):
+        render(tmp_path, overrides={"backend": "povray"})
+    bad = tmp_path / "bad_rig.toml"
+    text = tiny_rig("mono-front").path.read_text().replace("exposure_s = 0.01", "exposure_s = 0.5")
+    bad.write_text(text)
+    with pytest.raises(RenderError, match="exposure"):
+        build_rendered_dataset(find_clip("walk"), load_rig(bad, overrides=TINY), RenderRequest(), tmp_path,
+                               progress=False)
+    blocked = tmp_path / "not-a-folder"
+    blocked.write_text("a file where the cache folder should be")  # fails for root too, unlike chmod
+    with pytest.raises(RenderError, match="not writable"):
+        render(blocked)
+    assert not list(tmp_path.rglob("*.exr"))
+
+
+def test_a_clip_with_nan_frames_is_refused(tmp_path):
+    src = find_clip("walk").path.read_text()
+    data = json.loads(src)
+    data["Frames"][3][2] = float("nan")
+    path = tmp_path / "humanoid3d_nan.txt"
+    path.write_text(json.dumps(data))
+    from bench.motion import ClipError
+
+    with pytest.raises((RenderError, ClipError), match="NaN"):
+        build_rendered_dataset(ClipRef("nan", "deepmimic", path), tiny_rig("mono-front"), RenderRequest(), tmp_path,
+                               progress=False)
