@@ -22,6 +22,7 @@ COMMANDS = {
     "metrics": "bench.metrics",
     "methods": "bench.plugins",
     "check-plugin": "bench.plugins",
+    "render": "bench.render",
     "run": "bench.runner",
     "report": "bench.report",
     "gate": "bench.gate",

@@ -6,6 +6,7 @@
 2. Method speed on a longer clip (the DeepMimic kick slerped to 300 fps, 460 frames,
    18 joints, 1-px oracle boxes): frames/s per method, and points/s for `dlt`.
 3. The metric suite on 10,000 frames x 18 joints (`bench.metrics.perf`): joint-frames/s.
+4. With ``--dask-scaling``: the render stage on local Dask clusters of 1 and 2 workers.
 
 Figures are ratios or throughputs, so they compare across machines of one kind; they
 depend on load (the machine has 2 cores), so each micro-benchmark takes the best of 3.
@@ -92,10 +93,38 @@ def _metrics_speed() -> list[tuple]:
              10000 * m["joints"], "joint-frames", m["best_s"])]
 
 
-def perf_report(preset: str = "quick") -> list[dict]:
+def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: str = "stereo",
+                   width: int = 160, height: int = 120) -> list[tuple]:
+    """The render stage on local Dask clusters of 1 and 2 single-threaded workers (fresh caches),
+    the same dataset each time: camera-frames/s and the speed-up over one worker."""
+    from distributed import Client, LocalCluster
+
+    from .motion.catalog import find_clip
+    from .render import RenderRequest, build_rendered_dataset
+    from .rigs import load_rig
+
+    rows, base = [], None
+    spec = load_rig(rig, overrides={"width_px": width, "height_px": height})
+    for n in workers:
+        with tempfile.TemporaryDirectory(prefix="mocapbench-scaling-") as tmp, \
+                LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                Client(cluster) as client:
+            t0 = time.perf_counter()
+            _, timing = build_rendered_dataset(find_clip(clip), spec, RenderRequest(), tmp, progress=False,
+                                               client=client, shard_frames=4)
+            wall = time.perf_counter() - t0
+        base = base or wall
+        rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s) (speed-up {base / wall:.2f}x)",
+                     timing["rendered"], "camera-frames", wall))
+    return rows
+
+
+def perf_report(preset: str = "quick", scaling: bool = False) -> list[dict]:
     """Every measured row: stage, work, unit, seconds, throughput per second."""
     _, rows = _quick_preset(preset)
     rows += _method_speed() + _metrics_speed()
+    if scaling:
+        rows += render_scaling()
     return [{"stage": s, "work": int(n), "unit": u, "seconds": float(t), "per_second": float(n / t) if t > 0 else None}
             for s, n, u, t in rows]
 
@@ -104,7 +133,7 @@ def _cmd_perf(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    rows = perf_report(args.preset)
+    rows = perf_report(args.preset, scaling=args.dask_scaling)
     table = Table(title="mocapbench perf (this machine; best of 3 for the micro-benchmarks)")
     for col, justify in (("stage", "left"), ("work", "right"), ("time (s)", "right"), ("throughput", "right")):
         table.add_column(col, justify=justify)
@@ -126,4 +155,6 @@ def register_cli(subparsers) -> None:
         "460-frame clip (frames/s; dlt also in points/s) and the metric suite on 10,000 frames (joint-frames/s).")
     p.add_argument("--preset", default="quick", help="preset to time (default quick)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    p.add_argument("--dask-scaling", action="store_true",
+                   help="also time the render stage on local Dask clusters of 1 and 2 workers (speed-up)")
     p.set_defaults(func=_cmd_perf)

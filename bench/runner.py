@@ -262,8 +262,9 @@ def _progress(total: int, label: str):
                     TextColumn("{task.description}"), transient=False, disable=not sys.stderr.isatty())
 
 
-def prepare(config: RunConfig, run_dir: Path, cache: Path) -> tuple[list[Job], dict]:
-    """Stages 1-2: datasets and observations (cached); returns the method jobs and stage times."""
+def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple[list[Job], dict]:
+    """Stages 1-2: datasets (rendered ones as Dask shards when `client` is given) and
+    observations, both cached; returns the method jobs and stage times."""
     from .rigs import load_rig
 
     times = {"dataset_s": 0.0, "observe_s": 0.0}
@@ -280,7 +281,7 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path) -> tuple[list[Job], d
                 # rendered frames join the dataset (seeded by the run's first seed); the oracle
                 # observers below read its ground truth, so their results do not change
                 dataset, rendered = build_rendered_dataset(clip, rig_spec, _render_request(config.render, config.seeds[0]),
-                                                           cache)
+                                                           cache, client=client)
                 times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
                 frames["render"] = frames.get("render", 0) + rendered["rendered"]
             else:
@@ -401,7 +402,32 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
     except OSError as exc:
         raise InputError(f"{run_dir}: run folder is not writable ({exc.strerror})") from None
     wall0 = time.perf_counter()
-    job_list, prep = prepare(config, run_dir, cache)
+    client, cluster = _dask_client(scheduler, workers) if (scheduler or workers) else (None, None)
+    try:
+        df, info = _run_stages(config, run_dir, cache, jobs, client, wall0)
+    finally:
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    info["executor"] = (f"dask {scheduler}" if scheduler else f"dask local cluster ({workers} workers)" if workers
+                        else "in-process" if jobs <= 1 else f"process pool ({jobs} workers)")
+    atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, sort_keys=True, default=_jsonable) + "\n")
+    return df, info
+
+
+def _dask_client(scheduler: str | None, workers: int):
+    """(Client, LocalCluster or None): an existing cluster, or a local one of `workers` processes."""
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    return Client(scheduler or cluster), cluster
+
+
+def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client, wall0: float):
+    job_list, prep = prepare(config, run_dir, cache, client)
     rows: list[dict] = []
     method_times: dict[str, dict] = {}
     t0 = time.perf_counter()
@@ -418,8 +444,8 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
             acc["runs"] += 1
             bar.update(task, advance=1, description=f"{job.clip} / {job.rig} / {job.method}")
 
-        if scheduler is not None or workers:
-            _run_dask(job_list, collect, scheduler, workers)
+        if client is not None:
+            _run_dask(job_list, collect, client)
         elif jobs <= 1:
             for job in job_list:
                 collect(job, run_job(job))
@@ -441,15 +467,12 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
         "config_key": content_key(asdict(config)),
         "versions": _versions(),
         "cache": str(cache),
-        "executor": (f"dask {scheduler}" if scheduler else f"dask local cluster ({workers} workers)" if workers
-                     else "in-process" if jobs <= 1 else f"process pool ({jobs} workers)"),
         "wall_s": {**prep["times"], "methods_s": methods_s, "total_s": time.perf_counter() - wall0},
         "camera_frames": prep["camera_frames"],
         "methods": method_times,
         "jobs": [asdict(j) for j in job_list],
         "failures": int((df["status"] == "failed").sum()),
     }
-    atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, sort_keys=True, default=_jsonable) + "\n")
     return df, info
 
 
@@ -458,7 +481,7 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
 DASK_RETRIES = 3
 
 
-def _run_dask(job_list: list[Job], collect, scheduler: str | None, workers: int) -> None:
+def _run_dask(job_list: list[Job], collect, client) -> None:
     """Run the jobs on Dask distributed, collecting each result once, in completion order.
 
     Workers read datasets and observations from the cache folder and write predictions into
@@ -466,28 +489,19 @@ def _run_dask(job_list: list[Job], collect, scheduler: str | None, workers: int)
     cluster). A worker that dies mid-task has its tasks rescheduled on the others; the
     client keeps one future per job, so no row is lost or duplicated.
     """
-    from distributed import Client, LocalCluster, as_completed as dask_completed
+    from distributed import as_completed as dask_completed
 
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-    client = Client(scheduler or cluster)
-    try:
-        futures = {client.submit(run_job, job, key=f"job-{job.job_id}", retries=DASK_RETRIES, pure=False): job
-                   for job in job_list}
-        for fut in dask_completed(futures):
-            job = futures[fut]
-            try:
-                out = fut.result()
-            except Exception as exc:  # failed on every try (not the method's fault: run_job isolates those)
-                out = (_failure(job, get_method(job.method).version,
-                                f"job failed on every try ({DASK_RETRIES + 1}): {type(exc).__name__}: {exc}"[:500]),
-                       {"reconstruct_s": 0.0, "evaluate_s": 0.0})
-            collect(job, out)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    futures = {client.submit(run_job, job, key=f"job-{job.job_id}", retries=DASK_RETRIES, pure=False): job
+               for job in job_list}
+    for fut in dask_completed(futures):
+        job = futures[fut]
+        try:
+            out = fut.result()
+        except Exception as exc:  # failed on every try (not the method's fault: run_job isolates those)
+            out = (_failure(job, get_method(job.method).version,
+                            f"job failed on every try ({DASK_RETRIES + 1}): {type(exc).__name__}: {exc}"[:500]),
+                   {"reconstruct_s": 0.0, "evaluate_s": 0.0})
+        collect(job, out)
 
 
 def _versions() -> dict:

@@ -82,3 +82,22 @@ def test_cluster_run_equals_in_process_and_survives_a_dead_worker(cluster, tmp_p
     assert len(list((tmp_path / "dask-killed" / "predictions").glob("*.npz"))) == len(info["jobs"])
     assert (tmp_path / "dask-killed" / "results.csv").read_bytes() == local
     assert info["failures"] == 0
+
+
+@pytest.mark.slow
+def test_render_shards_on_the_cluster_give_the_in_process_bytes(cluster, tmp_path):
+    from distributed import Client
+
+    from bench.motion.catalog import find_clip
+    from bench.render import RenderRequest, build_rendered_dataset
+    from bench.rigs import load_rig
+
+    address, procs = cluster
+    rig = load_rig("stereo", overrides={"width_px": 64, "height_px": 48})
+    local, _ = build_rendered_dataset(find_clip("walk"), rig, RenderRequest(), tmp_path / "local", progress=False)
+    with Client(address) as client:
+        remote, timing = build_rendered_dataset(find_clip("walk"), rig, RenderRequest(), tmp_path / "remote",
+                                                progress=False, client=client, shard_frames=4)
+    assert timing["rendered"] == local.num_frames * 2
+    manifest = lambda ds: json.loads((ds.path / "manifest.json").read_text())["files"]
+    assert manifest(remote) == manifest(local)

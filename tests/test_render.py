@@ -122,3 +122,16 @@ def test_a_clip_with_nan_frames_is_refused(tmp_path):
     with pytest.raises((RenderError, ClipError), match="NaN"):
         build_rendered_dataset(ClipRef("nan", "deepmimic", path), tiny_rig("mono-front"), RenderRequest(), tmp_path,
                                progress=False)
+
+
+def test_render_cli_renders_resumes_and_reports_bad_settings(tmp_path, capsys):
+    from bench.cli import main
+
+    args = ["render", "--clip", "walk", "--rig", "mono-front", "--width", "64", "--height", "48",
+            "--backend", "raster", "--cache", str(tmp_path)]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "rendered 38" in out and "camera-frames/s" in out
+    assert main(args) == 0 and "cached" in capsys.readouterr().out
+    assert main(args + ["--set", "spp=lots"]) == 2
+    assert "spp" in capsys.readouterr().err

@@ -114,9 +114,13 @@ def _to_preview(rgb: np.ndarray) -> np.ndarray:
 
 
 def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene: SceneSettings,
-                  settings: RenderSettings, seed: int, progress: bool = True) -> dict:
-    """Render every camera-frame of `motion` through `rig` into ``folder/frames`` (skipping
-    existing ones). Returns timing: camera-frames rendered, skipped, seconds."""
+                  settings: RenderSettings, seed: int, progress: bool = True,
+                  shards: list[tuple[int, list[int]]] | None = None) -> dict:
+    """Render camera-frames of `motion` through `rig` into ``folder/frames``, skipping existing ones.
+
+    shards: (camera index, frame indices) to render; default every frame of every camera.
+    Returns timing: camera-frames rendered, skipped, seconds spent rendering.
+    """
     import imageio.v3 as iio
 
     from .body import BodyModel
@@ -130,11 +134,18 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
     offset = np.array([centre[0], contacts.floor_y_m, centre[2]])  # studio frame: clip above the origin, floor y=0
     body = BodyModel(motion.skeleton, bone_radii_m(motion.skeleton),
                      marker_radius_factor=scene.markers.radius_factor)
+    if shards is None:
+        shards = [(c, list(range(frame_count(motion, cam)))) for c, cam in enumerate(rig)]
     done = skipped = 0
     t_render = 0.0
-    for cam in rig:
+    for cam_index, frames in shards:
+        cam = rig[cam_index]
         out_dir, prev_dir = folder / "frames" / cam.name, folder / "previews" / cam.name
-        starts = np.arange(len(frame_times_s(motion, cam.fps, cam.exposure_s))) / cam.fps
+        todo = [i for i in frames if not (out_dir / f"{i:06d}.exr").exists()]
+        skipped += len(frames) - len(todo)
+        if not todo:
+            continue
+        starts = np.asarray(todo, dtype=np.float64) / cam.fps
         times = sub_frame_times_s(starts, cam, settings)                    # [F, K]
         poses = positions_at(motion, times.reshape(-1)).reshape(times.shape + motion.positions_m.shape[1:])
         poses = poses - offset
@@ -142,16 +153,13 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
         distort = settings.distortion and np.any(cam.dist != 0)
         canvas = pinhole_canvas(cam) if distort else (cam.K, cam.width_px, cam.height_px)
         canvas_uv = canvas_coordinates(cam, canvas[0]) if distort else None
-        todo = [i for i in range(len(starts)) if not (out_dir / f"{i:06d}.exr").exists()]
-        skipped += len(starts) - len(todo)
-        if not todo:
-            continue
-        focus = float(np.linalg.norm(cam.center_m - np.array([centre[0], centre[1], centre[2]])))
+        focus = float(np.linalg.norm(cam.center_m - centre))
         renderer = _make_renderer(settings, scene, shifted, body, canvas, focus)
-        for i in _progress(todo, f"render {clip} / {cam.name}", progress):
+        for k in _progress(range(len(todo)), f"render {clip} / {cam.name}", progress):
+            i = todo[k]
             t0 = time.perf_counter()
             frame_seed = derive_seed(seed, clip, cam.name, "render", str(i)) % (2 ** 31)
-            out = _render_one(renderer, settings, cam, poses[i], times[i], starts[i], frame_seed)
+            out = _render_one(renderer, settings, cam, poses[k], times[k], starts[k], frame_seed)
             rgb, depth, part = out.rgb, out.depth_m, out.part_id
             if distort:
                 rgb = distort_image(rgb, cam, canvas[0], "bilinear", canvas_uv=canvas_uv)
@@ -159,7 +167,7 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
                 part = distort_image(part, cam, canvas[0], "nearest", canvas_uv=canvas_uv)
             if sensor is not None:
                 rgb = sensor.apply(rgb, rng_for(seed, clip, cam.name, "sensor", str(i)), camera=cam)
-            mid_s = float(starts[i] + cam.exposure_s / 2)
+            mid_s = float(starts[k] + cam.exposure_s / 2)
             prev_dir.mkdir(parents=True, exist_ok=True)
             with atomic_path(prev_dir / f"{i:06d}.png") as tmp:
                 iio.imwrite(tmp, _to_preview(rgb), extension=".png")
@@ -171,10 +179,59 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
     return {"rendered": done, "skipped": skipped, "render_s": t_render}
 
 
+def frame_count(motion, camera: Camera) -> int:
+    """Video frames of `camera` whose exposure lies inside the clip."""
+    return len(frame_times_s(motion, camera.fps, camera.exposure_s))
+
+
+def render_shard(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest, folder: str, shards) -> dict:
+    """A Dask task: render some (camera, frames) of a dataset whose partial folder holds its
+    calibration. Loads the clip and settings itself, so only plain data travels."""
+    from ..camera import load_calibration_json
+
+    _limit_threads_to_worker()
+    scene, settings = request.resolve()
+    motion = to_canonical(clip.load())
+    rig = load_calibration_json(Path(folder) / "calibration.json")
+    return render_frames(motion, rig, rig_spec, clip.name, Path(folder), scene, settings, request.seed,
+                         progress=False, shards=shards)
+
+
+def _limit_threads_to_worker() -> None:
+    """On a Dask worker, let Dr.Jit use the worker's threads only (not every core of the host)."""
+    try:
+        from distributed import get_worker
+
+        threads = get_worker().state.nthreads
+    except (ImportError, ValueError, AttributeError):
+        return
+    import drjit as dr
+
+    dr.set_thread_count(int(threads))
+
+
 def _progress(items, label: str, enabled: bool):
     from rich.progress import track
 
     return track(items, description=label, transient=True, disable=not (enabled and sys.stderr.isatty()))
+
+
+#: Tries per render shard on Dask (a shard whose worker dies is rescheduled by the scheduler).
+RENDER_RETRIES = 3
+
+
+def _render_on_dask(client, clip, rig_spec, request, partial: Path, motion, rig, shard_frames: int) -> dict:
+    from distributed import as_completed as dask_completed
+
+    shards = [[(c, list(range(f0, min(f0 + shard_frames, frame_count(motion, cam)))))]
+              for c, cam in enumerate(rig) for f0 in range(0, frame_count(motion, cam), shard_frames)]
+    futures = [client.submit(render_shard, clip, rig_spec, request, str(partial), shard, retries=RENDER_RETRIES,
+                             pure=False, key=f"render-{partial.name}-{n}") for n, shard in enumerate(shards)]
+    total = {"rendered": 0, "skipped": 0, "render_s": 0.0}
+    for fut in dask_completed(futures):
+        for k, v in fut.result().items():
+            total[k] += v
+    return total
 
 
 def _write_gifs(folder: Path, rig) -> None:
@@ -195,9 +252,15 @@ def rendered_dataset_key(clip: ClipRef, rig: RigSpec, request: RenderRequest) ->
 
 
 def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest = RenderRequest(),
-                           cache: str | Path | None = None, progress: bool = True) -> tuple[object, dict]:
+                           cache: str | Path | None = None, progress: bool = True, client=None,
+                           shard_frames: int = 8) -> tuple[object, dict]:
     """The rendered dataset of `clip` through `rig_spec`: from the cache, or rendered (resuming
-    a partial render). Returns (Dataset, timing)."""
+    a partial render). Returns (Dataset, timing).
+
+    client: a `distributed.Client` to render shards (camera x `shard_frames` frames) on its
+    workers; the cache must be on storage they all see. Shards are independent and each frame
+    is deterministic, so the result is the same bytes as rendering in-process.
+    """
     scene, settings = request.resolve()
     key = rendered_dataset_key(clip, rig_spec, request)
     final = cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{settings.backend}-{key}"
@@ -220,7 +283,10 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
             raise RenderError(rig_spec.path, "exposure_s", f"camera {cam.name}: exposure {cam.exposure_s} s must be in "
                                                            f"(0, 1/fps = {1.0 / cam.fps:.4g} s]")
     write_ground_truth(partial, motion, rig)
-    timing = render_frames(motion, rig, rig_spec, clip.name, partial, scene, settings, request.seed, progress)
+    if client is None:
+        timing = render_frames(motion, rig, rig_spec, clip.name, partial, scene, settings, request.seed, progress)
+    else:
+        timing = _render_on_dask(client, clip, rig_spec, request, partial, motion, rig, shard_frames)
     _write_gifs(partial, rig)
     files = sorted(p.relative_to(partial).as_posix() for p in partial.rglob("*") if p.is_file()
                    and p.name != "manifest.json" and not p.name.endswith(".gif"))
@@ -244,3 +310,66 @@ def _variant(settings: RenderSettings) -> str:
     from .mitsuba_backend import select_variant
 
     return select_variant()
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _parse_overrides(items: list[str] | None) -> dict:
+    """KEY=VALUE pairs (RenderSettings keys) with TOML-style values: spp=16, motion_blur=false."""
+    import tomllib
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise RenderError(None, item, "expected KEY=VALUE, e.g. spp=16 or motion_blur=false")
+        try:
+            out[key.strip()] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key.strip()] = value.strip()  # a bare word such as raster
+    return out
+
+
+def _cmd_render(args) -> int:
+    from ..motion.catalog import find_clip
+    from ..rigs import load_rig
+
+    overrides = {k: v for k, v in (("width_px", args.width), ("height_px", args.height)) if v}
+    rig_spec = load_rig(args.rig, overrides=overrides or None)
+    settings = _parse_overrides(args.set)
+    if args.backend:
+        settings["backend"] = args.backend
+    request = RenderRequest(scene=args.scene, preset=args.preset, overrides=settings, seed=args.seed)
+    t0 = time.perf_counter()
+    dataset, timing = build_rendered_dataset(find_clip(args.clip), rig_spec, request, args.cache)
+    wall = time.perf_counter() - t0
+    n = timing["rendered"]
+    rate = f"{n / timing['render_s']:.2f} camera-frames/s" if n else "nothing to render (cached)"
+    print(f"dataset {dataset.path}")
+    print(f"  {dataset.num_frames} frames x {len(dataset.rig)} camera(s) ({', '.join(dataset.rig.names)}), "
+          f"{dataset.rig[0].width_px}x{dataset.rig[0].height_px} px; rendered {n}, resumed past {timing['skipped']}; "
+          f"{rate}; {wall:.1f} s in all")
+    print(f"  frames: {dataset.path / 'frames'}/<camera>/<frame>.exr   previews: {dataset.path / 'previews'}/<camera>.gif")
+    return 0
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        "render", help="render a clip through a rig into an EXR dataset (Mitsuba path tracing or raster)",
+        description="Render CLIP filmed by RIG (auto-framed) into a dataset under the cache: one EXR per "
+        "camera-frame (RGB half linear, camera-z depth in m, part ids), PNG previews and a GIF per camera, "
+        "calibration.json, gt.npz and a manifest with SHA-256 hashes. Settings come from the scene file's "
+        "[render] table and preset (scenes/studio.toml); --set overrides any key. A killed render resumes "
+        "where it stopped; the same seed gives the same bytes.")
+    p.add_argument("--clip", required=True, help="clip name (mocapbench clips) or a BVH/DeepMimic file")
+    p.add_argument("--rig", required=True, help="rig name (mocapbench rigs) or a rig TOML file")
+    p.add_argument("--width", type=int, help="image width override, px")
+    p.add_argument("--height", type=int, help="image height override, px")
+    p.add_argument("--scene", default="studio", help="scene file in scenes/ (default studio)")
+    p.add_argument("--preset", default="quick", help="render preset of the scene file (default quick)")
+    p.add_argument("--backend", choices=BACKENDS, help="mitsuba (path traced) or raster (pyrender)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a render setting, e.g. --set spp=16 --set motion_blur=false (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the path tracer and sensor noise (default 0)")
+    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
+    p.set_defaults(func=_cmd_render)
