@@ -60,3 +60,16 @@ class SlowHold(_Mono):
     def reconstruct(self, task):
         time.sleep(0.3)
         return Prediction(self._hold(task))
+
+
+class KillsWorker(_Mono):
+    """Kills the process it runs in when that is a Dask worker: a task that fails on every try."""
+
+    name = "test-kills-worker"
+
+    def reconstruct(self, task):
+        import os
+
+        if os.environ.get("MOCAPBENCH_TEST_DASK_WORKER"):  # set by tests/test_dask.py's cluster
+            os._exit(1)
+        return Prediction(self._hold(task))

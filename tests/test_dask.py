@@ -19,7 +19,8 @@ BIN = Path(sys.executable).parent
 
 def _start(args, log):
     return subprocess.Popen([str(BIN / "dask"), *args], stdout=log, stderr=subprocess.STDOUT,
-                            env=dict(os.environ, PYTHONPATH=str(Path(__file__).parent)), start_new_session=True)
+                            env=dict(os.environ, PYTHONPATH=str(Path(__file__).parent), MOCAPBENCH_TEST_DASK_WORKER="1"),
+                            start_new_session=True)
 
 
 @pytest.fixture
@@ -101,3 +102,17 @@ def test_render_shards_on_the_cluster_give_the_in_process_bytes(cluster, tmp_pat
     assert timing["rendered"] == local.num_frames * 2
     manifest = lambda ds: json.loads((ds.path / "manifest.json").read_text())["files"]
     assert manifest(remote) == manifest(local)
+
+
+@pytest.mark.slow
+def test_a_job_that_kills_every_worker_it_runs_on_becomes_failure_rows(cluster, tmp_path):
+    address, _ = cluster
+    preset = write_preset(tmp_path, ["taylor", "methods_for_tests:KillsWorker"])
+    text = preset.read_text().replace('box_px = [1.0, 4.0]', 'box_px = 1.0').replace('rigs = ["mono-front", "stereo"]',
+                                                                                    'rigs = ["mono-front"]')
+    preset.write_text(text)
+    df, info = run(expand_preset(str(preset)), tmp_path / "out", tmp_path / "cache", scheduler=address)
+    failed = df[df.status == "failed"]
+    assert list(failed.method) == ["methods_for_tests:KillsWorker"]
+    assert "failed on every try" in failed.reason.iloc[0]
+    assert (df[df.method == "taylor"].status == "ok").all()
