@@ -1,6 +1,6 @@
 """The CI regression gate: compare a run with a committed baseline.
 
-The baseline (``reports/baseline.json``) holds, per (track, method, metric, group), the
+The baseline (``reports/baseline.json``) holds, per (track, observer, method, metric, group), the
 mean value over the run's matrix with its unit and direction, plus the tolerances. A value
 *regresses* when it moves in the bad direction by more than ``max(abs, rel x |baseline|)``
 and *improves* when it moves the good way by as much. Exit codes: 0 pass, 1 regression
@@ -31,7 +31,7 @@ GROUPS = ("all", "torso", "legs", "arms")
 
 
 def _key(row) -> str:
-    return f"{row['track']} | {row['method']} | {row['metric']} | {row['group']}"
+    return f"{row['track']} | {row['observer']} | {row['method']} | {row['metric']} | {row['group']}"
 
 
 def baseline_from_run(run_dir: str | Path) -> dict:
@@ -66,7 +66,7 @@ def compare(run_dir: str | Path, baseline: dict) -> tuple[int, list[dict], str]:
     failed_methods = set(df.loc[df["status"] == "failed", "method"])
     rows, missing = [], []
     for key, base in baseline["values"].items():
-        track, method, metric, group = key.split(" | ")
+        track, observer, method, metric, group = key.split(" | ")
         now = current.get(key)
         if now is None or base["value"] is None:
             if now is None and method in failed_methods:

@@ -100,13 +100,15 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
     for spec in mono + multi:
         get_method(spec)  # unknown methods fail now, naming the spec
     render = dict(preset.render)
-    unknown = sorted(set(render) - {"rigs", "scene", "preset", "overrides"})
+    unknown = sorted(set(render) - {"rigs", "clips", "scene", "preset", "overrides"})
     if unknown:
-        raise InputError(f"{preset.path}: render.{unknown[0]}: unknown key (known: rigs, scene, preset, overrides)")
+        raise InputError(f"{preset.path}: render.{unknown[0]}: unknown key "
+                         "(known: rigs, clips, scene, preset, overrides)")
     if render:
-        missing = sorted(set(render.get("rigs", [])) - set(preset.rigs))
-        if missing:
-            raise InputError(f"{preset.path}: render.rigs: {missing[0]!r} is not one of the preset's rigs")
+        for key, known in (("rigs", preset.rigs), ("clips", preset.clips)):
+            missing = sorted(set(render.get(key, [])) - set(known))
+            if missing:
+                raise InputError(f"{preset.path}: render.{key}: {missing[0]!r} is not one of the preset's {key}")
         _render_request(render).resolve()  # bad scene / settings fail now, naming the file and field
     return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=observers,
                      seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi), monocular_cameras=each,
@@ -139,6 +141,7 @@ class Job:
     time_limit_s: float
     predictions_path: str
     num_frames: int
+    observer: str = "oracle"
 
 
 class MethodTimeout(Exception):
@@ -151,7 +154,7 @@ def _alarm(signum, frame):
 
 def _base_row(job: Job, version: str) -> dict:
     return {"track": job.track, "clip": job.clip, "rig": job.rig, "cameras": job.camera_label,
-            "observer": "oracle", "level": job.level, "method": job.method, "version": version, "seed": job.seed}
+            "observer": job.observer, "level": job.level, "method": job.method, "version": version, "seed": job.seed}
 
 
 def _failure(job: Job, version: str, reason: str) -> list[dict]:
@@ -262,7 +265,7 @@ def _progress(total: int, label: str):
                     TextColumn("{task.description}"), transient=False, disable=not sys.stderr.isatty())
 
 
-def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple[list[Job], dict]:
+def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple[list[Job], dict, list[dict]]:
     """Stages 1-2: datasets (rendered ones as Dask shards when `client` is given) and
     observations, both cached; returns the method jobs and stage times."""
     from .rigs import load_rig
@@ -270,12 +273,13 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple
     times = {"dataset_s": 0.0, "observe_s": 0.0}
     frames = {"dataset": 0, "observe": 0}
     jobs: list[Job] = []
+    quality_rows: list[dict] = []
     for clip_name in config.clips:
         clip = find_clip(clip_name)
         for rig_name in config.rigs:
             t0 = time.perf_counter()
             rig_spec = load_rig(rig_name, overrides=config.camera_overrides)
-            if rig_name in config.render.get("rigs", []):
+            if rig_name in config.render.get("rigs", []) and clip_name in config.render.get("clips", config.clips):
                 from .render import build_rendered_dataset
 
                 # rendered frames join the dataset (seeded by the run's first seed); the oracle
@@ -284,6 +288,15 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple
                                                            cache, client=client)
                 times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
                 frames["render"] = frames.get("render", 0) + rendered["rendered"]
+                # the marker detector observes the rendered frames: a second observer for this rig
+                t1 = time.perf_counter()
+                obs_path, rig_path, quality = _marker_observations(dataset, cache)
+                times["detect_s"] = times.get("detect_s", 0.0) + time.perf_counter() - t1
+                frames["detect"] = frames.get("detect", 0) + dataset.num_frames * len(dataset.rig)
+                quality_rows += _quality_rows(dataset, quality, config.seeds[0])
+                for seed in config.seeds:
+                    jobs += _jobs_for(config, dataset, MARKER_LEVEL, seed, obs_path, rig_path, run_dir,
+                                      observer="markers")
             else:
                 dataset = build_dataset(clip, rig_spec, cache)
             times["dataset_s"] += time.perf_counter() - t0
@@ -296,7 +309,44 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple
                     times["observe_s"] += time.perf_counter() - t0
                     frames["observe"] += dataset.num_frames * len(dataset.rig)
                     jobs += _jobs_for(config, dataset, level_label(oracle), seed, obs_path, rig_path, run_dir)
-    return jobs, {"times": times, "camera_frames": frames}
+    return jobs, {"times": times, "camera_frames": frames}, quality_rows
+
+
+#: The level label of detector observations, and the detector quality figures written as rows
+#: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit).
+MARKER_LEVEL = "detector"
+MARKER_QUALITY = {"detection_median_error": ("median_px", "px"), "detection_p95_error": ("p95_px", "px"),
+                  "detection_miss_rate": ("miss_pct", "%"), "detection_false_reports": ("false_report_pct", "%"),
+                  "detection_identity_swaps": ("swap_pct", "%"),
+                  "detection_error_along_motion": ("along_median_px", "px"),
+                  "detection_error_across_motion": ("across_median_px", "px")}
+
+
+def _marker_observations(dataset: Dataset, cache: Path) -> tuple[Path, Path, dict]:
+    """Detector observations of a rendered dataset (cached by dataset and detector settings),
+    the rig a method is handed (the true calibration) and the detector's quality figures."""
+    from .observe.markers import MarkerSettings, detect_dataset, marker_quality
+
+    settings = MarkerSettings()
+    key = content_key("markers", dataset.key, asdict(settings))
+    folder = cache / "observations"
+    obs_path = folder / f"{dataset.clip}-{dataset.rig_name}-markers-{key}.npz"
+    rig_path, quality_path = folder / f"{key}-task-rig.json", folder / f"{key}-quality.json"
+    if not (obs_path.exists() and rig_path.exists() and quality_path.exists()):
+        obs = detect_dataset(dataset.path, settings)
+        save_calibration_json(dataset.rig, rig_path)
+        quality = marker_quality(obs, dataset)
+        atomic_write_text(quality_path, json.dumps(quality, sort_keys=True, default=_jsonable))
+        obs.save_npz(obs_path)  # written last: its presence means all three are complete
+    return obs_path, rig_path, json.loads(quality_path.read_text())
+
+
+def _quality_rows(dataset: Dataset, quality: dict, seed: int) -> list[dict]:
+    base = {"track": "observer", "clip": dataset.clip, "rig": dataset.rig_name, "cameras": "all",
+            "observer": "markers", "level": MARKER_LEVEL, "method": "markers", "version": "1", "seed": seed,
+            "group": "all", "higher_is_better": False, "status": "ok", "reason": "", "detail": ""}
+    return [dict(base, metric=metric, value=float(quality[key]), unit=unit)
+            for metric, (key, unit) in MARKER_QUALITY.items() if key in quality]
 
 
 def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path) -> tuple[Path, Path]:
@@ -312,7 +362,7 @@ def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path
 
 
 def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_path: Path, rig_path: Path,
-              run_dir: Path) -> list[Job]:
+              run_dir: Path, observer: str = "oracle") -> list[Job]:
     n_cams = len(dataset.rig)
     cells: list[tuple[str, tuple[int, ...], str, str]] = []
     mono_cams = [0] if config.monocular_cameras == "first" else list(range(n_cams))
@@ -325,13 +375,13 @@ def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_pa
         ok, _ = get_method(spec).requirements.fits(len(cams), has_initial_pose=True)
         if not ok:
             continue
-        job_id = content_key(track, dataset.key, level, seed, cams, spec)
+        job_id = content_key(track, dataset.key, observer, level, seed, cams, spec)
         jobs.append(Job(job_id=job_id, track=track, clip=dataset.clip, rig=dataset.rig_name, cameras=cams,
                         camera_label=label, level=level, seed=seed, method=spec, dataset_dir=str(dataset.path),
                         observations_path=str(obs_path), task_rig_path=str(rig_path),
                         time_limit_s=config.time_limit_s,
                         predictions_path=str(run_dir / "predictions" / f"{job_id}.npz"),
-                        num_frames=dataset.num_frames))
+                        num_frames=dataset.num_frames, observer=observer))
     return jobs
 
 
@@ -364,24 +414,25 @@ def read_results(run_dir: str | Path):
 
 
 def summarize(df, groups: tuple[str, ...] = ("all",)):
-    """Per (track, method, metric, group): the mean over clips, rigs, levels and seeds of the
-    successful runs, with unit and direction; plus each method's failure share (%, runs).
+    """Per (track, observer, method, metric, group): the mean over clips, rigs, levels and seeds
+    of the successful runs, with unit and direction; plus each method's failure share (%, runs).
 
-    Returns a DataFrame with columns track, method, metric, group, value, unit, higher_is_better.
+    Returns a DataFrame with columns track, observer, method, metric, group, value, unit,
+    higher_is_better.
     """
     import pandas as pd
 
     ok = df[(df["status"] == "ok") & df["group"].isin(groups)]
-    agg = (ok.groupby(["track", "method", "metric", "group"], sort=True)
+    agg = (ok.groupby(["track", "observer", "method", "metric", "group"], sort=True)
              .agg(value=("value", "mean"), unit=("unit", "first"), higher_is_better=("higher_is_better", "first"))
              .reset_index())
-    runs = df.drop_duplicates(["track", "clip", "rig", "cameras", "level", "method", "seed"])
+    runs = df.drop_duplicates(["track", "clip", "rig", "cameras", "observer", "level", "method", "seed"])
     failed = (runs.assign(failed=(runs["status"] == "failed") * 100.0)
-                  .groupby(["track", "method"], sort=True)["failed"].mean().reset_index())
+                  .groupby(["track", "observer", "method"], sort=True)["failed"].mean().reset_index())
     failed = failed.rename(columns={"failed": "value"}).assign(metric="runs_failed", group="all", unit="%",
                                                                 higher_is_better=False)
     return pd.concat([agg, failed[agg.columns]], ignore_index=True).sort_values(
-        ["track", "method", "metric", "group"]).reset_index(drop=True)
+        ["track", "observer", "method", "metric", "group"]).reset_index(drop=True)
 
 
 def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1,
@@ -427,8 +478,7 @@ def _dask_client(scheduler: str | None, workers: int):
 
 
 def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client, wall0: float):
-    job_list, prep = prepare(config, run_dir, cache, client)
-    rows: list[dict] = []
+    job_list, prep, rows = prepare(config, run_dir, cache, client)
     method_times: dict[str, dict] = {}
     t0 = time.perf_counter()
     with _progress(len(job_list), "methods") as bar:
@@ -534,14 +584,44 @@ COMPACT_COLUMNS = (("mpjpe", "MPJPE mm"), ("pa_mpjpe", "PA-MPJPE mm"), ("accel_e
                    ("reprojection_error", "reproj px"), ("runs_failed", "failed %"))
 
 
-def leaderboard(summary, track: str):
-    """One track's leaderboard: methods (rows, best primary metric first) x COMPACT_COLUMNS."""
-    sub = summary[(summary["track"] == track) & (summary["group"] == "all")]
+def leaderboard(summary, track: str, observer: str = "oracle"):
+    """One track's leaderboard for one observer: methods (rows, best primary metric first) x
+    COMPACT_COLUMNS."""
+    sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["group"] == "all")]
     table = sub.pivot_table(index="method", columns="metric", values="value", aggfunc="first")
     table = table.reindex(columns=[m for m, _ in COMPACT_COLUMNS if m in table.columns])
     if PRIMARY_METRIC in table.columns:
         table = table.sort_values(PRIMARY_METRIC, na_position="last", kind="stable")
     return table
+
+
+#: The oracle setting the detector is compared with: the seed's 1-pixel boxes, no noise.
+REFERENCE_ORACLE_LEVEL = "box 1px, noise 0px"
+
+
+def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
+    """Methods x (oracle, detector, cost) for `metric` (group "all"), on the (clip, rig) pairs
+    the detector observed; the oracle side is the seed's 1-px boxes without noise."""
+    import pandas as pd
+
+    ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["group"] == "all") & (df["status"] == "ok")]
+    seen = ok[ok["observer"] == "markers"][["clip", "rig"]].drop_duplicates()
+    if seen.empty:
+        return pd.DataFrame()
+    ok = ok.merge(seen, on=["clip", "rig"])
+    oracle = ok[(ok["observer"] == "oracle") & (ok["level"] == REFERENCE_ORACLE_LEVEL)]
+    table = pd.DataFrame({"oracle": oracle.groupby("method")["value"].mean(),
+                          "detector": ok[ok["observer"] == "markers"].groupby("method")["value"].mean()})
+    table["cost"] = table["detector"] - table["oracle"]
+    return table.sort_values("detector", na_position="last")
+
+
+def detector_quality(df):
+    """Detector quality per (clip, rig): metric columns with units (track "observer" rows)."""
+    rows = df[df["track"] == "observer"]
+    if rows.empty:
+        return rows
+    return rows.pivot_table(index=["clip", "rig"], columns="metric", values="value", aggfunc="first")
 
 
 def print_leaderboard(df) -> None:
@@ -561,6 +641,23 @@ def print_leaderboard(df) -> None:
             out.add_column(headers[metric], justify="right")
         for method, row in table.iterrows():
             out.add_row(method, *[("—" if not np.isfinite(v) else f"{v:.3g}") for v in row.to_numpy(float)])
+        console.print(out)
+        versus = observer_comparison(df, track)
+        if not versus.empty:
+            out = Table(title=f"{track}: MPJPE (mm) with the oracle's 1-px boxes vs the marker detector on rendered frames")
+            for col in ("method", "oracle mm", "detector mm", "cost mm"):
+                out.add_column(col, justify="left" if col == "method" else "right")
+            for method, row in versus.iterrows():
+                out.add_row(method, *[("—" if not np.isfinite(v) else f"{v:.3g}") for v in row.to_numpy(float)])
+            console.print(out)
+    quality = detector_quality(df)
+    if not quality.empty:
+        out = Table(title="marker detector vs ground-truth projections")
+        out.add_column("clip / rig")
+        for metric in quality.columns:
+            out.add_column(f"{metric.removeprefix('detection_')} {MARKER_QUALITY[metric][1]}", justify="right")
+        for (clip, rig), row in quality.iterrows():
+            out.add_row(f"{clip} / {rig}", *[f"{v:.3g}" for v in row.to_numpy(float)])
         console.print(out)
 
 

@@ -132,7 +132,7 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     code, rows, _ = compare(tmp_path / "worse", baseline)
     assert code == 1
     regressed = {r["key"] for r in rows if r["change"] == "regressed"}
-    assert "multi-view | dlt | mpjpe | all" in regressed
+    assert "multi-view | oracle | dlt | mpjpe | all" in regressed
     assert not [k for k in regressed if "| dlt |" not in k]
 
 
@@ -142,7 +142,7 @@ def test_gate_cannot_compare_another_preset(small_run, tmp_path):
     baseline["preset"] = "standard"
     assert compare(tmp / "out", baseline)[0] == 2
     baseline = baseline_from_run(tmp / "out")
-    baseline["values"]["multi-view | dlt | no_such_metric | all"] = {"value": 1.0, "unit": "mm",
+    baseline["values"]["multi-view | oracle | dlt | no_such_metric | all"] = {"value": 1.0, "unit": "mm",
                                                                     "higher_is_better": False}
     code, _, reason = compare(tmp / "out", baseline)
     assert code == 2 and "missing" in reason
@@ -155,7 +155,7 @@ def test_gate_cli_exit_codes_and_update(small_run, tmp_path, capsys):
     assert main(["gate", str(tmp / "out"), "--baseline", str(base)]) == 0
     assert "PASS" in capsys.readouterr().out
     doc = json.loads(base.read_text())
-    doc["values"]["multi-view | dlt | mpjpe | all"]["value"] /= 2  # the baseline was twice as good
+    doc["values"]["multi-view | oracle | dlt | mpjpe | all"]["value"] /= 2  # the baseline was twice as good
     base.write_text(json.dumps(doc))
     assert main(["gate", str(tmp / "out"), "--baseline", str(base)]) == 1
     assert "regressed" in capsys.readouterr().out

@@ -10,3 +10,7 @@ __all__ = [
     "configs_from_preset", "frame_times_s", "observe_oracle", "observe_positions", "occluded_by_capsules",
     "perturb_rig", "segment_segment_distance",
 ]
+
+from .markers import MarkerSettings, detect_blobs, detect_dataset, marker_quality  # noqa: E402
+
+__all__ += ["MarkerSettings", "detect_blobs", "detect_dataset", "marker_quality"]

@@ -48,7 +48,7 @@ from .errors import RenderError
 from .scene import BACKENDS, RenderSettings, SceneSettings, load_scene, render_settings
 
 #: Bump when rendered pixels change for the same inputs (invalidates cached renders).
-RENDER_VERSION = "1"
+RENDER_VERSION = "2"
 
 
 @dataclass(frozen=True)
@@ -68,14 +68,15 @@ class RenderRequest:
 def sub_frame_times_s(frame_start_s: np.ndarray, camera: Camera, settings: RenderSettings) -> np.ndarray:
     """float[F, K]: the times rendered for each frame (centres of K equal slices).
 
-    Motion blur off: the mid-exposure instant only (K = 1). Rolling shutter on: the slices
-    cover ``[start, start + readout_s + exposure_s]``, else ``[start, start + exposure_s]``.
+    Motion blur off on a global shutter: the mid-exposure instant only (K = 1). A rolling
+    shutter (on, and the camera's ``readout_s`` > 0) spans ``[start, start + readout_s +
+    exposure_s]``; otherwise the slices cover ``[start, start + exposure_s]``.
     """
-    span = camera.exposure_s + (camera.readout_s if settings.rolling_shutter else 0.0)
-    k = settings.subframes if (settings.motion_blur or settings.rolling_shutter) else 1
-    if k == 1 and not settings.rolling_shutter:
+    rolling = settings.rolling_shutter and camera.readout_s > 0
+    if not (settings.motion_blur or rolling) or settings.subframes == 1:
         return (frame_start_s + camera.exposure_s / 2)[:, None]
-    return frame_start_s[:, None] + span * (np.arange(k) + 0.5) / k
+    span = camera.exposure_s + (camera.readout_s if rolling else 0.0)
+    return frame_start_s[:, None] + span * (np.arange(settings.subframes) + 0.5) / settings.subframes
 
 
 def _make_renderer(settings: RenderSettings, scene: SceneSettings, camera: Camera, body, canvas, focus_m: float):

@@ -19,7 +19,9 @@ which includes the floor):
   radius), its long axis along ankle -> toe and its "up" as close to world +Y as possible.
 - ``marker``: one sphere centred on each joint, radius ``marker_radius_factor`` times the
   largest radius of the bones meeting at that joint (or ``marker_radius_m``), so it
-  shows through the limb there like an active LED marker.
+  shows through the limb there like an active LED marker. Capsules stop where their caps
+  touch their end markers, so a limb never covers its own joint's marker (bones too short
+  for that, such as pelvis -> hip, keep their full length).
 
 Marker colours (linear RGB, saturated, HSV with S = V = 1): 18 evenly spaced hues,
 20 degrees apart, assigned as ``hue_j = (7 j mod 18) * 20 deg`` so that neighbouring
@@ -298,8 +300,20 @@ class BodyModel:
 
         # capsules, all at once: [Bc, V, 3]
         cb = self._capsule_bones
-        a, b = p[bones[cb, 0]], p[bones[cb, 1]].copy()
+        a, b = p[bones[cb, 0]].copy(), p[bones[cb, 1]].copy()
         r = radii[cb]
+        # a capsule stops where it would run into its end markers (its cap just touches the
+        # marker sphere), so a limb never covers the marker at its own joint: only other parts
+        # occlude markers, as the oracle's capsule test (which skips a joint's own bones) says.
+        # Bones too short for that (pelvis -> hip) keep their full length.
+        u = b - a
+        length = np.linalg.norm(u, axis=1)
+        u = u / np.maximum(length, 1e-12)[:, None]
+        t_a = self.marker_radii_m[bones[cb, 0]] + r
+        t_b = self.marker_radii_m[bones[cb, 1]] + r
+        room = length > t_a + t_b
+        a[room] += u[room] * t_a[room, None]
+        b[room] -= u[room] * t_b[room, None]
         head_centre = None
         if self._head_bone >= 0:
             hb = self._head_bone

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path, atomic_write_text
-from ..runner import COMPACT_COLUMNS, PRIMARY_METRIC, TRACKS, leaderboard, load_run, summarize
+from ..runner import (COMPACT_COLUMNS, MARKER_QUALITY, PRIMARY_METRIC, TRACKS, detector_quality, leaderboard, load_run,
+                      observer_comparison, summarize)
 
 ARTEFACT_METRICS = (("drift_rms", "drift (mm)"), ("wobble_rms", "wobble (mm)"), ("jitter_rms", "jitter (mm)"),
                     ("pops_per_min", "pops (1/min)"), ("foot_slide", "foot-slide (mm/s)"),
@@ -193,6 +194,13 @@ def worst_moments(df, top: int = 10):
 
 # --------------------------------------------------------------------------- documents
 
+def _html_table(title: str, css: str, header: list[str], rows: list[list[str]], level: int = 3) -> str:
+    return (f"<h{level}>{html.escape(title)}</h{level}><table class=\"{css}\"><thead><tr>"
+            + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr></thead><tbody>"
+            + "".join("<tr>" + "".join((f'<td class="name">{html.escape(c)}</td>' if k == 0 else f"<td>{c}</td>")
+                                       for k, c in enumerate(r)) + "</tr>" for r in rows) + "</tbody></table>")
+
+
 def _tables(df):
     summary = summarize(df)
     higher = dict(zip(summary["metric"], summary["higher_is_better"]))
@@ -254,6 +262,26 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
                         + "".join(f'<tr><td class="name">{html.escape(m)}</td>' + "".join(f"<td>{_fmt(v)}</td>" for v in
                                                                            r.to_numpy(float)) + "</tr>"
                                   for m, r in per_clip.iterrows()) + "</tbody></table>")
+        versus = observer_comparison(df, track)
+        if not versus.empty:
+            title_v = f"{track}: MPJPE (mm), oracle 1-px boxes vs the marker detector on rendered frames"
+            cols_v = ["oracle mm", "detector mm", "cost mm"]
+            md += [title_v, "", "| method | " + " | ".join(cols_v) + " |", "|---|" + "---|" * len(cols_v)]
+            md += [f"| {m} | " + " | ".join(_fmt(v) for v in r.to_numpy(float)) + " |" for m, r in versus.iterrows()]
+            md.append("")
+            body.append(_html_table(title_v, "observers", ["method"] + cols_v,
+                                    [[m] + [_fmt(v) for v in r.to_numpy(float)] for m, r in versus.iterrows()]))
+    quality = detector_quality(df)
+    if not quality.empty:
+        cols_q = [f"{m.removeprefix('detection_').replace('_', ' ')} ({MARKER_QUALITY[m][1]})" for m in quality.columns]
+        md += ["## Marker detector vs ground-truth projections", "", "| clip / rig | " + " | ".join(cols_q) + " |",
+               "|---|" + "---|" * len(cols_q)]
+        md += [f"| {c} / {r} | " + " | ".join(_fmt(v) for v in row.to_numpy(float)) + " |"
+               for (c, r), row in quality.iterrows()]
+        md.append("")
+        body.append(_html_table("Marker detector vs ground-truth projections", "detector", ["clip / rig"] + cols_q,
+                                [[f"{c} / {r}"] + [_fmt(v) for v in row.to_numpy(float)]
+                                 for (c, r), row in quality.iterrows()], level=2))
     failed = df[df["status"] == "failed"]
     if not failed.empty:
         md += ["## Failed runs", "", "| method | clip | rig | level | reason |", "|---|---|---|---|---|"]
