@@ -32,9 +32,15 @@ def _quick_preset(preset: str) -> tuple[dict, list[tuple]]:
         _, info = run(expand_preset(preset), Path(tmp) / "run", Path(tmp) / "cache")
         wall = time.perf_counter() - t0
     w, frames = info["wall_s"], info["camera_frames"]
-    rows = [("preset " + preset + ": datasets (framing, GT, contacts)", frames["dataset"], "camera-frames",
-             w["dataset_s"]),
-            ("preset " + preset + ": oracle observations", frames["observe"], "camera-frames", w["observe_s"])]
+    render_s, detect_s = w.get("render_s", 0.0), w.get("detect_s", 0.0)
+    rows = [("preset " + preset + ": datasets (framing, GT, contacts, scene set-up)", frames["dataset"], "camera-frames",
+             w["dataset_s"] - render_s - detect_s)]
+    if frames.get("render"):
+        rows.append(("preset " + preset + ": rendering (Mitsuba, EXR, previews)", frames["render"], "camera-frames",
+                     render_s))
+    if frames.get("detect"):
+        rows.append(("preset " + preset + ": marker detector", frames["detect"], "camera-frames", detect_s))
+    rows.append(("preset " + preset + ": oracle observations", frames["observe"], "camera-frames", w["observe_s"]))
     for method, m in sorted(info["methods"].items()):
         rows.append((f"preset {preset}: {method} (reconstruct, {m['runs']} runs)", m["frames"], "frames",
                      m["reconstruct_s"]))
