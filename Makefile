@@ -7,10 +7,14 @@ STAMP  := $(VENV)/.installed-stamp
 
 .PHONY: demo test llvm clean
 
+# uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install -q --upgrade pip
-	$(VENV)/bin/python -m pip install -q -e '.[dev]'
+	if $(VENV)/bin/python -m pip install -q --disable-pip-version-check uv; then \
+	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e '.[dev]'; \
+	else \
+	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e '.[dev]'; \
+	fi
 	touch $(STAMP)
 
 # Mitsuba's llvm_ad_rgb needs libLLVM >= 17 (15/16 crash in the path tracer).
