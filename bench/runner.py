@@ -313,10 +313,12 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple
 
 
 #: The level label of detector observations, and the detector quality figures written as rows
-#: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit).
+#: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit). Misses and
+#: false reports are counted against the rendered images' own part ids (what the camera saw).
 MARKER_LEVEL = "detector"
 MARKER_QUALITY = {"detection_median_error": ("median_px", "px"), "detection_p95_error": ("p95_px", "px"),
-                  "detection_miss_rate": ("miss_pct", "%"), "detection_false_reports": ("false_report_pct", "%"),
+                  "detection_miss_rate": ("render_miss_pct", "%"),
+                  "detection_false_reports": ("render_false_report_pct", "%"),
                   "detection_identity_swaps": ("swap_pct", "%"),
                   "detection_error_along_motion": ("along_median_px", "px"),
                   "detection_error_across_motion": ("across_median_px", "px")}
@@ -328,7 +330,7 @@ def _marker_observations(dataset: Dataset, cache: Path) -> tuple[Path, Path, dic
     from .observe.markers import MarkerSettings, detect_dataset, marker_quality
 
     settings = MarkerSettings()
-    key = content_key("markers", dataset.key, asdict(settings))
+    key = content_key("markers", "2", dataset.key, asdict(settings))
     folder = cache / "observations"
     obs_path = folder / f"{dataset.clip}-{dataset.rig_name}-markers-{key}.npz"
     rig_path, quality_path = folder / f"{key}-task-rig.json", folder / f"{key}-quality.json"

@@ -161,11 +161,34 @@ def triangulate(xy_norm: np.ndarray, P: np.ndarray, solver: str = "inverse",
     return X.reshape(F, J, 3)
 
 
+def hold_nearest(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fill each joint's missing frames with its previous finite position (else the next).
+
+    X: float[F, J, 3] with NaN joints. Returns (filled X, bool[F, J] filled). A joint that is
+    never finite stays NaN. Vectorised: index of the last / next finite frame per joint.
+    """
+    ok = np.all(np.isfinite(X), axis=-1)                                 # [F, J]
+    f = np.arange(X.shape[0])[:, None]
+    last = np.maximum.accumulate(np.where(ok, f, -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(ok, f, X.shape[0])[::-1], axis=0)[::-1]
+    src = np.where(last >= 0, last, nxt)                                   # [F, J]
+    has = src < X.shape[0]
+    out = np.full_like(X, np.nan)
+    j = np.broadcast_to(np.arange(X.shape[1]), src.shape)
+    out[has] = X[src[has], j[has]]
+    return out, ~ok & has
+
+
 class DLT(Reconstructor):
-    """Multi-view linear triangulation, every frame and joint at once (see module docstring)."""
+    """Multi-view linear triangulation, every frame and joint at once (see module docstring).
+
+    A joint seen by fewer than two views in a frame holds its nearest triangulated position in
+    time (the previous one, else the next); a frame is given up (NaN row) only when some joint
+    is never triangulated at all.
+    """
 
     name = "dlt"
-    version = "1"
+    version = "2"
     requirements = Requirements(min_cameras=2, supports_missing=True)
 
     def __init__(self, solver: str = "inverse"):
@@ -180,9 +203,11 @@ class DLT(Reconstructor):
     def reconstruct(self, task: Task) -> Prediction:
         X = triangulate(normalized_observations(task), projection_matrices(task.rig), self.solver)
         per_joint_ok = np.all(np.isfinite(X), axis=-1)  # [F, J]
-        X[~per_joint_ok.all(axis=1)] = np.nan
-        return Prediction(X, {"joints_triangulated": per_joint_ok.sum(axis=1),
-                              "frames_given_up": int((~per_joint_ok.all(axis=1)).sum())})
+        X, held = hold_nearest(X)
+        given_up = ~np.all(np.isfinite(X), axis=(1, 2))
+        X[given_up] = np.nan
+        return Prediction(X, {"joints_triangulated": per_joint_ok.sum(axis=1), "joints_held": held.sum(axis=1),
+                              "frames_given_up": int(given_up.sum())})
 
 
 def check_joint_order(task: Task) -> None:

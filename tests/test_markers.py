@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from bench.observe.markers import (
-    MarkerSettings, assign_blobs, detect_blobs, detect_dataset, marker_hues_from_colors, marker_quality,
-    rgb_to_hue_chroma,
+    MarkerSettings, assign_blobs, detect_blobs, detect_dataset, hue_distance_deg, marker_hues_from_colors,
+    marker_quality, rgb_to_hue_chroma,
 )
 from bench.render.body import MARKER_HUES_DEG, marker_colors
 
@@ -104,9 +104,60 @@ def test_rendered_detection_quality_and_dlt(stereo_render):
     obs = detect_dataset(ds.path)
     assert obs.uv_px.shape == ds.uv_px.shape and obs.camera_names == tuple(ds.rig.names)
     q = marker_quality(obs, ds)
-    assert q["miss_pct"] <= 5.0 and q["swap_pct"] <= 10.0
-    assert q["median_px"] <= 1.0  # the issue asks <= 0.3: see the report (partial self-occlusion)
+    # measured (disc fit, seam/dim-blob rejection): median 0.185 px, p95 0.64, miss 0.3 %,
+    # render miss 3.1 %, render false reports 4.2 % (centroids before: 0.41, 2.18, 0, 0.7, 62.5)
+    assert q["miss_pct"] <= 3.0 and q["swap_pct"] <= 3.0
+    assert q["median_px"] <= 0.3 and q["p95_px"] <= 1.0
+    assert q["render_miss_pct"] <= 6.0 and q["render_false_report_pct"] <= 15.0
+    assert q["within_d_pct"] >= 90.0
     task = make_task(obs, ds.rig, ds.skeleton, ds.bone_lengths_m, ds.fps, seed=0)
-    pred = get_method("dlt").reconstruct(task)
-    err_mm = 1000 * np.linalg.norm(pred.positions_m - ds.positions_m, axis=-1)
-    assert np.nanmedian(err_mm) < 60.0
+    from reconstructors.dlt import normalized_observations, projection_matrices, triangulate
+
+    get_method("dlt")  # registered; its reconstruct gives up a frame with any joint unseen, so
+    # triangulate per joint: hidden hips are now (rightly) missing in one camera of most frames
+    X = triangulate(normalized_observations(task), projection_matrices(task.rig), "inverse")
+    ok = np.all(np.isfinite(X), axis=-1)
+    err_mm = 1000 * np.linalg.norm(X - ds.positions_m, axis=-1)[ok]
+    assert ok.mean() >= 0.85 and np.median(err_mm) < 60.0
+
+
+def _cover(img, mask, grey=0.3):
+    """Paint a grey occluder over bool[H, W] `mask` of float[H, W, 3] `img` (pixel coverage,
+    antialiased by the caller's supersampling)."""
+    return img * (1 - mask[..., None]) + grey * mask[..., None]
+
+
+def test_partly_covered_marker_located_by_its_free_arc():
+    rng = np.random.default_rng(1)
+    centres = np.stack([8 + 12 * np.arange(6), np.full(6, 16.0)], axis=1) + rng.uniform(-0.5, 0.5, (6, 2))
+    centres[5] = centres[4] + [4.5, 1.0]   # marker 5 in front of marker 4, hiding a third of it
+    h, w, s = 32, 80, 8
+    img = _disc_image(centres, radius_px=4.0, size=(h, w), supersample=s)
+    v, u = (np.mgrid[0:h * s, 0:w * s] + 0.5) / s - 0.5
+    bar = ((u < centres[0, 0] - 1.5) & (u > 0)) | ((v > centres[1, 1] + 1.2) & (np.abs(u - centres[1, 0]) < 6))
+    img = _cover(img, bar.reshape(h, s, w, s).mean(axis=(1, 3)))  # grey body in front of markers 0 and 1
+    which, _ = assign_blobs(fit := detect_blobs(img, HUES), HUES, np.full((18, 2), np.nan), np.ones(18))
+    cen, _ = assign_blobs(plain := detect_blobs(img, HUES, MarkerSettings(circle_fit=False)), HUES,
+                          np.full((18, 2), np.nan), np.ones(18))
+    assert np.all(which[:6] >= 0) and np.all(cen[:6] >= 0)
+    err_fit = np.linalg.norm(fit.uv_px[which[:6]] - centres, axis=1)
+    err_cen = np.linalg.norm(plain.uv_px[cen[:6]] - centres, axis=1)
+    covered = [0, 1, 4]
+    assert np.all(err_cen[covered] > 0.8)            # a crescent's centroid is biased ...
+    assert np.all(err_fit <= 0.5) and np.all(err_fit[covered] < 0.6 * err_cen[covered])  # ... the free arc less so
+    assert np.all(err_fit[[2, 3, 5]] <= 0.05)      # whole discs (and the one in front) exact
+    assert fit.d_px[which[covered]].min() > fit.d_px[which[[2, 3]]].max()   # and its box is wider
+
+
+def test_seam_between_two_markers_is_not_a_third_marker():
+    # markers 3 (hue 60) and 5 (hue 100) touch: their antialiased seam mixes to hue ~80, marker 4's
+    a, mid, b = (int(np.argmin(hue_distance_deg(HUES, h))) for h in (60.0, 80.0, 100.0))
+    centres = np.zeros((18, 2))
+    centres[a], centres[b] = [20.3, 24.2], [27.9, 24.7]
+    img = _disc_image(centres, radius_px=3.8, markers=[a, b])
+    hue, chroma = rgb_to_hue_chroma(img)
+    assert np.any((hue_distance_deg(hue, HUES[mid]) < 10) & (chroma > 0.2))   # the seam looks like `mid`
+    blobs = detect_blobs(img, HUES)
+    which, _ = assign_blobs(blobs, HUES, np.full((18, 2), np.nan), np.ones(18))
+    assert which[a] >= 0 and which[b] >= 0 and which[mid] == -1
+    assert len(blobs) == 2

@@ -78,13 +78,20 @@ def test_dlt_missing_views(kick):
     P = kick.positions_m[:10]
     obs = observe(rig, P)
     obs.uv_px[:, 0, :6] = np.nan  # 2 views left for joints 0-5: still exact
-    obs.uv_px[3, 1:, 7] = np.nan  # frame 3, joint 7: 1 view -> frame given up
+    obs.uv_px[3, 1:, 7] = np.nan  # frame 3, joint 7: 1 view -> it holds its frame-2 position
+    obs.uv_px[:, 1:, 9] = np.nan  # joint 9 never has 2 views -> every frame given up
+    pred = get_method("dlt").reconstruct(make_task(kick, rig, obs, slice(0, 10)))
+    assert np.all(np.isnan(pred.positions_m)) and pred.info["frames_given_up"] == 10
+    obs = observe(rig, P)
+    obs.uv_px[:, 0, :6] = np.nan
+    obs.uv_px[3, 1:, 7] = np.nan
     pred = get_method("dlt").reconstruct(make_task(kick, rig, obs, slice(0, 10)))
     X = pred.positions_m
-    assert np.all(np.isnan(X[3]))
+    np.testing.assert_allclose(X[3, 7], X[2, 7])
+    assert np.abs(np.delete(X[3], 7, axis=0) - np.delete(P[3], 7, axis=0)).max() < 1e-6
     ok = np.arange(10) != 3
     assert np.abs(X[ok] - P[ok]).max() < 1e-6
-    assert pred.info["joints_triangulated"][3] == kick.skeleton.num_joints - 1
+    assert pred.info["joints_triangulated"][3] == kick.skeleton.num_joints - 1 and pred.info["joints_held"][3] == 1
 
 
 # ------------------------------------------------------------------------------------- skeleton-fit

@@ -19,10 +19,24 @@ pixel at row r, column c has (u, v) = (c, r)):
 3. **Support.** Antialiased and blurred edge pixels join the nearest blob (Euclidean distance
    transform) when within ``support_radius_px`` of it, with ``chroma >= edge_chroma`` and a
    hue within ``edge_hue_tolerance_deg`` of the blob's class.
+3b. **Rejection.** ``full``: the image's chroma of a fully covered pixel (median of the blobs'
+   peak chroma). A blob needs one *pure* pixel: chroma >= ``pure_coverage x full`` and not on a
+   seam (a pixel with high-chroma neighbours more than ``mix_hue_deg`` away in hue on both sides
+   of its own: two markers' antialiased mixture, which can take a third marker's hue). Slivers
+   of coverage and light spilled on the body have no pure pixel: such a marker is missing.
 4. **Centroid.** Weight per pixel ``w = max(chroma - floor, 0)`` (floor: the image's median
    chroma, the grey scene's own tint); sub-pixel centroid ``u = sum(w u) / W``,
    ``W = sum(w)``, second moments ``M_uu = sum(w (u - u_bar)^2)`` etc., all with
    `scipy.ndimage.sum_labels` over every blob at once.
+4b. **Disc fit** (``circle_fit``). A marker is a disc whose radius is ``scale x r_j`` (``r_j``
+   the known marker radius, `marker_radii_m`; ``scale`` per image: robust over the blobs).
+   Coverage ``alpha = (chroma - floor) / (full - floor)`` over the blob and a ``fit_ring_px``
+   ring is fitted by a box-filtered disc (Gauss-Newton, all blobs at once, radius under a
+   prior): coverage the disc cannot explain weighs fully, a pixel the disc covers but that
+   shows no marker only ``occlusion_weight`` (it may be hidden by the body or another marker),
+   so a partly covered disc's free arc sets its centre. Blobs under ``fit_min_radius_px`` or
+   whose fit fails keep the centroid; a fitted blob's shape term in ``d`` is
+   ``shape_fraction x radius x hidden fraction`` instead of ``extent_fraction r_rms``.
 5. **Uncertainty.** The centroid's standard error from the per-pixel noise and the blob's
    extent: ``sigma_u^2 = sum(sigma_i^2 (u_i - u_bar)^2) / W^2`` (same for v), with
    ``sigma_i`` the image's chroma noise (robust: ``1.4826 MAD`` of horizontal neighbour
@@ -78,6 +92,18 @@ class MarkerSettings:
         hue tolerance, px per frame since it was seen.
     d_floor_px, k_sigma, extent_fraction: the half-width formula's terms.
     confidence_half_weight: total blob weight (chroma x pixels) at which confidence halves.
+    pure_coverage: least coverage (chroma / the image's full marker chroma) of a *pure* pixel;
+        a blob without one is rejected (step 3b).
+    mix_hue_deg: a pixel with high-chroma neighbours more than this far in hue on both sides
+        of its own is a mixture of two markers, not pure (step 3b), degrees.
+    circle_fit: locate blobs by the occlusion-aware disc fit (step 4b) instead of the centroid.
+    fit_min_radius_px: expected radius below which a blob keeps its centroid, px.
+    fit_ring_px: pixels this far outside a blob take part in its fit (as empty), px.
+    fit_iterations: Gauss-Newton iterations per fit pass.
+    occlusion_weight: weight of a pixel the disc covers but the image shows empty (occluded?).
+    radius_prior_fraction, radius_prior_px: the radius prior's sigma, fraction of the
+        expected radius plus px.
+    shape_fraction: half-width term per unit of hidden disc fraction, in expected radii.
     """
 
     min_chroma: float = 0.2
@@ -92,6 +118,16 @@ class MarkerSettings:
     k_sigma: float = 3.0
     extent_fraction: float = 0.25
     confidence_half_weight: float = 0.5
+    pure_coverage: float = 0.7
+    mix_hue_deg: float = 8.0
+    circle_fit: bool = True
+    fit_min_radius_px: float = 1.2
+    fit_ring_px: float = 3.0
+    fit_iterations: int = 12
+    occlusion_weight: float = 0.03
+    radius_prior_fraction: float = 0.08
+    radius_prior_px: float = 0.15
+    shape_fraction: float = 0.5
 
     def __post_init__(self):
         for f in fields(self):
@@ -178,13 +214,91 @@ def _difference_noise(chroma: np.ndarray, region: np.ndarray) -> float:
     return _robust_sigma(diffs) / np.sqrt(2.0) if diffs.size >= 8 else float("nan")
 
 
+def _mixture_pixels(hue: np.ndarray, chroma: np.ndarray, min_chroma: float, mix_deg: float) -> np.ndarray:
+    """bool[H, W]: pixels whose 8-neighbourhood holds high-chroma pixels (>= min_chroma) more than
+    `mix_deg` (and at most 90 degrees) away in hue on *both* sides of the pixel's own hue: the
+    antialiased seam between two markers, whose mixed colour can take a third marker's hue."""
+    h, w = hue.shape
+    hp = np.pad(hue, 1, mode="edge")
+    cp = np.pad(chroma, 1)
+    lower = np.zeros((h, w), dtype=bool)
+    higher = np.zeros((h, w), dtype=bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr == 0 and dc == 0:
+                continue
+            nh = hp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
+            strong = cp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w] >= min_chroma
+            delta = (nh - hue + 180.0) % 360.0 - 180.0
+            near = strong & (np.abs(delta) > mix_deg) & (np.abs(delta) <= 90.0)
+            lower |= near & (delta < 0)
+            higher |= near & (delta > 0)
+    return lower & higher
+
+
+def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerSettings"):
+    """Occlusion-aware disc fit, all blobs at once (Gauss-Newton on per-blob 3x3 systems).
+
+    u, v, alpha, blob: float[N] pixel coordinates, observed coverage in [0, 1], int[N] blob
+    index; c0 float[B, 2], r0 float[B] start; r_prior, sigma_r float[B] the radius prior.
+    Model coverage ``m = clip((R - |p - c|) / width + 1/2, 0, 1)`` (a box-filtered disc edge;
+    width shrinks from 2.5 to 1 px over the iterations). Residual ``alpha - m``: coverage the
+    disc does not explain (> 0) and small deficits (edge pixels) weigh 1; a large deficit (the
+    disc covers a pixel that shows no marker: occluded, or the disc is too big) weighs
+    ``occlusion_weight``, so a covered part of the marker barely pulls the fit while its free
+    arc pins it. Returns (centre float[B, 2], radius float[B], information float[B, 2]: the
+    diagonal of the centre's normal matrix, ~ how well each axis is constrained).
+    """
+    b_n = c0.shape[0]
+    c = c0.astype(np.float64).copy()
+    r = r0.astype(np.float64).copy()
+    info = np.zeros((b_n, 2))
+    for k in range(int(settings.fit_iterations)):
+        width = max(1.0, 2.5 - 0.3 * k)
+        du, dv = u - c[blob, 0], v - c[blob, 1]
+        dist = np.maximum(np.hypot(du, dv), 1e-9)
+        t = (r[blob] - dist) / width + 0.5
+        m = np.clip(t, 0.0, 1.0)
+        ramp = (t > 0.0) & (t < 1.0)
+        res = alpha - m
+        wt = np.where(res >= -0.5, 1.0, settings.occlusion_weight) * ramp
+        j = np.stack([du / (dist * width), dv / (dist * width), np.full_like(du, 1.0 / width)], axis=-1)  # [N, 3]
+        a = np.zeros((b_n, 3, 3))
+        for p in range(3):
+            for q in range(p, 3):
+                a[:, p, q] = a[:, q, p] = np.bincount(blob, wt * j[:, p] * j[:, q], minlength=b_n)
+        g = np.stack([np.bincount(blob, wt * j[:, p] * res, minlength=b_n) for p in range(3)], axis=-1)
+        info = np.stack([a[:, 0, 0], a[:, 1, 1]], axis=-1)
+        prior = 1.0 / sigma_r ** 2
+        a[:, 2, 2] += prior
+        g[:, 2] += prior * (r_prior - r)
+        a[:, 0, 0] += 1e-3
+        a[:, 1, 1] += 1e-3
+        step = np.linalg.solve(a, g[..., None])[..., 0]
+        norm = np.hypot(step[:, 0], step[:, 1])
+        step[:, :2] *= np.minimum(1.0, 0.75 / np.maximum(norm, 1e-12))[:, None]
+        c += step[:, :2]
+        r = np.maximum(r + np.clip(step[:, 2], -0.75, 0.75), 0.3)
+    return c, r, info
+
+
+def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: "MarkerSettings") -> float:
+    """The image's chroma of a pixel fully covered by a marker: the median over blobs of each
+    blob's largest chroma (most markers show at least one whole pixel)."""
+    peaks = ndimage.maximum(chroma, labels, np.arange(1, count + 1))
+    return max(float(np.median(peaks)), settings.min_chroma)
+
+
 # ---- one image ---------------------------------------------------------------------------------
 
-def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerSettings = MarkerSettings()) -> Blobs:
+def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerSettings = MarkerSettings(),
+                 marker_radii: np.ndarray | None = None) -> Blobs:
     """The marker blobs of one image (module docstring, steps 1–5).
 
     rgb: float[H, W, 3] linear sensor values. marker_hues_deg: float[J] hue of each marker,
-    degrees (the hue classes). Vectorised over pixels; loops only over the J hue classes.
+    degrees (the hue classes). marker_radii: float[J] each marker's radius in any unit (only
+    the ratios matter: the image's scale is estimated from the blobs; default all equal).
+    Vectorised over pixels; loops only over the J hue classes.
     """
     hue, chroma = rgb_to_hue_chroma(rgb)
     hues = np.asarray(marker_hues_deg, dtype=np.float64)
@@ -210,6 +324,15 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerS
         relabel = np.concatenate([[0], np.where(keep, np.cumsum(keep), 0)]).astype(np.int32)
         labels = relabel[labels]
         blob_class = np.concatenate(blob_class)[keep]
+        count = int(keep.sum())
+    if count:  # step 3b: a blob needs a pure pixel (near-full coverage, not a two-marker seam)
+        full = _full_chroma(chroma, labels, count, settings)
+        mixed = _mixture_pixels(hue, chroma, settings.min_chroma, settings.mix_hue_deg)
+        pure = (labels > 0) & (chroma >= settings.pure_coverage * full) & ~mixed
+        keep = ndimage.sum_labels(pure, labels, np.arange(1, count + 1)) >= 1
+        relabel = np.concatenate([[0], np.where(keep, np.cumsum(keep), 0)]).astype(np.int32)
+        labels = relabel[labels]
+        blob_class = blob_class[keep]
         count = int(keep.sum())
     if count == 0:
         empty = np.zeros((0,))
@@ -250,7 +373,37 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerS
     r_rms = np.sqrt((m_uu + m_vv) / weight)
     d = np.sqrt(settings.d_floor_px ** 2 + (settings.k_sigma * sigma) ** 2 + (settings.extent_fraction * r_rms) ** 2)
     area = ndimage.sum_labels(np.ones_like(chroma), support, index).astype(np.int64)
-    return Blobs(uv_px=np.stack([u_bar, v_bar], axis=-1), d_px=d, sigma_px=sigma, hue_deg=hue_bar,
+    uv = np.stack([u_bar, v_bar], axis=-1)
+    if settings.circle_fit:  # step 4b: the disc through the blob's free arc
+        radii = np.ones(len(hues)) if marker_radii is None else np.asarray(marker_radii, dtype=np.float64)
+        full = _full_chroma(chroma, labels, count, settings)
+        alpha_all = np.clip((chroma - floor) / max(full - floor, 1e-6), 0.0, 1.0)
+        ring = (support == 0) & (labels == 0) & (dist <= settings.fit_ring_px)
+        owner = np.where(support > 0, support, np.where(ring, nearest, 0))
+        pr, pc = np.nonzero(owner)
+        blob = owner[pr, pc] - 1
+        alpha = np.where(support[pr, pc] > 0, alpha_all[pr, pc], 0.0)
+        covered = np.maximum(np.bincount(blob, alpha, minlength=count), 1e-9)
+        r_area = np.sqrt(covered / np.pi)
+        rel = radii[blob_class]
+        big = r_area >= settings.fit_min_radius_px
+        scale = np.percentile((r_area / rel)[big], 75) if big.any() else np.median(r_area / rel)
+        c, r, _ = _fit_discs(pc.astype(float), pr.astype(float), alpha, blob, uv, np.maximum(r_area, scale * rel),
+                             scale * rel, 0.3 * scale * rel + 0.3, settings)
+        good = (r >= settings.fit_min_radius_px) & (r <= 3 * scale * rel)
+        if good.any():
+            scale = np.median((r / rel)[good])
+        r_prior = scale * rel
+        sigma_r = settings.radius_prior_fraction * r_prior + settings.radius_prior_px
+        c, r, info = _fit_discs(pc.astype(float), pr.astype(float), alpha, blob, c, r_prior, r_prior, sigma_r, settings)
+        n_px = np.bincount(blob, minlength=count)
+        ok = (np.all(np.isfinite(c), axis=1) & (r_prior >= settings.fit_min_radius_px) & (n_px >= 5)
+              & (np.hypot(*(c - uv).T) <= r_prior + 1.0))
+        hidden = np.clip(1.0 - covered / (np.pi * r ** 2), 0.0, 1.0)
+        shape = np.where(ok, settings.shape_fraction * r_prior * hidden, settings.extent_fraction * r_rms)
+        uv = np.where(ok[:, None], c, uv)
+        d = np.sqrt(settings.d_floor_px ** 2 + (settings.k_sigma * sigma) ** 2 + shape ** 2)
+    return Blobs(uv_px=uv, d_px=d, sigma_px=sigma, hue_deg=hue_bar,
                  weight=weight, area_px=area)
 
 
@@ -292,6 +445,16 @@ def _frame_paths(folder: Path, camera: str) -> list[Path]:
     return paths
 
 
+def marker_radii_m() -> np.ndarray:
+    """float[J] the canonical marker set's radii, m (`bench.render.body.BodyModel` of the canonical
+    skeleton with the studio scene's radius factor): the marker sizes a studio knows."""
+    from ..motion.canonical import canonical_skeleton
+    from ..render.body import BodyModel
+    from ..render.scene import load_scene
+
+    return BodyModel(canonical_skeleton(), marker_radius_factor=load_scene().markers.radius_factor).marker_radii_m
+
+
 def detect_dataset(dataset_folder: str | Path, settings: MarkerSettings = MarkerSettings()) -> Observations:
     """Observe every camera-frame of a rendered dataset with the marker detector.
 
@@ -311,6 +474,7 @@ def detect_dataset(dataset_folder: str | Path, settings: MarkerSettings = Marker
     joint_names = tuple(CANONICAL_JOINTS)
     j_n = len(joint_names)
     hues = marker_hues_from_colors(marker_colors(j_n))
+    radii = marker_radii_m()
     paths = [_frame_paths(folder, cam.name) for cam in rig]
     f_n = len(paths[0])
     if any(len(p) != f_n for p in paths):
@@ -327,7 +491,7 @@ def detect_dataset(dataset_folder: str | Path, settings: MarkerSettings = Marker
             frame = read_exr(path)
             if c == 0:
                 times[f] = float(np.ravel(frame.header["time_s"])[0])
-            blobs = detect_blobs(frame.rgb, hues, settings)
+            blobs = detect_blobs(frame.rgb, hues, settings, radii)
             blob_of_marker, hue_error = assign_blobs(blobs, hues, last_uv, np.maximum(f - last_frame, 1.0), settings)
             seen = blob_of_marker >= 0
             b = blob_of_marker[seen]
