@@ -10,9 +10,14 @@ DeepMimic walk body seen by a 60-degree camera from 4 m.
   around it (Mitsuba's own cost of the same samples, no motion).
 - **bare_subframes**: ``K`` calls of ``mi.render(scene, spp=spp // K)`` per frame, no pose
   updates: what splitting the samples over sub-frames costs by itself.
+- **bare_moving**: the same K sub-frames with the same moving body done in bare Mitsuba: the
+  vertex buffers precomputed as Dr.Jit arrays before timing, then per sub-frame only
+  ``params[...] = buffer; params.update(); mi.render(...)`` — Mitsuba's own cost of the same
+  motion-blurred frames (its BVH rebuilds included), nothing of ours.
 
 ``overhead_pct = 100 (t_ours / t_bare - 1)``; ``overhead_vs_subframes_pct`` compares with
-``bare_subframes`` (the part due to our Python: pose, uploads, BVH updates, id rays).
+``bare_subframes``; ``overhead_vs_moving_pct`` with ``bare_moving``: what our pipeline adds
+(pose geometry, uploads, depth/part-id rays, outputs) to Mitsuba doing the same work.
 """
 
 from __future__ import annotations
@@ -60,11 +65,21 @@ def measure(width: int = 320, height: int = 240, spp: int = 16, subframes: int =
         dr.sync_thread()
 
     scene, spp_k = r.scene, max(1, spp // k)
+    # bare_moving: every sub-frame's vertex buffers as Dr.Jit arrays, made before any timing
+    buffers = []
+    for i in range(frames):
+        for pose in sub_poses(i + 1):
+            posed = r.body.pose(pose)
+            buffers.append([(key, mi.Float(v.ravel())) for key, (v, _) in zip(r._pos_keys, posed)]
+                           + [(key, mi.Float(nv.ravel())) for key, (_, nv) in zip(r._nrm_keys, posed)])
+    for arr in buffers:
+        dr.eval(*[a for _, a in arr])
     r.render_exposure(sub_poses(0), seed=0)                       # warm-ups (kernel compilation)
     sync(mi.render(scene, spp=spp, seed=0))
     sync(mi.render(scene, spp=spp_k, seed=0))
-    t_ours = t_bare = t_sub = 0.0
-    for i in range(frames):   # interleaved, so that load from other processes hits all three alike
+    t_ours = t_bare = t_sub = t_moving = 0.0
+    params = r.params
+    for i in range(frames):   # interleaved, so that load from other processes hits all alike
         t0 = time.perf_counter()
         r.render_exposure(sub_poses(i + 1), seed=i + 1)
         t1 = time.perf_counter()
@@ -73,8 +88,14 @@ def measure(width: int = 320, height: int = 240, spp: int = 16, subframes: int =
         for j in range(k):
             sync(mi.render(scene, spp=spp_k, seed=(i + 1) * k + j))
         t3 = time.perf_counter()
-        t_ours, t_bare, t_sub = t_ours + t1 - t0, t_bare + t2 - t1, t_sub + t3 - t2
-    t_ours, t_bare, t_sub = t_ours / frames, t_bare / frames, t_sub / frames
+        for j in range(k):
+            for key, arr in buffers[i * k + j]:
+                params[key] = arr
+            params.update()
+            sync(mi.render(scene, spp=spp_k, seed=(i + 1) * k + j))
+        t4 = time.perf_counter()
+        t_ours, t_bare, t_sub, t_moving = t_ours + t1 - t0, t_bare + t2 - t1, t_sub + t3 - t2, t_moving + t4 - t3
+    t_ours, t_bare, t_sub, t_moving = t_ours / frames, t_bare / frames, t_sub / frames, t_moving / frames
 
     return {
         "variant": r.variant, "width": width, "height": height, "spp": spp, "subframes": k, "frames": frames,
@@ -82,6 +103,8 @@ def measure(width: int = 320, height: int = 240, spp: int = 16, subframes: int =
         "ours_s_per_frame": t_ours, "bare_s_per_frame": t_bare, "bare_subframes_s_per_frame": t_sub,
         "overhead_pct": 100.0 * (t_ours / t_bare - 1.0),
         "overhead_vs_subframes_pct": 100.0 * (t_ours / t_sub - 1.0),
+        "bare_moving_fps": 1.0 / t_moving, "bare_moving_s_per_frame": t_moving,
+        "overhead_vs_moving_pct": 100.0 * (t_ours / t_moving - 1.0),
     }
 
 
@@ -102,8 +125,11 @@ def main(argv=None) -> int:
           f"({1000 * res['bare_s_per_frame']:.0f} ms)")
     print(f"  bare mitsuba ({res['subframes']} x mi.render, {max(1, res['spp'] // res['subframes'])} spp): "
           f"{res['bare_subframes_fps']:.2f} camera-frames/s ({1000 * res['bare_subframes_s_per_frame']:.0f} ms)")
+    print(f"  bare mitsuba, same moving body ({res['subframes']} x update + mi.render): "
+          f"{res['bare_moving_fps']:.2f} camera-frames/s ({1000 * res['bare_moving_s_per_frame']:.0f} ms)")
     print(f"  our overhead: {res['overhead_pct']:+.1f} % vs bare, "
-          f"{res['overhead_vs_subframes_pct']:+.1f} % vs bare sub-frames")
+          f"{res['overhead_vs_subframes_pct']:+.1f} % vs bare sub-frames, "
+          f"{res['overhead_vs_moving_pct']:+.1f} % vs bare with the same motion")
     return 0
 
 
