@@ -109,7 +109,7 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
     from .render import RenderRequest, build_rendered_dataset
     from .rigs import load_rig
 
-    rows, base = [], None
+    rows, base, base_frames = [], None, None
     spec = load_rig(rig, overrides={"width_px": width, "height_px": height})
     for n in workers:
         with tempfile.TemporaryDirectory(prefix="mocapbench-scaling-") as tmp, \
@@ -117,11 +117,14 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
                 Client(cluster) as client:
             t0 = time.perf_counter()
             _, timing = build_rendered_dataset(find_clip(clip), spec, RenderRequest(), tmp, progress=False,
-                                               client=client, shard_frames=4)
+                                               client=client, shard_frames=6)
             wall = time.perf_counter() - t0
-        base = base or wall
-        rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s) (speed-up {base / wall:.2f}x)",
-                     timing["rendered"], "camera-frames", wall))
+        base, base_frames = base or wall, base_frames or timing["frames_wall_s"]
+        rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s): frame rendering "
+                     f"(speed-up {base_frames / timing['frames_wall_s']:.2f}x)", timing["rendered"], "camera-frames",
+                     timing["frames_wall_s"]))
+        rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s): whole dataset incl. GT, GIFs, "
+                     f"hashes (speed-up {base / wall:.2f}x)", timing["rendered"], "camera-frames", wall))
     return rows
 
 

@@ -116,10 +116,12 @@ def _to_preview(rgb: np.ndarray) -> np.ndarray:
 
 def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene: SceneSettings,
                   settings: RenderSettings, seed: int, progress: bool = True,
-                  shards: list[tuple[int, list[int]]] | None = None) -> dict:
+                  shards: list[tuple[int, list[int]]] | None = None, renderers: dict | None = None) -> dict:
     """Render camera-frames of `motion` through `rig` into ``folder/frames``, skipping existing ones.
 
     shards: (camera index, frame indices) to render; default every frame of every camera.
+    renderers: a dict to keep each camera's loaded renderer in (and reuse) across calls —
+    every frame depends on its own pose and seed only, so a reused renderer gives the same bytes.
     Returns timing: camera-frames rendered, skipped, seconds spent rendering.
     """
     import imageio.v3 as iio
@@ -155,7 +157,12 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
         canvas = pinhole_canvas(cam) if distort else (cam.K, cam.width_px, cam.height_px)
         canvas_uv = canvas_coordinates(cam, canvas[0]) if distort else None
         focus = float(np.linalg.norm(cam.center_m - centre))
-        renderer = _make_renderer(settings, scene, shifted, body, canvas, focus)
+        key = (str(folder), cam_index)
+        renderer = renderers.get(key) if renderers is not None else None
+        if renderer is None:
+            renderer = _make_renderer(settings, scene, shifted, body, canvas, focus)
+            if renderers is not None:
+                renderers[key] = renderer
         for k in _progress(range(len(todo)), f"render {clip} / {cam.name}", progress):
             i = todo[k]
             t0 = time.perf_counter()
@@ -175,7 +182,7 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
             write_exr(out_dir / f"{i:06d}.exr", rgb, depth, part, K=cam.K, frame=i, time_s=mid_s, camera=cam.name)
             t_render += time.perf_counter() - t0
             done += 1
-        if hasattr(renderer, "close"):
+        if renderers is None and hasattr(renderer, "close"):
             renderer.close()
     return {"rendered": done, "skipped": skipped, "render_s": t_render}
 
@@ -191,11 +198,18 @@ def render_shard(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest, folde
     from ..camera import load_calibration_json
 
     _limit_threads_to_worker()
-    scene, settings = request.resolve()
-    motion = to_canonical(clip.load())
-    rig = load_calibration_json(Path(folder) / "calibration.json")
-    return render_frames(motion, rig, rig_spec, clip.name, Path(folder), scene, settings, request.seed,
-                         progress=False, shards=shards)
+    if _WORKER_STATE.get("folder") != folder:  # one dataset at a time per worker: keep what was loaded
+        _WORKER_STATE.clear()
+        scene, settings = request.resolve()
+        _WORKER_STATE.update(folder=folder, scene=scene, settings=settings, motion=to_canonical(clip.load()),
+                             rig=load_calibration_json(Path(folder) / "calibration.json"), renderers={})
+    w = _WORKER_STATE
+    return render_frames(w["motion"], w["rig"], rig_spec, clip.name, Path(folder), w["scene"], w["settings"],
+                         request.seed, progress=False, shards=shards, renderers=w["renderers"])
+
+
+#: What a Dask worker process keeps between render shards of the same dataset folder.
+_WORKER_STATE: dict = {}
 
 
 def _limit_threads_to_worker() -> None:
@@ -266,7 +280,7 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
     key = rendered_dataset_key(clip, rig_spec, request)
     final = cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{settings.backend}-{key}"
     if (final / "manifest.json").exists():
-        return load_dataset(final), {"rendered": 0, "skipped": 0, "render_s": 0.0}
+        return load_dataset(final), {"rendered": 0, "skipped": 0, "render_s": 0.0, "frames_wall_s": 0.0}
     partial = final.with_name(final.name + ".partial")
     try:
         partial.mkdir(parents=True, exist_ok=True)
@@ -284,10 +298,12 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
             raise RenderError(rig_spec.path, "exposure_s", f"camera {cam.name}: exposure {cam.exposure_s} s must be in "
                                                            f"(0, 1/fps = {1.0 / cam.fps:.4g} s]")
     write_ground_truth(partial, motion, rig)
+    t_frames = time.perf_counter()
     if client is None:
         timing = render_frames(motion, rig, rig_spec, clip.name, partial, scene, settings, request.seed, progress)
     else:
         timing = _render_on_dask(client, clip, rig_spec, request, partial, motion, rig, shard_frames)
+    timing["frames_wall_s"] = time.perf_counter() - t_frames  # the frame-rendering stage, wall clock
     _write_gifs(partial, rig)
     files = sorted(p.relative_to(partial).as_posix() for p in partial.rglob("*") if p.is_file()
                    and p.name != "manifest.json" and not p.name.endswith(".gif"))
