@@ -117,7 +117,7 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
                 Client(cluster) as client:
             t0 = time.perf_counter()
             _, timing = build_rendered_dataset(find_clip(clip), spec, RenderRequest(), tmp, progress=False,
-                                               client=client, shard_frames=6)
+                                               client=client)
             wall = time.perf_counter() - t0
         base, base_frames = base or wall, base_frames or timing["frames_wall_s"]
         rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s): frame rendering "
