@@ -141,11 +141,9 @@ class MarkerSettings:
 
     @classmethod
     def from_dict(cls, raw: dict) -> "MarkerSettings":
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(raw) - known)
-        if bad:
-            raise ValueError(f"unknown marker detector setting {bad[0]!r} (known: {', '.join(sorted(known))})")
-        return cls(**raw)
+        from .oracle import settings_from_dict
+
+        return settings_from_dict(cls, raw, "marker detector setting")
 
 
 @dataclass(frozen=True, eq=False)

@@ -110,11 +110,7 @@ class OracleConfig:
 
     @classmethod
     def from_dict(cls, raw: dict) -> "OracleConfig":
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(raw) - known)
-        if bad:
-            raise ValueError(f"unknown observer setting {bad[0]!r} (known: {', '.join(sorted(known))})")
-        return cls(**raw)
+        return settings_from_dict(cls, raw, "observer setting")
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -122,6 +118,15 @@ class OracleConfig:
 
 #: Observer settings a preset may list to sweep over (one observer per combination).
 SWEPT_SETTINGS = ("box_px", "noise_px")
+
+
+def settings_from_dict(cls, raw: dict, what: str):
+    """A settings dataclass from a dict, naming the first unknown key (``what``: e.g. "observer setting")."""
+    known = {f.name for f in fields(cls)}
+    bad = sorted(set(raw) - known)
+    if bad:
+        raise ValueError(f"unknown {what} {bad[0]!r} (known: {', '.join(sorted(known))})")
+    return cls(**raw)
 
 
 def configs_from_preset(observer: dict) -> list[OracleConfig]:
