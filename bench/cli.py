@@ -23,6 +23,7 @@ COMMANDS = {
     "methods": "bench.plugins",
     "check-plugin": "bench.plugins",
     "render": "bench.render",
+    "observe": "bench.observe.cli",
     "run": "bench.runner",
     "report": "bench.report",
     "gate": "bench.gate",
