@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Workspace, group_mean, register
-from .position import _norm3
+from .position import _dot3, _norm3
 
 MM = 1000.0
 
@@ -71,14 +71,14 @@ def wrong_fork_rate(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
         gt, pred = bone_vectors_components(ws)  # [3, B, n]
         gt_len, pred_len = bone_lengths(ws)  # [n, B] views of [B, n]
-        dot = gt[0] * pred[0] + gt[1] * pred[1] + gt[2] * pred[2]  # [B, n]
+        dot = _dot3(gt, pred)  # [B, n]: gt[0] pred[0] + gt[1] pred[1] + gt[2] pred[2]
         cos = dot / np.maximum(gt_len.T * pred_len.T, 1e-12)
         far = cos < np.cos(np.radians(ws.settings.fork_angle_deg))  # angle above the threshold
         wrong = np.zeros(gt.shape[1])
         for cam in ws.ctx.cameras:  # a loop over cameras; z = the camera's depth axis in world coordinates
             z = np.asarray(cam.R, dtype=np.float64)[2]
-            depth_gt = gt[0] * z[0] + gt[1] * z[1] + gt[2] * z[2]  # [B, n]
-            depth_pred = pred[0] * z[0] + pred[1] * z[1] + pred[2] * z[2]
+            depth_gt = _dot3(gt, z, "a...,a->...")  # [B, n]: gt[0] z[0] + gt[1] z[1] + gt[2] z[2]
+            depth_pred = _dot3(pred, z, "a...,a->...")
             wrong += np.count_nonzero((depth_gt * depth_pred < 0) & far, axis=1)
         return wrong, gt.shape[2] * len(ws.ctx.cameras)
     sums, n = ws.memo("wrong_forks", fn)
@@ -104,8 +104,9 @@ def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
             dist = np.add(d[..., 0], d[..., 1])  # [n, J], NaN where not seen (or not projectable)
             np.sqrt(dist, out=dist)
             ok = np.isfinite(dist)
-            sums += np.where(ok, dist, 0.0).sum(axis=0)
-            counts += ok.sum(axis=0)
+            np.copyto(dist, 0.0, where=~ok)
+            sums += dist.sum(axis=0)
+            counts += np.count_nonzero(ok, axis=0)
         return sums, counts
     sums, counts = ws.memo("reprojection", fn)
     return group_mean(sums, counts, joints)

@@ -36,6 +36,11 @@ from functools import lru_cache
 import numpy as np
 from scipy.signal import butter, sosfilt, sosfilt_zi
 
+try:  # sosfilt's own compiled kernel (in place on C-contiguous float64 [M, L], zi [M, S, 2]): no copies
+    from scipy.signal._sosfilt import _sosfilt as _sosfilt_kernel
+except ImportError:  # pragma: no cover - other scipy layouts: the public function
+    _sosfilt_kernel = None
+
 
 #: A run is filtered at a cut-off only when it spans at least this many of its periods.
 MIN_PERIODS = 3.0
@@ -222,12 +227,29 @@ def _filtfilt_reversed(sos: np.ndarray, zi: np.ndarray, ext: np.ndarray, n_ext: 
     float[C, G, L]: out[:, g, t] is the zero-phase output at extended sample ``n_ext[g] - 1 - t``
     (t < n_ext[g]), bitwise what `_filtfilt` computes (``sosfilt`` runs every channel
     independently along the last axis, the time-last layout needs no transposition)."""
-    zi = zi[:, None, None, :]  # [S, 1, 1, 2]
-    y, _ = sosfilt(sos, ext, axis=-1, zi=zi * ext[None, :, :, :1])
+    if _sosfilt_kernel is None or ext.dtype != np.float64 or sos.dtype != np.float64:
+        zi = zi[:, None, None, :]  # [S, 1, 1, 2]
+        y, _ = sosfilt(sos, ext, axis=-1, zi=zi * ext[None, :, :, :1])
+        for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length
+            y[:, g, :n] = y[:, g, n - 1::-1].copy()
+        y, _ = sosfilt(sos, y, axis=-1, zi=zi * y[None, :, :, :1])
+        return y
+    # the same kernel sosfilt calls, on the same values (zi products identical), without its copies
+    width = ext.shape[2]
+    y = np.array(ext, dtype=np.float64, order="C")  # [C, G, L] (ext is kept: the other cut-off needs it)
+    _filter_inplace(sos, zi, y)
     for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length, in place
         y[:, g, :n] = y[:, g, n - 1::-1].copy()
-    y, _ = sosfilt(sos, y, axis=-1, zi=zi * y[None, :, :, :1])
+    _filter_inplace(sos, zi, y)
     return y
+
+
+def _filter_inplace(sos: np.ndarray, zi: np.ndarray, y: np.ndarray) -> None:
+    """``y[:] = sosfilt(sos, y, axis=-1, zi=zi * y[..., :1])[0]`` for C-contiguous float64 y[C, G, L]
+    via sosfilt's compiled kernel (bitwise the same values)."""
+    c, g, width = y.shape
+    state = np.ascontiguousarray((zi[None, None, :, :] * y[:, :, None, :1]).reshape(c * g, zi.shape[0], 2))
+    _sosfilt_kernel(np.ascontiguousarray(sos, dtype=np.float64), y.reshape(c * g, width), state)
 
 
 def run_band_powers(err: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_cutoff_hz: float,

@@ -60,9 +60,15 @@ def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
         lengths = np.array([b - a for a, b in runs])
         gt_c, pred_c = ws.valid_components()  # [3, J, n]
         at = np.searchsorted(ws.valid_frames(), frames)  # the runs' frames in the valid numbering
-        pred_h = pred_c[HORIZONTAL][:, feet].take(at, axis=2)  # [2 (x, z), K, N]
-        gt_h = gt_c[HORIZONTAL][:, feet].take(at, axis=2)
-        both = np.stack([pred_h - gt_h, pred_h])  # [2 (relative, absolute), 2, K, N]
+        both = np.empty((2, len(HORIZONTAL), len(feet), len(frames)))  # [2 (relative, absolute), 2 (x, z), K, N]
+        rows = np.ix_(HORIZONTAL, feet)
+        if len(at) == gt_c.shape[2]:  # every valid frame is in a run: no frame gather
+            np.subtract(pred_c[rows], gt_c[rows], out=both[0])
+            both[1] = pred_c[rows]
+        else:
+            pred_h = pred_c[rows].take(at, axis=2)  # [2 (x, z), K, N]
+            np.subtract(pred_h, gt_c[rows].take(at, axis=2), out=both[0])
+            both[1] = pred_h
         sm = smooth_runs(both.reshape(-1, len(frames)), lengths, s.foot_slide_cutoff_hz, ws.fps, s.filter_order)
         grad = np.empty_like(sm)
         grad[:, 1:-1] = (sm[:, 2:] - sm[:, :-2]) / 2.0  # np.gradient's interior formula

@@ -43,15 +43,39 @@ def root_aligned_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     return ws.memo("root_aligned", fn)
 
 
+#: einsum takes the plane-by-plane loop (the explicit sums' rounding) on C-contiguous [3, m] planes;
+#: tiny planes may be coalesced into a reduction in another order, so they take the explicit sums.
+_EINSUM_MIN = 256
+
+
 def _norm3(x: np.ndarray) -> np.ndarray:
-    """float[...]: Euclidean norm over the first axis of x[3, ...] (component layout), built in
-    one output array (x² + y², + z², sqrt: the same rounding as the einsum norm of [..., 3])."""
-    out = np.multiply(x[0], x[0])
-    tmp = np.multiply(x[1], x[1])
-    out += tmp
-    np.multiply(x[2], x[2], out=tmp)
-    out += tmp
+    """float[...]: Euclidean norm over the first axis of x[3, ...] (component layout): one einsum
+    pass accumulating x² + y², + z² (the same rounding as adding the squares plane by plane), sqrt
+    in place."""
+    if x.flags.c_contiguous and x.dtype == np.float64 and x[0].size >= _EINSUM_MIN:  # einsum adds the planes in order
+        out = np.einsum("a...,a...->...", x, x)
+    else:  # other layouts may reduce in another order: add the planes explicitly
+        out = np.multiply(x[0], x[0])
+        tmp = np.multiply(x[1], x[1])
+        out += tmp
+        np.multiply(x[2], x[2], out=tmp)
+        out += tmp
     return np.sqrt(out, out=out)
+
+
+def _dot3(x: np.ndarray, y: np.ndarray, spec: str = "a...,a...->...") -> np.ndarray:
+    """Σ_a x[a] y[a] (a = the 3 components), accumulated plane by plane in order: one einsum pass
+    for C-contiguous operands (checked bitwise against x[0] y[0] + x[1] y[1] + x[2] y[2]), the
+    explicit sum otherwise. spec: the einsum of the contraction (y may be a [3] weight vector,
+    "a...,a->...", or per-frame weights [3, n] against [3, J, n], "an,ajn->jn")."""
+    if (x.flags.c_contiguous and y.flags.c_contiguous and x.dtype == y.dtype == np.float64
+            and x[0].size >= _EINSUM_MIN):
+        return np.einsum(spec, y, x) if spec == "an,ajn->jn" else np.einsum(spec, x, y)
+    if spec == "a...,a->...":
+        return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+    if spec == "an,ajn->jn":
+        return y[0] * x[0] + y[1] * x[1] + y[2] * x[2]
+    return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
 
 def similarity_procrustes(source: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -111,11 +135,8 @@ def procrustes_errors_components(source: np.ndarray, target: np.ndarray) -> np.n
     var_s = np.einsum("ajn,ajn->n", xs, xs)
     scale = np.divide(lam, var_s, out=np.ones_like(var_s), where=var_s > 0)
     sq = np.zeros(xs.shape[1:])
-    d, tmp = np.empty_like(sq), np.empty_like(sq)
     for a in range(3):  # d = s (R x_s)_a - x_t,a, accumulated in place (same operations, fewer temporaries)
-        np.multiply(rot[a, 0], xs[0], out=d)
-        d += np.multiply(rot[a, 1], xs[1], out=tmp)
-        d += np.multiply(rot[a, 2], xs[2], out=tmp)
+        d = _dot3(xs, np.ascontiguousarray(rot[a]), "an,ajn->jn")  # rot[a, 0] xs[0] + rot[a, 1] xs[1] + ...
         d *= scale
         d -= xt[a]
         d *= d
