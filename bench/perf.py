@@ -92,11 +92,15 @@ def _method_speed() -> list[tuple]:
 
 
 def _metrics_speed() -> list[tuple]:
+    from .metrics.base import default_threads
     from .metrics.perf import measure_throughput
 
-    m = measure_throughput(frames=10000, repeats=3)
-    return [(f"metric suite, 10,000 frames x {m['joints']} joints ({m['metrics']} metrics)",
-             10000 * m["joints"], "joint-frames", m["best_s"])]
+    rows = []
+    for threads in dict.fromkeys((1, default_threads())):
+        m = measure_throughput(frames=10000, repeats=3, threads=threads)
+        rows.append((f"metric suite, 10,000 frames x {m['joints']} joints ({m['metrics']} metrics), "
+                     f"{threads} thread{'s' if threads > 1 else ''}", 10000 * m["joints"], "joint-frames", m["best_s"]))
+    return rows
 
 
 def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: str = "stereo",

@@ -252,6 +252,13 @@ def _jsonable(value):
     return str(value)
 
 
+def _one_metric_thread() -> None:
+    """Pool worker initializer: the pool's processes already fill the cores, so each scores on one thread."""
+    from .metrics.base import THREADS_ENV
+
+    os.environ[THREADS_ENV] = "1"
+
+
 def _in_main_thread() -> bool:
     import threading
 
@@ -502,7 +509,7 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
             for job in job_list:
                 collect(job, run_job(job))
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_one_metric_thread) as pool:
                 futures = {pool.submit(run_job, job): job for job in job_list}
                 try:
                     for fut in as_completed(futures):

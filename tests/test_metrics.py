@@ -611,3 +611,43 @@ def test_valid_windows_are_the_valid_frame_windows():
     from bench.metrics.temporal import error_jumps
 
     np.testing.assert_allclose(error_jumps(ws), jumps, rtol=1e-14, atol=0)
+
+
+def test_threaded_evaluate_gives_the_same_scores_as_one_thread(monkeypatch):
+    """Families run concurrently by default; the scores (values, details, order) are the same bytes."""
+    from bench.metrics.perf import workload
+
+    gt, pred, ctx = workload(frames=1500, seed=3)
+    one = evaluate(gt, pred, ctx, threads=1)
+    for threads in (2, 4):
+        many = evaluate(gt, pred, ctx, threads=threads)
+        assert [(s.metric, s.group, s.unit) for s in many] == [(s.metric, s.group, s.unit) for s in one]
+        np.testing.assert_array_equal([s.value for s in many], [s.value for s in one])
+        assert [s.detail for s in many] == [s.detail for s in one]
+    monkeypatch.setenv("MOCAPBENCH_METRIC_THREADS", "zero")
+    with pytest.raises(ValueError, match="MOCAPBENCH_METRIC_THREADS"):
+        evaluate(gt, pred, ctx)
+
+
+def test_memo_computes_once_when_threads_race():
+    """Several threads asking for one shared quantity: one computes it, the others wait for it."""
+    import threading
+    import time as _time
+
+    from bench.metrics.base import Workspace
+
+    ws = Workspace(np.zeros((5, J, 3)), np.zeros((5, J, 3)), MetricContext(fps=60.0))
+    calls = []
+
+    def slow():
+        calls.append(1)
+        _time.sleep(0.05)
+        return len(calls)
+
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(ws.memo("shared", slow))) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert calls == [1] and results == [1] * 6

@@ -19,7 +19,10 @@ frames a method gave up on. Invalid frames are excluded from every metric but
 
 from __future__ import annotations
 
+import os
+import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -209,7 +212,9 @@ class Workspace:
 
     gt, pred: float[F, J, 3] metres. valid: bool[F] (all joints of gt and pred finite);
     gt_finite: bool[F] (all joints of gt finite).
-    ``memo(key, fn)`` caches a quantity several metrics use (computed once per evaluation).
+    ``memo(key, fn)`` caches a quantity several metrics use (computed once per evaluation,
+    also when metrics run in several threads: one lock per key, so a thread that needs a
+    quantity another is computing waits for it instead of computing it again).
     """
 
     def __init__(self, gt: np.ndarray, pred: np.ndarray, context: MetricContext):
@@ -228,14 +233,25 @@ class Workspace:
         self.gt_finite = np.isfinite(gt).all(axis=(1, 2))  # bool[F]
         self.valid = np.isfinite(pred).all(axis=(1, 2)) & self.gt_finite
         self._memo: dict[str, Any] = {}
+        self._locks: dict[str, threading.Lock] = {}
+        self._locks_guard = threading.Lock()
 
     @property
     def num_frames(self) -> int:
         return self.gt.shape[0]
 
     def memo(self, key: str, fn: Callable[[], Any]) -> Any:
-        if key not in self._memo:
-            self._memo[key] = fn()
+        try:
+            return self._memo[key]
+        except KeyError:
+            pass
+        with self._locks_guard:
+            lock = self._locks.setdefault(key, threading.Lock())
+        # memos depend on each other as a DAG (fn may call memo for *other* keys only), so
+        # holding one key's lock while waiting for another's cannot deadlock
+        with lock:
+            if key not in self._memo:
+                self._memo[key] = fn()
         return self._memo[key]
 
     def joint_index(self, name: str) -> int | None:
@@ -350,23 +366,62 @@ def resolve_metrics(names: Iterable[str] | None, context: MetricContext) -> list
     return chosen
 
 
+#: Environment variable that sets `evaluate`'s default thread count (e.g. 1 inside a pool of
+#: worker processes, which are already parallel).
+THREADS_ENV = "MOCAPBENCH_METRIC_THREADS"
+
+
+def default_threads() -> int:
+    """`evaluate`'s thread count when none is given: $MOCAPBENCH_METRIC_THREADS, else 1 on a Dask
+    worker (its tasks already fill its threads), else the CPUs this process may use, at most 4."""
+    value = os.environ.get(THREADS_ENV, "").strip()
+    if value:
+        try:
+            return max(1, int(value))
+        except ValueError:
+            raise ValueError(f"${THREADS_ENV} must be a whole number of threads, got {value!r}") from None
+    try:
+        from distributed import get_worker
+
+        get_worker()
+        return 1
+    except (ImportError, ValueError):
+        pass
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cpus, 4))
+
+
 def evaluate(gt: np.ndarray, pred: np.ndarray, context: MetricContext,
-             metrics: Iterable[str] | None = None) -> list[Score]:
+             metrics: Iterable[str] | None = None, threads: int | None = None) -> list[Score]:
     """Score a prediction against ground truth.
 
     gt, pred: float[F, J, 3] world positions, metres (pred NaN rows = failed frames).
     context: fps, contacts, cameras/observations, joint names/bones/groups, settings.
     metrics: names to run; None runs every registered metric whose needs are met.
+    threads: metric families (position, temporal, ...) run concurrently on this many threads
+        (default `default_threads`): the work is long numpy loops and scipy's filter kernel,
+        which release the GIL. Every value is computed by the same code either way, so the
+        scores do not depend on it (tested).
     Returns one `Score` per (metric, group) for the groups the metric declares and the
     context defines, in registry order.
     """
     ws = Workspace(gt, pred, context)
-    scores = []
-    for metric in resolve_metrics(metrics, context):
-        for group in metric.groups:
-            if group in context.groups:
-                scores.append(_score(metric, ws, group))
-    return scores
+    chosen = resolve_metrics(metrics, context)
+    families: dict[str, list[Metric]] = {}
+    for metric in chosen:
+        families.setdefault(metric.family, []).append(metric)
+    threads = default_threads() if threads is None else int(threads)
+
+    def run_family(members: list[Metric]) -> dict[str, list[Score]]:
+        return {m.name: [_score(m, ws, g) for g in m.groups if g in context.groups] for m in members}
+
+    if threads <= 1 or len(families) < 2:
+        done = [run_family(members) for members in families.values()]
+    else:
+        with ThreadPoolExecutor(max_workers=min(threads, len(families)), thread_name_prefix="metrics") as pool:
+            done = [f.result() for f in [pool.submit(run_family, members) for members in families.values()]]
+    by_metric = {name: scores for part in done for name, scores in part.items()}
+    return [s for metric in chosen for s in by_metric[metric.name]]
 
 
 def scores_table(scores: Iterable[Score]):

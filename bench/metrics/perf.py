@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import REGISTRY, MetricContext, evaluate
+from .base import REGISTRY, MetricContext, default_threads, evaluate
 
 
 @dataclass(frozen=True)
@@ -85,26 +85,29 @@ def workload(frames: int = 10000, seed: int = 0):
     return gt, pred, context
 
 
-def measure_throughput(frames: int = 10000, repeats: int = 5) -> dict:
+def measure_throughput(frames: int = 10000, repeats: int = 5, threads: int | None = None) -> dict:
     """Time ``evaluate`` (every registered metric, every group) on the workload.
 
-    Returns frames, joints, metrics, scores, best and median seconds per evaluation
+    threads: `evaluate`'s threads (default: its own default, `default_threads`).
+    Returns frames, joints, metrics, scores, threads, best and median seconds per evaluation
     (time.perf_counter over ``repeats`` runs after one warm-up) and joint-frames per second
     (frames x joints / best seconds)."""
+    threads = default_threads() if threads is None else int(threads)
     gt, pred, context = workload(frames)
-    scores = evaluate(gt, pred, context)  # warm-up: filter design caches, imports
+    scores = evaluate(gt, pred, context, threads=threads)  # warm-up: filter design caches, imports
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        evaluate(gt, pred, context)
+        evaluate(gt, pred, context, threads=threads)
         times.append(time.perf_counter() - start)
     best = min(times)
     joint_frames = gt.shape[0] * gt.shape[1]
     return {"frames": gt.shape[0], "joints": gt.shape[1], "metrics": len({s.metric for s in scores}),
-            "registered": len(REGISTRY), "scores": len(scores), "best_s": best,
+            "registered": len(REGISTRY), "scores": len(scores), "threads": threads, "best_s": best,
             "median_s": float(np.median(times)), "joint_frames_per_s": joint_frames / best}
 
 
 if __name__ == "__main__":
-    result = measure_throughput()
-    print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in result.items()))
+    for n in dict.fromkeys((1, default_threads())):  # one thread, then the default (if different)
+        result = measure_throughput(threads=n)
+        print(", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in result.items()))
