@@ -6,7 +6,8 @@
 2. Method speed on a longer clip (the DeepMimic kick slerped to 300 fps, 460 frames,
    18 joints, 1-px oracle boxes): frames/s per method, and points/s for `dlt`.
 3. The metric suite on 10,000 frames x 18 joints (`bench.metrics.perf`): joint-frames/s.
-4. With ``--dask-scaling``: the render stage on local Dask clusters of 1 and 2 workers.
+4. With ``--dask-scaling``: the render stage on local Dask clusters of 1 and 2 workers, and
+   in-process (Dr.Jit on every core) for reference, in interleaved rounds (`render_scaling`).
 
 Figures are ratios or throughputs, so they compare across machines of one kind; they
 depend on load (the machine has 2 cores), so each micro-benchmark takes the best of 3.
@@ -17,6 +18,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
@@ -103,32 +105,67 @@ def _metrics_speed() -> list[tuple]:
     return rows
 
 
+def _warm_worker() -> str:
+    """Run on every worker before the clock starts: import Mitsuba and select its variant (a
+    long-lived cluster has done this once; it is not part of rendering a dataset)."""
+    from .render.mitsuba_backend import select_variant
+
+    return select_variant()
+
+
 def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: str = "stereo",
-                   width: int = 160, height: int = 120) -> list[tuple]:
-    """The render stage on local Dask clusters of 1 and 2 single-threaded workers (fresh caches),
-    the same dataset each time: camera-frames/s and the speed-up over one worker."""
-    from distributed import Client, LocalCluster
+                   width: int = 160, height: int = 120, repeats: int = 3, preset: str = "quick",
+                   overrides: dict | None = None) -> list[tuple]:
+    """The render stage on local Dask clusters of 1 and 2 single-threaded workers: camera-frames/s
+    and the speed-up over one worker.
+
+    One started cluster per size (`runner.local_cluster`; each worker has imported Mitsuba),
+    then ``repeats`` rounds, each rendering the same dataset once on every cluster into a fresh
+    cache (all frames rendered, scene and renderers built again on every worker). The figure is
+    the best repeat per size (the machine's other load only ever slows a repeat down); the rows
+    also give the median over rounds of the per-round speed-up."""
+    from distributed import Client
 
     from .motion.catalog import find_clip
     from .render import RenderRequest, build_rendered_dataset
     from .rigs import load_rig
+    from .runner import local_cluster
 
-    rows, base, base_frames = [], None, None
     spec = load_rig(rig, overrides={"width_px": width, "height_px": height})
-    for n in workers:
-        with tempfile.TemporaryDirectory(prefix="mocapbench-scaling-") as tmp, \
-                LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                Client(cluster) as client:
-            t0 = time.perf_counter()
-            _, timing = build_rendered_dataset(find_clip(clip), spec, RenderRequest(), tmp, progress=False,
-                                               client=client)
-            wall = time.perf_counter() - t0
-        base, base_frames = base or wall, base_frames or timing["frames_wall_s"]
-        rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s): frame rendering "
-                     f"(speed-up {base_frames / timing['frames_wall_s']:.2f}x)", timing["rendered"], "camera-frames",
-                     timing["frames_wall_s"]))
-        rows.append((f"render {clip}/{rig} {width}x{height} quick, dask {n} worker(s): whole dataset incl. GT, GIFs, "
-                     f"hashes (speed-up {base / wall:.2f}x)", timing["rendered"], "camera-frames", wall))
+    request = RenderRequest(preset=preset, overrides=dict(overrides or {}))
+    sizes = (0,) + tuple(workers)  # 0: in-process, no Dask (the reference a cluster has to beat)
+    frames_s: dict[int, list[float]] = {n: [] for n in sizes}
+    whole_s: dict[int, list[float]] = {n: [] for n in sizes}
+    count = 0
+    with ExitStack() as stack:
+        clients = {0: None}
+        for n in workers:  # every cluster started (and warmed) before any clock starts
+            clients[n] = stack.enter_context(Client(stack.enter_context(local_cluster(n))))
+            clients[n].run(_warm_worker)
+        for _ in range(repeats):  # interleaved rounds: a slow spell of the machine hits every size alike
+            for n in sizes:
+                with tempfile.TemporaryDirectory(prefix="mocapbench-scaling-") as tmp:
+                    t0 = time.perf_counter()
+                    _, timing = build_rendered_dataset(find_clip(clip), spec, request, tmp, progress=False,
+                                                       client=clients[n])
+                    whole_s[n].append(time.perf_counter() - t0)
+                    frames_s[n].append(timing["frames_wall_s"])
+                    count = timing["rendered"]
+    rows = []
+    label = f"render {clip}/{rig} {width}x{height} {preset}"
+    n1 = workers[0]
+    for n in sizes:
+        if n == 0:
+            rows.append((f"{label}, in-process (no Dask; Dr.Jit on every core): frame rendering, best of {repeats}", count, "camera-frames",
+                         min(frames_s[0])))
+            continue
+        speedup = {ref: (min(frames_s[ref]) / min(frames_s[n]),
+                         float(np.median(np.divide(frames_s[ref], frames_s[n])))) for ref in (n1, 0)}
+        rows.append((f"{label}, dask {n} worker(s): frame rendering, best of {repeats} (speed-up over 1 worker "
+                     f"{speedup[n1][0]:.2f}x, median of the rounds {speedup[n1][1]:.2f}x; over in-process "
+                     f"{speedup[0][0]:.2f}x, {speedup[0][1]:.2f}x)", count, "camera-frames", min(frames_s[n])))
+        rows.append((f"{label}, dask {n} worker(s): whole dataset incl. GT, GIFs, hashes (speed-up over 1 worker "
+                     f"{min(whole_s[n1]) / min(whole_s[n]):.2f}x)", count, "camera-frames", min(whole_s[n])))
     return rows
 
 

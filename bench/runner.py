@@ -476,13 +476,24 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
     return df, info
 
 
+def local_cluster(workers: int):
+    """A local Dask cluster of `workers` single-threaded worker processes, set up for batch work:
+    no dashboard, and the workers' statistical profiler off (it samples every thread 100 times a
+    second, CPU the renders need when every core has a worker)."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set({"distributed.worker.profile.enabled": False}):  # the nannies pass it on
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+
+
 def _dask_client(scheduler: str | None, workers: int):
     """(Client, LocalCluster or None): an existing cluster, or a local one of `workers` processes."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = local_cluster(workers)
     return Client(scheduler or cluster), cluster
 
 

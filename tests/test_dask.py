@@ -116,3 +116,16 @@ def test_a_job_that_kills_every_worker_it_runs_on_becomes_failure_rows(cluster, 
     assert list(failed.method) == ["methods_for_tests:KillsWorker"]
     assert "failed on every try" in failed.reason.iloc[0]
     assert (df[df.method == "taylor"].status == "ok").all()
+
+
+def test_render_shards_prefer_one_worker_per_run_of_cameras():
+    """Camera-major shards are cut into one contiguous run per worker, so with as many cameras as
+    workers each worker renders (and builds the renderer of) one camera; every shard has a home."""
+    from bench.render import _shard_homes
+
+    workers = ["tcp://a:1", "tcp://b:1"]
+    homes = _shard_homes(workers, 12)  # stereo: 2 cameras x 6 shards
+    assert homes[:6] == [["tcp://a:1"]] * 6 and homes[6:] == [["tcp://b:1"]] * 6
+    homes = _shard_homes(workers + ["tcp://c:1"], 7)  # uneven: runs of 2-3 shards, in order
+    assert [h[0][6] for h in homes] == ["a", "a", "a", "b", "b", "c", "c"]
+    assert _shard_homes([], 3) == [None, None, None]  # no worker known yet: no preference

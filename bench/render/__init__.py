@@ -240,13 +240,25 @@ def _render_on_dask(client, clip, rig_spec, request, partial: Path, motion, rig,
 
     shards = [[(c, list(range(f0, min(f0 + shard_frames, frame_count(motion, cam)))))]
               for c, cam in enumerate(rig) for f0 in range(0, frame_count(motion, cam), shard_frames)]
+    homes = _shard_homes(sorted(client.scheduler_info()["workers"]), len(shards))
     futures = [client.submit(render_shard, clip, rig_spec, request, str(partial), shard, retries=RENDER_RETRIES,
-                             pure=False, key=f"render-{partial.name}-{n}") for n, shard in enumerate(shards)]
+                             pure=False, key=f"render-{partial.name}-{n}", workers=home, allow_other_workers=home is not None)
+               for n, (shard, home) in enumerate(zip(shards, homes))]
     total = {"rendered": 0, "skipped": 0, "render_s": 0.0}
     for fut in dask_completed(futures):
         for k, v in fut.result().items():
             total[k] += v
     return total
+
+
+def _shard_homes(workers: list[str], n_shards: int) -> list[list[str] | None]:
+    """A preferred worker per shard: the camera-major shard list cut into one contiguous run per
+    worker, so a worker renders few cameras and builds few renderers (a renderer per camera and
+    worker). Only a preference (``allow_other_workers``): Dask's work stealing still evens out
+    the load, and a shard whose worker dies runs elsewhere."""
+    if not workers:
+        return [None] * n_shards
+    return [[workers[k * len(workers) // n_shards]] for k in range(n_shards)]
 
 
 def _write_gifs(folder: Path, rig) -> None:
