@@ -156,8 +156,8 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
     n1 = workers[0]
     for n in sizes:
         if n == 0:
-            rows.append((f"{label}, in-process (no Dask; Dr.Jit on every core): frame rendering, best of {repeats}", count, "camera-frames",
-                         min(frames_s[0])))
+            rows.append((f"{label}, in-process (no Dask; Dr.Jit on every core): frame rendering, best of {repeats}",
+                         count, "camera-frames", min(frames_s[0])))
             continue
         speedup = {ref: (min(frames_s[ref]) / min(frames_s[n]),
                          float(np.median(np.divide(frames_s[ref], frames_s[n])))) for ref in (n1, 0)}

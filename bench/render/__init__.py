@@ -241,8 +241,11 @@ def _render_on_dask(client, clip, rig_spec, request, partial: Path, motion, rig,
     shards = [[(c, list(range(f0, min(f0 + shard_frames, frame_count(motion, cam)))))]
               for c, cam in enumerate(rig) for f0 in range(0, frame_count(motion, cam), shard_frames)]
     homes = _shard_homes(sorted(client.scheduler_info()["workers"]), len(shards))
+    # priority: in shard order (a worker runs its restricted tasks newest first otherwise, which
+    # measured 10-20 % slower per frame on one worker)
     futures = [client.submit(render_shard, clip, rig_spec, request, str(partial), shard, retries=RENDER_RETRIES,
-                             pure=False, key=f"render-{partial.name}-{n}", workers=home, allow_other_workers=home is not None)
+                             pure=False, key=f"render-{partial.name}-{n}", priority=len(shards) - n,
+                             workers=home, allow_other_workers=home is not None)
                for n, (shard, home) in enumerate(zip(shards, homes))]
     total = {"rendered": 0, "skipped": 0, "render_s": 0.0}
     for fut in dask_completed(futures):
