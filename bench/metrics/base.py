@@ -20,6 +20,7 @@ frames a method gave up on. Invalid frames are excluded from every metric but
 from __future__ import annotations
 
 import os
+import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -380,13 +381,13 @@ def default_threads() -> int:
             return max(1, int(value))
         except ValueError:
             raise ValueError(f"${THREADS_ENV} must be a whole number of threads, got {value!r}") from None
-    try:
-        from distributed import get_worker
-
-        get_worker()
-        return 1
-    except (ImportError, ValueError):
-        pass
+    distributed = sys.modules.get("distributed")  # a Dask worker has imported it; nobody else need pay for that
+    if distributed is not None:
+        try:
+            distributed.get_worker()
+            return 1
+        except ValueError:  # not inside a worker
+            pass
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(cpus, 4))
 
