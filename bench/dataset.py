@@ -84,9 +84,12 @@ class Dataset:
 
 
 def dataset_key(clip: ClipRef, rig: RigSpec) -> str:
-    """Content key of a dataset's inputs: the clip file, the rig file and overrides, the code version."""
-    return content_key("dataset", DATASET_VERSION, clip.name, clip.source, file_sha256(clip.path),
-                       rig.name, file_sha256(rig.path), [c.__dict__ for c in rig.cameras])
+    """Content key of a dataset's inputs: the clip file and window, the rig file and overrides, the code version."""
+    parts = ["dataset", DATASET_VERSION, clip.name, clip.source, file_sha256(clip.path),
+             rig.name, file_sha256(rig.path), [c.__dict__ for c in rig.cameras]]
+    if clip.window_s is not None:  # whole clips keep the keys they had
+        parts.append(["window_s", list(clip.window_s)])
+    return content_key(*parts)
 
 
 def _write_atomic_dir(final: Path, fill) -> None:

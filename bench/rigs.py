@@ -60,12 +60,14 @@ Preset file
     description = "..."
     clips = ["walk", "jump"]         # clip names (the clip catalog resolves them)
     rigs = ["mono-front", "stereo"]  # rig names in scenes/rigs/ (or paths)
+    [clip_windows]                   # optional: the part of a clip to use, [start_s, end_s]
+    jump = [0.2, 1.4]
     [camera]                         # overrides for every camera of every rig (same keys as above)
     width_px = 160
     [observer]                       # oracle observer settings (bench.observe.oracle.OracleConfig keys;
     noise_px = [0.0, 1.0]            #   noise_px is a list: one observer per noise level)
     [run]
-    seeds = [0]
+    replicates = 3                   # runs per cell, seeds 0 .. 2 (or seeds = [0, 7, 9])
 """
 
 from __future__ import annotations
@@ -164,11 +166,12 @@ class Preset:
     description: str
     clips: tuple[str, ...]
     rigs: tuple[str, ...]
+    clip_windows: dict = field(default_factory=dict)  # clip name -> (start_s, end_s) of its frames to use
     camera_overrides: dict = field(default_factory=dict)
     observer: dict = field(default_factory=dict)
     seeds: tuple[int, ...] = (0,)
     methods: dict = field(default_factory=dict)  # [methods] table, read by bench.runner
-    run: dict = field(default_factory=dict)      # [run] table (seeds, time_limit_s, ...)
+    run: dict = field(default_factory=dict)      # [run] table (replicates or seeds, time_limit_s, ...)
     render: dict = field(default_factory=dict)   # [render] table: which rigs are rendered, how (bench.runner)
 
     def load_rigs(self) -> list[RigSpec]:
@@ -310,10 +313,51 @@ def list_presets() -> list[str]:
     return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
 
 
+#: Most replicates a preset may ask for (each multiplies the method runs).
+MAX_REPLICATES = 1000
+
+
+def _replicate_seeds(path: Path, run: dict) -> tuple[int, ...]:
+    """The replicate seeds of a preset's ``[run]`` table: ``replicates = R`` (seeds 0 .. R-1) or
+    an explicit ``seeds`` list; one replicate, seed 0, when neither is given."""
+    if "replicates" in run and "seeds" in run:
+        raise RigError(path, "run.replicates", "give either replicates (a count) or seeds (a list), not both")
+    if "replicates" in run:
+        count = run["replicates"]
+        if not isinstance(count, int) or isinstance(count, bool) or not 1 <= count <= MAX_REPLICATES:
+            raise RigError(path, "run.replicates", f"expected an integer from 1 to {MAX_REPLICATES}, got {count!r}")
+        return tuple(range(count))
+    seeds = run.get("seeds", [0])
+    if (not isinstance(seeds, list) or not seeds
+            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2 ** 63 for s in seeds)):
+        raise RigError(path, "run.seeds", f"expected a non-empty list of integers in [0, 2^63), got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise RigError(path, "run.seeds", f"repeated seed in {seeds!r} (a replicate is one seed)")
+    return tuple(seeds)
+
+
+def _clip_windows(path: Path, table, clips: list[str]) -> dict[str, tuple[float, float]]:
+    """A preset's ``[clip_windows]``: clip name -> (start_s, end_s), the part of the clip used."""
+    if not isinstance(table, dict):
+        raise RigError(path, "clip_windows", "expected a table of clip name = [start_s, end_s]")
+    out = {}
+    for name, window in table.items():
+        field_name = f"clip_windows.{name}"
+        if name not in clips:
+            raise RigError(path, field_name, f"{name!r} is not one of the preset's clips ({', '.join(clips)})")
+        if (not isinstance(window, list) or len(window) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in window)
+                or not 0 <= window[0] < window[1]):
+            raise RigError(path, field_name, f"expected [start_s, end_s] with 0 <= start_s < end_s, got {window!r}")
+        out[name] = (float(window[0]), float(window[1]))
+    return out
+
+
 def load_preset(name_or_path: str | Path) -> Preset:
     path = _resolve(name_or_path, PRESETS_DIR)
     doc = _read_toml(path, "preset")
-    unknown = sorted(set(doc) - {"description", "clips", "rigs", "camera", "observer", "run", "methods", "render"})
+    unknown = sorted(set(doc) - {"description", "clips", "rigs", "clip_windows", "camera", "observer", "run", "methods",
+                                 "render"})
     if unknown:
         raise RigError(path, unknown[0], "unknown top-level key")
     for key in ("clips", "rigs"):
@@ -324,11 +368,11 @@ def load_preset(name_or_path: str | Path) -> Preset:
     bad = sorted(set(overrides) - set(CAMERA_DEFAULTS))
     if bad:
         raise RigError(path, f"camera.{bad[0]}", "unknown camera key")
-    seeds = doc.get("run", {}).get("seeds", [0])
-    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
-        raise RigError(path, "run.seeds", f"expected a non-empty list of integers, got {seeds!r}")
+    seeds = _replicate_seeds(path, doc.get("run", {}))
+    windows = _clip_windows(path, doc.get("clip_windows", {}), doc["clips"])
     preset = Preset(name=path.stem, path=path, description=str(doc.get("description", "")),
-                    clips=tuple(doc["clips"]), rigs=tuple(doc["rigs"]), camera_overrides=dict(overrides),
+                    clips=tuple(doc["clips"]), rigs=tuple(doc["rigs"]), clip_windows=windows,
+                    camera_overrides=dict(overrides),
                     observer=dict(doc.get("observer", {})), seeds=tuple(seeds),
                     methods=dict(doc.get("methods", {})), run=dict(doc.get("run", {})),
                     render=dict(doc.get("render", {})))

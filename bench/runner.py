@@ -27,7 +27,7 @@ import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -42,15 +42,9 @@ from .motion.catalog import find_clip
 from .observe import Observations, configs_from_preset, observe_positions
 from .observe.oracle import OracleConfig, level_label
 from .plugins import Prediction, get_method, make_task, values_problem
+from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results
 from .rigs import load_preset
 
-#: Columns of the results table, in order.
-RESULT_COLUMNS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "version", "seed",
-                  "metric", "group", "value", "unit", "higher_is_better", "status", "reason", "detail"]
-SORT_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed", "metric", "group"]
-TRACKS = ("monocular", "multi-view")
-#: The metric leaderboards rank by (group "all"), and its direction.
-PRIMARY_METRIC = "mpjpe"
 
 
 @dataclass(frozen=True)
@@ -68,6 +62,7 @@ class RunConfig:
     time_limit_s: float = 60.0
     camera_overrides: dict = field(default_factory=dict)
     render: dict = field(default_factory=dict)   # rigs, scene, preset, overrides (RenderSettings keys)
+    clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
 
 
 def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunConfig:
@@ -112,7 +107,8 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
         _render_request(render).resolve()  # bad scene / settings fail now, naming the file and field
     return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=observers,
                      seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi), monocular_cameras=each,
-                     time_limit_s=limit, camera_overrides=dict(preset.camera_overrides), render=render)
+                     time_limit_s=limit, camera_overrides=dict(preset.camera_overrides), render=render,
+                     clip_windows=dict(preset.clip_windows))
 
 
 def _render_request(render: dict, seed: int = 0):
@@ -272,40 +268,39 @@ def _progress(total: int, label: str):
                     TextColumn("{task.description}"), transient=False, disable=not sys.stderr.isatty())
 
 
-def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple[list[Job], dict, list[dict]]:
-    """Stages 1-2: datasets (rendered ones as Dask shards when `client` is given) and
-    observations, both cached; returns the method jobs and stage times."""
+def _clip_ref(config: RunConfig, clip_name: str):
+    clip = find_clip(clip_name)
+    if clip_name in config.clip_windows:
+        clip = replace(clip, window_s=tuple(config.clip_windows[clip_name]))
+    return clip
+
+
+def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=None,
+            pool=None) -> tuple[list[Job], dict, list[dict]]:
+    """Stages 1-2: datasets and observations, both cached; returns the method jobs (in a fixed
+    order), stage times and the detector-quality rows.
+
+    Oracle cells come first, then the rendered ones: one rendered dataset per replicate (the
+    path tracer's sample seed and the sensor noise are the replicate's; Dask shards when
+    `client` is given), each observed by the marker detector. ``submit(jobs)`` is called with
+    each batch of jobs as soon as its inputs exist, so an executor runs the oracle cells'
+    methods while the frames render; with a process ``pool`` the detector runs there too.
+    """
     from .rigs import load_rig
 
+    submit = submit or (lambda batch: None)
     times = {"dataset_s": 0.0, "observe_s": 0.0}
     frames = {"dataset": 0, "observe": 0}
     jobs: list[Job] = []
-    quality_rows: list[dict] = []
+    rendered_cells = []
     for clip_name in config.clips:
-        clip = find_clip(clip_name)
+        clip = _clip_ref(config, clip_name)
         for rig_name in config.rigs:
             t0 = time.perf_counter()
             rig_spec = load_rig(rig_name, overrides=config.camera_overrides)
             if rig_name in config.render.get("rigs", []) and clip_name in config.render.get("clips", config.clips):
-                from .render import build_rendered_dataset
-
-                # rendered frames join the dataset (seeded by the run's first seed); the oracle
-                # observers below read its ground truth, so their results do not change
-                dataset, rendered = build_rendered_dataset(clip, rig_spec, _render_request(config.render, config.seeds[0]),
-                                                           cache, client=client)
-                times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
-                frames["render"] = frames.get("render", 0) + rendered["rendered"]
-                # the marker detector observes the rendered frames: a second observer for this rig
-                t1 = time.perf_counter()
-                obs_path, rig_path, quality = _marker_observations(dataset, cache)
-                times["detect_s"] = times.get("detect_s", 0.0) + time.perf_counter() - t1
-                frames["detect"] = frames.get("detect", 0) + dataset.num_frames * len(dataset.rig)
-                quality_rows += _quality_rows(dataset, quality, config.seeds[0])
-                for seed in config.seeds:
-                    jobs += _jobs_for(config, dataset, MARKER_LEVEL, seed, obs_path, rig_path, run_dir,
-                                      observer="markers")
-            else:
-                dataset = build_dataset(clip, rig_spec, cache)
+                rendered_cells.append((clip, rig_spec))
+            dataset = build_dataset(clip, rig_spec, cache)  # ground truth + calibration: the oracle's input
             times["dataset_s"] += time.perf_counter() - t0
             frames["dataset"] += dataset.num_frames * len(dataset.rig)
             for observer in config.observers:
@@ -315,27 +310,48 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None) -> tuple
                     obs_path, rig_path = _observations(dataset, oracle, seed, cache)
                     times["observe_s"] += time.perf_counter() - t0
                     frames["observe"] += dataset.num_frames * len(dataset.rig)
-                    jobs += _jobs_for(config, dataset, level_label(oracle), seed, obs_path, rig_path, run_dir)
+                    batch = _jobs_for(config, dataset, level_label(oracle), seed, obs_path, rig_path, run_dir)
+                    jobs += batch
+                    submit(batch)
+    detections = []  # (seed, dataset folder, detection result or future)
+    for clip, rig_spec in rendered_cells:
+        from .render import build_rendered_datasets
+
+        t0 = time.perf_counter()
+        requests = [_render_request(config.render, seed) for seed in config.seeds]
+        built = build_rendered_datasets(clip, rig_spec, requests, cache, client=client)
+        times["dataset_s"] += time.perf_counter() - t0
+        for seed, (rendered_ds, rendered) in zip(config.seeds, built):
+            times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
+            frames["render"] = frames.get("render", 0) + rendered["rendered"]
+            frames["detect"] = frames.get("detect", 0) + rendered_ds.num_frames * len(rendered_ds.rig)
+            if pool is not None:
+                detections.append((seed, rendered_ds.path, pool.submit(_marker_observations, rendered_ds.path, cache)))
+            else:
+                t1 = time.perf_counter()
+                detections.append((seed, rendered_ds.path, _marker_observations(rendered_ds.path, cache)))
+                times["detect_s"] = times.get("detect_s", 0.0) + time.perf_counter() - t1
+    quality_rows: list[dict] = []
+    t1 = time.perf_counter()
+    for seed, folder, result in detections:
+        obs_path, rig_path, quality = result.result() if pool is not None else result
+        rendered_ds = load_dataset(folder)
+        quality_rows += _quality_rows(rendered_ds, quality, seed)
+        batch = _jobs_for(config, rendered_ds, MARKER_LEVEL, seed, obs_path, rig_path, run_dir, observer="markers")
+        jobs += batch
+        submit(batch)
+    if pool is not None and detections:
+        times["detect_wait_s"] = time.perf_counter() - t1  # the detector ran beside the renders
     return jobs, {"times": times, "camera_frames": frames}, quality_rows
 
 
-#: The level label of detector observations, and the detector quality figures written as rows
-#: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit). Misses and
-#: false reports are counted against the rendered images' own part ids (what the camera saw).
-MARKER_LEVEL = "detector"
-MARKER_QUALITY = {"detection_median_error": ("median_px", "px"), "detection_p95_error": ("p95_px", "px"),
-                  "detection_miss_rate": ("render_miss_pct", "%"),
-                  "detection_false_reports": ("render_false_report_pct", "%"),
-                  "detection_identity_swaps": ("swap_pct", "%"),
-                  "detection_error_along_motion": ("along_median_px", "px"),
-                  "detection_error_across_motion": ("across_median_px", "px")}
-
-
-def _marker_observations(dataset: Dataset, cache: Path) -> tuple[Path, Path, dict]:
+def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, dict]:
     """Detector observations of a rendered dataset (cached by dataset and detector settings),
-    the rig a method is handed (the true calibration) and the detector's quality figures."""
+    the rig a method is handed (the true calibration) and the detector's quality figures.
+    Takes the dataset's folder, so a pool worker can run it."""
     from .observe.markers import MarkerSettings, detect_dataset, marker_quality
 
+    dataset = load_dataset(dataset_dir)
     settings = MarkerSettings()
     key = content_key("markers", "2", dataset.key, asdict(settings))
     folder = cache / "observations"
@@ -394,56 +410,6 @@ def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_pa
     return jobs
 
 
-def results_frame(rows: list[dict]):
-    """Rows as the sorted results DataFrame (the table written to results.parquet / .csv)."""
-    import pandas as pd
-
-    df = pd.DataFrame(rows, columns=RESULT_COLUMNS)
-    df["seed"] = df["seed"].astype("int64")
-    df["value"] = df["value"].astype("float64")
-    df["higher_is_better"] = df["higher_is_better"].astype(bool)
-    return df.sort_values(SORT_KEYS, kind="stable").reset_index(drop=True)
-
-
-def write_results(df, run_dir: Path) -> None:
-    """results.parquet and results.csv, atomically."""
-    with atomic_path(run_dir / "results.parquet") as tmp:
-        df.to_parquet(tmp, index=False)
-    with atomic_path(run_dir / "results.csv") as tmp:
-        df.to_csv(tmp, index=False)
-
-
-def read_results(run_dir: str | Path):
-    import pandas as pd
-
-    path = Path(run_dir) / "results.parquet"
-    if not path.exists():
-        raise InputError(f"{path}: no results table (is {run_dir} a run folder written by `mocapbench run`?)")
-    return pd.read_parquet(path)
-
-
-def summarize(df, groups: tuple[str, ...] = ("all",)):
-    """Per (track, observer, method, metric, group): the mean over clips, rigs, levels and seeds
-    of the successful runs, with unit and direction; plus each method's failure share (%, runs).
-
-    Returns a DataFrame with columns track, observer, method, metric, group, value, unit,
-    higher_is_better.
-    """
-    import pandas as pd
-
-    ok = df[(df["status"] == "ok") & df["group"].isin(groups)]
-    agg = (ok.groupby(["track", "observer", "method", "metric", "group"], sort=True)
-             .agg(value=("value", "mean"), unit=("unit", "first"), higher_is_better=("higher_is_better", "first"))
-             .reset_index())
-    runs = df.drop_duplicates(["track", "clip", "rig", "cameras", "observer", "level", "method", "seed"])
-    failed = (runs.assign(failed=(runs["status"] == "failed") * 100.0)
-                  .groupby(["track", "observer", "method"], sort=True)["failed"].mean().reset_index())
-    failed = failed.rename(columns={"failed": "value"}).assign(metric="runs_failed", group="all", unit="%",
-                                                                higher_is_better=False)
-    return pd.concat([agg, failed[agg.columns]], ignore_index=True).sort_values(
-        ["track", "observer", "method", "metric", "group"]).reset_index(drop=True)
-
-
 def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1,
         scheduler: str | None = None, workers: int = 0) -> tuple[object, dict]:
     """Run the matrix; writes the run folder. Returns (results DataFrame, run.json dict).
@@ -498,36 +464,49 @@ def _dask_client(scheduler: str | None, workers: int):
 
 
 def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client, wall0: float):
-    job_list, prep, rows = prepare(config, run_dir, cache, client)
     method_times: dict[str, dict] = {}
-    t0 = time.perf_counter()
-    with _progress(len(job_list), "methods") as bar:
-        task = bar.add_task("", total=len(job_list))
+    rows: list[dict] = []
 
-        def collect(job: Job, out: tuple[list[dict], dict]):
-            job_rows, timing = out
-            rows.extend(job_rows)
-            acc = method_times.setdefault(job.method, {"reconstruct_s": 0.0, "evaluate_s": 0.0, "frames": 0, "runs": 0})
-            acc["reconstruct_s"] += timing["reconstruct_s"]
-            acc["evaluate_s"] += timing["evaluate_s"]
-            acc["frames"] += job.num_frames
-            acc["runs"] += 1
-            bar.update(task, advance=1, description=f"{job.clip} / {job.rig} / {job.method}")
+    def collect(bar, task, job: Job, out: tuple[list[dict], dict]):
+        job_rows, timing = out
+        rows.extend(job_rows)
+        acc = method_times.setdefault(job.method, {"reconstruct_s": 0.0, "evaluate_s": 0.0, "frames": 0, "runs": 0})
+        acc["reconstruct_s"] += timing["reconstruct_s"]
+        acc["evaluate_s"] += timing["evaluate_s"]
+        acc["frames"] += job.num_frames
+        acc["runs"] += 1
+        bar.update(task, advance=1, description=f"{job.clip} / {job.rig} / {job.method}")
 
-        if client is not None:
-            _run_dask(job_list, collect, client)
-        elif jobs <= 1:
-            for job in job_list:
-                collect(job, run_job(job))
-        else:
-            with ProcessPoolExecutor(max_workers=jobs, initializer=_one_metric_thread) as pool:
-                futures = {pool.submit(run_job, job): job for job in job_list}
-                try:
+    if client is None and jobs > 1:
+        # the pool runs each batch of method jobs (and the marker detector) as soon as its inputs
+        # exist, beside the renders in this process
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_one_metric_thread) as pool:
+            futures: dict = {}
+
+            def submit(batch: list[Job]) -> None:
+                futures.update((pool.submit(run_job, job), job) for job in batch)
+
+            try:
+                job_list, prep, quality = prepare(config, run_dir, cache, submit=submit, pool=pool)
+                t0 = time.perf_counter()
+                with _progress(len(futures), "methods") as bar:  # after the renders' own bars
+                    task = bar.add_task("", total=len(futures))
                     for fut in as_completed(futures):
-                        collect(futures[fut], fut.result())
-                except BaseException:
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    raise
+                        collect(bar, task, futures[fut], fut.result())
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    else:
+        job_list, prep, quality = prepare(config, run_dir, cache, client)
+        t0 = time.perf_counter()
+        with _progress(len(job_list), "methods") as bar:
+            task = bar.add_task("", total=len(job_list))
+            if client is not None:
+                _run_dask(job_list, lambda job, out: collect(bar, task, job, out), client)
+            else:
+                for job in job_list:
+                    collect(bar, task, job, run_job(job))
+    rows = quality + rows
     methods_s = time.perf_counter() - t0
     df = results_frame(rows)
     write_results(df, run_dir)
@@ -586,105 +565,12 @@ def _versions() -> dict:
     return out
 
 
-def load_run(run_dir: str | Path) -> tuple[object, dict]:
-    """(results DataFrame, run.json dict) of a run folder."""
-    run_dir = Path(run_dir)
-    df = read_results(run_dir)
-    info_path = run_dir / "run.json"
-    info = json.loads(info_path.read_text()) if info_path.exists() else {}
-    return df, info
-
-
-# --------------------------------------------------------------------------- terminal table
-
-#: Columns of the compact leaderboard: (metric, short header with unit).
-COMPACT_COLUMNS = (("mpjpe", "MPJPE mm"), ("pa_mpjpe", "PA-MPJPE mm"), ("accel_error", "accel m/s²"),
-                   ("jitter_rms", "jitter mm"), ("wobble_rms", "wobble mm"), ("pops_per_min", "pops /min"),
-                   ("foot_slide", "foot-slide mm/s"), ("wrong_fork_rate", "forks %"),
-                   ("reprojection_error", "reproj px"), ("runs_failed", "failed %"))
-
-
-def leaderboard(summary, track: str, observer: str = "oracle"):
-    """One track's leaderboard for one observer: methods (rows, best primary metric first) x
-    COMPACT_COLUMNS."""
-    sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["group"] == "all")]
-    table = sub.pivot_table(index="method", columns="metric", values="value", aggfunc="first")
-    table = table.reindex(columns=[m for m, _ in COMPACT_COLUMNS if m in table.columns])
-    if PRIMARY_METRIC in table.columns:
-        table = table.sort_values(PRIMARY_METRIC, na_position="last", kind="stable")
-    return table
-
-
-#: The oracle setting the detector is compared with: the seed's 1-pixel boxes, no noise.
-REFERENCE_ORACLE_LEVEL = "box 1px, noise 0px"
-
-
-def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
-    """Methods x (oracle, detector, cost) for `metric` (group "all"), on the (clip, rig) pairs
-    the detector observed; the oracle side is the seed's 1-px boxes without noise."""
-    import pandas as pd
-
-    ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["group"] == "all") & (df["status"] == "ok")]
-    seen = ok[ok["observer"] == "markers"][["clip", "rig"]].drop_duplicates()
-    if seen.empty:
-        return pd.DataFrame()
-    ok = ok.merge(seen, on=["clip", "rig"])
-    oracle = ok[(ok["observer"] == "oracle") & (ok["level"] == REFERENCE_ORACLE_LEVEL)]
-    table = pd.DataFrame({"oracle": oracle.groupby("method")["value"].mean(),
-                          "detector": ok[ok["observer"] == "markers"].groupby("method")["value"].mean()})
-    table["cost"] = table["detector"] - table["oracle"]
-    return table.sort_values("detector", na_position="last")
-
-
-def detector_quality(df):
-    """Detector quality per (clip, rig): metric columns with units (track "observer" rows)."""
-    rows = df[df["track"] == "observer"]
-    if rows.empty:
-        return rows
-    return rows.pivot_table(index=["clip", "rig"], columns="metric", values="value", aggfunc="first")
-
-
-def print_leaderboard(df) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    summary = summarize(df)
-    console = Console(width=max(140, Console().width))
-    headers = dict(COMPACT_COLUMNS)
-    for track in TRACKS:
-        table = leaderboard(summary, track)
-        if table.empty:
-            continue
-        out = Table(title=f"{track} track — ranked by MPJPE (mm, mean over clips, rigs, observers, seeds)")
-        out.add_column("method", no_wrap=True)
-        for metric in table.columns:
-            out.add_column(headers[metric], justify="right")
-        for method, row in table.iterrows():
-            out.add_row(method, *[("—" if not np.isfinite(v) else f"{v:.3g}") for v in row.to_numpy(float)])
-        console.print(out)
-        versus = observer_comparison(df, track)
-        if not versus.empty:
-            out = Table(title=f"{track}: MPJPE (mm) with the oracle's 1-px boxes vs the marker detector on rendered frames")
-            for col in ("method", "oracle mm", "detector mm", "cost mm"):
-                out.add_column(col, justify="left" if col == "method" else "right")
-            for method, row in versus.iterrows():
-                out.add_row(method, *[("—" if not np.isfinite(v) else f"{v:.3g}") for v in row.to_numpy(float)])
-            console.print(out)
-    quality = detector_quality(df)
-    if not quality.empty:
-        out = Table(title="marker detector vs ground-truth projections")
-        out.add_column("clip / rig")
-        for metric in quality.columns:
-            out.add_column(f"{metric.removeprefix('detection_')} {MARKER_QUALITY[metric][1]}", justify="right")
-        for (clip, rig), row in quality.iterrows():
-            out.add_row(f"{clip} / {rig}", *[f"{v:.3g}" for v in row.to_numpy(float)])
-        console.print(out)
-
-
 # --------------------------------------------------------------------------- CLI
 
 def _cmd_run(args) -> int:
     config = expand_preset(args.preset, args.method)
+    from .report.terminal import print_leaderboard
+
     df, info = run(config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
     print_leaderboard(df)
     wall = info["wall_s"]

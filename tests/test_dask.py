@@ -113,7 +113,7 @@ def test_a_job_that_kills_every_worker_it_runs_on_becomes_failure_rows(cluster, 
     preset.write_text(text)
     df, info = run(expand_preset(str(preset)), tmp_path / "out", tmp_path / "cache", scheduler=address)
     failed = df[df.status == "failed"]
-    assert list(failed.method) == ["methods_for_tests:KillsWorker"]
+    assert set(failed.method) == {"methods_for_tests:KillsWorker"} and len(failed) == len(set(df.seed))  # each replicate
     assert "failed on every try" in failed.reason.iloc[0]
     assert (df[df.method == "taylor"].status == "ok").all()
 

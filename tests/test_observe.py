@@ -13,7 +13,7 @@ from bench.motion.deepmimic import clip_paths, read_deepmimic
 from bench.observe import (
     Observations, OracleConfig, observe_oracle, observe_positions, occluded_by_capsules, segment_segment_distance,
 )
-from bench.observe.oracle import bone_radii_m
+from bench.observe.oracle import bone_radii_m, grid_offsets_px
 from bench.rigs import frame_rig, load_rig
 from bench.seeding import derive_seed
 
@@ -57,9 +57,24 @@ def test_reported_point_is_the_centre_of_the_box_containing_the_projection(walk,
     err = np.abs(obs.uv_px - res.gt_uv_px)
     assert err.max() <= box / 2 + 1e-9  # seed eq. 1 with d = box / 2
     assert np.all(obs.d_px == box / 2)
-    np.testing.assert_allclose(obs.uv_px / box, np.round(obs.uv_px / box), atol=1e-6)
-    if box == 1.0:
-        assert np.array_equal(obs.uv_px, np.round(obs.uv_px))  # 1 px boxes: pixel centres at integers
+    # the reports lie on one grid per camera, shifted by that camera's seeded offset
+    offsets = grid_offsets_px(res.config, 0, walk.name, walk_front.names)
+    assert np.all(np.abs(offsets) <= box / 2) and np.any(offsets != 0)
+    on_grid = (obs.uv_px - offsets[None, :, None, :]) / box
+    np.testing.assert_allclose(on_grid, np.round(on_grid), atol=1e-6)
+    aligned = observe_oracle(walk, walk_front, OracleConfig(box_px=box, occlusion="off", box_placement="aligned"))
+    np.testing.assert_allclose(aligned.observations.uv_px / box, np.round(aligned.observations.uv_px / box), atol=1e-6)
+    if box == 1.0:  # 1 px boxes, aligned: pixel centres at integers
+        assert np.array_equal(aligned.observations.uv_px, np.round(aligned.observations.uv_px))
+
+
+def test_replicates_differ_in_the_box_placement_only_by_less_than_a_box(walk, walk_front):
+    """Two seeds without noise: the same projections, reported on grids shifted by a sub-box offset."""
+    cfg = OracleConfig(box_px=1.0, occlusion="off")
+    a, b = (observe_oracle(walk, walk_front, cfg, seed=s) for s in (0, 1))
+    assert not np.array_equal(a.observations.uv_px, b.observations.uv_px)
+    assert np.abs(a.observations.uv_px - b.observations.uv_px).max() <= 1.0 + 1e-9
+    assert np.array_equal(observe_oracle(walk, walk_front, cfg, seed=1).observations.uv_px, b.observations.uv_px)
 
 
 def test_noise_is_gaussian_and_deterministic(walk, walk_front):

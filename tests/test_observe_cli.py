@@ -2,6 +2,7 @@ import numpy as np
 
 from bench.cli import main
 from bench.observe import Observations
+from bench.observe.oracle import OracleConfig, grid_offsets_px
 
 
 def test_observe_cli_writes_oracle_observations(tmp_path, capsys):
@@ -13,5 +14,8 @@ def test_observe_cli_writes_oracle_observations(tmp_path, capsys):
     assert obs.uv_px.shape[1:] == (2, 18, 2) and obs.camera_names == ("left", "right")
     seen = np.isfinite(obs.d_px)
     assert np.all(obs.d_px[seen] == 1.0)  # d = box / 2
-    assert np.all(np.mod(obs.uv_px[np.isfinite(obs.uv_px)], 2.0) == 0)  # centres of 2-px boxes
+    # centres of 2-px boxes on each camera's grid (shifted by its seeded sub-box offset)
+    offsets = grid_offsets_px(OracleConfig(box_px=2.0), 0, "walk", obs.camera_names)
+    on_grid = (obs.uv_px - offsets[None, :, None, :]) / 2.0
+    np.testing.assert_allclose(on_grid[np.isfinite(on_grid)], np.round(on_grid[np.isfinite(on_grid)]), atol=1e-9)
     assert "box 2px, noise 0px" in capsys.readouterr().out

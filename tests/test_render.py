@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bench.motion.catalog import ClipRef, find_clip
-from bench.render import RenderRequest, build_rendered_dataset
+from bench.render import RenderRequest, build_rendered_dataset, build_rendered_datasets
 from bench.render.errors import RenderError
 from bench.render.exr import read_exr
 from bench.rigs import load_rig
@@ -60,6 +60,25 @@ def test_same_seed_same_bytes(rendered, tmp_path):
     a = json.loads((ds.path / "manifest.json").read_text())["files"]
     b = json.loads((again.path / "manifest.json").read_text())["files"]
     assert a == b
+
+
+def test_replicates_rendered_together_are_the_bytes_of_each_rendered_alone(rendered, tmp_path):
+    """The replicate batch shares each sub-frame's pose update, never the seed's samples."""
+    from dataclasses import replace
+
+    cache, alone0, _ = rendered  # seed 0, rendered alone
+    clip, rig = find_clip("walk"), tiny_rig()
+    built = build_rendered_datasets(clip, rig, [RenderRequest(seed=0), RenderRequest(seed=5)], tmp_path, progress=False)
+    alone5, _ = build_rendered_dataset(clip, rig, RenderRequest(seed=5), tmp_path / "alone", progress=False)
+    files = [json.loads((d.path / "manifest.json").read_text())["files"] for d, _ in built]
+    assert files[0] == json.loads((alone0.path / "manifest.json").read_text())["files"]
+    assert files[1] == json.loads((alone5.path / "manifest.json").read_text())["files"]
+    assert files[0] != files[1]  # another seed: other samples and sensor noise
+    assert built[0][1]["rendered"] == 2 * alone0.num_frames * len(alone0.rig)
+    # a clip window renders only its frames
+    short = replace(clip, window_s=(0.2, 0.5))
+    windowed, _ = build_rendered_dataset(short, rig, RenderRequest(), tmp_path, progress=False)
+    assert windowed.num_frames < alone0.num_frames and windowed.path != alone0.path
 
 
 def test_a_second_call_uses_the_cache(rendered):

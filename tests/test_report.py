@@ -1,16 +1,22 @@
+import json
+import os
 import re
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bench.motion import CANONICAL_JOINTS
 from bench.report import build_report, worst_moments
-from bench.runner import expand_preset, leaderboard, run, summarize
+from bench.results import leaderboard, summarize
+from bench.runner import expand_preset, run
 
 from test_runner import write_preset
 
+BASELINE = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync"]
 
@@ -31,11 +37,14 @@ def test_markdown_has_a_ranked_table_per_track_with_units(report):
     assert "MPJPE mm" in md and "jitter mm" in md and "pops /min" in md
     summary = summarize(df)
     mono = leaderboard(summary, "monocular")
-    # ranked by MPJPE: rows appear in ascending MPJPE order
-    order = [m for m in mono.index]
-    assert order == sorted(order, key=lambda m: (np.nan_to_num(mono.loc[m, "mpjpe"], nan=np.inf)))
-    rows = [line for line in md.splitlines() if line.startswith("| 1 | ")]
-    assert any(f"| 1 | {order[0]} |" in r and "**" in r for r in rows)  # the best value is marked
+    # ranked by mean MPJPE: rows appear in ascending MPJPE order, ranks as the intervals allow
+    order = mono.methods
+    assert order == sorted(order, key=lambda m: (np.nan_to_num(mono.mean.loc[m, "mpjpe"], nan=np.inf)))
+    first = mono.rank_label(order[0])
+    rows = [line for line in md.splitlines() if line.startswith(f"| {first} | {order[0]} |")]
+    assert rows and "**" in rows[0]  # the best value is marked
+    assert re.search(r"\| \**[\d.]+ \[[\d.]+, [\d.]+\]\** \|", rows[0])  # MPJPE with its interval
+    assert "stability mm" in md
     assert "## Failed runs" in md and "RuntimeError: boom" in md
     for fig in ("trajectories", "spectrum", "artefacts"):
         assert (tmp / "reports" / "figures" / f"{fig}.png").stat().st_size > 10_000
@@ -78,20 +87,57 @@ def test_html_renders_in_headless_chromium(report, tmp_path):
         assert sorted(rows) == sorted(expected)
 
 
+def _another_blas_kernel() -> str:
+    """An OpenBLAS kernel other than the one this process runs: another CPU's rounding."""
+    return "Prescott" if os.environ.get("OPENBLAS_CORETYPE", "").lower() == "sandybridge" else "SandyBridge"
+
+
 @pytest.mark.slow
-def test_the_main_job_prints_the_leaderboard_writes_reports_and_passes_the_gate(tmp_path, capsys):
-    """What `make demo` runs, and what .ci/run gates: the quick preset against the committed baseline."""
-    from pathlib import Path
+def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_fails_it(tmp_path, monkeypatch):
+    """What `make demo` runs and .ci/run gates, as another machine runs it: the quick preset under
+    another OpenBLAS kernel (the monocular solvers' answers move with its rounding) passes the
+    committed baseline; the same run with dlt made 3 cm noisier fails it, on dlt's keys only."""
+    from dataclasses import replace
 
-    from bench.cli import main
+    from bench.gate import compare
+    from bench.results import load_run, results_frame, write_results
+    from bench.runner import Job, run_job
 
-    out, reports = tmp_path / "run", tmp_path / "reports"
-    assert main(["run", "--preset", "quick", "--jobs", "2", "--out", str(out), "--cache", str(tmp_path / "cache"),
-                 "--report", str(reports)]) == 0
-    printed = capsys.readouterr().out
-    assert "monocular track" in printed and "multi-view track" in printed
+    out, reports, cache = tmp_path / "run", tmp_path / "reports", tmp_path / "cache"
+    env = dict(os.environ, OPENBLAS_CORETYPE=_another_blas_kernel())
+    proc = subprocess.run([sys.executable, "-m", "bench.cli", "run", "--preset", "quick", "--jobs", "2", "--out",
+                           str(out), "--cache", str(cache), "--report", str(reports)],
+                          env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    printed = proc.stdout
+    assert "monocular track" in printed and "multi-view track" in printed and "stability" in printed
     for method in ("seed-constraint-p0", "seed-constraint-limits", "taylor", "dlt", "skeleton-fit"):
         assert method in printed
     assert (reports / "leaderboard.md").exists() and (reports / "leaderboard.html").exists()
-    baseline = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"
-    assert main(["gate", str(out), "--baseline", str(baseline)]) == 0, capsys.readouterr().out
+    gate = subprocess.run([sys.executable, "-m", "bench.cli", "gate", str(out), "--baseline", str(BASELINE)],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert gate.returncode == 0 and "gate PASS" in gate.stdout, gate.stdout[-3000:] + gate.stderr[-2000:]
+
+    import reconstructors.dlt as dlt
+
+    original = dlt.DLT.reconstruct
+
+    def noisier(self, task):  # a "change" that adds 3 cm of noise to every joint
+        pred = original(self, task)
+        pred.positions_m = pred.positions_m + np.random.default_rng(task.seed).normal(0, 0.03, pred.positions_m.shape)
+        return pred
+
+    monkeypatch.setattr(dlt.DLT, "reconstruct", noisier)
+    worse = tmp_path / "worse"
+    shutil.copytree(out, worse)
+    df, info = load_run(worse)
+    redo = [Job(**{**j, "cameras": tuple(j["cameras"])}) for j in info["jobs"] if j["method"] == "dlt"]
+    assert redo
+    rows = [r for job in redo for r in run_job(replace(job, predictions_path=str(worse / "p" / f"{job.job_id}.npz")))[0]]
+    kept = df[df["method"] != "dlt"]
+    write_results(results_frame(kept.to_dict("records") + rows), worse)
+    baseline = json.loads(BASELINE.read_text())
+    code, changed, _ = compare(worse, baseline)
+    regressed = {r["key"] for r in changed if r["change"] == "regressed"}
+    assert code == 1 and "multi-view | oracle | dlt | mpjpe | all" in regressed
+    assert all(" | dlt | " in key for key in regressed)

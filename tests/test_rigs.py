@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from bench.motion import to_canonical
+from bench.motion.core import ClipError
 from bench.motion.deepmimic import clip_paths, read_deepmimic
 from bench.rigs import (
     FramingError, RigError, clip_extent, clip_facing, frame_rig, list_presets, list_rigs, load_preset, load_rig,
@@ -105,8 +106,50 @@ def test_quick_preset_is_tiny_and_standard_is_the_full_set():
     assert set(quick.clips) <= known and set(standard.clips) <= known
     from bench.observe import configs_from_preset
     configs = configs_from_preset(quick.observer)
-    assert [(c.box_px, c.noise_px) for c in configs] == [(b, n) for b in quick.observer["box_px"]
-                                                          for n in quick.observer["noise_px"]]
+    as_list = lambda v: v if isinstance(v, list) else [v]  # noqa: E731
+    assert [(c.box_px, c.noise_px) for c in configs] == [(b, n) for b in as_list(quick.observer["box_px"])
+                                                          for n in as_list(quick.observer["noise_px"])]
+    assert len(configs) >= 2
+
+
+PRESET_HEAD = 'clips = ["walk", "kick"]\nrigs = ["mono-front"]\n'
+
+
+@pytest.mark.parametrize("text, field", [
+    ("[run]\nreplicates = 3\nseeds = [0, 1]\n", "run.replicates"),
+    ("[run]\nreplicates = 0\n", "run.replicates"),
+    ("[run]\nreplicates = 2.5\n", "run.replicates"),
+    ("[run]\nseeds = [1, 1]\n", "run.seeds"),
+    ("[run]\nseeds = [-1]\n", "run.seeds"),
+    ("[clip_windows]\nrun = [0.0, 1.0]\n", "clip_windows.run"),
+    ("[clip_windows]\nwalk = [1.0, 0.5]\n", "clip_windows.walk"),
+    ("[clip_windows]\nwalk = [0.0]\n", "clip_windows.walk"),
+])
+def test_bad_replicates_and_clip_windows_name_the_field(tmp_path, text, field):
+    path = tmp_path / "p.toml"
+    path.write_text(PRESET_HEAD + text)
+    with pytest.raises(RigError, match=field.replace(".", r"\.")) as err:
+        load_preset(path)
+    assert str(path) in str(err.value)
+
+
+def test_replicates_and_clip_windows_are_read(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text(PRESET_HEAD + "[clip_windows]\nkick = [0.3, 1.1]\n[run]\nreplicates = 4\n")
+    preset = load_preset(path)
+    assert preset.seeds == (0, 1, 2, 3) and preset.clip_windows == {"kick": (0.3, 1.1)}
+    quick = load_preset("quick")
+    assert len(quick.seeds) >= 3  # a benchmark cell is a distribution: the quick preset runs replicates
+
+
+def test_a_clip_window_keeps_its_frames_and_rotations(kick):
+    part = kick.window(0.3, 1.1)
+    k0 = int(round(0.3 * kick.fps))
+    assert part.num_frames == int(round(0.8 * kick.fps)) + 1
+    np.testing.assert_array_equal(part.positions_m, kick.positions_m[k0:k0 + part.num_frames])
+    np.testing.assert_allclose(part.positions_from_local(part.local), part.positions_m, atol=1e-12)
+    with pytest.raises(ClipError, match="at least 2"):
+        kick.window(0.30, 0.31)
 
 
 def test_bad_preset_names_the_missing_rig(tmp_path):

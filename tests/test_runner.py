@@ -7,7 +7,8 @@ import pytest
 from bench.cli import main
 from bench.errors import InputError
 from bench.gate import baseline_from_run, compare
-from bench.runner import RESULT_COLUMNS, expand_preset, run, summarize
+from bench.results import RESULT_COLUMNS, summarize
+from bench.runner import expand_preset, run
 
 PRESET = """
 description = "test: one clip, a mono and a stereo rig, tiny images"
@@ -24,7 +25,7 @@ occlusion = "flag"
 monocular = {mono}
 multiview = ["dlt"]
 [run]
-seeds = [0]
+replicates = 2
 time_limit_s = 2.0
 """
 

@@ -26,16 +26,20 @@ ENV_CLIPS = "MOCAPBENCH_CLIPS"
 
 @dataclass(frozen=True)
 class ClipRef:
-    """A clip the catalog knows: name, source format ("deepmimic" | "bvh") and file."""
+    """A clip the catalog knows: name, source format ("deepmimic" | "bvh") and file; optionally a
+    time window (start, end) in s of the file's frames (a preset's ``[clip_windows]``)."""
 
     name: str
     source: str
     path: Path
+    window_s: tuple[float, float] | None = None
 
     def load(self, **bvh_options) -> Motion:
         if self.source == "deepmimic":
-            return read_deepmimic(self.path, name=self.name)
-        return read_bvh(self.path, name=self.name, **bvh_options)
+            motion = read_deepmimic(self.path, name=self.name)
+        else:
+            motion = read_bvh(self.path, name=self.name, **bvh_options)
+        return motion if self.window_s is None else motion.window(*self.window_s)
 
 
 def clip_dirs(dirs: list[str | Path] | None = None) -> list[Path]:

@@ -6,7 +6,7 @@ rotations are unit quaternions in scipy's scalar-last ``(x, y, z, w)`` order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -181,6 +181,22 @@ class Motion:
     @property
     def name(self) -> str:
         return str(self.source.get("name", "clip"))
+
+    def window(self, start_s: float, end_s: float) -> "Motion":
+        """The frames with ``start_s <= i / fps <= end_s``, re-timed to start at 0 (rotations kept)."""
+        times = self.times_s
+        keep = np.flatnonzero((times >= start_s - 1e-9) & (times <= end_s + 1e-9))
+        if len(keep) < 2:
+            raise ClipError(self.source.get("path"), f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) "
+                                                     f"of {self.num_frames} at {self.fps:g} fps; at least 2 are needed")
+        sl = slice(int(keep[0]), int(keep[-1]) + 1)
+        local = None
+        if self.local is not None:
+            trans = self.local.translations_m
+            local = LocalPose(rotations=self.local.rotations[sl],
+                              translations_m=trans[sl] if trans.shape[0] == self.num_frames else trans)
+        return replace(self, positions_m=self.positions_m[sl], local=local,
+                       source={**self.source, "window_s": [float(start_s), float(end_s)]})
 
     def joint(self, name: str) -> np.ndarray:
         """float[N, 3]: one joint's trajectory, metres."""

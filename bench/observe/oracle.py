@@ -3,8 +3,13 @@
 For every video frame, camera and joint the oracle projects the ground-truth
 joint (at mid-exposure, DESIGN.md) through the *true* camera, optionally adds
 Gaussian pixel noise, and reports the centre of the box of side ``box_px`` on a
-grid of such boxes that contains it (boxes centred on multiples of ``box_px``,
-so with 1 px boxes the report is the pixel centre, at integer coordinates). The
+grid of such boxes that contains it. Where that grid lies is ``box_placement``:
+``"seeded"`` (the default) shifts it by a sub-box offset drawn per (seed, clip,
+camera), uniform in ``[-box_px/2, box_px/2)`` on each axis — what a real camera
+varies between two captures of one performance, since a pixel grid sits at no
+particular place relative to the body; ``"aligned"`` centres the boxes on multiples
+of ``box_px`` (with 1 px boxes, pixel centres at integer coordinates). Replicates
+of a benchmark cell differ in this offset and in the noise draw. The
 half-width ``d_px = box_px / 2`` is the seed's ``d``: without noise,
 ``|projection - reported| <= d`` on each axis, exactly eq. 1. ``box_px = 0``
 reports the projection itself.
@@ -64,6 +69,7 @@ DEFAULT_CAPSULE_RADII_M: dict[str, float] = {
 }
 
 OCCLUSION_MODES = ("missing", "flag", "off")
+BOX_PLACEMENTS = ("seeded", "aligned")
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,8 @@ class OracleConfig:
     """Oracle observer settings (units in the names).
 
     box_px: side of the observation box, px (seed: 1); 0 = exact projections.
+    box_placement: "seeded" (grid offset drawn per seed, clip and camera) or "aligned"
+        (boxes centred on multiples of box_px).
     noise_px: standard deviation of isotropic Gaussian noise added to the projection, px.
     dropout: probability that a joint is not reported, independently per frame, camera, joint.
     occlusion: "missing" (occluded joints are NaN), "flag" (reported, flagged) or "off".
@@ -81,6 +89,7 @@ class OracleConfig:
     """
 
     box_px: float = 1.0
+    box_placement: str = "seeded"
     noise_px: float = 0.0
     dropout: float = 0.0
     occlusion: str = "missing"
@@ -99,6 +108,8 @@ class OracleConfig:
             raise ValueError(f"OracleConfig.dropout must be in [0, 1], got {self.dropout}")
         if not (0.0 <= self.flagged_confidence <= 1.0):
             raise ValueError(f"OracleConfig.flagged_confidence must be in [0, 1], got {self.flagged_confidence}")
+        if self.box_placement not in BOX_PLACEMENTS:
+            raise ValueError(f"OracleConfig.box_placement must be one of {BOX_PLACEMENTS}, got {self.box_placement!r}")
         if self.occlusion not in OCCLUSION_MODES:
             raise ValueError(f"OracleConfig.occlusion must be one of {OCCLUSION_MODES}, got {self.occlusion!r}")
         if not (np.isfinite(self.focal_error_pct) and self.focal_error_pct > -100):
@@ -358,10 +369,20 @@ def perturb_rig(rig: Rig, config: OracleConfig, seed: int, clip: str) -> Rig:
 
 # ---- the observer -------------------------------------------------------------------------------
 
-def _box_centre(uv_px: np.ndarray, box_px: float) -> np.ndarray:
+def _box_centre(uv_px: np.ndarray, box_px: float, offset_px: np.ndarray | float = 0.0) -> np.ndarray:
+    """Centre of the box containing each point on a grid of boxes of side ``box_px`` centred on
+    ``offset_px + k * box_px`` (offset float[..., 2] broadcast against uv_px float[..., 2])."""
     if box_px == 0:
         return uv_px.copy()
-    return box_px * np.round(uv_px / box_px)
+    return box_px * np.round((uv_px - offset_px) / box_px) + offset_px
+
+
+def grid_offsets_px(config: OracleConfig, seed: int, clip: str, camera_names) -> np.ndarray:
+    """float[C, 2]: each camera's box-grid offset, px (zeros for ``box_placement = "aligned"``)."""
+    if config.box_placement == "aligned" or config.box_px == 0:
+        return np.zeros((len(camera_names), 2))
+    return np.stack([config.box_px * (rng_for(seed, clip, name, "box-grid").random(2) - 0.5)
+                     for name in camera_names])
 
 
 def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, skeleton: Skeleton,
@@ -370,7 +391,7 @@ def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, sk
 
     positions_m: float[F, J, 3] ground-truth joints at the observation times (m);
     times_s: float[F]; rig: the true cameras; seed/clip: the random streams are
-    ``(seed, clip, camera, stage)`` for stages "noise" and "dropout".
+    ``(seed, clip, camera, stage)`` for stages "noise", "dropout" and "box-grid".
     """
     pos = np.asarray(positions_m, dtype=np.float64)
     f_n, j_n = pos.shape[:2]
@@ -384,7 +405,8 @@ def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, sk
             noisy[:, c] += rng_for(seed, clip, cam.name, "noise").normal(scale=config.noise_px, size=(f_n, j_n, 2))
         if config.dropout > 0:
             drop[:, c] = rng_for(seed, clip, cam.name, "dropout").random((f_n, j_n)) < config.dropout
-    uv = _box_centre(noisy, config.box_px)
+    offsets = grid_offsets_px(config, seed, clip, rig.names)               # [C, 2]
+    uv = _box_centre(noisy, config.box_px, offsets[None, :, None, :])
     if config.occlusion != "off":
         radii = bone_radii_m(skeleton, config.capsule_radii_m)
         centres = np.stack([cam.center_m for cam in rig])

@@ -48,7 +48,7 @@ from .errors import RenderError
 from .scene import BACKENDS, RenderSettings, SceneSettings, load_scene, render_settings
 
 #: Bump when rendered pixels change for the same inputs (invalidates cached renders).
-RENDER_VERSION = "2"
+RENDER_VERSION = "3"
 
 
 @dataclass(frozen=True)
@@ -96,15 +96,16 @@ def _make_renderer(settings: RenderSettings, scene: SceneSettings, camera: Camer
 
 
 def _render_one(renderer, settings: RenderSettings, camera: Camera, poses: np.ndarray, times: np.ndarray,
-                start_s: float, seed: int):
-    """One camera frame from sub-frame poses float[K, J, 3] at times float[K]."""
-    if settings.backend == "raster":  # no path tracing: the mid-exposure pose, sharp
-        return renderer.render(poses[len(poses) // 2])
+                start_s: float, seeds: list[int]) -> list:
+    """One camera frame per seed from sub-frame poses float[K, J, 3] at times float[K]; the
+    pose updates are shared by the seeds (`MitsubaRenderer.render_exposure`)."""
+    if settings.backend == "raster":  # no path tracing: the mid-exposure pose, sharp, the same for every seed
+        return [renderer.render(poses[len(poses) // 2])] * len(seeds)
     if settings.rolling_shutter and camera.readout_s > 0:
-        return renderer.render_rolling_shutter(poses, times, start_s, camera.exposure_s, camera.readout_s, seed=seed)
+        return renderer.render_rolling_shutter(poses, times, start_s, camera.exposure_s, camera.readout_s, seed=seeds)
     if len(poses) == 1:
-        return renderer.render(poses[0], seed=seed)
-    return renderer.render_exposure(poses, seed=seed)
+        return renderer.render(poses[0], seed=seeds)
+    return renderer.render_exposure(poses, seed=seeds)
 
 
 def _to_preview(rgb: np.ndarray) -> np.ndarray:
@@ -114,23 +115,30 @@ def _to_preview(rgb: np.ndarray) -> np.ndarray:
     return np.round(255 * srgb).astype(np.uint8)
 
 
-def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene: SceneSettings,
-                  settings: RenderSettings, seed: int, progress: bool = True,
+def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path | list[Path], scene: SceneSettings,
+                  settings: RenderSettings, seed: int | list[int], progress: bool = True,
                   shards: list[tuple[int, list[int]]] | None = None, renderers: dict | None = None) -> dict:
     """Render camera-frames of `motion` through `rig` into ``folder/frames``, skipping existing ones.
 
+    folder, seed: one dataset folder and its seed, or lists of them (replicates of one dataset
+    that differ only in the seed): each sub-frame pose is then set once for all of them, and
+    each folder gets the same bytes as rendering it alone.
     shards: (camera index, frame indices) to render; default every frame of every camera.
     renderers: a dict to keep each camera's loaded renderer in (and reuse) across calls —
     every frame depends on its own pose and seed only, so a reused renderer gives the same bytes.
-    Returns timing: camera-frames rendered, skipped, seconds spent rendering.
+    Returns timing: camera-frames rendered (over all folders), skipped, seconds spent rendering.
     """
-    import imageio.v3 as iio
+    from PIL import Image
 
     from .body import BodyModel
     from .distortion import canvas_coordinates, distort_image, pinhole_canvas
     from .exr import write_exr
     from .sensor import SensorModel
 
+    folders = [Path(f) for f in folder] if isinstance(folder, (list, tuple)) else [Path(folder)]
+    seeds = list(seed) if isinstance(seed, (list, tuple)) else [int(seed)]
+    if len(folders) != len(seeds):
+        raise ValueError(f"{len(folders)} folders but {len(seeds)} seeds")
     sensor = SensorModel.from_rig(rig_spec) if settings.sensor else None
     contacts = foot_contacts(motion)
     centre, _ = clip_extent(motion.positions_m)
@@ -143,9 +151,11 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
     t_render = 0.0
     for cam_index, frames in shards:
         cam = rig[cam_index]
-        out_dir, prev_dir = folder / "frames" / cam.name, folder / "previews" / cam.name
-        todo = [i for i in frames if not (out_dir / f"{i:06d}.exr").exists()]
-        skipped += len(frames) - len(todo)
+        # per frame, the replicates (folder index) that still lack it
+        missing = {i: [r for r, f in enumerate(folders) if not (f / "frames" / cam.name / f"{i:06d}.exr").exists()]
+                   for i in frames}
+        todo = [i for i in frames if missing[i]]
+        skipped += sum(len(folders) - len(missing[i]) for i in frames)
         if not todo:
             continue
         starts = np.asarray(todo, dtype=np.float64) / cam.fps
@@ -157,7 +167,7 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
         canvas = pinhole_canvas(cam) if distort else (cam.K, cam.width_px, cam.height_px)
         canvas_uv = canvas_coordinates(cam, canvas[0]) if distort else None
         focus = float(np.linalg.norm(cam.center_m - centre))
-        key = (str(folder), cam_index)
+        key = (str(folders[0]), cam_index)
         renderer = renderers.get(key) if renderers is not None else None
         if renderer is None:
             renderer = _make_renderer(settings, scene, shifted, body, canvas, focus)
@@ -165,23 +175,30 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path, scene
                 renderers[key] = renderer
         for k in _progress(range(len(todo)), f"render {clip} / {cam.name}", progress):
             i = todo[k]
+            reps = missing[i]
             t0 = time.perf_counter()
-            frame_seed = derive_seed(seed, clip, cam.name, "render", str(i)) % (2 ** 31)
-            out = _render_one(renderer, settings, cam, poses[k], times[k], starts[k], frame_seed)
-            rgb, depth, part = out.rgb, out.depth_m, out.part_id
+            frame_seeds = [derive_seed(seeds[r], clip, cam.name, "render", str(i)) % (2 ** 31) for r in reps]
+            outs = _render_one(renderer, settings, cam, poses[k], times[k], starts[k], frame_seeds)
+            depth, part = outs[0].depth_m, outs[0].part_id  # the same pose in every replicate
             if distort:
-                rgb = distort_image(rgb, cam, canvas[0], "bilinear", canvas_uv=canvas_uv)
                 depth = distort_image(depth, cam, canvas[0], "nearest", canvas_uv=canvas_uv)
                 part = distort_image(part, cam, canvas[0], "nearest", canvas_uv=canvas_uv)
-            if sensor is not None:
-                rgb = sensor.apply(rgb, rng_for(seed, clip, cam.name, "sensor", str(i)), camera=cam)
             mid_s = float(starts[k] + cam.exposure_s / 2)
-            prev_dir.mkdir(parents=True, exist_ok=True)
-            with atomic_path(prev_dir / f"{i:06d}.png") as tmp:
-                iio.imwrite(tmp, _to_preview(rgb), extension=".png")
-            write_exr(out_dir / f"{i:06d}.exr", rgb, depth, part, K=cam.K, frame=i, time_s=mid_s, camera=cam.name)
+            for r, out in zip(reps, outs):
+                rgb = out.rgb
+                if distort:
+                    rgb = distort_image(rgb, cam, canvas[0], "bilinear", canvas_uv=canvas_uv)
+                if sensor is not None:
+                    rgb = sensor.apply(rgb, rng_for(seeds[r], clip, cam.name, "sensor", str(i)), camera=cam)
+                prev_dir = folders[r] / "previews" / cam.name
+                prev_dir.mkdir(parents=True, exist_ok=True)
+                with atomic_path(prev_dir / f"{i:06d}.png") as tmp:
+                    # Pillow directly: imageio's PNG path was 5x slower for these small previews
+                    Image.fromarray(_to_preview(rgb)).save(tmp, format="PNG", compress_level=3)
+                write_exr(folders[r] / "frames" / cam.name / f"{i:06d}.exr", rgb, depth, part, K=cam.K, frame=i,
+                          time_s=mid_s, camera=cam.name)
+                done += 1
             t_render += time.perf_counter() - t0
-            done += 1
         if renderers is None and hasattr(renderer, "close"):
             renderer.close()
     return {"rendered": done, "skipped": skipped, "render_s": t_render}
@@ -265,14 +282,20 @@ def _shard_homes(workers: list[str], n_shards: int) -> list[list[str] | None]:
 
 
 def _write_gifs(folder: Path, rig) -> None:
-    import imageio.v3 as iio
+    """One looping GIF per camera from its PNG previews. Each frame gets its own 256-colour
+    palette by Pillow's fast octree quantiser (the default median cut took 50x longer)."""
+    from PIL import Image
 
     for cam in rig:
         frames = sorted((folder / "previews" / cam.name).glob("*.png"))
         if frames:
+            images = []
+            for f in frames:
+                with Image.open(f) as im:
+                    images.append(im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE))
             with atomic_path(folder / "previews" / f"{cam.name}.gif") as tmp:
-                iio.imwrite(tmp, np.stack([iio.imread(f) for f in frames]), extension=".gif",
-                            duration=int(1000 / cam.fps), loop=0)
+                images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                               duration=int(1000 / cam.fps), loop=0)
 
 
 def rendered_dataset_key(clip: ClipRef, rig: RigSpec, request: RenderRequest) -> str:
@@ -291,19 +314,40 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
     workers; the cache must be on storage they all see. Shards are independent and each frame
     is deterministic, so the result is the same bytes as rendering in-process.
     """
-    scene, settings = request.resolve()
-    key = rendered_dataset_key(clip, rig_spec, request)
-    final = cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{settings.backend}-{key}"
-    if (final / "manifest.json").exists():
-        return load_dataset(final), {"rendered": 0, "skipped": 0, "render_s": 0.0, "frames_wall_s": 0.0}
-    partial = final.with_name(final.name + ".partial")
-    try:
-        partial.mkdir(parents=True, exist_ok=True)
-        probe = partial / ".write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise RenderError(partial, None, f"output folder is not writable ({exc.strerror})") from None
+    return build_rendered_datasets(clip, rig_spec, [request], cache, progress, client, shard_frames)[0]
+
+
+def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[RenderRequest],
+                            cache: str | Path | None = None, progress: bool = True, client=None,
+                            shard_frames: int = 8) -> list[tuple[object, dict]]:
+    """`build_rendered_dataset` for several requests that differ only in the seed (the
+    replicates of one cell), rendered together in-process: each sub-frame pose is set once for
+    all of them (`render_frames`), and each dataset is the same bytes as rendered alone.
+    Returns one (Dataset, timing) per request; the frames' timing is on the first rendered one."""
+    if len({(r.scene, r.preset, json.dumps(r.overrides, sort_keys=True)) for r in requests}) > 1:
+        raise ValueError("build_rendered_datasets: the requests may differ in their seed only")
+    scene, settings = requests[0].resolve()
+    keys = [rendered_dataset_key(clip, rig_spec, r) for r in requests]
+    finals = [cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{settings.backend}-{key}" for key in keys]
+    results: list = [None] * len(requests)
+    idle = {"rendered": 0, "skipped": 0, "render_s": 0.0, "frames_wall_s": 0.0}
+    todo = []
+    for n, final in enumerate(finals):
+        if (final / "manifest.json").exists():
+            results[n] = (load_dataset(final), dict(idle))
+        else:
+            todo.append(n)
+    if not todo:
+        return results
+    partials = [finals[n].with_name(finals[n].name + ".partial") for n in todo]
+    for partial in partials:
+        try:
+            partial.mkdir(parents=True, exist_ok=True)
+            probe = partial / ".write-test"
+            probe.write_text("")
+            probe.unlink()
+        except OSError as exc:
+            raise RenderError(partial, None, f"output folder is not writable ({exc.strerror})") from None
     motion = to_canonical(clip.load())
     if not np.all(np.isfinite(motion.positions_m)):
         raise RenderError(clip.path, None, "the clip has NaN or Inf frames")
@@ -312,18 +356,33 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
         if not (cam.exposure_s > 0 and cam.exposure_s <= 1.0 / cam.fps):
             raise RenderError(rig_spec.path, "exposure_s", f"camera {cam.name}: exposure {cam.exposure_s} s must be in "
                                                            f"(0, 1/fps = {1.0 / cam.fps:.4g} s]")
-    write_ground_truth(partial, motion, rig)
+    for partial in partials:
+        write_ground_truth(partial, motion, rig)
     t_frames = time.perf_counter()
     if client is None:
-        timing = render_frames(motion, rig, rig_spec, clip.name, partial, scene, settings, request.seed, progress)
+        timing = render_frames(motion, rig, rig_spec, clip.name, partials, scene, settings,
+                               [requests[n].seed for n in todo], progress)
+        timings = [dict(timing)] + [dict(idle) for _ in todo[1:]]
     else:
-        timing = _render_on_dask(client, clip, rig_spec, request, partial, motion, rig, shard_frames)
-    timing["frames_wall_s"] = time.perf_counter() - t_frames  # the frame-rendering stage, wall clock
+        timings = [_render_on_dask(client, clip, rig_spec, requests[n], partial, motion, rig, shard_frames)
+                   for n, partial in zip(todo, partials)]
+    timings[0]["frames_wall_s"] = time.perf_counter() - t_frames  # the frame-rendering stage, wall clock
+    for n, partial, timing in zip(todo, partials, timings):
+        timing.setdefault("frames_wall_s", 0.0)
+        results[n] = (_finish_rendered(partial, finals[n], keys[n], clip, rig_spec, rig, motion, scene, settings,
+                                       requests[n]), timing)
+    return results
+
+
+def _finish_rendered(partial: Path, final: Path, key: str, clip: ClipRef, rig_spec: RigSpec, rig, motion, scene: SceneSettings,
+                     settings: RenderSettings, request: RenderRequest):
+    """GIFs and the manifest of a fully rendered partial folder, then rename it into place."""
     _write_gifs(partial, rig)
     files = sorted(p.relative_to(partial).as_posix() for p in partial.rglob("*") if p.is_file()
                    and p.name != "manifest.json" and not p.name.endswith(".gif"))
     manifest = {
-        "kind": "rendered dataset", "key": key, "clip": clip.name, "clip_path": str(clip.path), "rig": rig_spec.name,
+        "kind": "rendered dataset", "key": key, "clip": clip.name,
+        "clip_path": str(clip.path), "rig": rig_spec.name,
         "rig_path": str(rig_spec.path), "cameras": list(rig.names), "frames": int(len(frame_times_s(
             motion, rig[0].fps, rig[0].exposure_s))), "scene": scene.to_dict(), "render": settings.to_dict(),
         "sensor": rig_spec.sensor, "seed": request.seed,
@@ -333,7 +392,7 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
     atomic_write_text(partial / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     if not final.exists():  # (another process may have finished the same render first)
         os.replace(partial, final)
-    return load_dataset(final), timing
+    return load_dataset(final)
 
 
 def _variant(settings: RenderSettings) -> str:

@@ -43,6 +43,8 @@ resolution in time (choose K so that ``(readout_s + exposure_s) / K`` is small).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import glob
 import os
 import re
@@ -382,48 +384,58 @@ class MitsubaRenderer:
         part = np.where(valid, self._lut[ids], 0).astype(np.uint32)
         return depth.reshape(h, w), part.reshape(h, w)
 
-    def render(self, positions_m: np.ndarray, seed: int = 0, spp: int | None = None) -> RenderOutput:
-        """One sharp frame of the pose ``positions_m`` float[J, 3] (m)."""
+    def render(self, positions_m: np.ndarray, seed: int | Sequence[int] = 0, spp: int | None = None):
+        """One sharp frame of the pose ``positions_m`` float[J, 3] (m). With a list of seeds, one
+        RenderOutput per seed (the pose is set, and depth and part id cast, once for all)."""
+        seeds, single = _as_seeds(seed)
         self.set_pose(positions_m)
-        rgb = self._render_rgb(self.spp if spp is None else spp, seed)
+        rgbs = [self._render_rgb(self.spp if spp is None else spp, s) for s in seeds]
         depth, part = self._cast()
-        return RenderOutput(rgb, depth, part)
+        outs = [RenderOutput(rgb, depth, part) for rgb in rgbs]
+        return outs[0] if single else outs
 
-    def render_exposure(self, positions_m_sub: np.ndarray, seed: int = 0,
-                        mid_positions_m: np.ndarray | None = None) -> RenderOutput:
+    def render_exposure(self, positions_m_sub: np.ndarray, seed: int | Sequence[int] = 0,
+                        mid_positions_m: np.ndarray | None = None):
         """Motion-blurred frame: K sub-frame poses float[K, J, 3] (m) over the exposure.
 
         Each sub-frame gets ``max(1, spp // K)`` samples (seed ``seed * K + k``); the radiance
         is their mean. Depth and part id: the pose ``mid_positions_m`` when given, else the
-        middle sub-frame ``K // 2``.
+        middle sub-frame ``K // 2``. With a list of seeds, one RenderOutput per seed: each
+        sub-frame's pose update (the costly part: the acceleration structure is rebuilt) is
+        shared by all of them, and each image is the same as a render with its seed alone.
         """
+        seeds, single = _as_seeds(seed)
         sub = np.asarray(positions_m_sub, dtype=np.float64)
         if sub.ndim != 3 or sub.shape[0] < 1:
             raise ValueError(f"positions_m_sub must be float[K, J, 3], got shape {sub.shape}")
         k_n = sub.shape[0]
         spp_k = max(1, self.spp // k_n)
-        acc = None
+        acc = [None] * len(seeds)
         mid = k_n // 2
         depth = part = None
         for k in range(k_n):  # over sub-frames
             self.set_pose(sub[k])
-            img = self._render_rgb(spp_k, seed * k_n + k)
-            acc = img if acc is None else acc + img
+            for r, s in enumerate(seeds):  # over replicates of this pose
+                img = self._render_rgb(spp_k, s * k_n + k)
+                acc[r] = img if acc[r] is None else acc[r] + img
             if k == mid and mid_positions_m is None:
                 depth, part = self._cast()
         if mid_positions_m is not None:
             self.set_pose(mid_positions_m)
             depth, part = self._cast()
-        return RenderOutput((acc / k_n).astype(np.float32), depth, part)
+        outs = [RenderOutput((a / k_n).astype(np.float32), depth, part) for a in acc]
+        return outs[0] if single else outs
 
     def render_rolling_shutter(self, positions_m_sub: np.ndarray, times_s: np.ndarray, t0_s: float,
-                               exposure_s: float, readout_s: float, seed: int = 0) -> RenderOutput:
+                               exposure_s: float, readout_s: float, seed: int | Sequence[int] = 0):
         """Rolling-shutter frame (module docstring for the approximation).
 
         positions_m_sub: float[K, J, 3] poses at ``times_s`` float[K] (s), which should span
         ``[t0_s, t0_s + readout_s + exposure_s]``; row v is exposed over
-        ``[t0_s + v/(H-1) readout_s, + exposure_s]``.
+        ``[t0_s + v/(H-1) readout_s, + exposure_s]``. A list of seeds gives one RenderOutput
+        per seed, sharing the pose updates (as `render_exposure`).
         """
+        seeds, single = _as_seeds(seed)
         sub = np.asarray(positions_m_sub, dtype=np.float64)
         times = np.asarray(times_s, dtype=np.float64)
         if sub.ndim != 3 or times.shape != (sub.shape[0],):
@@ -439,14 +451,26 @@ class MitsubaRenderer:
         weight[empty, nearest[empty]] = 1.0
         weight /= weight.sum(axis=1, keepdims=True)
         spp_k = max(1, self.spp // k_n)
-        rgb = np.zeros((h, self.width_px, 3))
+        rgb = [np.zeros((h, self.width_px, 3)) for _ in seeds]
         depth = np.full((h, self.width_px), np.inf, dtype=np.float32)
         part = np.zeros((h, self.width_px), dtype=np.uint32)
         for k in range(k_n):  # over sub-frames
             self.set_pose(sub[k])
-            rgb += weight[:, k, None, None] * self._render_rgb(spp_k, seed * k_n + k)
+            for r, s in enumerate(seeds):  # over replicates of this pose
+                rgb[r] += weight[:, k, None, None] * self._render_rgb(spp_k, s * k_n + k)
             rows = nearest == k
             if rows.any():
                 d_k, p_k = self._cast()
                 depth[rows], part[rows] = d_k[rows], p_k[rows]
-        return RenderOutput(rgb.astype(np.float32), depth, part)
+        outs = [RenderOutput(x.astype(np.float32), depth, part) for x in rgb]
+        return outs[0] if single else outs
+
+
+def _as_seeds(seed) -> tuple[list[int], bool]:
+    """(seeds, whether one int was given): the renderers take a seed or a list of seeds."""
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed)], True
+    seeds = [int(s) for s in seed]
+    if not seeds:
+        raise ValueError("at least one seed is needed")
+    return seeds, False

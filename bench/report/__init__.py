@@ -4,12 +4,14 @@
 ``figures/``) and ``leaderboard.html`` (the same, images embedded as data URIs):
 
 - one table per track (monocular, multi-view): methods ranked by the primary metric
-  (MPJPE, mm, mean over clips, rigs, observers and seeds), every column with its unit,
-  the best value per column marked;
+  (MPJPE, mm, mean over clips, rigs, observer levels and replicates) with its 95 %
+  bootstrap interval, ranks as the ranges the intervals allow, every column with its unit
+  and interval, the best mean per column marked, and the stability column (median over
+  cells of the replicate SD of MPJPE, mm);
 - a per-clip breakdown of the primary metric;
 - plots: a joint coordinate over time for the truth and each method at several box
   sizes d (as the seed's Figure 3), the error spectrum per method (where jitter and
-  wobble live), bar charts of the artefact metrics;
+  wobble live), bar charts of the artefact metrics per observer with interval error bars;
 - "worst moments": the largest pops with clip, time and joint.
 """
 
@@ -19,23 +21,21 @@ import base64
 import html
 import io
 import json
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from ..atomic import atomic_path, atomic_write_text
-from ..runner import (COMPACT_COLUMNS, MARKER_QUALITY, PRIMARY_METRIC, TRACKS, detector_quality, leaderboard, load_run,
-                      observer_comparison, summarize)
+from ..results import (COMPACT_COLUMNS, MARKER_QUALITY, PRIMARY_METRIC, STABILITY_HEADER, TRACKS, detector_quality,
+                       format_value, leaderboard, load_run, observer_comparison, summarize)
 
 ARTEFACT_METRICS = (("drift_rms", "drift (mm)"), ("wobble_rms", "wobble (mm)"), ("jitter_rms", "jitter (mm)"),
                     ("pops_per_min", "pops (1/min)"), ("foot_slide", "foot-slide (mm/s)"),
                     ("accel_error", "accel. error (m/s²)"))
 
 
-def _fmt(value: float) -> str:
-    if not np.isfinite(value):
-        return "—"
-    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+_fmt = format_value
 
 
 def _best_mask(table, higher_better: dict) -> np.ndarray:
@@ -68,14 +68,20 @@ def _job_frames(info: dict):
     return pd.DataFrame(info.get("jobs", []))
 
 
-def _load_pair(job: dict):
-    """(gt positions [F, J, 3], prediction [F, J, 3], dataset) of one job, or None when files are gone."""
+@lru_cache(maxsize=32)
+def _dataset(folder: str):
+    """A dataset loaded once per report (every replicate and method of a cell shares it)."""
     from ..dataset import load_dataset
 
+    return load_dataset(folder)
+
+
+def _load_pair(job: dict):
+    """(gt positions [F, J, 3], prediction [F, J, 3], dataset) of one job, or None when files are gone."""
     pred_path = Path(job["predictions_path"])
     if not pred_path.exists() or not (Path(job["dataset_dir"]) / "manifest.json").exists():
         return None
-    dataset = load_dataset(job["dataset_dir"])
+    dataset = _dataset(str(job["dataset_dir"]))
     with np.load(pred_path) as z:
         return dataset.positions_m, z["positions_m"], dataset
 
@@ -134,7 +140,7 @@ def figure_spectrum(info: dict) -> tuple[bytes, str] | None:
     fig, axes = plt.subplots(1, len(tracks), figsize=(6 * len(tracks), 3.6), squeeze=False)
     for ax, track in zip(axes[0], tracks):
         for method in dict.fromkeys(jobs[jobs["track"] == track]["method"]):
-            psds, freqs = [], None
+            psds = []
             for _, job in jobs[(jobs["track"] == track) & (jobs["method"] == method)].iterrows():
                 pair = _load_pair(job.to_dict())
                 if pair is None:
@@ -143,10 +149,15 @@ def figure_spectrum(info: dict) -> tuple[bytes, str] | None:
                 err = 1000.0 * (pred - gt)  # mm
                 if not np.all(np.isfinite(err)) or err.shape[0] < 16:
                     continue
-                freqs, p = welch(err.reshape(err.shape[0], -1), fs=dataset.fps, nperseg=min(32, err.shape[0]), axis=0)
-                psds.append(p.mean(axis=1))
-            if psds and freqs is not None:
-                ax.semilogy(freqs, np.mean(psds, axis=0), label=method, lw=1.3)
+                f, p = welch(err.reshape(err.shape[0], -1), fs=dataset.fps, nperseg=min(32, err.shape[0]), axis=0)
+                psds.append((f, p.mean(axis=1)))
+            if psds:
+                # runs of other lengths and frame rates have other Welch grids: one common grid up to
+                # the highest Nyquist frequency, each run's PSD interpolated on it (NaN above its own)
+                freqs = np.linspace(0.0, max(f[-1] for f, _ in psds), 65)
+                on_grid = np.stack([np.interp(freqs, f, p, right=np.nan) for f, p in psds])
+                with np.errstate(invalid="ignore"):
+                    ax.semilogy(freqs, np.nanmean(on_grid, axis=0), label=method, lw=1.3)
         ax.axvspan(1.0, 6.0, color="0.9", zorder=0)
         ax.text(3.5, ax.get_ylim()[1] if ax.lines else 1, "wobble band", ha="center", va="top", fontsize=8)
         ax.set_title(f"{track}: error spectrum", fontsize=10)
@@ -158,24 +169,37 @@ def figure_spectrum(info: dict) -> tuple[bytes, str] | None:
 
 
 def figure_artefacts(summary) -> tuple[bytes, str] | None:
-    """Grouped bars of the artefact metrics per method, one row of panels per track."""
+    """Bars of the artefact metrics per method, one bar per observer (legend), with the 95 %
+    interval as error bars; one row of panels per track."""
     import matplotlib.pyplot as plt
 
     tracks = [t for t in TRACKS if (summary["track"] == t).any()]
     if not tracks:
         return None
+    observers = sorted(set(summary[summary["track"].isin(tracks)]["observer"]))
+    width = 0.8 / len(observers)
     fig, axes = plt.subplots(len(tracks), len(ARTEFACT_METRICS), figsize=(3.0 * len(ARTEFACT_METRICS),
-                                                                          2.9 * len(tracks)), squeeze=False)
+                                                                          3.1 * len(tracks)), squeeze=False)
     for r, track in enumerate(tracks):
         sub = summary[(summary["track"] == track) & (summary["group"] == "all")]
+        methods = sorted(set(sub["method"]))
         for c, (metric, label) in enumerate(ARTEFACT_METRICS):
             ax = axes[r][c]
-            vals = sub[sub["metric"] == metric]
-            ax.bar(range(len(vals)), vals["value"], color=f"C{c}")
-            ax.set_xticks(range(len(vals)), vals["method"], rotation=70, ha="right", fontsize=6)
+            for k, observer in enumerate(observers):
+                vals = (sub[(sub["metric"] == metric) & (sub["observer"] == observer)]
+                        .set_index("method").reindex(methods))
+                mean = vals["value"].to_numpy(float)
+                err = np.vstack([mean - vals["ci_low"].to_numpy(float), vals["ci_high"].to_numpy(float) - mean])
+                ax.bar(np.arange(len(methods)) + (k - (len(observers) - 1) / 2) * width, mean, width,
+                       yerr=np.where(np.isfinite(err), err, 0.0), capsize=1.5, color=f"C{k}", label=observer,
+                       error_kw={"lw": 0.8})
+            ax.set_xticks(range(len(methods)), methods, rotation=70, ha="right", fontsize=6)
             ax.set_title(f"{track}: {label}", fontsize=8)
+    axes[0][-1].legend(title="observer", fontsize=6, title_fontsize=6)
     fig.tight_layout()
-    return _figure_png(fig), "artefact metrics per method (mean over clips, rigs, observers, seeds)"
+    return _figure_png(fig), ("artefact metrics per method, one bar per observer (oracle boxes; marker detector on "
+                              "rendered frames); bar = mean over clips, rigs, observer levels and replicates, "
+                              "error bar = 95 % bootstrap interval")
 
 
 def worst_moments(df, top: int = 10):
@@ -210,6 +234,7 @@ def _tables(df):
 def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[Path]:
     """Write leaderboard.md (+ figures/) and leaderboard.html into out_dir; returns their paths."""
     df, info = load_run(run_dir)
+    _dataset.cache_clear()  # datasets may have been rebuilt since the last report
     out = Path(out_dir)
     summary, higher = _tables(df)
     headers = dict(COMPACT_COLUMNS)
@@ -219,30 +244,38 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
         with atomic_path(out / "figures" / f"{name}.png") as tmp:
             tmp.write_bytes(png)
     title = f"mocapbench leaderboard — preset {info.get('preset', '?')}"
+    seeds = info.get("config", {}).get("seeds", [])
     intro = (f"{len(info.get('jobs', []))} method runs over clips {', '.join(info.get('config', {}).get('clips', []))}; "
              f"rigs {', '.join(info.get('config', {}).get('rigs', []))}; oracle observers "
-             f"({'; '.join(sorted(set(df['level'])))}); seeds {info.get('config', {}).get('seeds', [])}. "
-             f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better); every value is the mean "
-             f"over clips, rigs, observers and seeds of the successful runs; **bold** marks the best per column.")
+             f"({'; '.join(sorted(set(df['level'])))}); {len(seeds)} replicates (seeds {seeds}) per cell. "
+             f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean "
+             f"over clips, rigs, observer levels and replicates of the successful runs, with its 95 % bootstrap "
+             f"interval (MPJPE as [low, high], the other columns as ± half its width). A rank is the range of ranks "
+             f"the intervals allow: methods whose intervals overlap share ranks. Stability is the median over cells "
+             f"of the replicate standard deviation of MPJPE (mm): how far an answer moves when only the noise draw "
+             f"or a sub-pixel placement changes. **Bold** marks the best mean per column.")
     md = [f"# {title}", "", intro, ""]
-    body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(intro).replace('**bold**', '<b>bold</b>')}</p>"]
+    body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(intro).replace('**Bold**', '<b>Bold</b>')}</p>"]
     for track in TRACKS:
-        table = leaderboard(summary, track)
-        if table.empty:
+        board = leaderboard(summary, track)
+        if board.empty:
             continue
+        table = board.mean
         best = _best_mask(table, higher)
-        cols = [headers[m] for m in table.columns]
+        cols = [headers[m] for m in table.columns] + [STABILITY_HEADER]
         md += [f"## {track} track", "", "| rank | method | " + " | ".join(cols) + " |",
                "|---|---|" + "---|" * len(cols)]
         rows_html = []
-        for rank, (method, row) in enumerate(table.iterrows(), start=1):
-            cells = [_fmt(v) for v in row.to_numpy(float)]
-            md.append(f"| {rank} | {method} | " + " | ".join(f"**{c}**" if b else c
-                                                             for c, b in zip(cells, best[rank - 1])) + " |")
+        for k, method in enumerate(board.methods):
+            cells = [board.cell(method, m) for m in table.columns]
+            stability = _fmt(board.stability_mm[method])
+            rank = board.rank_label(method)
+            md.append(f"| {rank} | {method} | " + " | ".join(f"**{c}**" if b else c for c, b in zip(cells, best[k]))
+                      + f" | {stability} |")
             tds = "".join(f'<td class="{"best" if b else ""}">{"<b>" + c + "</b>" if b else c}</td>'
-                          for c, b in zip(cells, best[rank - 1]))
+                          for c, b in zip(cells, best[k]))
             rows_html.append(f'<tr class="method-row" data-method="{html.escape(method)}"><td>{rank}</td>'
-                             f'<td class="name">{html.escape(method)}</td>{tds}</tr>')
+                             f'<td class="name">{html.escape(method)}</td>{tds}<td>{stability}</td></tr>')
         md.append("")
         body.append(f'<h2>{track} track</h2><table class="leaderboard" data-track="{track}"><thead><tr><th>rank</th>'
                     f"<th>method</th>" + "".join(f"<th>{html.escape(c)}</th>" for c in cols)
@@ -252,7 +285,7 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
                 & (df["status"] == "ok")]
         if not ok.empty:
             per_clip = ok.pivot_table(index="method", columns="clip", values="value", aggfunc="mean")
-            per_clip = per_clip.reindex(table.index)
+            per_clip = per_clip.reindex(board.methods)
             md += [f"{track}: MPJPE (mm) per clip", "", "| method | " + " | ".join(per_clip.columns) + " |",
                    "|---|" + "---|" * len(per_clip.columns)]
             md += [f"| {m} | " + " | ".join(_fmt(v) for v in r.to_numpy(float)) + " |" for m, r in per_clip.iterrows()]

@@ -1,0 +1,52 @@
+"""The leaderboard in the terminal (rich tables): what `mocapbench run` prints."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..results import (COMPACT_COLUMNS, MARKER_QUALITY, STABILITY_HEADER, TRACKS, detector_quality, format_value,
+                       leaderboard, observer_comparison, summarize)
+
+BOARD_NOTE = ("mean over clips, rigs, observer levels and replicates; MPJPE with its 95 % bootstrap interval, "
+              "other columns ± half of theirs; rank: the ranks the intervals allow; stability: median over cells "
+              "of the replicate SD of MPJPE")
+
+
+def print_leaderboard(df) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    summary = summarize(df)
+    console = Console(width=max(230, Console().width))  # intervals need room; rows never wrap
+    headers = dict(COMPACT_COLUMNS)
+    for track in TRACKS:
+        board = leaderboard(summary, track)
+        if board.empty:
+            continue
+        out = Table(title=f"{track} track — ranked by MPJPE (mm)", caption=BOARD_NOTE)
+        out.add_column("rank", justify="right", no_wrap=True)
+        out.add_column("method", no_wrap=True)
+        for metric in board.mean.columns:
+            out.add_column(headers[metric], justify="right", no_wrap=True)
+        out.add_column(STABILITY_HEADER, justify="right", no_wrap=True)
+        for method in board.methods:
+            out.add_row(board.rank_label(method), method, *[board.cell(method, m) for m in board.mean.columns],
+                        format_value(board.stability_mm[method]))
+        console.print(out)
+        versus = observer_comparison(df, track)
+        if not versus.empty:
+            out = Table(title=f"{track}: MPJPE (mm) with the oracle's 1-px boxes vs the marker detector on rendered frames")
+            for col in ("method", "oracle mm", "detector mm", "cost mm"):
+                out.add_column(col, justify="left" if col == "method" else "right")
+            for method, row in versus.iterrows():
+                out.add_row(method, *[format_value(v) for v in row.to_numpy(float)])
+            console.print(out)
+    quality = detector_quality(df)
+    if not quality.empty:
+        out = Table(title="marker detector vs ground-truth projections (mean over replicates)")
+        out.add_column("clip / rig")
+        for metric in quality.columns:
+            out.add_column(f"{metric.removeprefix('detection_')} {MARKER_QUALITY[metric][1]}", justify="right")
+        for (clip, rig), row in quality.iterrows():
+            out.add_row(f"{clip} / {rig}", *[f"{v:.3g}" for v in np.asarray(row, float)])
+        console.print(out)

@@ -1,0 +1,299 @@
+"""Results: a run's tidy table, its summaries with confidence intervals, ranks and boards as data.
+
+The results table has one row per method run x metric x joint group. A *cell* is one
+(track, clip, rig, cameras, observer level, method); its *replicates* are the runs that differ
+only in the seed (the oracle's noise draw and box placement, the renderer's sample seed and
+sensor noise, the method's seed). One run's number is one draw, so every summary is a
+distribution:
+
+- ``value``: the mean over the successful runs of a (track, observer, method, metric, group)
+  key — over clips, rigs, observer levels and replicates;
+- ``ci_low`` / ``ci_high``: its 95 % percentile-bootstrap interval (`scipy.stats.bootstrap`,
+  resampling the runs, i.e. clips x levels x replicates, `BOOTSTRAP_RESAMPLES` resamples from
+  a fixed seed, so the same table gives the same interval);
+- ``within_sd``: the replicate spread, pooled over cells: sqrt(mean over cells of the
+  replicate variance) — the variance that another machine's rounding or another seed moves a
+  run by. The gate tests changes against it;
+- ``replicate_sd``: the median over cells of the replicate standard deviation — the
+  leaderboard's *stability* column for MPJPE (mm): how far a method's answer moves when only
+  the noise draw or a sub-pixel placement changes (the seed's depth forks make monocular
+  solvers chaotic; that is a finding, not noise to hide).
+
+Ranks respect the intervals: a method's rank is a range, from 1 + the number of methods whose
+interval lies entirely better than its own, to N - the number whose interval lies entirely
+worse (`rank_ranges`). Methods whose intervals overlap share a range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import InputError
+
+#: Columns of the results table, in order.
+RESULT_COLUMNS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "version", "seed",
+                  "metric", "group", "value", "unit", "higher_is_better", "status", "reason", "detail"]
+SORT_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed", "metric", "group"]
+#: What identifies one method run (a cell and a replicate seed) and one cell.
+RUN_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed"]
+CELL_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method"]
+#: A summary key: one value of the board per (track, observer, method, metric, joint group).
+SUMMARY_KEYS = ["track", "observer", "method", "metric", "group"]
+TRACKS = ("monocular", "multi-view")
+#: The metric boards rank by (group "all"); lower is better.
+PRIMARY_METRIC = "mpjpe"
+CONFIDENCE = 0.95
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 20261218
+
+#: Columns of the compact leaderboard: (metric, short header with unit).
+COMPACT_COLUMNS = (("mpjpe", "MPJPE mm"), ("pa_mpjpe", "PA-MPJPE mm"), ("accel_error", "accel m/s²"),
+                   ("jitter_rms", "jitter mm"), ("wobble_rms", "wobble mm"), ("pops_per_min", "pops /min"),
+                   ("foot_slide", "foot-slide mm/s"), ("wrong_fork_rate", "forks %"),
+                   ("reprojection_error", "reproj px"), ("runs_failed", "failed %"))
+STABILITY_HEADER = "stability mm"
+
+#: The level label of detector observations, and the detector quality figures written as rows
+#: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit). Misses and
+#: false reports are counted against the rendered images' own part ids (what the camera saw).
+MARKER_LEVEL = "detector"
+MARKER_QUALITY = {"detection_median_error": ("median_px", "px"), "detection_p95_error": ("p95_px", "px"),
+                  "detection_miss_rate": ("render_miss_pct", "%"),
+                  "detection_false_reports": ("render_false_report_pct", "%"),
+                  "detection_identity_swaps": ("swap_pct", "%"),
+                  "detection_error_along_motion": ("along_median_px", "px"),
+                  "detection_error_across_motion": ("across_median_px", "px")}
+#: The oracle setting the detector is compared with: the seed's 1-pixel boxes, no noise.
+REFERENCE_ORACLE_LEVEL = "box 1px, noise 0px"
+
+
+# --------------------------------------------------------------------------- the table on disk
+
+def results_frame(rows: list[dict]):
+    """Rows as the sorted results DataFrame (the table written to results.parquet / .csv)."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    df["seed"] = df["seed"].astype("int64")
+    df["value"] = df["value"].astype("float64")
+    df["higher_is_better"] = df["higher_is_better"].astype(bool)
+    return df.sort_values(SORT_KEYS, kind="stable").reset_index(drop=True)
+
+
+def write_results(df, run_dir: Path) -> None:
+    """results.parquet and results.csv, atomically."""
+    with atomic_path(run_dir / "results.parquet") as tmp:
+        df.to_parquet(tmp, index=False)
+    with atomic_path(run_dir / "results.csv") as tmp:
+        df.to_csv(tmp, index=False)
+
+
+def read_results(run_dir: str | Path):
+    import pandas as pd
+
+    path = Path(run_dir) / "results.parquet"
+    if not path.exists():
+        raise InputError(f"{path}: no results table (is {run_dir} a run folder written by `mocapbench run`?)")
+    return pd.read_parquet(path)
+
+
+def load_run(run_dir: str | Path) -> tuple[object, dict]:
+    """(results DataFrame, run.json dict) of a run folder."""
+    import json
+
+    run_dir = Path(run_dir)
+    df = read_results(run_dir)
+    info_path = run_dir / "run.json"
+    info = json.loads(info_path.read_text()) if info_path.exists() else {}
+    return df, info
+
+
+# --------------------------------------------------------------------------- summaries
+
+def run_values(df, groups: tuple[str, ...] = ("all",)):
+    """One row per run x metric x group: the successful runs' finite values, plus a
+    ``runs_failed`` row per run (100 % for a failed run, 0 % otherwise, unit %)."""
+    import pandas as pd
+
+    cols = RUN_KEYS + ["metric", "group", "value", "unit", "higher_is_better"]
+    ok = df[(df["status"] == "ok") & df["group"].isin(groups) & np.isfinite(df["value"])
+            & (df["track"] != "observer")][cols]
+    runs = df[df["track"] != "observer"].drop_duplicates(RUN_KEYS)
+    failed = runs[RUN_KEYS].assign(metric="runs_failed", group="all",
+                                   value=np.where(runs["status"] == "failed", 100.0, 0.0), unit="%",
+                                   higher_is_better=False)
+    return pd.concat([ok, failed[cols]], ignore_index=True)
+
+
+def bootstrap_intervals(samples: list[np.ndarray], confidence: float = CONFIDENCE,
+                        resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) float[K]: the percentile-bootstrap interval of the mean of each sample.
+
+    Samples of one size are bootstrapped together (one vectorised `scipy.stats.bootstrap` call,
+    the same resampling indices for each, drawn from a fixed seed), so a sample's interval
+    depends on its own values only. A sample of fewer than 2 values has no interval (NaN)."""
+    from scipy.stats import bootstrap
+
+    low, high = np.full(len(samples), np.nan), np.full(len(samples), np.nan)
+    sizes = np.array([len(s) for s in samples])
+    for n in np.unique(sizes[sizes >= 2]):
+        members = np.flatnonzero(sizes == n)
+        data = np.stack([samples[k] for k in members])                 # [G, n]
+        spread = np.ptp(data, axis=1) > 0
+        low[members[~spread]] = high[members[~spread]] = data[~spread, 0]  # constant: the interval is the value
+        if spread.any():
+            ci = bootstrap((data[spread],), np.mean, axis=-1, vectorized=True, n_resamples=resamples,
+                           confidence_level=confidence, method="percentile", batch=max(1, 2 ** 22 // data.size),
+                           random_state=np.random.default_rng([BOOTSTRAP_SEED, int(n)])).confidence_interval
+            low[members[spread]], high[members[spread]] = ci.low, ci.high
+    return low, high
+
+
+def summarize(df, groups: tuple[str, ...] = ("all",)):
+    """Per (track, observer, method, metric, group): mean, 95 % interval and replicate spread
+    of the successful runs, with unit and direction; plus each method's failed-run share.
+
+    Returns a DataFrame with columns track, observer, method, metric, group, value (mean),
+    ci_low, ci_high, within_sd, replicate_sd, n_runs, n_cells, replicates, unit,
+    higher_is_better (see the module docstring)."""
+    values = run_values(df, groups)
+    keys = values.groupby(SUMMARY_KEYS, sort=True)
+    out = keys.agg(value=("value", "mean"), n_runs=("value", "size"), unit=("unit", "first"),
+                   higher_is_better=("higher_is_better", "first")).reset_index()
+    cells = (values.groupby(SUMMARY_KEYS + ["clip", "rig", "cameras", "level"], sort=True)["value"]  # cells of a key
+                   .agg(var="var", sd="std", count="size").reset_index())
+    spread = cells.groupby(SUMMARY_KEYS, sort=True).agg(within_var=("var", "mean"), replicate_sd=("sd", "median"),
+                                                          n_cells=("count", "size"), replicates=("count", "max"))
+    out = out.merge(spread.reset_index(), on=SUMMARY_KEYS, how="left")
+    out["within_sd"] = np.sqrt(out.pop("within_var"))
+    samples = [g.to_numpy(float) for _, g in keys["value"]]  # same key order as `out` (both sorted)
+    out["ci_low"], out["ci_high"] = bootstrap_intervals(samples)
+    out["n_cells"] = out["n_cells"].astype("int64")
+    out["replicates"] = out["replicates"].astype("int64")
+    return out[SUMMARY_KEYS + ["value", "ci_low", "ci_high", "within_sd", "replicate_sd", "n_runs", "n_cells",
+                               "replicates", "unit", "higher_is_better"]].reset_index(drop=True)
+
+
+def rank_ranges(mean: np.ndarray, low: np.ndarray, high: np.ndarray,
+                higher_is_better: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(best rank, worst rank) int[N] of N methods from their means and intervals.
+
+    A method's best rank is 1 + the number of methods whose interval lies entirely on the
+    better side of its own; its worst rank is N - the number entirely on the worse side.
+    Without an interval (one run) the mean stands for it; a method without a value ranks
+    after every method with one."""
+    sign = -1.0 if higher_is_better else 1.0
+    mean, low, high = (sign * np.asarray(a, float) for a in (mean, low, high))
+    if higher_is_better:
+        low, high = high, low
+    low = np.where(np.isfinite(low), low, mean)
+    high = np.where(np.isfinite(high), high, mean)
+    low, high = np.where(np.isfinite(mean), low, np.inf), np.where(np.isfinite(mean), high, np.inf)
+    better = high[None, :] < low[:, None]   # [i, j]: j is entirely better than i
+    worse = low[None, :] > high[:, None]
+    n = len(mean)
+    return 1 + better.sum(axis=1), n - worse.sum(axis=1)
+
+
+@dataclass(frozen=True)
+class Board:
+    """One track's leaderboard for one observer: methods (rows, best mean primary metric first)
+    x `COMPACT_COLUMNS` metrics, each a mean with its interval; rank ranges; stability."""
+
+    track: str
+    observer: str
+    mean: object          # DataFrame [methods, metrics]
+    low: object           # DataFrame, lower end of the 95 % interval
+    high: object          # DataFrame, upper end
+    rank_best: object     # Series of int
+    rank_worst: object    # Series of int
+    stability_mm: object  # Series: median over cells of the replicate SD of MPJPE, mm
+
+    @property
+    def empty(self) -> bool:
+        return self.mean.empty
+
+    @property
+    def methods(self) -> list[str]:
+        return list(self.mean.index)
+
+    def rank_label(self, method: str) -> str:
+        best, worst = int(self.rank_best[method]), int(self.rank_worst[method])
+        return f"{best}" if best == worst else f"{best}–{worst}"
+
+    def cell(self, method: str, metric: str) -> str:
+        """``mean [low, high]`` for the primary metric, ``mean ±half-width`` for the others."""
+        return format_interval(self.mean.at[method, metric], self.low.at[method, metric],
+                               self.high.at[method, metric], bracket=metric == PRIMARY_METRIC)
+
+
+def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
+    """The board of one track and observer from `summarize`'s table (group "all")."""
+    sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["group"] == "all")]
+    wanted = [m for m, _ in COMPACT_COLUMNS if m in set(sub["metric"])]
+    tables = {col: sub.pivot_table(index="method", columns="metric", values=col, aggfunc="first", dropna=False)
+                      .reindex(columns=wanted) for col in ("value", "ci_low", "ci_high", "replicate_sd")}
+    mean = tables["value"]
+    if PRIMARY_METRIC in mean.columns:
+        mean = mean.sort_values(PRIMARY_METRIC, na_position="last", kind="stable")
+    order = mean.index
+    low, high = tables["ci_low"].reindex(order), tables["ci_high"].reindex(order)
+    if PRIMARY_METRIC in mean.columns and len(order):
+        best, worst = rank_ranges(mean[PRIMARY_METRIC].to_numpy(), low[PRIMARY_METRIC].to_numpy(),
+                                  high[PRIMARY_METRIC].to_numpy())
+        stability = tables["replicate_sd"].reindex(order)[PRIMARY_METRIC]
+    else:
+        best = worst = np.arange(1, len(order) + 1)
+        stability = mean.iloc[:, 0] * np.nan if len(mean.columns) else mean.index.to_series() * np.nan
+    import pandas as pd
+
+    return Board(track=track, observer=observer, mean=mean, low=low, high=high,
+                 rank_best=pd.Series(best, index=order), rank_worst=pd.Series(worst, index=order),
+                 stability_mm=stability)
+
+
+def format_value(value: float) -> str:
+    if not np.isfinite(value):
+        return "—"
+    return f"{value:.3g}" if abs(value) < 1000 else f"{value:.0f}"
+
+
+def format_interval(mean: float, low: float, high: float, bracket: bool = False) -> str:
+    """``302 [254, 350]`` (bracket) or ``302 ±48`` (half the interval's width); the mean alone
+    where there is no interval."""
+    if not np.isfinite(mean):
+        return "—"
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return format_value(mean)
+    if bracket:
+        return f"{format_value(mean)} [{format_value(low)}, {format_value(high)}]"
+    return f"{format_value(mean)} ±{format_value((high - low) / 2)}"
+
+
+def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
+    """Methods x (oracle, detector, cost) for `metric` (group "all"), means over the runs on the
+    (clip, rig) pairs the detector observed; the oracle side is the seed's 1-px boxes without noise."""
+    import pandas as pd
+
+    ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["group"] == "all") & (df["status"] == "ok")]
+    seen = ok[ok["observer"] == "markers"][["clip", "rig"]].drop_duplicates()
+    if seen.empty:
+        return pd.DataFrame()
+    ok = ok.merge(seen, on=["clip", "rig"])
+    oracle = ok[(ok["observer"] == "oracle") & (ok["level"] == REFERENCE_ORACLE_LEVEL)]
+    table = pd.DataFrame({"oracle": oracle.groupby("method")["value"].mean(),
+                          "detector": ok[ok["observer"] == "markers"].groupby("method")["value"].mean()})
+    table["cost"] = table["detector"] - table["oracle"]
+    return table.sort_values("detector", na_position="last")
+
+
+def detector_quality(df):
+    """Detector quality per (clip, rig): metric columns, means over the replicates (track "observer" rows)."""
+    rows = df[df["track"] == "observer"]
+    if rows.empty:
+        return rows
+    return rows.pivot_table(index=["clip", "rig"], columns="metric", values="value", aggfunc="mean")

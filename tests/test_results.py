@@ -1,0 +1,114 @@
+"""Summaries with intervals, replicate spread, ranks that respect uncertainty, and the statistical gate."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bench.gate import worse_p_value
+from bench.results import (RESULT_COLUMNS, bootstrap_intervals, format_interval, leaderboard, rank_ranges,
+                           results_frame, summarize)
+
+
+def test_bootstrap_interval_brackets_the_mean_is_deterministic_and_per_sample():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(10.0, 2.0, 30), rng.normal(0.0, 1.0, 30)
+    lo, hi = bootstrap_intervals([a, b])
+    assert lo[0] < a.mean() < hi[0] and lo[1] < b.mean() < hi[1]
+    # 95 % interval of a mean of 30 N(10, 2) draws: about +-1.96 * 2 / sqrt(30) = +-0.72
+    assert 0.9 < hi[0] - lo[0] < 1.9
+    lo2, hi2 = bootstrap_intervals([a, b])
+    assert np.array_equal(lo, lo2) and np.array_equal(hi, hi2)
+    # a sample's interval depends on its own values only, not on the others bootstrapped beside it
+    lo3, hi3 = bootstrap_intervals([a, rng.normal(5.0, 9.0, 30), rng.normal(size=7)])
+    assert lo3[0] == lo[0] and hi3[0] == hi[0]
+
+
+def test_bootstrap_interval_of_a_constant_is_the_value_and_one_value_has_none():
+    lo, hi = bootstrap_intervals([np.full(6, 3.5), np.array([2.0])])
+    assert (lo[0], hi[0]) == (3.5, 3.5)
+    assert np.isnan(lo[1]) and np.isnan(hi[1])
+
+
+def test_rank_ranges_share_ranks_where_intervals_overlap():
+    mean = np.array([10.0, 11.0, 30.0, np.nan])
+    low = np.array([8.0, 9.0, 28.0, np.nan])
+    high = np.array([12.0, 13.0, 32.0, np.nan])
+    best, worst = rank_ranges(mean, low, high)
+    assert list(best) == [1, 1, 3, 4] and list(worst) == [2, 2, 3, 4]
+    # the same when higher is better, mirrored
+    best, worst = rank_ranges(-mean, -high, -low, higher_is_better=True)
+    assert list(best) == [1, 1, 3, 4] and list(worst) == [2, 2, 3, 4]
+    # without intervals (one run each) the means decide
+    best, worst = rank_ranges(np.array([2.0, 1.0]), np.full(2, np.nan), np.full(2, np.nan))
+    assert list(best) == [2, 1] and list(worst) == [2, 1]
+
+
+def _rows(method, values_by_cell, metric="mpjpe", track="monocular", status="ok"):
+    rows = []
+    for clip, values in values_by_cell.items():
+        for seed, v in enumerate(values):
+            rows.append({"track": track, "clip": clip, "rig": "mono-front", "cameras": "front", "observer": "oracle",
+                         "level": "box 1px, noise 0px", "method": method, "version": "1", "seed": seed,
+                         "metric": metric if status == "ok" else "failure_rate", "group": "all",
+                         "value": v if status == "ok" else 100.0, "unit": "mm" if status == "ok" else "%",
+                         "higher_is_better": False, "status": status, "reason": "" if status == "ok" else "boom",
+                         "detail": ""})
+    return rows
+
+
+def test_summary_mean_interval_and_replicate_spread_by_hand():
+    # two cells (clips) x three replicates; cell means 10 and 20, replicate SDs 1 and 3
+    cells = {"walk": [9.0, 10.0, 11.0], "kick": [17.0, 20.0, 23.0]}
+    df = results_frame(_rows("m", cells) + _rows("bad", {"walk": [0.0, 0.0]}, status="failed"))
+    assert list(df.columns) == RESULT_COLUMNS
+    s = summarize(df).set_index(["method", "metric"])
+    row = s.loc[("m", "mpjpe")]
+    assert row["value"] == pytest.approx(15.0)
+    assert row["n_runs"] == 6 and row["n_cells"] == 2 and row["replicates"] == 3
+    assert row["within_sd"] == pytest.approx(np.sqrt((1.0 + 9.0) / 2))  # pooled replicate variance
+    assert row["replicate_sd"] == pytest.approx(2.0)                      # median of the cells' SDs 1 and 3
+    assert row["ci_low"] < 15.0 < row["ci_high"]
+    assert s.loc[("m", "runs_failed"), "value"] == 0.0
+    assert s.loc[("bad", "runs_failed"), "value"] == 100.0
+
+
+def test_board_ranks_by_interval_and_shows_stability():
+    rng = np.random.default_rng(0)
+    noisy = {c: list(100 + rng.normal(0, 30, 3)) for c in ("walk", "kick", "run")}
+    close = {c: list(np.array(v) + 1.0) for c, v in noisy.items()}   # within the noise of "noisy"
+    far = {c: [10.0, 10.1, 9.9] for c in ("walk", "kick", "run")}
+    df = results_frame(_rows("noisy", noisy) + _rows("close", close) + _rows("far", far))
+    board = leaderboard(summarize(df), "monocular")
+    assert board.methods[0] == "far" and board.rank_label("far") == "1"
+    assert board.rank_label("noisy") == board.rank_label("close") == "2–3"
+    assert board.stability_mm["far"] == pytest.approx(0.1)
+    assert board.stability_mm["noisy"] > 5.0
+    cell = board.cell("far", "mpjpe")
+    assert cell.startswith("10 [") and cell.endswith("]")
+
+
+def test_format_interval():
+    assert format_interval(302.0, 254.0, 350.0, bracket=True) == "302 [254, 350]"
+    assert format_interval(36.2, 32.1, 40.3) == "36.2 ±4.1"
+    assert format_interval(5.0, np.nan, np.nan) == "5"
+    assert format_interval(np.nan, 1.0, 2.0) == "—"
+
+
+def test_welch_p_value_reads_the_replicate_spread():
+    base = {"sd": 10.0, "n_runs": 24, "n_cells": 8, "replicates": 3}
+    assert worse_p_value(1.0, base, base) > 0.3        # a tenth of a replicate SD: noise
+    assert worse_p_value(30.0, base, base) < 1e-9      # three SDs on the mean of 24 runs: not noise
+    still = {"sd": 0.0, "n_runs": 24, "n_cells": 8, "replicates": 3}
+    assert worse_p_value(0.5, still, still) == 0.0     # deterministic values: any change counts (past the floor)
+    assert worse_p_value(0.0, still, still) == 1.0
+    one = {"sd": None, "n_runs": 8, "n_cells": 8, "replicates": 1}
+    assert worse_p_value(0.5, one, base) == pytest.approx(
+        worse_p_value(0.5, {"sd": 0.0, "n_runs": 8, "n_cells": 8, "replicates": 1}, base))
+
+
+def test_a_summary_of_a_table_with_observer_rows_leaves_them_out():
+    df = results_frame(_rows("m", {"walk": [1.0, 2.0]}) + _rows("markers", {"walk": [0.2]}, metric="detection_p95_error",
+                                                                track="observer"))
+    s = summarize(df)
+    assert set(s["method"]) == {"m"}
+    assert isinstance(s, pd.DataFrame)
