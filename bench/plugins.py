@@ -302,11 +302,20 @@ def values_problem(pos: np.ndarray) -> str:
     return ""
 
 
-def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0) -> list[CheckResult]:
+#: The least share of the conformance task's frames (%) a method must answer (the boards' threshold,
+#: `bench.metrics.base`): the task is the seed's easy case (every joint seen by every camera through
+#: 1-pixel boxes, the initial pose given), so a method that gives up on more than a tenth of it is
+#: not doing the job (NaN for every frame would otherwise pass every other check).
+from .metrics.base import MIN_COVERAGE_PCT  # noqa: E402
+
+
+def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0,
+                 min_coverage_pct: float = MIN_COVERAGE_PCT) -> list[CheckResult]:
     """Run a method on small synthetic tasks and check the Prediction contract.
 
     Checks: it runs; output shape [F, J, 3] and float dtype; values finite or whole
-    NaN rows; identical output for the same task and seed; missing observations
+    NaN rows; it answers (gives a finite pose for) at least `min_coverage_pct` % of the
+    frames ("coverage"); identical output for the same task and seed; missing observations
     (30 % dropout) handled; time per frame within `max_ms_per_frame`.
     """
     import time
@@ -335,6 +344,10 @@ def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0) -
     err_mm = 1000 * np.nanmean(np.linalg.norm(pos - gt, axis=-1)) if failed < task.num_frames else float("nan")
     results.append(CheckResult("values", "fail" if problem else "pass",
                                problem or f"{failed} failed frame(s); mean joint error {err_mm:.1f} mm"))
+    answered = 100.0 * float(np.isfinite(pos).all(axis=(1, 2)).mean())
+    results.append(CheckResult("coverage", "pass" if answered >= min_coverage_pct else "fail",
+                               f"answered {answered:.1f} % of {task.num_frames} frames (at least "
+                               f"{min_coverage_pct:g} % required)"))
     second = method.reconstruct(task).positions_m
     same = np.array_equal(np.asarray(second), pos, equal_nan=True)
     results.append(CheckResult("deterministic", "pass" if same else "fail",
@@ -379,7 +392,7 @@ def _cmd_methods(args) -> int:
 
 def _cmd_check_plugin(args) -> int:
     method = get_method(args.method)
-    results = check_plugin(method, max_ms_per_frame=args.max_ms_per_frame)
+    results = check_plugin(method, max_ms_per_frame=args.max_ms_per_frame, min_coverage_pct=args.min_coverage)
     width = max(len(r.check) for r in results)
     print(f"conformance of {method.label} v{method.version}:")
     for r in results:
@@ -397,9 +410,12 @@ def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
         "check-plugin", help="run the conformance kit on a method",
         description="Run a method on small synthetic tasks (the DeepMimic walk, 1-px oracle boxes) and check the "
-        "Prediction contract: it runs, shape [F, J, 3], finite values or whole NaN rows, determinism for a fixed "
-        "seed, missing observations, time per frame. Exit code 0 when every check passes, 1 otherwise.")
+        "Prediction contract: it runs, shape [F, J, 3], finite values or whole NaN rows, answers at least "
+        f"{MIN_COVERAGE_PCT:g} % of the frames, determinism for a fixed seed, missing observations, time per frame. "
+        "Exit code 0 when every check passes, 1 otherwise.")
     p.add_argument("method", help="method spec, e.g. dlt or 'lowpass(dlt, 6)'")
     p.add_argument("--max-ms-per-frame", type=float, default=200.0, metavar="MS",
                    help="time-per-frame limit, milliseconds (default 200)")
+    p.add_argument("--min-coverage", type=float, default=MIN_COVERAGE_PCT, metavar="PCT",
+                   help=f"least share of the frames the method must answer, %% (default {MIN_COVERAGE_PCT:g})")
     p.set_defaults(func=_cmd_check_plugin)

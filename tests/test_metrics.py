@@ -194,28 +194,75 @@ def test_reprojection_error_px_and_unseen_points():
     assert score("reprojection_error", gt, pred, ctx) == pytest.approx(expected[mask].mean())
 
 
-def test_failure_rate_and_nan_frames_are_excluded():
+def test_failed_frames_hold_the_last_answered_pose():
+    """Failed frames are scored holding the last answered pose; mpjpe_answered is the raw number."""
     gt = still_pose(10)
     pred = gt.copy()
     pred[:, IX("head"), 0] += 0.01
     pred[[2, 7]] = np.nan
     pred[5, IX("head"), 0] += 5.0  # a bad frame that stays (not NaN)
-    scores = evaluate(gt, pred, MetricContext(fps=30.0), ["failure_rate", "mpjpe"])
+    scores = evaluate(gt, pred, MetricContext(fps=30.0), ["failure_rate", "coverage", "mpjpe", "mpjpe_answered"])
     assert value(scores, "failure_rate") == pytest.approx(20.0)
-    assert value(scores, "mpjpe") == pytest.approx((8 * 10.0 + 5000.0) / 8 / J)
+    assert value(scores, "coverage") == pytest.approx(80.0)
+    # frames 2 and 7 hold frames 1 and 6 (head 10 mm off): ten frames scored
+    assert value(scores, "mpjpe") == pytest.approx((9 * 10.0 + 5010.0) / 10 / J)
+    assert value(scores, "mpjpe_answered") == pytest.approx((7 * 10.0 + 5010.0) / 8 / J)
+    pred[6] = np.nan  # now frame 6 holds the bad frame 5, and frame 7 holds it too
+    assert score("mpjpe", gt, pred, MetricContext()) == pytest.approx((7 * 10.0 + 3 * 5010.0) / 10 / J)
+    pred[:3] = np.nan  # frames before the first answer hold the first answered pose (frame 3)
+    assert score("mpjpe", gt, pred, MetricContext()) == pytest.approx((7 * 10.0 + 3 * 5010.0) / 10 / J)
 
 
-def test_temporal_windows_do_not_span_failed_frames():
+def test_a_partly_nan_frame_is_a_failed_frame():
+    gt = still_pose(4)
+    pred = gt + [0.02, 0.0, 0.0]
+    pred[2, 3, 1] = np.nan  # one coordinate: the frame is not answered, the whole pose is held
+    pred[1, 5] += [0.0, 0.03, 0.0]
+    scores = evaluate(gt, pred, MetricContext(), ["coverage", "mpjpe"])
+    assert value(scores, "coverage") == pytest.approx(75.0)
+    frame1 = (20.0 * (J - 1) + np.hypot(20.0, 30.0)) / J  # mm: joint 5 is 20 mm x and 30 mm y off
+    # frames 0 and 3 are 20 mm off, frame 1 and frame 2 (showing frame 1) frame1
+    assert score("mpjpe", gt, pred, MetricContext()) == pytest.approx((2 * 20.0 + 2 * frame1) / 4)
+
+
+def test_nothing_answered_scores_nan_everywhere():
+    from bench.metrics.perf import workload
+
+    gt, _, ctx = workload(300)
+    pred = np.full_like(gt, np.nan)
+    for s in evaluate(gt, pred, ctx):
+        if s.metric == "coverage":
+            assert s.value == 0.0
+        elif s.metric == "failure_rate":
+            assert s.value == 100.0
+        else:
+            assert np.isnan(s.value), s
+
+
+def test_temporal_windows_do_not_span_frames_without_truth():
     gt = still_pose(12)
     pred = gt.copy()
     pred[6:, IX("head"), 0] += 0.5  # a 0.5 m step in the error...
-    pred[5] = np.nan  # ...hidden behind a failed frame: not a pop, no acceleration
-    scores = evaluate(gt, pred, MetricContext(fps=30.0), ["pops_per_min", "accel_error", "jitter_rms"])
+    gt[5] = np.nan  # ...behind a frame without ground truth: not scored, windows do not span it
+    scores = evaluate(gt, pred, MetricContext(fps=30.0), ["pops_per_min", "accel_error", "jitter_error_rms"])
     assert value(scores, "pops_per_min") == 0.0
     assert value(scores, "accel_error") == pytest.approx(0.0)
-    assert value(scores, "jitter_rms") == pytest.approx(0.0, abs=1e-9)  # each run is a constant error
-    pred[5] = gt[5]
-    assert score("pops_per_min", gt, pred, MetricContext(fps=30.0)) > 0
+    assert value(scores, "jitter_error_rms") == pytest.approx(0.0, abs=1e-9)  # each run is a constant error
+
+
+def test_a_held_failed_frame_then_a_jump_is_a_pop():
+    """The same step behind a *failed* frame: the frame holds the pose before it, and the jump to the
+    next answer is on screen — a pop, as an animator would see it."""
+    gt = still_pose(12)
+    pred = gt.copy()
+    pred[6:, IX("head"), 0] += 0.5
+    pred[5] = np.nan
+    ctx = MetricContext(fps=30.0)
+    scores = evaluate(gt, pred, ctx, ["pops_per_min", "pop_max_jump"])
+    assert value(scores, "pops_per_min") == pytest.approx(60.0 / (11 / 30.0))  # one pop in 11 frame steps
+    worst = [s for s in scores if s.metric == "pop_max_jump" and s.group == "all"][0]
+    assert worst.value == pytest.approx(500.0)
+    assert worst.detail["between_frames"] == (5, 6) and worst.detail["joint"] == "head"
 
 
 # --- acceleration and jerk ---------------------------------------------------------------------
@@ -264,9 +311,10 @@ def test_band_identity_through_evaluate_on_random_error():
     gt = still_pose(600)
     pred = gt + np.cumsum(rng.normal(0, 0.002, gt.shape), axis=0) + rng.normal(0, 0.005, gt.shape)
     pred[[100, 101, 350]] = np.nan
-    scores = evaluate(gt, pred, MetricContext(fps=60.0), ["drift_rms", "wobble_rms", "jitter_rms", "error_rms"])
+    names = ["drift_rms", "wobble_error_rms", "jitter_error_rms", "error_rms"]
+    scores = evaluate(gt, pred, MetricContext(fps=60.0), names)
     for group in JOINT_GROUPS:
-        d, w, j, e = (value(scores, m, group) for m in ("drift_rms", "wobble_rms", "jitter_rms", "error_rms"))
+        d, w, j, e = (value(scores, m, group) for m in names)
         assert d ** 2 + w ** 2 + j ** 2 == pytest.approx(e ** 2, rel=0.03)
         assert min(d, w, j) > 0
 
@@ -342,9 +390,9 @@ def test_pops_per_minute_independent_of_fps(fps):
 
 
 def test_pop_threshold_is_a_speed():
-    gt, pred, _ = _pop_clip(60.0, smooth_speed_m_s=3.0)  # sway faster than the threshold
+    gt, pred, _ = _pop_clip(60.0, smooth_speed_m_s=3.0)  # a sway faster than the threshold...
     ctx = MetricContext(fps=60.0, settings=MetricSettings(pop_threshold_m_s=2.0))
-    assert score("pops_per_min", gt, pred, ctx) > 30.0
+    assert score("pops_per_min", gt, pred, ctx) == pytest.approx(30.0)  # ...is smooth: only the elbow pops
     ctx = MetricContext(fps=60.0, settings=MetricSettings(pop_threshold_m_s=20.0))
     assert score("pops_per_min", gt, pred, ctx) == 0.0  # 0.2 m in 1/60 s = 12 m/s < 20 m/s
 
@@ -424,7 +472,7 @@ def test_perfect_prediction_scores_zero_error():
 
     gt, _, ctx = workload(300)
     for s in evaluate(gt, gt, ctx):
-        if s.metric in ("pck3d_150", "auc_pck3d"):
+        if s.metric in ("pck3d_150", "auc_pck3d", "coverage"):
             assert s.value == pytest.approx(100.0)
         elif s.metric in ("jerk", "foot_slide_abs", "foot_slide_per_frame", "bone_length_spread",
                           "reprojection_error"):
@@ -438,21 +486,39 @@ def test_perfect_prediction_scores_zero_error():
 # --- selftest and CLI ---------------------------------------------------------------------------
 
 def test_selftest_passes_on_the_default_clip():
-    from bench.metrics.selftest import OWN_METRIC, run_selftest
+    from bench.metrics.selftest import DOMINANCE, OWN_METRIC, run_selftest, selftest_result
 
     response, passed = run_selftest()
     assert passed
     assert list(response.index) == list(OWN_METRIC)
+    assert OWN_METRIC["lowpass"] == "damping"
+    result = selftest_result()
+    assert result.dominance == DOMINANCE == 5.0
+    assert "spin" in result.clip and "120 fps" in result.clip  # a shipped clip
+    assert result.response.loc["lowpass", "pops_per_min"] == 0.0
+    for artefact, row in result.normalised.iterrows():  # the normalised matrix, off the diagonal
+        for metric, v in row.items():
+            if metric != OWN_METRIC[artefact] and (artefact, metric) != ("lowpass", "foot_slide"):
+                assert abs(v) <= 1 / DOMINANCE, (artefact, metric, v)
+    assert result.normalised.loc["lowpass", "foot_slide"] > 0  # over-filtering causes foot-slide (seed)
 
 
-def test_selftest_passes_on_the_embedded_walk():
+def test_selftest_refuses_a_clip_too_short_for_the_bands():
+    from bench.metrics.selftest import selftest_result
+
+    with pytest.raises(ValueError, match="at least 3 s"):
+        selftest_result(_walk120())  # 1.3 s: no resolved drift band
+
+
+def test_selftest_passes_on_cmu_walking_with_the_same_threshold(cmu_dir):
     from bench.metrics.selftest import selftest_result
     from bench.motion import resample, to_canonical
-    from bench.motion.deepmimic import clip_paths, read_deepmimic
+    from bench.motion.bvh import read_bvh
 
-    gt = to_canonical(resample(read_deepmimic(clip_paths()["walk"]), 120.0))
+    gt = to_canonical(resample(read_bvh(cmu_dir / "131_01.bvh"), 60.0))
     result = selftest_result(gt)
     assert result.passed, [text for text, ok in result.checks if not ok]
+    assert result.dominance == 5.0
 
 
 def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
@@ -464,9 +530,18 @@ def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
     blind = registry["pops_per_min"].__class__(**{**registry["pops_per_min"].__dict__,
                                                   "compute": lambda ws, joints: 0.0})
     monkeypatch.setitem(registry, "pops_per_min", blind)
-    gt = _walk120()
-    assert not selftest_result(gt).passed
+    assert not selftest_result().passed
     assert temporal.pops_per_min  # the real function is untouched
+
+
+def test_selftest_fails_when_damping_is_blind(monkeypatch):
+    from bench.metrics.base import REGISTRY as registry
+    from bench.metrics.selftest import selftest_result
+
+    blind = registry["damping"].__class__(**{**registry["damping"].__dict__, "compute": lambda ws, joints: 0.0})
+    monkeypatch.setitem(registry, "damping", blind)
+    failed = [text for text, ok in selftest_result().checks if not ok]
+    assert failed and all("damping" in text for text in failed)
 
 
 def _walk120():
@@ -501,7 +576,7 @@ def test_band_identity_on_a_real_clip(cmu_dir):
     pred[rng.random(gt.num_frames) < 0.02] = np.nan
     ctx = MetricContext.for_motion(gt)
     scores = evaluate(gt.positions_m, pred, ctx)
-    d, w, j, e = (value(scores, m) for m in ("drift_rms", "wobble_rms", "jitter_rms", "error_rms"))
+    d, w, j, e = (value(scores, m) for m in ("drift_rms", "wobble_error_rms", "jitter_error_rms", "error_rms"))
     assert d ** 2 + w ** 2 + j ** 2 == pytest.approx(e ** 2, rel=0.03)
 
 
@@ -549,22 +624,23 @@ def _runs_with_gaps(lengths):
     return runs
 
 
-@pytest.mark.parametrize("fps", [60.0, 120.0, 10.0])
-def test_run_band_powers_matches_per_run_band_signals(fps):
-    """All runs and both cut-offs batched = the per-run band signals' powers, summed (short runs
-    take their mean; at 10 fps the 6 Hz cut-off is at Nyquist and leaves the jitter band empty)."""
-    from bench.metrics.bands import band_signals, run_band_powers
+@pytest.mark.parametrize("fps", [60.0, 120.0, 10.0, 30.0])
+def test_run_lowpasses_match_per_run_band_signals(fps):
+    """All runs and both cut-offs batched = `band_signals` run by run (short runs take their mean;
+    at 10 fps the 6 Hz cut-off is at Nyquist and leaves the jitter band empty)."""
+    from bench.metrics.bands import band_signals, run_lowpasses
 
     rng = np.random.default_rng(11)
     lengths = [1, 2, 5, 21, 22, 29, 30, 31, 60, 179, 180, 181, 361, 400, 1000, 3]
-    err = rng.normal(size=(6, sum(lengths))).cumsum(axis=1) * 1e-3 + 0.01  # [C, n], m
-    got = run_band_powers(err, _runs_with_gaps(lengths), fps, 1.0, 6.0, 6)
-    ref, off = np.zeros((4, 6)), 0
+    x = rng.normal(size=(6, sum(lengths))).cumsum(axis=1) * 1e-3 + 0.01  # [C, n], m
+    low, below = run_lowpasses(x, _runs_with_gaps(lengths), fps, 1.0, 6.0, 6)
+    off = 0
     for m in lengths:
-        e = err[:, off:off + m].T  # [m, C]
-        ref += np.stack([np.einsum("nc,nc->c", e, band) for band in (*band_signals(e, fps, 1.0, 6.0, 6), e)])
+        ref = band_signals(x[:, off:off + m].T, fps, 1.0, 6.0, 6)  # [m, C] each
+        got = (low[:, off:off + m], (below - low)[:, off:off + m], (x - below)[:, off:off + m])
+        for r, g in zip(ref, got):
+            np.testing.assert_allclose(g.T, r, rtol=1e-12, atol=1e-14 * np.abs(x).max())
         off += m
-    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
 
 
 def test_smooth_runs_equals_lowpass_runs_bitwise():
@@ -599,14 +675,22 @@ def test_valid_windows_are_the_valid_frame_windows():
     rng = np.random.default_rng(4)
     gt = rng.normal(size=(400, J, 3))
     pred = gt + rng.normal(scale=0.01, size=gt.shape)
-    pred[rng.random(400) < 0.1] = np.nan
+    pred[rng.random(400) < 0.1] = np.nan  # failed frames: held, scored
+    gt[rng.random(400) < 0.1] = np.nan  # frames without truth: the gaps between valid runs
     ws = Workspace(gt, pred, MetricContext(fps=60.0))
     frames = ws.valid_frames()
     for width in (2, 3, 4):
         full = ws.window_valid(width)  # [F - width + 1], window start frames
         np.testing.assert_array_equal(frames[:len(frames) - width + 1][ws.valid_windows(width)],
                                       np.flatnonzero(full))
-    jumps = np.linalg.norm(np.diff(pred - gt, axis=0), axis=-1)  # the pop jumps, by their definition
+    np.testing.assert_array_equal(ws.valid, np.isfinite(gt).all(axis=(1, 2)))  # failed frames are scored
+    held = pred.copy()
+    for f in range(1, 400):  # the hold policy, frame by frame
+        if np.isnan(held[f]).any():
+            held[f] = held[f - 1]
+    held[:np.flatnonzero(~np.isnan(pred).any(axis=(1, 2)))[0]] = pred[~np.isnan(pred).any(axis=(1, 2))][0]
+    np.testing.assert_array_equal(ws.pred, held)
+    jumps = np.linalg.norm(np.diff(held - gt, axis=0), axis=-1)  # the error jumps, by their definition
     jumps[~ws.window_valid(2)] = 0.0
     from bench.metrics.temporal import error_jumps
 

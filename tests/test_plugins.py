@@ -102,10 +102,43 @@ class Slow(_Base):
         return Prediction(self._hold(task))
 
 
+class AllNaN(_Base):
+    name = "all-nan"
+
+    def reconstruct(self, task):
+        return Prediction(np.full((task.num_frames, task.num_joints, 3), np.nan))
+
+
+class FirstFrameOnly(_Base):
+    """Answers frame 0 (the initial pose it is given) and gives up on every other frame."""
+
+    name = "first-frame-only"
+
+    def reconstruct(self, task):
+        pos = np.full((task.num_frames, task.num_joints, 3), np.nan)
+        pos[0] = task.initial_pose_m
+        return Prediction(pos)
+
+
+class GivesUpOn(_Base):
+    """Holds the initial pose but gives up on its last `count` frames."""
+
+    name = "gives-up"
+
+    def __init__(self, count):
+        self.count = count
+
+    def reconstruct(self, task):
+        pos = self._hold(task)
+        pos[task.num_frames - self.count:] = np.nan
+        return Prediction(pos)
+
+
 @pytest.mark.parametrize("method, failing", [
     (WrongShape(), {"shape"}), (Noisy(), {"deterministic"}), (PartlyNaN(), {"values", "missing observations"}),
     (Infinite(), {"values", "missing observations"}), (CrashesOnMissing(), {"missing observations"}),
-    (Slow(), {"time per frame"}),
+    (Slow(), {"time per frame"}), (AllNaN(), {"coverage"}), (FirstFrameOnly(), {"coverage"}),
+    (GivesUpOn(6), {"coverage"}),
 ])
 def test_conformance_kit_fails_broken_methods(method, failing):
     verdicts = {r.check: r.verdict for r in check_plugin(method, max_ms_per_frame=10)}
@@ -120,6 +153,19 @@ def test_conformance_kit_passes_a_correct_trivial_method():
             return Prediction(self._hold(task))
 
     assert {r.verdict for r in check_plugin(Hold())} == {"pass"}
+
+
+def test_coverage_check_states_its_share():
+    """The task has 38 frames: giving up on 4 (89.5 % answered) fails the 90 % bar, on 3 (92.1 %) passes."""
+    task, _ = conformance_task(_Base())
+    assert task.num_frames == 38
+    verdicts = {r.check: r for r in check_plugin(GivesUpOn(3))}
+    assert verdicts["coverage"].verdict == "pass" and "92.1 %" in verdicts["coverage"].detail
+    verdicts = {r.check: r for r in check_plugin(GivesUpOn(4))}
+    assert verdicts["coverage"].verdict == "fail" and "89.5 %" in verdicts["coverage"].detail
+    assert "at least 90 %" in verdicts["coverage"].detail
+    relaxed = {r.check: r.verdict for r in check_plugin(GivesUpOn(4), min_coverage_pct=80.0)}
+    assert relaxed["coverage"] == "pass"
 
 
 def test_requirements_decide_where_a_method_runs():

@@ -1,4 +1,4 @@
-"""Skeleton and ambiguity metrics: bone lengths, wrong forks, reprojection error, failures.
+"""Skeleton and ambiguity metrics: bone lengths, wrong forks, reprojection error, failures and coverage.
 
 The seed's point (section 4-5): a reconstruction can reproject perfectly and still put a
 limb on the wrong side of its joint along the camera ray (a wrong "fork"). So the fork rate
@@ -113,9 +113,18 @@ def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
 
 
 @register("failure_rate", "%", family="ambiguity", groups=("all",),
-          description="share of frames the method gave up on (NaN), %")
+          description="share of frames the method gave up on (NaN; scored holding the last answered pose), %")
 def failure_rate(ws: Workspace, joints: np.ndarray) -> float:
     gt_ok = ws.gt_finite
     if not gt_ok.any():
         return float("nan")
-    return 100.0 * float(np.mean(~ws.valid[gt_ok]))
+    return 100.0 * float(np.mean(~ws.answered[gt_ok]))
+
+
+@register("coverage", "%", family="ambiguity", higher_is_better=True, groups=("all",),
+          description="share of frames the method answered (every joint finite), of those with a finite truth, %")
+def coverage(ws: Workspace, joints: np.ndarray) -> float:
+    gt_ok = ws.gt_finite
+    if not gt_ok.any():
+        return float("nan")
+    return 100.0 * float(np.mean(ws.answered[gt_ok]))

@@ -1,4 +1,5 @@
-"""Zero-phase band decomposition of an error signal into drift, wobble and jitter.
+"""Zero-phase band decomposition of a signal (an error, a truth, a prediction) into drift, wobble
+and jitter bands.
 
 Bands (defaults in `MetricSettings`): drift below ``drift_cutoff_hz`` (1 Hz), wobble between
 it and ``jitter_cutoff_hz`` (6 Hz), jitter above. Two zero-phase Butterworth low-passes
@@ -27,6 +28,12 @@ stay non-negative; on random walks, white noise and tones of 1-2000 frames the m
 negative band share left is -0.8 %, inside the identity's 3 % tolerance): at 60 fps a run under 180 frames has drift = its mean error, the rest
 split at 6 Hz when it has at least 30 frames, otherwise all jitter above its mean. A
 cut-off at or above Nyquist leaves the bands above it empty.
+
+Every step is linear in the signal (the short-run mean too), so the bands of an error are
+the prediction's bands minus the truth's: ``band(pred - gt) = band(pred) - band(gt)`` run by
+run. `bench.metrics.temporal` uses that to split each band of a prediction into the part that
+follows the truth's band signal and the rest (added versus removed motion); `run_lowpasses`
+gives it the band signals of many runs and channels at once.
 """
 
 from __future__ import annotations
@@ -204,7 +211,7 @@ def lowpass_runs(signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: flo
     return out
 
 
-# --- band powers of many runs at once (the metric suite's path) ------------------------------
+# --- many runs at once, time last (the metric suite's paths) ----------------------------------
 
 def _buckets(lengths: np.ndarray, order: np.ndarray, ratio: float, pad: int | np.ndarray) -> list[np.ndarray]:
     """Split ``order`` (run indices sorted by padded length ``lengths + 2 pad``, pad a scalar or
@@ -235,13 +242,14 @@ def _filtfilt_reversed(sos: np.ndarray, zi: np.ndarray, ext: np.ndarray, n_ext: 
         y, _ = sosfilt(sos, y, axis=-1, zi=zi * y[None, :, :, :1])
         return y
     # the same kernel sosfilt calls, on the same values (zi products identical), without its copies
-    width = ext.shape[2]
     y = np.array(ext, dtype=np.float64, order="C")  # [C, G, L] (ext is kept: the other cut-off needs it)
     _filter_inplace(sos, zi, y)
-    for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length, in place
-        y[:, g, :n] = y[:, g, n - 1::-1].copy()
-    _filter_inplace(sos, zi, y)
-    return y
+    out = np.empty_like(y)
+    for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length
+        out[:, g, :n] = y[:, g, n - 1::-1]
+        out[:, g, n:] = y[:, g, n:]  # finite filler, carried only to later samples
+    _filter_inplace(sos, zi, out)
+    return out
 
 
 def _filter_inplace(sos: np.ndarray, zi: np.ndarray, y: np.ndarray) -> None:
@@ -250,87 +258,6 @@ def _filter_inplace(sos: np.ndarray, zi: np.ndarray, y: np.ndarray) -> None:
     c, g, width = y.shape
     state = np.ascontiguousarray((zi[None, None, :, :] * y[:, :, None, :1]).reshape(c * g, zi.shape[0], 2))
     _sosfilt_kernel(np.ascontiguousarray(sos, dtype=np.float64), y.reshape(c * g, width), state)
-
-
-def run_band_powers(err: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_cutoff_hz: float,
-                    jitter_cutoff_hz: float, order: int, ratio: float = 1.15) -> np.ndarray:
-    """float[4, C]: (drift, wobble, jitter, total) power per channel, summed over the runs, m².
-
-    err: float[C, n] error channels (e.g. (axis, joint) flattened), time last: the frames of the
-    ``runs`` (start, stop), concatenated in order. runs: only their lengths are used.
-
-    Equals summing `band_powers` of every run: the band signals are the same sample by sample,
-    bitwise (the low-passes are ``zero_phase_lowpass``'s, a run too short for a cut-off takes
-    its mean there); only the order of the final sums differs. Runs long enough to filter are
-    batched by length into buckets shared by both cut-offs: per bucket the odd extensions
-    [C, G, L] are built once, filtered by two ``sosfilt`` passes per cut-off along the
-    contiguous time axis, and the products with the error summed in reversed time (the
-    backward pass's own order: no re-reversal). ratio: bucket size bound (`_buckets`)."""
-    c = err.shape[0]
-    out = np.zeros((4, c))
-    sos_lo = lowpass_sos(float(drift_cutoff_hz), float(fps), int(order))
-    sos_hi = lowpass_sos(float(jitter_cutoff_hz), float(fps), int(order))
-    lengths = np.array([b - a for a, b in runs], dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(runs) else np.zeros(0, np.int64)
-    if sos_lo is None or sos_hi is None:  # a cut-off at or above Nyquist (very low fps): per run
-        for off, m in zip(offsets, lengths):
-            out += _run_powers_reference(err[:, off:off + m].T, fps, drift_cutoff_hz, jitter_cutoff_hz, order)
-        return out
-    pad = _default_padlen(sos_lo)
-    assert pad == _default_padlen(sos_hi)  # same order: same padding for both cut-offs
-    # filtered at a cut-off = long enough for it (see zero_phase_lowpass); filt_lo implies filt_hi
-    filt_lo = (lengths > pad) & (lengths >= MIN_PERIODS * fps / drift_cutoff_hz)
-    filt_hi = (lengths > pad) & (lengths >= MIN_PERIODS * fps / jitter_cutoff_hz)
-    means = {}
-
-    def run_mean(r):  # float[C]: the run's mean error, computed as zero_phase_lowpass does ([n, C] axis 0)
-        if r not in means:
-            off, m = offsets[r], lengths[r]
-            means[r] = np.ascontiguousarray(err[:, off:off + m].T).mean(axis=0)
-        return means[r]
-
-    # runs filtered at neither cut-off: low = below = mean, so wobble = 0 and jitter = e - mean
-    for r in np.flatnonzero(~filt_hi):
-        e = err[:, offsets[r]:offsets[r] + lengths[r]]
-        mean = run_mean(r)[:, None]
-        out[0] += (e * mean).sum(axis=1)
-        out[2] += (e * (e - mean)).sum(axis=1)
-        out[3] += (e * e).sum(axis=1)
-    zi_lo = _steady_state(float(drift_cutoff_hz), float(fps), int(order))
-    zi_hi = _steady_state(float(jitter_cutoff_hz), float(fps), int(order))
-    todo = np.flatnonzero(filt_hi)
-    todo = todo[np.argsort(lengths[todo], kind="stable")]
-    # buckets never mix runs filtered at the drift cut-off with runs that take the mean there
-    groups = [g for part in (todo[~filt_lo[todo]], todo[filt_lo[todo]]) for g in _buckets(lengths, part, ratio, pad)
-              if len(part)]
-    for group in groups:
-        m = lengths[group]  # [G]
-        n_ext = m + 2 * pad
-        width = int(n_ext.max())
-        ext = np.zeros((c, len(group), width))
-        e = np.zeros((c, len(group), width))  # the error in reversed time, zero outside each run
-        for g, (off, mg) in enumerate(zip(offsets[group].tolist(), m.tolist())):  # a loop over runs
-            x = err[:, off:off + mg]
-            _odd_extend(x, pad, ext[:, g])
-            e[:, g, pad:pad + mg] = x[:, ::-1]
-        below = _filtfilt_reversed(sos_hi, zi_hi, ext, n_ext)
-        if filt_lo[group[0]]:
-            low = _filtfilt_reversed(sos_lo, zi_lo, ext, n_ext)
-        else:
-            low = np.stack([run_mean(r) for r in group], axis=1)[:, :, None]  # [C, G, 1]
-        out[0] += np.einsum("cgt,cgt->c", e, np.broadcast_to(low, e.shape))
-        out[3] += np.einsum("cgt,cgt->c", e, e)
-        np.subtract(e, below, out=ext)  # the jitter band e - below (ext is not needed any more)
-        out[2] += np.einsum("cgt,cgt->c", e, ext)
-        below -= low  # the wobble band below - low
-        out[1] += np.einsum("cgt,cgt->c", e, below)
-    return out
-
-
-def _run_powers_reference(e: np.ndarray, fps, drift_cutoff_hz, jitter_cutoff_hz, order) -> np.ndarray:
-    """float[4, C] band powers of one run e[n, C] via `band_signals` (the per-run reference)."""
-    low, mid, high = band_signals(e, fps, drift_cutoff_hz, jitter_cutoff_hz, order)
-    return np.stack([np.einsum("nc,nc->c", e, band) for band in (low, mid, high, e)])
 
 
 def smooth_runs(x: np.ndarray, lengths: np.ndarray, cutoff_hz: float, fps: float, order: int) -> np.ndarray:
@@ -373,3 +300,61 @@ def _odd_extend(x: np.ndarray, pad: int, out: np.ndarray) -> None:
     if pad > 0:
         out[:, :pad] = 2 * x[:, :1] - x[:, pad:0:-1]
         out[:, pad + m:pad + m + pad] = 2 * x[:, -1:] - x[:, -2:-pad - 2:-1]
+
+
+# --- band signals of many runs at once, forward time (the artefact decomposition's path) ---------
+
+def run_lowpasses(x: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_cutoff_hz: float,
+                  jitter_cutoff_hz: float, order: int, ratio: float = 1.15) -> tuple[np.ndarray, np.ndarray]:
+    """(low, below) float[C, n]: `zero_phase_lowpass` (``short_runs="mean"``) of every run of x at the
+    drift and at the jitter cut-off, in forward time.
+
+    x: float[C, n] channels, time last: the frames of the ``runs`` (start, stop), concatenated in
+    order (only the run lengths are used). The band signals of `band_signals` follow as
+    ``low``, ``below - low``, ``x - below``, run by run the same values (tested). Runs long
+    enough to filter are batched by padded length (`_buckets`), both cut-offs sharing each
+    bucket's odd extension, and filtered along the contiguous time axis (`_filtfilt_reversed`);
+    runs too short for a cut-off take their mean there; a cut-off at or above Nyquist passes
+    everything (the band above it is empty)."""
+    c, n = x.shape
+    low = np.empty((c, n))
+    below = np.empty((c, n))
+    sos_lo = lowpass_sos(float(drift_cutoff_hz), float(fps), int(order))
+    sos_hi = lowpass_sos(float(jitter_cutoff_hz), float(fps), int(order))
+    lengths = np.array([b - a for a, b in runs], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64) if len(runs) else np.zeros(0, np.int64)
+    if sos_lo is None or sos_hi is None:  # a cut-off at or above Nyquist (very low fps): per run
+        for off, m in zip(offsets.tolist(), lengths.tolist()):
+            seg = np.ascontiguousarray(x[:, off:off + m].T)
+            low[:, off:off + m] = zero_phase_lowpass(seg, drift_cutoff_hz, fps, order).T
+            below[:, off:off + m] = zero_phase_lowpass(seg, jitter_cutoff_hz, fps, order).T
+        return low, below
+    pad = _default_padlen(sos_lo)
+    assert pad == _default_padlen(sos_hi)  # same order: same padding for both cut-offs
+    filt_lo = (lengths > pad) & (lengths >= MIN_PERIODS * fps / drift_cutoff_hz)
+    filt_hi = (lengths > pad) & (lengths >= MIN_PERIODS * fps / jitter_cutoff_hz)
+    for r in np.flatnonzero(~filt_lo).tolist():  # the mean where a run is too short for a cut-off
+        off, m = int(offsets[r]), int(lengths[r])
+        mean = np.ascontiguousarray(x[:, off:off + m].T).mean(axis=0)  # as zero_phase_lowpass computes it
+        low[:, off:off + m] = mean[:, None]
+        if not filt_hi[r]:
+            below[:, off:off + m] = mean[:, None]
+    zi_lo = _steady_state(float(drift_cutoff_hz), float(fps), int(order))
+    zi_hi = _steady_state(float(jitter_cutoff_hz), float(fps), int(order))
+    todo = np.flatnonzero(filt_hi)
+    todo = todo[np.argsort(lengths[todo], kind="stable")]
+    groups = [g for part in (todo[~filt_lo[todo]], todo[filt_lo[todo]]) for g in _buckets(lengths, part, ratio, pad)
+              if len(part)]
+    for group in groups:
+        m = lengths[group]
+        n_ext = m + 2 * pad
+        ext = np.zeros((c, len(group), int(n_ext.max())))
+        spans = list(zip(offsets[group].tolist(), m.tolist()))
+        for g, (off, mg) in enumerate(spans):  # a loop over runs
+            _odd_extend(x[:, off:off + mg], pad, ext[:, g])
+        targets = [(sos_hi, zi_hi, below)] + ([(sos_lo, zi_lo, low)] if filt_lo[group[0]] else [])
+        for sos, zi, out in targets:
+            y = _filtfilt_reversed(sos, zi, ext, n_ext)
+            for g, (off, mg) in enumerate(spans):  # back to forward time, without the padding
+                out[:, off:off + mg] = y[:, g, pad:pad + mg][:, ::-1]
+    return low, below

@@ -12,9 +12,27 @@ A metric (TrackEval style) is a declaration plus a function:
   ``joints`` the int indices of one group.
 
 Inputs everywhere: ``gt[F, J, 3]`` and ``pred[F, J, 3]`` world positions in metres
-(Y up). A frame is *valid* when every joint of both is finite; pred NaN rows are the
-frames a method gave up on. Invalid frames are excluded from every metric but
-``failure_rate``; temporal metrics use only windows of consecutive valid frames.
+(Y up). pred NaN rows are the frames a method gave up on.
+
+Failed frames — one policy for every score. A frame is *answered* when every joint of the
+prediction is finite; any other frame (a NaN row, or a row with any non-finite coordinate)
+*failed*. A failed frame is never free: it is scored as an animation would show it, holding
+the last answered pose until the method answers again (frames before the first answer hold
+the first answered pose), and that held pose is scored like any other frame by every metric
+— MPJPE and its alignments, PCK, the temporal and band metrics, pops, foot-slide, forks,
+reprojection. Beside them ``mpjpe_answered`` keeps the raw MPJPE over the answered frames
+only, ``coverage`` reports the answered share (%) and ``failure_rate`` its complement. A
+prediction that answers no frame scores NaN on every metric but those two (coverage 0 %).
+
+What holds do to the temporal metrics (intended: it is what a viewer sees): a hold is a
+still pose, so while the truth moves away the error grows smoothly (drift, wobble; not a
+pop, the held joint does not move); the truth's band motion during the hold is missing
+(damping); when the method answers again the pose jumps to it, which is a pop when the jump
+is large and isolated, and high-band energy that does not follow the truth (jitter).
+
+A frame is *valid* (scored) when its ground truth is finite and the method answered at least
+one frame; frames without a finite truth are excluded (nothing to compare with) and split
+the clip into runs: temporal metrics use only windows of consecutive valid frames.
 """
 
 from __future__ import annotations
@@ -49,8 +67,17 @@ class MetricSettings:
         ``sosfiltfilt``, so the effective order is twice this). 6, because a 3 Hz wobble is
         only an octave below the 6 Hz edge: order 4 lets 6 % of its amplitude into jitter,
         order 6 1.6 %.
-    pop_threshold_m_s: an error jump ‖e[t] - e[t-1]‖ counts as a pop above
-        ``pop_threshold_m_s / fps`` metres, so the count does not depend on the frame rate.
+    pop_threshold_m_s: a frame step of a joint is a pop when its displacement ‖Δpred‖ exceeds
+        both the truth's ‖Δgt‖ around it and the prediction's own local motion by more than
+        ``pop_threshold_m_s / fps`` metres (see `bench.metrics.temporal`), so the count does
+        not depend on the frame rate.
+    follow_taps: taps on each side of the zero-phase kernel that models, per band, the part of
+        the prediction that follows the truth (see `bench.metrics.temporal`); 0 leaves a single
+        gain α per joint and run.
+    follow_wobble_tap_hz: the wobble-band kernel's taps are ``1 / follow_wobble_tap_hz`` s
+        apart (rounded to whole frames, at least one): its response then repeats every
+        16 Hz, clear of the band's 6 Hz edge and its filter skirt, and the kernel spans
+        ±follow_taps / 16 s. The jitter band reaches Nyquist, so its taps are one frame apart.
     fork_angle_deg: a bone is a wrong fork when its depth sign is flipped *and* its
         direction is off by more than this angle, degrees.
     pck_threshold_mm: PCK3D threshold, mm. auc_max_mm, auc_steps: AUC thresholds
@@ -64,6 +91,8 @@ class MetricSettings:
     filter_order: int = 6
     foot_slide_cutoff_hz: float = 2.0
     pop_threshold_m_s: float = 2.0
+    follow_taps: int = 4
+    follow_wobble_tap_hz: float = 16.0
     fork_angle_deg: float = 30.0
     pck_threshold_mm: float = 150.0
     auc_max_mm: float = 150.0
@@ -76,6 +105,8 @@ class MetricSettings:
                              f"{self.jitter_cutoff_hz}")
         if self.filter_order < 1 or self.pop_threshold_m_s <= 0 or self.auc_steps < 2:
             raise ValueError("filter_order >= 1, pop_threshold_m_s > 0 and auc_steps >= 2 are required")
+        if self.follow_taps < 0 or not self.follow_wobble_tap_hz > 0:
+            raise ValueError("follow_taps >= 0 and follow_wobble_tap_hz > 0 are required")
 
 
 @dataclass(frozen=True)
@@ -211,8 +242,12 @@ def register(name: str, unit: str, *, family: str, higher_is_better: bool = Fals
 class Workspace:
     """One evaluation's inputs and its shared, lazily computed intermediates.
 
-    gt, pred: float[F, J, 3] metres. valid: bool[F] (all joints of gt and pred finite);
-    gt_finite: bool[F] (all joints of gt finite).
+    gt: float[F, J, 3] metres. raw_pred: the prediction as given (NaN rows = failed frames);
+    pred: the prediction as scored, failed frames holding the last answered pose
+    (`hold_failed_frames`; the module notes give the policy). answered: bool[F] (every joint
+    of raw_pred finite); gt_finite: bool[F] (every joint of gt finite); valid: bool[F], the
+    scored frames (gt finite and pred finite after the hold: all gt-finite frames once the
+    method answered any frame, none otherwise).
     ``memo(key, fn)`` caches a quantity several metrics use (computed once per evaluation,
     also when metrics run in several threads: one lock per key, so a thread that needs a
     quantity another is computing waits for it instead of computing it again).
@@ -228,11 +263,13 @@ class Workspace:
         if context.contacts is not None and context.contacts.shape != (gt.shape[0], len(context.foot_joints)):
             raise ValueError(f"contacts {context.contacts.shape} do not match [{gt.shape[0]}, "
                              f"{len(context.foot_joints)}] (frames, foot joints)")
-        self.gt, self.pred, self.ctx = gt, pred, context
+        self.answered = np.isfinite(pred).all(axis=(1, 2))  # bool[F]
+        self.gt, self.raw_pred, self.ctx = gt, pred, context
+        self.pred = hold_failed_frames(pred, self.answered)
         self.settings = context.settings
         self.fps = context.fps
         self.gt_finite = np.isfinite(gt).all(axis=(1, 2))  # bool[F]
-        self.valid = np.isfinite(pred).all(axis=(1, 2)) & self.gt_finite
+        self.valid = self.gt_finite & bool(self.answered.any())
         self._memo: dict[str, Any] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._locks_guard = threading.Lock()
@@ -335,6 +372,18 @@ class Workspace:
         return np.flatnonzero(np.isin(self.ctx.bones[:, 1], joints))
 
 
+def hold_failed_frames(pred: np.ndarray, answered: np.ndarray) -> np.ndarray:
+    """float[F, J, 3]: pred with every failed frame (``~answered``) replaced by the last answered
+    pose before it, or by the first answered pose for frames before the first answer — what an
+    animation shows. pred itself when every frame (or no frame) is answered; no copy then."""
+    if answered.all() or not answered.any():
+        return pred
+    frames = np.arange(answered.shape[0])
+    source = np.maximum.accumulate(np.where(answered, frames, -1))  # last answered frame at or before each
+    source[source < 0] = int(np.argmax(answered))  # before the first answer: the first answered pose
+    return pred[source]
+
+
 def group_mean(per_item_sum: np.ndarray, per_item_count: np.ndarray | int, items: np.ndarray) -> float:
     """Mean over the selected items from per-item sums and counts (NaN when nothing was counted)."""
     total = float(np.sum(per_item_sum[items]))
@@ -369,6 +418,12 @@ def resolve_metrics(names: Iterable[str] | None, context: MetricContext) -> list
 
 #: Environment variable that sets `evaluate`'s default thread count (e.g. 1 inside a pool of
 #: worker processes, which are already parallel).
+#: The least share of frames (%) a method must answer to be ranked among the methods that do the
+#: job: a board ranks a method below it after every method above it, whatever its scores, and
+#: `check-plugin` fails it. (Held poses make failed frames cost error, but a method can still be
+#: worse than standing still; giving up is never a way up the board.)
+MIN_COVERAGE_PCT = 90.0
+
 THREADS_ENV = "MOCAPBENCH_METRIC_THREADS"
 
 
@@ -390,6 +445,11 @@ def default_threads() -> int:
             pass
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(cpus, 4))
+
+
+#: Rough relative cost of a metric family on the `bench.metrics.perf` workload (the band filters and
+#: their split dominate): threads start the costly families first. Only the schedule depends on it.
+FAMILY_COST = {"bands": 4.0, "position": 2.0, "ambiguity": 2.0, "temporal": 1.5, "contact": 1.0, "skeleton": 1.0}
 
 
 def evaluate(gt: np.ndarray, pred: np.ndarray, context: MetricContext,
@@ -418,9 +478,10 @@ def evaluate(gt: np.ndarray, pred: np.ndarray, context: MetricContext,
 
     if threads <= 1 or len(families) < 2:
         done = [run_family(members) for members in families.values()]
-    else:
+    else:  # the longest families first, so that the last to start is a short one
+        order = sorted(families, key=lambda name: -FAMILY_COST.get(name, 1.0))
         with ThreadPoolExecutor(max_workers=min(threads, len(families)), thread_name_prefix="metrics") as pool:
-            done = [f.result() for f in [pool.submit(run_family, members) for members in families.values()]]
+            done = [f.result() for f in [pool.submit(run_family, families[name]) for name in order]]
     by_metric = {name: scores for part in done for name, scores in part.items()}
     return [s for metric in chosen for s in by_metric[metric.name]]
 

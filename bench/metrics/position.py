@@ -1,10 +1,12 @@
 """Position metrics: MPJPE (world and root-aligned), PA-MPJPE, N-MPJPE, PCK3D and its AUC.
 
-All on valid frames only; per-(frame, joint) errors are averaged over the frames and the
-group's joints. Alignments (root, Procrustes, scale) are solved per frame on *all* joints,
-then the group's joints are scored, so a group's number does not depend on which group
-it is reported for. Root = mid-point of the two hips (the canonical pelvis) in both gt and
-pred, so a method's own pelvis definition does not matter.
+All on the scored frames: failed frames hold the last answered pose and count like any other
+(`bench.metrics.base` states the policy); ``mpjpe_answered`` alone leaves them out. Per-(frame,
+joint) errors are averaged over the frames and the group's joints. Alignments (root,
+Procrustes, scale) are solved per frame on *all* joints, then the group's joints are scored,
+so a group's number does not depend on which group it is reported for. Root = mid-point of
+the two hips (the canonical pelvis) in both gt and pred, so a method's own pelvis definition
+does not matter.
 """
 
 from __future__ import annotations
@@ -285,6 +287,19 @@ def mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         return _norm3(ws.valid_error_components()).T  # [n, J]
     return _mean_mm(ws, "mpjpe", err, joints)
+
+
+@register("mpjpe_answered", "mm", family="position",
+          description="MPJPE over the answered frames only (failed frames left out: the raw number, "
+                      "shown beside coverage), mm")
+def mpjpe_answered(ws: Workspace, joints: np.ndarray) -> float:
+    keep = ws.answered & ws.gt_finite
+    if np.array_equal(keep, ws.valid):  # nothing held: the frames MPJPE scores
+        return mpjpe(ws, joints)
+
+    def err():
+        return _norm(ws.raw_pred[keep] - ws.gt[keep])  # [n, J]
+    return _mean_mm(ws, "mpjpe_answered", err, joints)
 
 
 def root_errors(ws: Workspace) -> np.ndarray:

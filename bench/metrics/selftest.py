@@ -1,17 +1,22 @@
 """Proof by injection: each artefact of the seed (section 2.1) moves its own metric.
 
-A real clip's ground truth (CMU 131_01 walking at 60 fps when ``../shared/mocap/cmu`` is
-present, else the embedded DeepMimic walk at 120 fps) is corrupted one artefact at a time:
+A real clip's ground truth, shipped with the package — the DeepMimic ``spin`` (4.4 s, the
+longest embedded clip; bench.motion.catalog.find_clip), re-sampled to 120 fps — is
+corrupted one artefact at a time:
 
 ==========  ==============================================================  ===============
-artefact    injection                                                        own metric
+artefact    injection (`Injection` defaults)                                 own metric
 ==========  ==============================================================  ===============
-pop         right wrist displaced 90 mm for one frame (mid-clip)             pops_per_min
-jitter      white noise, 3 mm standard deviation per axis, every joint       jitter_rms
-wobble      3 Hz sinusoid of 60 mm amplitude (sideways, x) on both knees     wobble_rms
-foot_slide  left ankle and toe slide 0.3 m/s along x for the central 0.3 s   foot_slide
+pop         right wrist displaced for one frame (mid-clip) by twice the      pops_per_min
+            pop threshold's one-frame jump (2 x 2 m/s / fps)
+jitter      white noise, 2.5 mm standard deviation per axis, every joint     jitter_rms
+wobble      3 Hz sinusoid of 90 mm amplitude (sideways, x) on both knees,    wobble_rms
+            faded in and out over 0.25 s
+foot_slide  left ankle and toe slide 0.3 m/s along x for the central 0.2 s   foot_slide
             of each ground-truth contact, easing back in between
-offset      constant 50 mm along x, every joint                              drift_rms
+offset      constant 100 mm along x, every joint                             drift_rms
+lowpass     the truth low-passed at 3 Hz (2nd-order Butterworth, zero        damping
+            phase: scipy filtfilt), the seed's over-filtering
 ==========  ==============================================================  ===============
 
 Response = metric(corrupted) - metric(ground truth itself), group "all". The normalised
@@ -19,35 +24,47 @@ matrix divides each own-metric column by its own artefact's response, so a row r
 "how much this artefact moves that metric, in units of the artefact the metric is for".
 Asserted: every off-diagonal entry of the normalised matrix is at most 1 / DOMINANCE
 (each artefact moves its own metric at least DOMINANCE = 5 times more than any other
-artefact moves it; 2.5 on clips shorter than 5 s, such as the 1.3 s DeepMimic walk, where a
-1 Hz band edge and the filters' edge transients cannot separate the bands as cleanly), the offset leaves every temporal metric, root-aligned and Procrustes
-error at zero, and the largest pop is reported at the popped frame and joint.
+artefact moves it: one threshold, on every clip) — except where the seed says one artefact
+causes another (`CAUSES`: over-filtering causes foot-slide, "the all-too-well-known foot-slide
+problem"; a 3 Hz low-pass moves foot_slide by about half the slide artefact on the spin, 0.87
+of it on CMU walking), which is reported and required to show instead; the offset leaves every temporal metric,
+root-aligned and Procrustes error at zero, the low-pass leaves pops at zero (a smooth motion
+never pops, however far it lags), and the largest pop is reported at the popped frame and
+joint. A clip must span three periods of the drift cut-off (3 s at 1 Hz): a shorter one has
+no resolved drift band, so band metrics cannot be told apart on it (ValueError).
 """
 
 from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.signal import butter, filtfilt
 
 from bench.motion import Motion, resample, to_canonical
 
+from .bands import MIN_PERIODS
 from .base import MetricContext, evaluate
 
 DOMINANCE = 5.0
-SHORT_CLIP_DOMINANCE = 2.5
-SHORT_CLIP_S = 5.0
 OWN_METRIC = {"pop": "pops_per_min", "jitter": "jitter_rms", "wobble": "wobble_rms",
-              "foot_slide": "foot_slide", "offset": "drift_rms"}
+              "foot_slide": "foot_slide", "offset": "drift_rms", "lowpass": "damping"}
+#: (artefact, metric) pairs where the seed says the artefact *causes* the metric's artefact: reported and
+#: required to show (the metric must see it), not held to the dominance bound.
+CAUSES = {("lowpass", "foot_slide"): "over-filtering causes foot-slide, as the seed says (\"Over-filtering also "
+                                    "causes other problems, such as destroying the relationships between the "
+                                    "character and its environment (the all-too-well-known foot-slide problem)\")"}
+#: The selftest's clip: an embedded (shipped) clip, and the rate it is re-sampled to.
+SELFTEST_CLIP = "spin"
+SELFTEST_FPS = 120.0
 #: Metrics a constant offset must leave at zero (to this fraction of the offset in mm: the
 #: band filters' DC gain is 1 only to rounding, and a band RMS is a square root of it).
 OFFSET_BLIND = ("mpjpe_root", "pa_mpjpe", "n_mpjpe", "accel_error", "jerk_excess", "wobble_rms",
-                "jitter_rms", "pops_per_min", "foot_slide", "bone_length_error")
+                "jitter_rms", "damping", "damping_mid", "wobble_error_rms", "jitter_error_rms", "pops_per_min",
+                "foot_slide", "bone_length_error")
 OFFSET_TOLERANCE = 1e-4
-CMU_CLIP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / "cmu" / "131_01.bvh"
 
 
 @dataclass(frozen=True)
@@ -67,20 +84,20 @@ class Injection:
     slide_joints: tuple[str, ...] = ("left_ankle", "left_toe")
     slide_min_gap_s: float = 0.25  # contact gaps shorter than this are label flicker: bridged
     offset_m: float = 0.1
+    lowpass_hz: float = 3.0  # over-filtering: the truth low-passed at this cut-off...
+    lowpass_order: int = 2  # ...by a Butterworth of this order, forward and backward (scipy filtfilt)
     seed: int = 0
 
 
 def selftest_clip() -> Motion:
-    """The selftest's ground truth: CMU 131_01 (walk) at 60 fps if present, else DeepMimic walk at 120 fps."""
+    """The selftest's ground truth: the embedded DeepMimic ``SELFTEST_CLIP`` (spin, 4.4 s) re-sampled to
+    ``SELFTEST_FPS`` (120 fps), on the canonical skeleton — data the package ships, so the selftest
+    and its threshold are the same on every machine."""
+    from bench.motion.catalog import find_clip
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if CMU_CLIP.is_file():
-            from bench.motion.bvh import read_bvh
-
-            return to_canonical(resample(read_bvh(CMU_CLIP), 60.0))
-        from bench.motion.deepmimic import clip_paths, read_deepmimic
-
-        return to_canonical(resample(read_deepmimic(clip_paths()["walk"]), 120.0))
+        return to_canonical(resample(find_clip(SELFTEST_CLIP).load(), SELFTEST_FPS))
 
 
 def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,6 +180,9 @@ def inject(gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection
     out["foot_slide"] = slide
 
     out["offset"] = g + np.array([settings.offset_m, 0.0, 0.0])
+
+    b, a = butter(settings.lowpass_order, settings.lowpass_hz, btype="low", fs=gt.fps)
+    out["lowpass"] = filtfilt(b, a, g, axis=0)
     return out
 
 
@@ -189,8 +209,12 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
     from bench.motion.contacts import foot_contacts
 
     gt = gt if gt is not None else selftest_clip()
+    context = MetricContext.for_motion(gt, contacts=foot_contacts(gt).contact)
+    shortest = MIN_PERIODS / context.settings.drift_cutoff_hz
+    if gt.duration_s < shortest:
+        raise ValueError(f"selftest clip {gt.name} spans {gt.duration_s:.2f} s; the band metrics need at least "
+                         f"{shortest:g} s (three periods of the {context.settings.drift_cutoff_hz:g} Hz drift cut-off)")
     contacts = foot_contacts(gt)
-    context = MetricContext.for_motion(gt, contacts=contacts.contact)
     g = gt.positions_m
     baseline = {s.metric: s for s in evaluate(g, g, context) if s.group == "all"}
     units = {name: s.unit for name, s in baseline.items()}
@@ -206,18 +230,28 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
     normalised = response.loc[list(OWN_METRIC), own_cols] / diagonal
 
     checks = []
-    dominance = DOMINANCE if gt.duration_s >= SHORT_CLIP_S else SHORT_CLIP_DOMINANCE
+    dominance = DOMINANCE
     for artefact, metric in OWN_METRIC.items():
         own = response.loc[artefact, metric]
         checks.append((f"{artefact} moves {metric} ({own:.3g} {units[metric]})", bool(own > 0)))
-        others = normalised.loc[normalised.index != artefact, metric].abs().fillna(np.inf)  # 0/0: blind
+        bounded = [a for a in normalised.index if a != artefact and (a, metric) not in CAUSES]
+        others = normalised.loc[bounded, metric].abs().fillna(np.inf)  # 0/0: blind
         worst = others.idxmax()
+        exempt = [a for a in normalised.index if (a, metric) in CAUSES]
         checks.append((f"{metric}: {artefact} moves it >= {dominance:g}x more than any other artefact "
-                       f"(next: {worst}, {others.max():.3f} of it)", bool(others.max() <= 1.0 / dominance)))
+                       f"(next: {worst}, {others.max():.3f} of it"
+                       + (f"; {', '.join(exempt)} exempt, below)" if exempt else ")"),
+                       bool(others.max() <= 1.0 / dominance)))
+    for (artefact, metric), why in CAUSES.items():
+        share = normalised.loc[artefact, metric]
+        checks.append((f"{artefact} moves {metric} too ({response.loc[artefact, metric]:.3g} {units[metric]}, "
+                       f"{share:.3f} of {metric}'s own artefact): {why}", bool(share > 0)))
     tolerance = OFFSET_TOLERANCE * settings.offset_m * 1000
     moved = [m for m in OFFSET_BLIND if abs(response.loc["offset", m]) > tolerance]
     checks.append((f"offset leaves {', '.join(OFFSET_BLIND)} at zero" + (f" (moved: {moved})" if moved else ""),
                    not moved))
+    lowpass_pops = response.loc["lowpass", "pops_per_min"]
+    checks.append((f"lowpass leaves pops at zero ({lowpass_pops:g} /min)", bool(lowpass_pops == 0.0)))
     drift = response.loc["offset", "drift_rms"]
     checks.append((f"offset drift_rms = injected offset ({drift:.3f} mm vs {settings.offset_m * 1000:g} mm)",
                    bool(abs(drift - settings.offset_m * 1000) < 1e-6)))
@@ -306,6 +340,6 @@ def register_cli(subparsers) -> None:
     parser = subparsers.add_parser("metrics", help="list the metrics or prove them by injection")
     parser.add_argument("--list", action="store_true", help="list registered metrics with units")
     parser.add_argument("--selftest", action="store_true",
-                        help="inject pops, jitter, wobble, foot-slide and an offset into a real clip and check "
-                             "that each moves its own metric")
+                        help="inject pops, jitter, wobble, foot-slide, an offset and a 3 Hz low-pass into a "
+                             "shipped clip and check that each moves its own metric 5x more than any other does")
     parser.set_defaults(func=cli_main)
