@@ -37,7 +37,7 @@ from pathlib import Path
 
 from .atomic import atomic_write_text
 from .errors import InputError
-from .results import format_interval, load_run, summarize
+from .results import SUMMARY_GROUPS, format_interval, load_run, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
 DEFAULT_ABS_TOL = {"mm": 1.0, "%": 1.0, "px": 0.05, "1/min": 10.0, "m/s²": 0.5, "mm/frame²": 0.5, "m/s³": 50.0,
@@ -45,7 +45,7 @@ DEFAULT_ABS_TOL = {"mm": 1.0, "%": 1.0, "px": 0.05, "1/min": 10.0, "m/s²": 0.5,
 DEFAULT_REL_TOL = 0.05
 #: Family-wise false-alarm level of the significance test (split over the keys).
 DEFAULT_ALPHA = 0.05
-GROUPS = ("all", "torso", "legs", "arms")
+GROUPS = SUMMARY_GROUPS
 BASELINE_FORMAT = 2
 
 

@@ -21,7 +21,8 @@ distribution:
 
 Ranks respect the intervals: a method's rank is a range, from 1 + the number of methods whose
 interval lies entirely better than its own, to N - the number whose interval lies entirely
-worse (`rank_ranges`). Methods whose intervals overlap share a range.
+worse (`rank_ranges`). Methods whose intervals overlap share a range. A method that answers
+fewer than `MIN_COVERAGE_PCT` % of the frames ranks after every method that answers more.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import numpy as np
 
 from .atomic import atomic_path
 from .errors import InputError
+from .metrics.base import MIN_COVERAGE_PCT
 
 #: Columns of the results table, in order.
 RESULT_COLUMNS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "version", "seed",
@@ -52,9 +54,26 @@ BOOTSTRAP_SEED = 20261218
 
 #: Columns of the compact leaderboard: (metric, short header with unit).
 COMPACT_COLUMNS = (("mpjpe", "MPJPE mm"), ("pa_mpjpe", "PA-MPJPE mm"), ("accel_error", "accel m/s²"),
-                   ("jitter_rms", "jitter mm"), ("wobble_rms", "wobble mm"), ("pops_per_min", "pops /min"),
-                   ("foot_slide", "foot-slide mm/s"), ("wrong_fork_rate", "forks %"),
-                   ("reprojection_error", "reproj px"), ("runs_failed", "failed %"))
+                   ("jitter_rms", "jitter mm"), ("wobble_rms", "wobble mm"), ("damping", "damping %"),
+                   ("pops_per_min", "pops /min"), ("foot_slide", "foot-slide mm/s"), ("wrong_fork_rate", "forks %"),
+                   ("reprojection_error", "reproj px"), ("coverage", "coverage %"), ("runs_failed", "failed %"))
+#: One line per board column: what it measures, with its unit (the report prints them under the boards).
+COLUMN_NOTES = {
+    "mpjpe": "mean per-joint position error in world coordinates, mm; a frame the method gave up on holds its last "
+             "answered pose and is scored",
+    "pa_mpjpe": "MPJPE after a per-frame similarity Procrustes alignment, mm",
+    "accel_error": "mean |Δ²pred - Δ²truth| x fps², m/s²",
+    "jitter_rms": "jitter: RMS of the high-band (> 6 Hz) motion the prediction adds beyond following the truth, mm",
+    "wobble_rms": "wobble: RMS of the mid-band (1-6 Hz) motion the prediction adds beyond following the truth, mm",
+    "damping": "damping (the seed's over-filtering): share of the truth's high-band motion the prediction lost, %",
+    "pops_per_min": "pops: isolated frames where a joint moves impossibly far (its step exceeds the truth's by "
+                    "2 m/s x frame time), per minute",
+    "foot_slide": "horizontal speed of the predicted foot while the true foot is planted, mm/s",
+    "wrong_fork_rate": "bones whose depth order relative to the camera is the wrong fork of the seed's ambiguity, %",
+    "reprojection_error": "distance between the prediction's projection and the observations, px",
+    "coverage": "frames the method answered, %",
+    "runs_failed": "method runs that crashed, timed out or returned malformed output, %",
+}
 STABILITY_HEADER = "stability mm"
 
 #: The level label of detector observations, and the detector quality figures written as rows
@@ -90,6 +109,21 @@ def write_results(df, run_dir: Path) -> None:
         df.to_parquet(tmp, index=False)
     with atomic_path(run_dir / "results.csv") as tmp:
         df.to_csv(tmp, index=False)
+
+
+#: Joint groups of the summary table and the gate.
+SUMMARY_GROUPS = ("all", "torso", "legs", "arms")
+
+
+def write_summary(df, run_dir: Path):
+    """summary.csv / summary.parquet: `summarize` of the table over every joint group (mean,
+    95 % interval, replicate spread per key), atomically. Returns the summary."""
+    summary = summarize(df, SUMMARY_GROUPS)
+    with atomic_path(run_dir / "summary.parquet") as tmp:
+        summary.to_parquet(tmp, index=False)
+    with atomic_path(run_dir / "summary.csv") as tmp:
+        summary.to_csv(tmp, index=False)
+    return summary
 
 
 def read_results(run_dir: str | Path):
@@ -232,25 +266,34 @@ class Board:
 
 
 def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
-    """The board of one track and observer from `summarize`'s table (group "all")."""
+    """The board of one track and observer from `summarize`'s table (group "all"). Methods whose
+    mean coverage is below `MIN_COVERAGE_PCT` rank after all the others (failed frames are held
+    and scored, but giving up must never be a way up the board)."""
+    import pandas as pd
+
     sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["group"] == "all")]
     wanted = [m for m, _ in COMPACT_COLUMNS if m in set(sub["metric"])]
     tables = {col: sub.pivot_table(index="method", columns="metric", values=col, aggfunc="first", dropna=False)
                       .reindex(columns=wanted) for col in ("value", "ci_low", "ci_high", "replicate_sd")}
     mean = tables["value"]
+    # a method that answers too few frames ranks after every one that does the job (MIN_COVERAGE_PCT)
+    covered = (mean["coverage"] >= MIN_COVERAGE_PCT) if "coverage" in mean.columns else mean.index.notna()
     if PRIMARY_METRIC in mean.columns:
-        mean = mean.sort_values(PRIMARY_METRIC, na_position="last", kind="stable")
+        mean = (mean.assign(_short=~covered).sort_values(["_short", PRIMARY_METRIC], na_position="last", kind="stable")
+                .drop(columns="_short"))
     order = mean.index
+    covered = pd.Series(covered, index=tables["value"].index).reindex(order).to_numpy(bool)
     low, high = tables["ci_low"].reindex(order), tables["ci_high"].reindex(order)
     if PRIMARY_METRIC in mean.columns and len(order):
-        best, worst = rank_ranges(mean[PRIMARY_METRIC].to_numpy(), low[PRIMARY_METRIC].to_numpy(),
-                                  high[PRIMARY_METRIC].to_numpy())
+        best, worst = np.zeros(len(order), int), np.zeros(len(order), int)
+        for group, offset in ((covered, 0), (~covered, int(covered.sum()))):
+            b, w = rank_ranges(mean[PRIMARY_METRIC].to_numpy()[group], low[PRIMARY_METRIC].to_numpy()[group],
+                               high[PRIMARY_METRIC].to_numpy()[group])
+            best[group], worst[group] = b + offset, w + offset
         stability = tables["replicate_sd"].reindex(order)[PRIMARY_METRIC]
     else:
         best = worst = np.arange(1, len(order) + 1)
         stability = mean.iloc[:, 0] * np.nan if len(mean.columns) else mean.index.to_series() * np.nan
-    import pandas as pd
-
     return Board(track=track, observer=observer, mean=mean, low=low, high=high,
                  rank_best=pd.Series(best, index=order), rank_worst=pd.Series(worst, index=order),
                  stability_mm=stability)

@@ -12,7 +12,9 @@ skips what exists. Method runs are isolated: an exception, a wrong shape, non-fi
 garbage or a run past ``time_limit_s`` becomes a failure row with the reason; the run goes on.
 
 Output in the run folder: ``results.parquet`` and ``results.csv`` (one row per job x metric x
-joint group, sorted, so the same seed and inputs give byte-identical tables), ``run.json``
+joint group, sorted, so the same seed and inputs give byte-identical tables), ``summary.parquet``
+and ``summary.csv`` (per track, observer, method, metric and joint group: mean, 95 % interval,
+replicate spread; `bench.results`), ``run.json``
 (expanded config, versions, wall time per stage, the jobs) and ``predictions/<job>.npz``
 (per-frame positions, for the report's plots).
 """
@@ -42,7 +44,7 @@ from .motion.catalog import find_clip
 from .observe import Observations, configs_from_preset, observe_positions
 from .observe.oracle import OracleConfig, level_label
 from .plugins import Prediction, get_method, make_task, values_problem
-from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results
+from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results, write_summary
 from .rigs import load_preset
 
 
@@ -510,6 +512,7 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
     methods_s = time.perf_counter() - t0
     df = results_frame(rows)
     write_results(df, run_dir)
+    write_summary(df, run_dir)
     info = {
         "preset": config.preset,
         "config": asdict(config),

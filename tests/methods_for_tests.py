@@ -73,3 +73,15 @@ class KillsWorker(_Mono):
         if os.environ.get("MOCAPBENCH_TEST_DASK_WORKER"):  # set by tests/test_dask.py's cluster
             os._exit(1)
         return Prediction(self._hold(task))
+
+
+class FrameZeroOnly(_Mono):
+    """Answers frame 0 with the initial pose it is handed (the truth there) and gives up on every
+    other frame: what scored MPJPE 0 mm when failed frames were free."""
+
+    name = "test-frame-zero-only"
+
+    def reconstruct(self, task):
+        pos = np.full((task.num_frames, task.num_joints, 3), np.nan)
+        pos[0] = task.initial_pose_m
+        return Prediction(pos)

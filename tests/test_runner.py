@@ -103,6 +103,26 @@ def test_failed_runs_show_in_the_summary(tmp_path, small_run):
     assert fail["methods_for_tests:Raises"] == 100.0 and fail["methods_for_tests:Hold"] == 0.0
 
 
+def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run):
+    """Failed frames are never free: held at the last answered pose, they are scored; and a method
+    below the coverage threshold ranks after every method above it (taylor's extrapolation is worse
+    than standing still, yet it answers every frame)."""
+    from bench.results import leaderboard
+
+    tmp = small_run[0]
+    config = expand_preset(str(write_preset(tmp_path, ["seed-constraint-p0", "taylor",
+                                                       "methods_for_tests:FrameZeroOnly"])))
+    df, _ = run(config, tmp_path / "out", tmp / "cache")
+    board = leaderboard(summarize(df), "monocular")
+    assert board.methods[-1] == "methods_for_tests:FrameZeroOnly"
+    assert board.rank_worst["methods_for_tests:FrameZeroOnly"] == len(board.methods)
+    s = summarize(df).set_index(["method", "metric"])
+    assert s.loc[("methods_for_tests:FrameZeroOnly", "mpjpe_answered"), "value"] == pytest.approx(0.0, abs=1e-9)
+    assert s.loc[("methods_for_tests:FrameZeroOnly", "coverage"), "value"] < 5.0
+    # the held pose is scored: far from the 0 mm of its one answered frame, worse than seed-constraint-p0
+    assert s.loc[("methods_for_tests:FrameZeroOnly", "mpjpe"), "value"] > s.loc[("seed-constraint-p0", "mpjpe"), "value"]
+
+
 def test_bad_presets_are_user_errors(tmp_path):
     bad = write_preset(tmp_path, ["no-such-method"])
     with pytest.raises(InputError, match="unknown method 'no-such-method'"):

@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path, atomic_write_text
-from ..results import (COMPACT_COLUMNS, MARKER_QUALITY, PRIMARY_METRIC, STABILITY_HEADER, TRACKS, detector_quality,
-                       format_value, leaderboard, load_run, observer_comparison, summarize)
+from ..metrics.base import MIN_COVERAGE_PCT
+from ..results import (COLUMN_NOTES, COMPACT_COLUMNS, MARKER_QUALITY, PRIMARY_METRIC, STABILITY_HEADER, TRACKS,
+                       detector_quality, format_value, leaderboard, load_run, observer_comparison, summarize)
 
 ARTEFACT_METRICS = (("drift_rms", "drift (mm)"), ("wobble_rms", "wobble (mm)"), ("jitter_rms", "jitter (mm)"),
-                    ("pops_per_min", "pops (1/min)"), ("foot_slide", "foot-slide (mm/s)"),
+                    ("damping", "damping (%)"), ("pops_per_min", "pops (1/min)"), ("foot_slide", "foot-slide (mm/s)"),
                     ("accel_error", "accel. error (m/s²)"))
 
 
@@ -251,11 +252,17 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
              f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean "
              f"over clips, rigs, observer levels and replicates of the successful runs, with its 95 % bootstrap "
              f"interval (MPJPE as [low, high], the other columns as ± half its width). A rank is the range of ranks "
-             f"the intervals allow: methods whose intervals overlap share ranks. Stability is the median over cells "
+             f"the intervals allow: methods whose intervals overlap share ranks, and a method that answers fewer than "
+             f"{MIN_COVERAGE_PCT:g} % of the frames ranks after every method that answers more. Stability is the median over cells "
              f"of the replicate standard deviation of MPJPE (mm): how far an answer moves when only the noise draw "
              f"or a sub-pixel placement changes. **Bold** marks the best mean per column.")
     md = [f"# {title}", "", intro, ""]
     body = [f"<h1>{html.escape(title)}</h1>", f"<p>{html.escape(intro).replace('**Bold**', '<b>Bold</b>')}</p>"]
+    notes = [(headers[m], COLUMN_NOTES[m]) for m, _ in COMPACT_COLUMNS if m in COLUMN_NOTES]
+    notes.append((STABILITY_HEADER, "median over cells of the replicate standard deviation of MPJPE, mm"))
+    md += ["Columns:", ""] + [f"- **{h}**: {text}" for h, text in notes] + [""]
+    body.append('<ul class="columns">' + "".join(f"<li><b>{html.escape(h)}</b>: {html.escape(text)}</li>"
+                                                for h, text in notes) + "</ul>")
     for track in TRACKS:
         board = leaderboard(summary, track)
         if board.empty:

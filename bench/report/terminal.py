@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..metrics.base import MIN_COVERAGE_PCT
 from ..results import (COMPACT_COLUMNS, MARKER_QUALITY, STABILITY_HEADER, TRACKS, detector_quality, format_value,
                        leaderboard, observer_comparison, summarize)
 
 BOARD_NOTE = ("mean over clips, rigs, observer levels and replicates; MPJPE with its 95 % bootstrap interval, "
-              "other columns ± half of theirs; rank: the ranks the intervals allow; stability: median over cells "
-              "of the replicate SD of MPJPE")
+              "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
+              f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
+              "of MPJPE")
 
 
 def print_leaderboard(df) -> None:
