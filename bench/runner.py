@@ -21,7 +21,6 @@ replicate spread; `bench.results`), ``run.json``
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -35,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .atomic import atomic_path, atomic_write_text
+from .atomic import atomic_write_text, check_writable_dir
 from .camera import load_calibration_json, save_calibration_json
 from .dataset import Dataset, build_dataset, cache_dir, content_key, load_dataset, save_npz_atomic
 from .errors import InputError
@@ -423,10 +422,7 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
     run_dir = Path(run_dir)
     cache = cache_dir(cache)
     try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".write-test"
-        probe.write_text("")
-        probe.unlink()
+        check_writable_dir(run_dir)
     except OSError as exc:
         raise InputError(f"{run_dir}: run folder is not writable ({exc.strerror})") from None
     wall0 = time.perf_counter()

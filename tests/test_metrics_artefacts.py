@@ -10,20 +10,8 @@ from scipy.signal import butter, filtfilt
 from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_signals, evaluate
 from bench.metrics.base import Workspace, hold_failed_frames
 from bench.metrics.temporal import follow_split
-from bench.motion.canonical import CANONICAL_JOINTS
 
-J = len(CANONICAL_JOINTS)
-IX = CANONICAL_JOINTS.index
-
-
-def value(scores, metric, group="all"):
-    hits = [s for s in scores if s.metric == metric and s.group == group]
-    assert len(hits) == 1, f"{metric}/{group}: {hits}"
-    return hits[0].value
-
-
-def score(metric, gt, pred, context, group="all"):
-    return REGISTRY[metric](gt, pred, context, group).value
+from test_metrics import IX, J, score, value  # noqa: F401 - shared helpers
 
 
 def still_pose(frames):
@@ -349,3 +337,17 @@ def test_new_metrics_are_declared_with_units():
                 "jitter_error_rms": ("mm", False)}
     for name, (unit, higher) in expected.items():
         assert REGISTRY[name].unit == unit and REGISTRY[name].higher_is_better == higher, name
+
+
+def test_smoothing_table_over_filtering_never_pops_and_damps_more_as_the_cut_off_falls():
+    """`mocapbench metrics --smoothing`: the low-passed truth has 0 pops, jitter under 10 % of 5 mm
+    noise's, damping that grows as the cut-off falls; noise barely damps."""
+    from bench.metrics.selftest import smoothing_table
+    from bench.motion.catalog import find_clip
+
+    table = smoothing_table([find_clip("kick").load()]).set_index("prediction")
+    low = table.loc[["low-pass 10 Hz", "low-pass 6 Hz", "low-pass 3 Hz"]]
+    assert (low["pops_per_min"] == 0).all()
+    assert (low["jitter_vs_noise_pct"] <= 10.0).all()
+    assert low["damping"].is_monotonic_increasing and low["damping"].iloc[0] > 0
+    assert table.loc["noise 5 mm", "damping"] < 0.25 * low["damping"].iloc[0]  # chance correlation only

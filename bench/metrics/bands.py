@@ -186,7 +186,6 @@ def lowpass_runs(signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: flo
     sos = lowpass_sos(*key)
     out: list[np.ndarray | None] = [None] * len(runs)
     todo, segs = [], []
-    padlen = None
     for r, (start, stop) in enumerate(runs):
         x = signal[start:stop]
         n = stop - start

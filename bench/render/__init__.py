@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..atomic import atomic_path, atomic_write_text
+from ..atomic import atomic_path, atomic_write_text, check_writable_dir
 from ..camera import Camera
 from ..dataset import cache_dir, content_key, dataset_key, file_sha256, load_dataset, write_ground_truth
 from ..motion import positions_at, to_canonical
@@ -342,10 +342,7 @@ def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[Ren
     partials = [finals[n].with_name(finals[n].name + ".partial") for n in todo]
     for partial in partials:
         try:
-            partial.mkdir(parents=True, exist_ok=True)
-            probe = partial / ".write-test"
-            probe.write_text("")
-            probe.unlink()
+            check_writable_dir(partial)
         except OSError as exc:
             raise RenderError(partial, None, f"output folder is not writable ({exc.strerror})") from None
     motion = to_canonical(clip.load())
