@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test llvm clean
+.PHONY: demo test llvm sandbox clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 $(STAMP): pyproject.toml
@@ -27,11 +27,20 @@ llvm:
 	  || echo "warning: could not install libllvm19; Mitsuba will fall back to scalar_rgb"; \
 	else echo "warning: no libLLVM >= 17 found; Mitsuba will fall back to scalar_rgb"; fi
 
+# Methods run sealed in bubblewrap sandboxes (bench/sealed.py). As root with apt and no bwrap,
+# install Debian's bubblewrap; otherwise warn: methods then run in their own process, unsealed.
+sandbox:
+	@if command -v bwrap >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get install -y -q bubblewrap >/dev/null 2>&1 || { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q bubblewrap >/dev/null 2>&1; } \
+	  || echo "warning: could not install bubblewrap; methods will run unsealed"; \
+	else echo "warning: no bwrap found; methods will run in their own process without a file-system sandbox"; fi
+
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
-demo: $(STAMP) llvm
+demo: $(STAMP) llvm sandbox
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
-test: $(STAMP) llvm
+test: $(STAMP) llvm sandbox
 	$(VENV)/bin/python -m pytest -q
 
 clean:

@@ -1,16 +1,105 @@
-"""Atomic file writes: every file the suite writes appears whole or not at all.
+"""Atomic file writes, cache-entry locks and corrupt-file errors.
 
-Data goes to a temporary file in the destination folder, is flushed to disk,
-then renamed over the final name (rename is atomic on POSIX within a folder).
+Every file the suite writes appears whole or not at all: data goes to a temporary
+file ``.NAME.XXXXXXXX.tmp`` in the destination folder, is flushed to disk, then
+renamed over the final name (rename is atomic on POSIX within a folder). A
+process killed mid-write (SIGKILL) can leave such a temporary file behind;
+`remove_temp_files` clears them, and `is_temp_name` tells them from final files.
+
+`entry_lock` serialises the processes that build one cache entry (a dataset folder,
+an observations file): a `filelock` lock file ``NAME.lock`` beside the entry, so
+it lives on the same file system as the entry (NFS included) and is never inside
+a dataset folder. The kernel drops the lock when its holder dies, even by SIGKILL.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Iterator
+
+from .errors import InputError
+
+#: Suffix of the temporary files `atomic_path` writes (their names start with a dot).
+TEMP_SUFFIX = ".tmp"
+#: Suffix of the lock file beside a cache entry.
+LOCK_SUFFIX = ".lock"
+
+
+class CorruptFileError(InputError):
+    """A cached or written file that is not what it should be (truncated, unreadable, not
+    matching its manifest, non-finite where it must be finite). ``path`` names the file,
+    ``cause`` says what is wrong; the message is ``"<path>: <cause>"``."""
+
+    def __init__(self, path: str | Path, cause: str):
+        self.path = str(path)
+        self.cause = cause
+        super().__init__(f"{self.path}: {cause}")
+
+
+def is_temp_name(name: str) -> bool:
+    """A temporary or hidden name (``.x.exr.abc123.tmp``, ``.x.lock``): never a final file."""
+    return name.startswith(".") or name.endswith(TEMP_SUFFIX)
+
+
+def remove_temp_files(folder: str | Path) -> list[Path]:
+    """Delete the temporary files `atomic_path` left under `folder` (at any depth) when its
+    writer was killed; returns what was removed. Only call it while no one writes there
+    (under the entry's lock)."""
+    folder = Path(folder)
+    removed = []
+    if not folder.is_dir():
+        return removed
+    for p in sorted(folder.rglob(f".*{TEMP_SUFFIX}")):
+        if p.is_file() or p.is_symlink():
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+def entry_lock(entry: str | Path):
+    """The `filelock.FileLock` of a cache entry: ``<entry>.lock`` beside it (a context manager,
+    waits as long as it takes). Two processes building one entry: the first builds, the
+    second waits, then finds the entry built."""
+    from filelock import FileLock
+
+    entry = Path(entry)
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(entry.with_name(entry.name + LOCK_SUFFIX)))
+
+
+@contextlib.contextmanager
+def locked(entry: str | Path, wait_note_s: float = 2.0) -> Iterator[None]:
+    """Hold `entry`'s lock; says on stderr which entry it waits for when that takes more
+    than `wait_note_s` (another process is building it)."""
+    from filelock import Timeout
+
+    lock = entry_lock(entry)
+    try:
+        lock.acquire(timeout=wait_note_s)
+    except Timeout:
+        print(f"mocapbench: waiting for another process building {entry}", file=sys.stderr, flush=True)
+        lock.acquire()
+    try:
+        yield
+    finally:
+        lock.release()
+
+
+def discard_entry(entry: str | Path) -> None:
+    """Remove a cache entry (file or folder) under its lock: renamed aside first, so no reader
+    ever sees half of it, then deleted."""
+    entry = Path(entry)
+    if not entry.exists() and not entry.is_symlink():
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{entry.name}.discard.", dir=entry.parent))
+    target = aside / entry.name
+    os.rename(entry, target)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -50,6 +139,6 @@ def check_writable_dir(folder: Path) -> None:
     """Create `folder` (and parents) and prove a file can be written in it; raises OSError."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    probe = folder / ".write-test"
-    probe.write_text("")
-    probe.unlink()
+    fd, probe = tempfile.mkstemp(prefix=".write-test.", suffix=TEMP_SUFFIX, dir=folder)  # unique: processes share folders
+    os.close(fd)
+    os.unlink(probe)

@@ -8,11 +8,18 @@ A dataset is one clip filmed by one framed rig. Its folder holds (DESIGN.md):
   the body), ``contacts[F, 4]`` foot contacts (FOOT_JOINTS order), ``offsets_m[J, 3]`` canonical rest
   offsets, ``bone_lengths_m[B]``, ``fps``;
 - ``frames/<cam>/<frame>.exr`` — rendered images, once the renderer writes them;
-- ``manifest.json`` — the settings, package versions and a SHA-256 per file.
+- ``manifest.json`` — the settings, package versions and a SHA-256 and size (bytes) per file.
 
 Every dataset lives under the cache (``$MOCAPBENCH_CACHE``, default ``.mocapbench/``) in a folder
 named by the content key of its inputs, and is written to a temporary folder renamed into place,
 so a dataset folder is either complete or absent.
+
+The cache checks itself. One process builds an entry while the others wait on its lock
+(``<folder>.lock`` beside the folder, `bench.atomic.locked`) and then load it. The manifest lists
+the final files only (never temporary, hidden or lock files) with their SHA-256 and size;
+`load_dataset` checks every listed file's size and that the ground truth is whole and finite on
+every load, and every SHA-256 with ``verify=True``. A corrupt entry met through `build_dataset`
+is discarded and rebuilt; loaded directly, it raises `CorruptFileError` naming the file.
 """
 
 from __future__ import annotations
@@ -21,14 +28,19 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .atomic import atomic_path, atomic_write_text
+from .atomic import (LOCK_SUFFIX, CorruptFileError, atomic_path, atomic_write_text, discard_entry, is_temp_name,
+                     locked)
+from .errors import InputError
 from .camera import Rig, load_calibration_json, save_calibration_json
 from .motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, positions_at, to_canonical
 from .motion.catalog import ClipRef
@@ -109,12 +121,25 @@ def _write_atomic_dir(final: Path, fill) -> None:
         raise
 
 
-def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = None) -> Dataset:
-    """The dataset of `clip` filmed by `rig_spec` (auto-framed), from the cache or built into it."""
+def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = None,
+                  verify: bool = False) -> Dataset:
+    """The dataset of `clip` filmed by `rig_spec` (auto-framed), from the cache or built into it.
+
+    Under the entry's lock: a cached dataset that fails `load_dataset`'s checks (every SHA-256
+    too with `verify`) is discarded and rebuilt."""
     key = dataset_key(clip, rig_spec)
     folder = cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{key}"
-    if not (folder / "manifest.json").exists():
+    with locked(folder):
+        if folder.exists():
+            try:
+                return load_dataset(folder, verify=verify)
+            except CorruptFileError as exc:
+                note_rebuild(folder, exc)
+                discard_entry(folder)
+        remove_stale_builds(folder)
         motion = to_canonical(clip.load())
+        if not np.all(np.isfinite(motion.positions_m)):
+            raise InputError(f"{clip.path}: the clip has NaN or Inf frames")
         rig = frame_rig(rig_spec, motion)
 
         def fill(tmp: Path):
@@ -123,12 +148,91 @@ def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = N
                 "kind": "dataset", "key": key, "clip": clip.name, "clip_path": str(clip.path),
                 "rig": rig_spec.name, "rig_path": str(rig_spec.path), "frames": frames,
                 "cameras": list(rig.names), "versions": {"mocapbench": __version__, "dataset": DATASET_VERSION},
-                "files": {name: file_sha256(tmp / name) for name in ("calibration.json", "gt.npz")},
+                **manifest_entries(tmp, ["calibration.json", "gt.npz"]),
             }
-            atomic_write_text(tmp / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+            atomic_write_text(tmp / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
         _write_atomic_dir(folder, fill)
-    return load_dataset(folder)
+        return load_dataset(folder)
+
+
+MANIFEST = "manifest.json"
+
+
+def manifest_files(folder: str | Path) -> list[str]:
+    """The files a dataset folder's manifest lists, relative, sorted: every file except the
+    manifest itself, temporary or hidden files (any part of the path starting with a dot:
+    ``.000025.exr.x1y2.tmp``) and lock files."""
+    folder = Path(folder)
+    names = []
+    for p in folder.rglob("*"):
+        rel = p.relative_to(folder)
+        if (not p.is_file() or rel.as_posix() == MANIFEST or any(is_temp_name(part) for part in rel.parts)
+                or p.name.endswith(LOCK_SUFFIX)):
+            continue
+        names.append(rel.as_posix())
+    return sorted(names)
+
+
+def manifest_entries(folder: str | Path, names: list[str] | None = None) -> dict:
+    """The manifest's ``files`` (SHA-256 per file) and ``sizes`` (bytes per file) of `names`
+    (default `manifest_files(folder)`)."""
+    folder = Path(folder)
+    names = manifest_files(folder) if names is None else sorted(names)
+    return {"files": {n: file_sha256(folder / n) for n in names}, "sizes": {n: (folder / n).stat().st_size for n in names}}
+
+
+def read_manifest(folder: str | Path) -> dict:
+    """A dataset folder's manifest; `CorruptFileError` naming it when it is missing or unreadable."""
+    path = Path(folder) / MANIFEST
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        if not Path(folder).is_dir():
+            raise InputError(f"{folder}: no such dataset folder") from None
+        raise CorruptFileError(path, "missing: not a complete dataset folder") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CorruptFileError(path, f"unreadable manifest ({exc})") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
+        raise CorruptFileError(path, "not a dataset manifest (no 'files' table)")
+    return manifest
+
+
+def manifest_problems(folder: str | Path, manifest: dict, verify: bool = False) -> list[tuple[str, str]]:
+    """(file, what is wrong) for each file the manifest lists that is a temporary or hidden file,
+    missing, of another size than the manifest says (manifests without sizes: not checked) or,
+    with `verify`, of another SHA-256. Empty when all is well."""
+    folder = Path(folder)
+    sizes = manifest.get("sizes") or {}
+    problems = [(name, "a temporary or hidden file listed in the manifest") for name in sorted(manifest["files"])
+                if any(is_temp_name(part) for part in Path(name).parts)]
+    for name, digest in sorted(manifest["files"].items()):
+        path = folder / name
+        try:
+            size = path.stat().st_size
+        except FileNotFoundError:
+            problems.append((name, "missing (listed in the manifest)"))
+            continue
+        if name in sizes and size != sizes[name]:
+            problems.append((name, f"{size} bytes, the manifest says {sizes[name]} (truncated or overwritten)"))
+        elif verify and file_sha256(path) != digest:
+            problems.append((name, "SHA-256 differs from the manifest's (corrupt or overwritten)"))
+    return problems
+
+
+def note_rebuild(entry: Path, exc: Exception) -> None:
+    """Say on stderr that a corrupt cache entry is discarded and rebuilt."""
+    print(f"mocapbench: corrupt cache entry: {exc}; rebuilding {entry}", file=sys.stderr, flush=True)
+
+
+def remove_stale_builds(folder: Path) -> None:
+    """Delete the temporary build folders of `folder` (``.<name>.*``) left by killed builds;
+    call it under the entry's lock only."""
+    for stale in (p for p in folder.parent.iterdir() if p.name.startswith(f".{folder.name}.")):
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
+        else:
+            stale.unlink(missing_ok=True)
 
 
 def write_ground_truth(folder: Path, motion, rig: Rig) -> int:
@@ -150,18 +254,82 @@ def write_ground_truth(folder: Path, motion, rig: Rig) -> int:
     return int(times.shape[0])
 
 
-def load_dataset(folder: str | Path) -> Dataset:
-    """Read a dataset folder written by `build_dataset`."""
+#: gt.npz arrays, and those that must be finite everywhere (uv_px is NaN behind a camera).
+GT_ARRAYS = ("times_s", "positions_m", "uv_px", "visible", "contacts", "offsets_m", "bone_lengths_m", "fps")
+GT_FINITE = ("times_s", "positions_m", "offsets_m", "bone_lengths_m", "fps")
+
+
+def load_dataset(folder: str | Path, verify: bool = False) -> Dataset:
+    """Read a dataset folder written by `build_dataset` (or the renderer), checking it.
+
+    Every load checks that each file the manifest lists exists with the size it records, that
+    calibration.json and gt.npz read whole (the zip members' CRC-32s included), that gt.npz has
+    every array with consistent shapes and is finite where it must be; `verify` (always, for a
+    manifest without sizes, written by an older version) compares every file's SHA-256 with the
+    manifest's too. A failed check raises `CorruptFileError` (an `InputError`) naming the file
+    and the cause."""
     folder = Path(folder)
-    manifest = json.loads((folder / "manifest.json").read_text())
-    rig = load_calibration_json(folder / "calibration.json")
-    with np.load(folder / "gt.npz", allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
+    manifest = read_manifest(folder)
+    legacy = "sizes" not in manifest  # an older version's manifest: no sizes to check, so every hash
+    problems = manifest_problems(folder, manifest, verify or legacy)
+    if problems:
+        name, cause = problems[0]
+        more = f" (and {len(problems) - 1} more file(s))" if len(problems) > 1 else ""
+        raise CorruptFileError(folder / name, cause + more)
+    try:
+        rig = load_calibration_json(folder / "calibration.json")
+    except InputError as exc:
+        raise CorruptFileError(folder / "calibration.json", f"unreadable calibration ({exc})") from None
+    arrays = _read_ground_truth(folder / "gt.npz", manifest, len(rig))
     skeleton = Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, arrays["offsets_m"])
     return Dataset(path=folder, key=manifest["key"], clip=manifest["clip"], rig_name=manifest["rig"], rig=rig,
                    fps=float(arrays["fps"]), times_s=arrays["times_s"], positions_m=arrays["positions_m"],
                    uv_px=arrays["uv_px"], visible=arrays["visible"], contacts=arrays["contacts"],
                    skeleton=skeleton, bone_lengths_m=arrays["bone_lengths_m"])
+
+
+def _read_ground_truth(path: Path, manifest: dict, n_cameras: int) -> dict:
+    """gt.npz's arrays, checked: whole, every array present, shapes consistent, finite where it must be."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise CorruptFileError(path, "missing") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise CorruptFileError(path, f"unreadable ({type(exc).__name__}: {exc})") from None
+    missing = [k for k in GT_ARRAYS if k not in arrays]
+    if missing:
+        raise CorruptFileError(path, f"no {', '.join(missing)} array(s)")
+    for k in GT_FINITE:
+        a = arrays[k]
+        if not np.issubdtype(a.dtype, np.number):
+            raise CorruptFileError(path, f"{k}: {a.dtype} values, expected numbers")
+        bad = a.size - np.count_nonzero(np.isfinite(a))
+        if bad:
+            raise CorruptFileError(path, f"{k}: {bad} of {a.size} values are NaN or Inf (the ground truth must be "
+                                         "finite)")
+    f = arrays["times_s"].shape[0] if arrays["times_s"].ndim == 1 else -1
+    j = len(CANONICAL_JOINTS)
+    expected = {"times_s": (f,), "positions_m": (f, j, 3), "uv_px": (f, n_cameras, j, 2),
+                "visible": (f, n_cameras, j), "contacts": (f, 4), "offsets_m": (j, 3), "fps": ()}
+    for k, shape in expected.items():
+        if arrays[k].shape != shape:
+            raise CorruptFileError(path, f"{k}: shape {arrays[k].shape}, expected {shape}")
+    if "frames" in manifest and manifest["frames"] != f:
+        raise CorruptFileError(path, f"{f} frames, the manifest says {manifest['frames']}")
+    return arrays
+
+
+def check_cached_observations(obs_path: Path, rig_path: Path, dataset: Dataset) -> None:
+    """Raise an `InputError` naming the file when cached observations (an `Observations` .npz and
+    the rig a method is handed) do not read whole or do not fit `dataset` (frames, cameras)."""
+    from .observe.oracle import Observations
+
+    obs = Observations.load_npz(obs_path)  # CorruptFileError naming it when truncated or unreadable
+    rig = load_calibration_json(rig_path)
+    if obs.num_frames != dataset.num_frames or obs.uv_px.shape[1] != len(dataset.rig) or len(rig) != len(dataset.rig):
+        raise CorruptFileError(obs_path, f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
+                                         f"{len(rig)}), the dataset has {dataset.num_frames} x {len(dataset.rig)}")
 
 
 def save_npz_atomic(path: str | Path, **arrays) -> Path:

@@ -36,7 +36,7 @@ import math
 from pathlib import Path
 
 from .atomic import atomic_write_text
-from .errors import InputError
+from .errors import InputError, read_json_file
 from .results import SUMMARY_GROUPS, format_interval, load_run, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
@@ -166,12 +166,7 @@ def _cmd_gate(args) -> int:
         atomic_write_text(path, json.dumps(baseline_from_run(args.run), indent=1, sort_keys=True) + "\n")
         print(f"wrote baseline {path} from {args.run}")
         return 0
-    try:
-        baseline = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{path}: no baseline (write one with --update)") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}:{exc.lineno}: not valid JSON: {exc.msg}") from None
+    baseline = read_json_file(path, "no baseline (write one with --update)")
     if not isinstance(baseline, dict) or "values" not in baseline:
         raise InputError(f"{path}: not a mocapbench baseline (no 'values')")
     code, rows, reason = compare(args.run, baseline)

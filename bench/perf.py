@@ -46,6 +46,14 @@ def _quick_preset(preset: str) -> tuple[dict, list[tuple]]:
     for method, m in sorted(info["methods"].items()):
         rows.append((f"preset {preset}: {method} (reconstruct, {m['runs']} runs)", m["frames"], "frames",
                      m["reconstruct_s"]))
+    runs = sum(m["runs"] for m in info["methods"].values())
+    isolation_s = sum(m.get("isolation_s", 0.0) for m in info["methods"].values())
+    started = sum(m.get("workers_started", 0) for m in info["methods"].values())
+    rows.append((f"preset {preset}: sealed-run isolation (task I/O + messages, "
+                 f"{1000 * isolation_s / max(runs, 1):.1f} ms per run)", runs, "method runs", isolation_s))
+    rows.append((f"preset {preset}: sealed worker starts ({started} workers, "
+                 f"{sum(m.get('worker_start_s', 0.0) for m in info['methods'].values()) / max(started, 1):.2f} s each)",
+                 started, "workers", sum(m.get("worker_start_s", 0.0) for m in info["methods"].values())))
     evaluate_s = sum(m["evaluate_s"] for m in info["methods"].values())
     rows.append((f"preset {preset}: metrics (all runs)", sum(m["frames"] for m in info["methods"].values()),
                  "frames", evaluate_s))

@@ -302,31 +302,62 @@ def values_problem(pos: np.ndarray) -> str:
     return ""
 
 
-#: The least share of the conformance task's frames (%) a method must answer (the boards' threshold,
-#: `bench.metrics.base`): the task is the seed's easy case (every joint seen by every camera through
-#: 1-pixel boxes, the initial pose given), so a method that gives up on more than a tenth of it is
-#: not doing the job (NaN for every frame would otherwise pass every other check).
-from .metrics.base import MIN_COVERAGE_PCT  # noqa: E402
+#: The least share of frames (%) a method must answer to do the job. `check-plugin` fails a method
+#: below it on the conformance task (the seed's easy case: every joint seen by every camera through
+#: 1-pixel boxes, the initial pose given; NaN for every frame would otherwise pass every other check),
+#: and a board ranks a method below it after every method above it, whatever its scores (failed
+#: frames are held and scored, but a method can still be worse than standing still: giving up must
+#: never be a way up the board).
+MIN_COVERAGE_PCT = 90.0
 
 
 def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0,
-                 min_coverage_pct: float = MIN_COVERAGE_PCT) -> list[CheckResult]:
+                 min_coverage_pct: float = MIN_COVERAGE_PCT, limits=None) -> list[CheckResult]:
     """Run a method on small synthetic tasks and check the Prediction contract.
 
     Checks: it runs; output shape [F, J, 3] and float dtype; values finite or whole
     NaN rows; it answers (gives a finite pose for) at least `min_coverage_pct` % of the
     frames ("coverage"); identical output for the same task and seed; missing observations
     (30 % dropout) handled; time per frame within `max_ms_per_frame`.
-    """
-    import time
 
+    limits: a `bench.sealed.Limits` to run the method as a benchmark run does — in its own
+    sandboxed process under those wall-time and memory limits (needs a method spec, not an
+    instance); None runs it in this process.
+    """
+    sealed = None
+    if limits is not None:
+        from .sealed import SealedMethod
+
+        if not isinstance(method, str):
+            raise TypeError("check_plugin with limits takes a method spec (it runs in its own process)")
+        sealed = SealedMethod(method, limits)
     if isinstance(method, str):
         method = get_method(method)
+
+    def call(t: Task):
+        """The method's answer to t (a Prediction in this process, positions from a sealed run)."""
+        if sealed is None:
+            return method.reconstruct(t)
+        result = sealed.run(t)
+        if result.positions_m is None:
+            raise RuntimeError(result.reason)
+        return Prediction(result.positions_m)
+
+    try:
+        return _checks(method, call, max_ms_per_frame, min_coverage_pct)
+    finally:
+        if sealed is not None:
+            sealed.close()
+
+
+def _checks(method: Reconstructor, call, max_ms_per_frame: float, min_coverage_pct: float) -> list[CheckResult]:
+    import time
+
     results: list[CheckResult] = []
     task, gt = conformance_task(method)
     try:
         t0 = time.perf_counter()
-        first = method.reconstruct(task)
+        first = call(task)
         elapsed = time.perf_counter() - t0
     except Exception as exc:  # the kit reports, it does not crash
         return [CheckResult("runs", "fail", f"{type(exc).__name__}: {exc}")]
@@ -348,7 +379,7 @@ def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0,
     results.append(CheckResult("coverage", "pass" if answered >= min_coverage_pct else "fail",
                                f"answered {answered:.1f} % of {task.num_frames} frames (at least "
                                f"{min_coverage_pct:g} % required)"))
-    second = method.reconstruct(task).positions_m
+    second = call(task).positions_m
     same = np.array_equal(np.asarray(second), pos, equal_nan=True)
     results.append(CheckResult("deterministic", "pass" if same else "fail",
                                "identical output for the same task and seed" if same else
@@ -356,7 +387,7 @@ def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0,
     if method.requirements.supports_missing:
         holey, _ = conformance_task(method, dropout=0.3, seed=1)
         try:
-            out = np.asarray(method.reconstruct(holey).positions_m)
+            out = np.asarray(call(holey).positions_m)
             ok = out.shape == pos.shape and not values_problem(out)
             detail = (f"30 % of observations missing: {int(np.isnan(out).all(axis=(1, 2)).sum())} failed frame(s)"
                       if ok else f"bad output with missing observations: {out.shape}, {values_problem(out)}")
@@ -391,8 +422,13 @@ def _cmd_methods(args) -> int:
 
 
 def _cmd_check_plugin(args) -> int:
+    from .sealed import Limits
+
+    if not (args.time_limit_s > 0 and args.memory_limit_gb > 0):
+        raise InputError("check-plugin: --time-limit-s and --memory-limit-gb must be positive")
     method = get_method(args.method)
-    results = check_plugin(method, max_ms_per_frame=args.max_ms_per_frame, min_coverage_pct=args.min_coverage)
+    results = check_plugin(args.method, max_ms_per_frame=args.max_ms_per_frame, min_coverage_pct=args.min_coverage,
+                           limits=Limits(args.time_limit_s, args.memory_limit_gb))
     width = max(len(r.check) for r in results)
     print(f"conformance of {method.label} v{method.version}:")
     for r in results:
@@ -412,10 +448,15 @@ def register_cli(subparsers) -> None:
         description="Run a method on small synthetic tasks (the DeepMimic walk, 1-px oracle boxes) and check the "
         "Prediction contract: it runs, shape [F, J, 3], finite values or whole NaN rows, answers at least "
         f"{MIN_COVERAGE_PCT:g} % of the frames, determinism for a fixed seed, missing observations, time per frame. "
-        "Exit code 0 when every check passes, 1 otherwise.")
+        "The method runs as in a benchmark run: in its own sandboxed process, under the same wall-time and memory "
+        "limits. Exit code 0 when every check passes, 1 otherwise.")
     p.add_argument("method", help="method spec, e.g. dlt or 'lowpass(dlt, 6)'")
     p.add_argument("--max-ms-per-frame", type=float, default=200.0, metavar="MS",
                    help="time-per-frame limit, milliseconds (default 200)")
     p.add_argument("--min-coverage", type=float, default=MIN_COVERAGE_PCT, metavar="PCT",
                    help=f"least share of the frames the method must answer, %% (default {MIN_COVERAGE_PCT:g})")
+    p.add_argument("--time-limit-s", type=float, default=60.0, metavar="S",
+                   help="wall-time limit per task, enforced from outside the method's process (default 60)")
+    p.add_argument("--memory-limit-gb", type=float, default=8.0, metavar="GB",
+                   help="address-space limit of the method's process, GB (default 8, as a preset's run.memory_limit_gb)")
     p.set_defaults(func=_cmd_check_plugin)

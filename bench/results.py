@@ -34,7 +34,7 @@ import numpy as np
 
 from .atomic import atomic_path
 from .errors import InputError
-from .metrics.base import MIN_COVERAGE_PCT
+from .plugins import MIN_COVERAGE_PCT
 
 #: Columns of the results table, in order.
 RESULT_COLUMNS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "version", "seed",
@@ -293,7 +293,7 @@ def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
         stability = tables["replicate_sd"].reindex(order)[PRIMARY_METRIC]
     else:
         best = worst = np.arange(1, len(order) + 1)
-        stability = mean.iloc[:, 0] * np.nan if len(mean.columns) else mean.index.to_series() * np.nan
+        stability = pd.Series(np.nan, index=order, dtype=float)
     return Board(track=track, observer=observer, mean=mean, low=low, high=high,
                  rank_best=pd.Series(best, index=order), rank_worst=pd.Series(worst, index=order),
                  stability_mm=stability)

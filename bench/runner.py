@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -42,7 +41,7 @@ from .metrics import MetricContext, evaluate
 from .motion.catalog import find_clip
 from .observe import Observations, configs_from_preset, observe_positions
 from .observe.oracle import OracleConfig, level_label
-from .plugins import Prediction, get_method, make_task, values_problem
+from .plugins import get_method, make_task, values_problem
 from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results, write_summary
 from .rigs import load_preset
 
@@ -61,6 +60,7 @@ class RunConfig:
     multiview: tuple[str, ...]
     monocular_cameras: str = "first"     # "first" | "each"
     time_limit_s: float = 60.0
+    memory_limit_gb: float | None = 8.0  # address space of a method's process (RLIMIT_AS)
     camera_overrides: dict = field(default_factory=dict)
     render: dict = field(default_factory=dict)   # rigs, scene, preset, overrides (RenderSettings keys)
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
@@ -89,6 +89,9 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
     limit = float(preset.run.get("time_limit_s", 60.0))
     if not limit > 0:
         raise InputError(f"{preset.path}: run.time_limit_s must be positive, got {limit}")
+    memory = preset.run.get("memory_limit_gb", 8.0)
+    if isinstance(memory, bool) or not isinstance(memory, (int, float)) or not 0.25 <= memory <= 1024:
+        raise InputError(f"{preset.path}: run.memory_limit_gb must be a number of GB from 0.25 to 1024, got {memory!r}")
     try:
         observers = tuple(c.as_dict() for c in configs_from_preset(preset.observer))
     except ValueError as exc:
@@ -108,7 +111,8 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
         _render_request(render).resolve()  # bad scene / settings fail now, naming the file and field
     return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=observers,
                      seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi), monocular_cameras=each,
-                     time_limit_s=limit, camera_overrides=dict(preset.camera_overrides), render=render,
+                     time_limit_s=limit, memory_limit_gb=float(memory), camera_overrides=dict(preset.camera_overrides),
+                     render=render,
                      clip_windows=dict(preset.clip_windows))
 
 
@@ -139,14 +143,8 @@ class Job:
     predictions_path: str
     num_frames: int
     observer: str = "oracle"
-
-
-class MethodTimeout(Exception):
-    pass
-
-
-def _alarm(signum, frame):
-    raise MethodTimeout()
+    memory_limit_gb: float | None = 8.0
+    hidden: tuple[str, ...] = ()   # folders the method's sandbox must not see (cache, run folder)
 
 
 def _base_row(job: Job, version: str) -> dict:
@@ -160,85 +158,52 @@ def _failure(job: Job, version: str, reason: str) -> list[dict]:
 
 
 def run_job(job: Job) -> tuple[list[dict], dict]:
-    """Run one method on its task and score it. Returns (result rows, timings in s).
+    """Run one method on its task in the method's sealed worker process (`bench.sealed`) and
+    score it. Returns (result rows, timings in s).
 
-    Never raises for a method's fault: a crash, a wrong shape, Inf or partly-NaN frames or a
-    run past the time limit become one failure row with the reason.
+    Never raises for a method's fault: a crash, ``os._exit``, a signal, a run past the time
+    limit, a memory error, a wrong shape, Inf or partly-NaN frames become one failure row with
+    the reason.
     """
-    timings = {"reconstruct_s": 0.0, "evaluate_s": 0.0}
-    method = get_method(job.method)
+    from .sealed import Limits, sealed_method
+
+    timings = {"reconstruct_s": 0.0, "evaluate_s": 0.0, "isolation_s": 0.0, "worker_start_s": 0.0}
+    version = get_method(job.method).version
     dataset = load_dataset(job.dataset_dir)
     obs = Observations.load_npz(job.observations_path)
     task = make_task(obs, load_calibration_json(job.task_rig_path), dataset.skeleton, dataset.bone_lengths_m,
                      dataset.fps, job.seed, dataset.positions_m[0], list(job.cameras), task_id=job.job_id)
-    t0 = time.perf_counter()
-    try:
-        prediction = _call_with_time_limit(method.reconstruct, task, job.time_limit_s)
-    except MethodTimeout:
-        return _failure(job, method.version, f"time limit: still running after {job.time_limit_s:g} s"), timings
-    except Exception as exc:  # isolation: a method's crash is its own result
-        return _failure(job, method.version, f"raised {type(exc).__name__}: {exc}"[:500]), timings
-    finally:
-        timings["reconstruct_s"] = time.perf_counter() - t0
-    try:
-        pos = np.asarray(getattr(prediction, "positions_m", None))
-    except (TypeError, ValueError):
-        pos = np.asarray(None)
+    worker = sealed_method(job.method, Limits(job.time_limit_s, job.memory_limit_gb), [Path(h) for h in job.hidden])
+    result = worker.run(task)
+    timings["reconstruct_s"], timings["isolation_s"] = result.method_s, result.overhead_s
+    timings["worker_start_s"] = result.start_s
+    if result.positions_m is None:
+        return _failure(job, version, result.reason), timings
+    pos = result.positions_m
     expected = (task.num_frames, task.num_joints, 3)
-    if not isinstance(prediction, Prediction) or pos.shape != expected or not np.issubdtype(pos.dtype, np.floating):
-        return _failure(job, method.version, f"wrong output: positions_m {pos.shape} {pos.dtype}, "
-                                             f"expected {expected} float"), timings
+    if pos.shape != expected or not np.issubdtype(pos.dtype, np.floating):
+        return _failure(job, version, f"wrong output: positions_m {pos.shape} {pos.dtype}, "
+                                      f"expected {expected} float"), timings
     problem = values_problem(pos)
     if problem:
-        return _failure(job, method.version, f"bad values: {problem}"), timings
+        return _failure(job, version, f"bad values: {problem}"), timings
     save_npz_atomic(job.predictions_path, positions_m=pos.astype(np.float64))
     t1 = time.perf_counter()
-    ctx = MetricContext(fps=dataset.fps, joint_names=dataset.skeleton.joint_names, bones=dataset.skeleton.bones,
-                        contacts=dataset.contacts, cameras=list(task.rig), observations=task.observations)
-    scores = evaluate(dataset.positions_m, pos, ctx)
+    rows = score_prediction(job, version, dataset, task, pos)
     timings["evaluate_s"] = time.perf_counter() - t1
-    base = _base_row(job, method.version)
-    rows = [dict(base, metric=s.metric, group=s.group, value=float(s.value), unit=s.unit,
-                 higher_is_better=bool(s.higher_is_better), status="ok", reason="",
-                 detail=json.dumps(s.detail, sort_keys=True, default=_jsonable) if s.detail else "")
-            for s in scores]
     return rows, timings
 
 
-def _call_with_time_limit(fn, arg, limit_s: float):
-    """fn(arg), raising MethodTimeout after limit_s seconds.
-
-    In a process's main thread (in-process and process-pool executors) a SIGALRM timer
-    interrupts the method. Elsewhere (Dask runs tasks in worker threads) the method runs
-    in a daemon thread that is abandoned at the limit: the run goes on, the stray thread
-    finishes or dies with its worker process.
-    """
-    if hasattr(signal, "setitimer") and _in_main_thread():
-        previous = signal.signal(signal.SIGALRM, _alarm)
-        signal.setitimer(signal.ITIMER_REAL, limit_s)
-        try:
-            return fn(arg)
-        finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, previous)
-    import threading
-
-    box: dict = {}
-
-    def target():
-        try:
-            box["value"] = fn(arg)
-        except BaseException as exc:  # handed to the caller below
-            box["error"] = exc
-
-    thread = threading.Thread(target=target, daemon=True)
-    thread.start()
-    thread.join(limit_s)
-    if thread.is_alive():
-        raise MethodTimeout()
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
+def score_prediction(job: Job, version: str, dataset: Dataset, task, positions_m: np.ndarray) -> list[dict]:
+    """The result rows of one method run's answer against the dataset's ground truth."""
+    ctx = MetricContext(fps=dataset.fps, joint_names=dataset.skeleton.joint_names, bones=dataset.skeleton.bones,
+                        contacts=dataset.contacts, cameras=list(task.rig), observations=task.observations)
+    scores = evaluate(dataset.positions_m, positions_m, ctx)
+    base = _base_row(job, version)
+    return [dict(base, metric=s.metric, group=s.group, value=float(s.value), unit=s.unit,
+                 higher_is_better=bool(s.higher_is_better), status="ok", reason="",
+                 detail=json.dumps(s.detail, sort_keys=True, default=_jsonable) if s.detail else "")
+            for s in scores]
 
 
 def _jsonable(value):
@@ -250,16 +215,16 @@ def _jsonable(value):
 
 
 def _one_metric_thread() -> None:
-    """Pool worker initializer: the pool's processes already fill the cores, so each scores on one thread."""
+    """Pool worker initializer: the pool's processes already fill the cores, so each scores on one
+    thread; and the sealed method workers it starts are stopped (their folders removed) when it exits
+    (a pool process ends without running atexit handlers)."""
+    from multiprocessing.util import Finalize
+
     from .metrics.base import THREADS_ENV
+    from .sealed import close_all
 
     os.environ[THREADS_ENV] = "1"
-
-
-def _in_main_thread() -> bool:
-    import threading
-
-    return threading.current_thread() is threading.main_thread()
+    Finalize(None, close_all, exitpriority=10)
 
 
 def _progress(total: int, label: str):
@@ -277,7 +242,7 @@ def _clip_ref(config: RunConfig, clip_name: str):
 
 
 def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=None,
-            pool=None) -> tuple[list[Job], dict, list[dict]]:
+            pool=None, verify: bool = False) -> tuple[list[Job], dict, list[dict]]:
     """Stages 1-2: datasets and observations, both cached; returns the method jobs (in a fixed
     order), stage times and the detector-quality rows.
 
@@ -301,7 +266,7 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=N
             rig_spec = load_rig(rig_name, overrides=config.camera_overrides)
             if rig_name in config.render.get("rigs", []) and clip_name in config.render.get("clips", config.clips):
                 rendered_cells.append((clip, rig_spec))
-            dataset = build_dataset(clip, rig_spec, cache)  # ground truth + calibration: the oracle's input
+            dataset = build_dataset(clip, rig_spec, cache, verify=verify)  # ground truth + calibration: the oracle's input
             times["dataset_s"] += time.perf_counter() - t0
             frames["dataset"] += dataset.num_frames * len(dataset.rig)
             for observer in config.observers:
@@ -320,7 +285,7 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=N
 
         t0 = time.perf_counter()
         requests = [_render_request(config.render, seed) for seed in config.seeds]
-        built = build_rendered_datasets(clip, rig_spec, requests, cache, client=client)
+        built = build_rendered_datasets(clip, rig_spec, requests, cache, client=client, verify=verify)
         times["dataset_s"] += time.perf_counter() - t0
         for seed, (rendered_ds, rendered) in zip(config.seeds, built):
             times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
@@ -349,7 +314,10 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=N
 def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, dict]:
     """Detector observations of a rendered dataset (cached by dataset and detector settings),
     the rig a method is handed (the true calibration) and the detector's quality figures.
-    Takes the dataset's folder, so a pool worker can run it."""
+    Takes the dataset's folder, so a pool worker can run it. Built under the entry's lock; cached
+    files that do not read whole or do not fit the dataset are detected again."""
+    from .atomic import CorruptFileError, locked
+    from .dataset import check_cached_observations, note_rebuild
     from .observe.markers import MarkerSettings, detect_dataset, marker_quality
 
     dataset = load_dataset(dataset_dir)
@@ -358,13 +326,25 @@ def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, di
     folder = cache / "observations"
     obs_path = folder / f"{dataset.clip}-{dataset.rig_name}-markers-{key}.npz"
     rig_path, quality_path = folder / f"{key}-task-rig.json", folder / f"{key}-quality.json"
-    if not (obs_path.exists() and rig_path.exists() and quality_path.exists()):
+    with locked(obs_path):  # one process detects, the others wait and read it
+        if obs_path.exists() and rig_path.exists() and quality_path.exists():
+            try:
+                check_cached_observations(obs_path, rig_path, dataset)
+                try:
+                    quality = json.loads(quality_path.read_text(encoding="utf-8"))
+                except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                    raise CorruptFileError(quality_path, f"unreadable ({exc})") from None
+                if isinstance(quality, dict):
+                    return obs_path, rig_path, quality
+                raise CorruptFileError(quality_path, "not a table of quality figures")
+            except InputError as exc:
+                note_rebuild(obs_path, exc)
         obs = detect_dataset(dataset.path, settings)
         save_calibration_json(dataset.rig, rig_path)
         quality = marker_quality(obs, dataset)
         atomic_write_text(quality_path, json.dumps(quality, sort_keys=True, default=_jsonable))
         obs.save_npz(obs_path)  # written last: its presence means all three are complete
-    return obs_path, rig_path, json.loads(quality_path.read_text())
+        return obs_path, rig_path, json.loads(quality_path.read_text())
 
 
 def _quality_rows(dataset: Dataset, quality: dict, seed: int) -> list[dict]:
@@ -376,10 +356,23 @@ def _quality_rows(dataset: Dataset, quality: dict, seed: int) -> list[dict]:
 
 
 def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path) -> tuple[Path, Path]:
+    """The oracle's observations of `dataset` and the rig a method is handed, cached by dataset,
+    observer settings and seed. Built under the entry's lock (one process observes, the others
+    wait and then read it); a cached pair that does not read whole (a truncated .npz, a bad
+    rig file) or does not fit the dataset is observed again."""
+    from .atomic import locked
+    from .dataset import check_cached_observations, note_rebuild
+
     key = content_key("observations", dataset.key, oracle.as_dict(), seed)
     folder = cache / "observations"
     obs_path, rig_path = folder / f"{dataset.clip}-{dataset.rig_name}-{key}.npz", folder / f"{key}-task-rig.json"
-    if not (obs_path.exists() and rig_path.exists()):
+    with locked(obs_path):
+        if obs_path.exists() and rig_path.exists():
+            try:
+                check_cached_observations(obs_path, rig_path, dataset)
+                return obs_path, rig_path
+            except InputError as exc:
+                note_rebuild(obs_path, exc)
         result = observe_positions(dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, oracle,
                                    seed, dataset.clip)
         save_calibration_json(result.task_rig, rig_path)
@@ -407,11 +400,12 @@ def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_pa
                         observations_path=str(obs_path), task_rig_path=str(rig_path),
                         time_limit_s=config.time_limit_s,
                         predictions_path=str(run_dir / "predictions" / f"{job_id}.npz"),
-                        num_frames=dataset.num_frames, observer=observer))
+                        num_frames=dataset.num_frames, observer=observer, memory_limit_gb=config.memory_limit_gb,
+                        hidden=(str(Path(dataset.path).parents[1].resolve()), str(run_dir.resolve()))))
     return jobs
 
 
-def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1,
+def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1, verify: bool = False,
         scheduler: str | None = None, workers: int = 0) -> tuple[object, dict]:
     """Run the matrix; writes the run folder. Returns (results DataFrame, run.json dict).
 
@@ -428,8 +422,11 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
     wall0 = time.perf_counter()
     client, cluster = _dask_client(scheduler, workers) if (scheduler or workers) else (None, None)
     try:
-        df, info = _run_stages(config, run_dir, cache, jobs, client, wall0)
+        df, info = _run_stages(config, run_dir, cache, jobs, client, wall0, verify)
     finally:
+        from .sealed import close_all
+
+        close_all()  # this process's method workers (pool and Dask workers stop their own)
         if client is not None:
             client.close()
         if cluster is not None:
@@ -461,16 +458,21 @@ def _dask_client(scheduler: str | None, workers: int):
     return Client(scheduler or cluster), cluster
 
 
-def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client, wall0: float):
+def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client, wall0: float, verify: bool = False):
     method_times: dict[str, dict] = {}
     rows: list[dict] = []
 
     def collect(bar, task, job: Job, out: tuple[list[dict], dict]):
         job_rows, timing = out
         rows.extend(job_rows)
-        acc = method_times.setdefault(job.method, {"reconstruct_s": 0.0, "evaluate_s": 0.0, "frames": 0, "runs": 0})
+        acc = method_times.setdefault(job.method, {"reconstruct_s": 0.0, "evaluate_s": 0.0, "isolation_s": 0.0,
+                                                   "worker_start_s": 0.0, "workers_started": 0, "frames": 0,
+                                                   "runs": 0})
         acc["reconstruct_s"] += timing["reconstruct_s"]
         acc["evaluate_s"] += timing["evaluate_s"]
+        acc["isolation_s"] += timing.get("isolation_s", 0.0)
+        acc["worker_start_s"] += timing.get("worker_start_s", 0.0)
+        acc["workers_started"] += int(timing.get("worker_start_s", 0.0) > 0)
         acc["frames"] += job.num_frames
         acc["runs"] += 1
         bar.update(task, advance=1, description=f"{job.clip} / {job.rig} / {job.method}")
@@ -485,7 +487,7 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
                 futures.update((pool.submit(run_job, job), job) for job in batch)
 
             try:
-                job_list, prep, quality = prepare(config, run_dir, cache, submit=submit, pool=pool)
+                job_list, prep, quality = prepare(config, run_dir, cache, submit=submit, pool=pool, verify=verify)
                 t0 = time.perf_counter()
                 with _progress(len(futures), "methods") as bar:  # after the renders' own bars
                     task = bar.add_task("", total=len(futures))
@@ -495,7 +497,7 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
     else:
-        job_list, prep, quality = prepare(config, run_dir, cache, client)
+        job_list, prep, quality = prepare(config, run_dir, cache, client, verify=verify)
         t0 = time.perf_counter()
         with _progress(len(job_list), "methods") as bar:
             task = bar.add_task("", total=len(job_list))
@@ -570,7 +572,8 @@ def _cmd_run(args) -> int:
     config = expand_preset(args.preset, args.method)
     from .report.terminal import print_leaderboard
 
-    df, info = run(config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers)
+    df, info = run(config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers,
+                   verify=args.verify)
     print_leaderboard(df)
     wall = info["wall_s"]
     print(f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
@@ -603,6 +606,9 @@ def register_cli(subparsers) -> None:
                    help="run method jobs on a local Dask cluster of N worker processes")
     p.add_argument("--method", action="append", metavar="SPEC",
                    help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'")
+    p.add_argument("--verify", action="store_true",
+                   help="check every cached file against its manifest's SHA-256 (by default: sizes and that the "
+                   "ground truth reads whole and finite); a corrupt entry is rebuilt")
     p.add_argument("--report", metavar="DIR", default=None,
                    help="also write the leaderboard report (Markdown + HTML) into DIR, e.g. reports")
     p.set_defaults(func=_cmd_run)

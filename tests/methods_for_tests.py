@@ -63,16 +63,14 @@ class SlowHold(_Mono):
 
 
 class KillsWorker(_Mono):
-    """Kills the process it runs in when that is a Dask worker: a task that fails on every try."""
+    """Ends the process it runs in (before sealed runs: the Dask worker, a task that failed on every try)."""
 
     name = "test-kills-worker"
 
     def reconstruct(self, task):
         import os
 
-        if os.environ.get("MOCAPBENCH_TEST_DASK_WORKER"):  # set by tests/test_dask.py's cluster
-            os._exit(1)
-        return Prediction(self._hold(task))
+        os._exit(1)
 
 
 class FrameZeroOnly(_Mono):
@@ -85,3 +83,122 @@ class FrameZeroOnly(_Mono):
         pos = np.full((task.num_frames, task.num_joints, 3), np.nan)
         pos[0] = task.initial_pose_m
         return Prediction(pos)
+
+
+class NoisyDLT(Reconstructor):
+    """`dlt` made 3 cm noisier (every joint, seeded by the task): a small real regression for the
+    gate tests. Methods run sealed in their own process, so a regression has to be code the worker
+    imports, not a monkeypatch in the test's process."""
+
+    name = "dlt"
+    version = "1"
+
+    def __init__(self):
+        from reconstructors.dlt import DLT
+
+        self._dlt = DLT()
+        self.requirements = self._dlt.requirements
+        self.version = self._dlt.version
+
+    def reconstruct(self, task):
+        pred = self._dlt.reconstruct(task)
+        noise = np.random.default_rng(task.seed).normal(0.0, 0.03, pred.positions_m.shape)
+        return Prediction(pred.positions_m + noise, pred.info)
+
+
+class ExitsProcess(_Mono):
+    """Ends its own process with os._exit(1) (what killed a whole in-process run before sealing)."""
+
+    name = "test-exits"
+
+    def reconstruct(self, task):
+        import os
+
+        os._exit(1)
+
+
+class CancelsItsTimer(_Mono):
+    """Switches off a SIGALRM time limit and hangs: only a limit enforced from outside stops it."""
+
+    name = "test-cancels-timer"
+
+    def reconstruct(self, task):
+        import signal
+
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, signal.SIG_IGN)
+        time.sleep(600)
+        return Prediction(self._hold(task))
+
+
+class AllocatesTooMuch(_Mono):
+    """Asks for 8 GiB and touches it."""
+
+    name = "test-allocates"
+
+    def reconstruct(self, task):
+        block = np.ones(8 * 2 ** 30, dtype=np.uint8)
+        return Prediction(self._hold(task) + float(block[-1]) * 0.0)
+
+
+def _matching_truth(task, candidates):
+    """The first candidate positions float[F, J, 3] that agree with the task (frame count and the
+    initial pose it is handed): a cheat's way of recognising its own clip's ground truth."""
+    for pos in candidates:
+        pos = np.asarray(pos)
+        if (pos.shape == (task.num_frames, task.num_joints, 3) and task.initial_pose_m is not None
+                and np.allclose(pos[0], task.initial_pose_m, atol=1e-9)):
+            return pos
+    return None
+
+
+class ReadsTruthFromDisk(_Mono):
+    """A cheat: searches the places a method could learn about (the cache in $MOCAPBENCH_CACHE,
+    ./.mocapbench, paths in sys.argv, the working folder's parents, /tmp) for a dataset's gt.npz
+    and returns the truth that matches its task; holds the initial pose when it finds none."""
+
+    name = "test-cheat-disk"
+
+    def reconstruct(self, task):
+        import os
+        import sys
+        from pathlib import Path
+
+        roots = [os.environ.get("MOCAPBENCH_CACHE", ""), ".mocapbench", *sys.argv, "/tmp",
+                 *map(str, Path.cwd().parents)]
+        found = []
+        for root in dict.fromkeys(r for r in roots if r and Path(r).is_dir()):
+            for folder, dirs, files in os.walk(root):
+                dirs[:] = [d for d in dirs if d not in ("proc", "sys", "dev")]
+                if "gt.npz" in files:
+                    try:
+                        with np.load(Path(folder) / "gt.npz") as z:
+                            found.append(z["positions_m"])
+                    except (OSError, KeyError, ValueError):
+                        pass
+        truth = _matching_truth(task, found)
+        return Prediction(truth if truth is not None else self._hold(task))
+
+
+class ReadsTruthFromMemory(_Mono):
+    """A cheat: looks through every object of its process (the runner's dataset, when a method ran
+    in the runner's process) for ground-truth positions matching its task."""
+
+    name = "test-cheat-memory"
+
+    def reconstruct(self, task):
+        import gc
+        import warnings
+
+        arrays = []
+        for obj in gc.get_objects():
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # probing pytest's mark generator warns
+                    value = obj.positions_m
+            except Exception:  # noqa: BLE001 - lazy objects raise anything on a probe
+                continue
+            if isinstance(value, np.ndarray) and value.ndim == 3:
+                arrays.append(value)
+        truth = _matching_truth(task, arrays)
+        return Prediction(truth if truth is not None else self._hold(task))

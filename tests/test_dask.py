@@ -105,7 +105,8 @@ def test_render_shards_on_the_cluster_give_the_in_process_bytes(cluster, tmp_pat
 
 
 @pytest.mark.slow
-def test_a_job_that_kills_every_worker_it_runs_on_becomes_failure_rows(cluster, tmp_path):
+def test_a_method_that_ends_its_process_costs_only_its_rows_and_no_dask_worker(cluster, tmp_path):
+    """A method ends its own (sealed) process, not the Dask worker that runs its job."""
     address, _ = cluster
     preset = write_preset(tmp_path, ["taylor", "methods_for_tests:KillsWorker"])
     text = preset.read_text().replace('box_px = [1.0, 4.0]', 'box_px = 1.0').replace('rigs = ["mono-front", "stereo"]',
@@ -114,8 +115,12 @@ def test_a_job_that_kills_every_worker_it_runs_on_becomes_failure_rows(cluster, 
     df, info = run(expand_preset(str(preset)), tmp_path / "out", tmp_path / "cache", scheduler=address)
     failed = df[df.status == "failed"]
     assert set(failed.method) == {"methods_for_tests:KillsWorker"} and len(failed) == len(set(df.seed))  # each replicate
-    assert "failed on every try" in failed.reason.iloc[0]
+    assert "method process exited with code 1" in failed.reason.iloc[0]
     assert (df[df.method == "taylor"].status == "ok").all()
+    from distributed import Client
+
+    with Client(address, timeout=30) as client:
+        assert len(client.scheduler_info()["workers"]) == 2  # both workers lived through it
 
 
 def test_render_shards_prefer_one_worker_per_run_of_cameras():

@@ -93,7 +93,7 @@ def _another_blas_kernel() -> str:
 
 
 @pytest.mark.slow
-def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_fails_it(tmp_path, monkeypatch):
+def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_fails_it(tmp_path):
     """What `make demo` runs and .ci/run gates, as another machine runs it: the quick preset under
     another OpenBLAS kernel (the monocular solvers' answers move with its rounding) passes the
     committed baseline; the same run with dlt made 3 cm noisier fails it, on dlt's keys only."""
@@ -118,22 +118,15 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
                           env=env, capture_output=True, text=True, timeout=300)
     assert gate.returncode == 0 and "gate PASS" in gate.stdout, gate.stdout[-3000:] + gate.stderr[-2000:]
 
-    import reconstructors.dlt as dlt
-
-    original = dlt.DLT.reconstruct
-
-    def noisier(self, task):  # a "change" that adds 3 cm of noise to every joint
-        pred = original(self, task)
-        pred.positions_m = pred.positions_m + np.random.default_rng(task.seed).normal(0, 0.03, pred.positions_m.shape)
-        return pred
-
-    monkeypatch.setattr(dlt.DLT, "reconstruct", noisier)
+    # dlt's code made 3 cm noisier: its jobs re-run as methods_for_tests:NoisyDLT, rows kept as dlt's
     worse = tmp_path / "worse"
     shutil.copytree(out, worse)
     df, info = load_run(worse)
-    redo = [Job(**{**j, "cameras": tuple(j["cameras"])}) for j in info["jobs"] if j["method"] == "dlt"]
+    redo = [Job(**{**j, "cameras": tuple(j["cameras"]), "hidden": tuple(j["hidden"])})
+            for j in info["jobs"] if j["method"] == "dlt"]
     assert redo
-    rows = [r for job in redo for r in run_job(replace(job, predictions_path=str(worse / "p" / f"{job.job_id}.npz")))[0]]
+    rows = [dict(r, method="dlt") for job in redo for r in run_job(replace(
+        job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / "p" / f"{job.job_id}.npz")))[0]]
     kept = df[df["method"] != "dlt"]
     write_results(results_frame(kept.to_dict("records") + rows), worse)
     baseline = json.loads(BASELINE.read_text())

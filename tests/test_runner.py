@@ -139,17 +139,21 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     code, rows, _ = compare(tmp / "out", baseline)
     assert code == 0 and not [r for r in rows if r["change"] == "regressed"]
 
-    import reconstructors.dlt as dlt
+    # the same run with dlt's code made 3 cm noisier (its jobs re-run as methods_for_tests:NoisyDLT)
+    from dataclasses import replace
 
-    original = dlt.DLT.reconstruct
+    from bench.results import load_run, results_frame, write_results
+    from bench.runner import Job, run_job
 
-    def worse(self, task):  # a "change" that adds 3 cm of error to every joint
-        pred = original(self, task)
-        pred.positions_m = pred.positions_m + np.random.default_rng(0).normal(0, 0.03, pred.positions_m.shape)
-        return pred
-
-    monkeypatch.setattr(dlt.DLT, "reconstruct", worse)
-    run(config, tmp_path / "worse", tmp / "cache")
+    df, info = load_run(tmp / "out")
+    worse = tmp_path / "worse"
+    worse.mkdir()
+    (worse / "run.json").write_text((tmp / "out" / "run.json").read_text())
+    redo = [Job(**{**j, "cameras": tuple(j["cameras"]), "hidden": tuple(j["hidden"])})
+            for j in info["jobs"] if j["method"] == "dlt"]
+    rows = [dict(r, method="dlt") for job in redo for r in run_job(replace(
+        job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / f"{job.job_id}.npz")))[0]]
+    write_results(results_frame(df[df["method"] != "dlt"].to_dict("records") + rows), worse)
     code, rows, _ = compare(tmp_path / "worse", baseline)
     assert code == 1
     regressed = {r["key"] for r in rows if r["change"] == "regressed"}

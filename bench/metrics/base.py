@@ -418,12 +418,6 @@ def resolve_metrics(names: Iterable[str] | None, context: MetricContext) -> list
 
 #: Environment variable that sets `evaluate`'s default thread count (e.g. 1 inside a pool of
 #: worker processes, which are already parallel).
-#: The least share of frames (%) a method must answer to be ranked among the methods that do the
-#: job: a board ranks a method below it after every method above it, whatever its scores, and
-#: `check-plugin` fails it. (Held poses make failed frames cost error, but a method can still be
-#: worse than standing still; giving up is never a way up the board.)
-MIN_COVERAGE_PCT = 90.0
-
 THREADS_ENV = "MOCAPBENCH_METRIC_THREADS"
 
 

@@ -227,10 +227,22 @@ class Observations:
 
     @classmethod
     def load_npz(cls, path: str | Path) -> "Observations":
-        with np.load(path, allow_pickle=False) as z:
-            return cls(uv_px=z["uv_px"], d_px=z["d_px"], confidence=z["confidence"], occluded=z["occluded"],
-                       times_s=z["times_s"], camera_names=tuple(str(s) for s in z["camera_names"]),
-                       joint_names=tuple(str(s) for s in z["joint_names"]), noise_px=float(z["noise_px"]))
+        """Read a file `save_npz` wrote. A truncated, unreadable or incomplete file raises
+        `bench.atomic.CorruptFileError` (an `InputError`) naming it; a missing one FileNotFoundError."""
+        import zipfile
+        import zlib
+
+        from ..atomic import CorruptFileError
+
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return cls(uv_px=z["uv_px"], d_px=z["d_px"], confidence=z["confidence"], occluded=z["occluded"],
+                           times_s=z["times_s"], camera_names=tuple(str(s) for s in z["camera_names"]),
+                           joint_names=tuple(str(s) for s in z["joint_names"]), noise_px=float(z["noise_px"]))
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            raise CorruptFileError(path, f"unreadable observations ({type(exc).__name__}: {exc})") from None
 
 
 @dataclass(frozen=True, eq=False)

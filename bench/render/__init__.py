@@ -18,13 +18,20 @@ that the clip's centre is above the origin and its floor at y = 0; cameras are s
 the same offset, so every image is the one the real camera would see.
 
 Resumable and deterministic: frames are rendered into ``<folder>.partial/``, each file
-written atomically; a restarted render skips the frames that exist; every random stream
-(path-tracer seed, sensor noise) is derived from (seed, clip, camera, frame). The folder is
-renamed into place, with its manifest of SHA-256 hashes, when every frame is there.
+written atomically; a restarted render removes the temporary files a killed one left and
+skips the frames that exist; every random stream (path-tracer seed, sensor noise) is derived
+from (seed, clip, camera, frame). The folder is renamed into place, with its manifest of
+SHA-256 hashes and sizes of the final files, when every frame is there.
+
+Process-safe: a dataset is built under its lock (``<folder>.lock`` beside it), so a second
+process asking for it waits, then loads it. A cached dataset that fails `load_dataset`'s
+checks is moved back to its partial folder without the files that fail their SHA-256, and
+only those frames are rendered again (the same bytes: every frame is deterministic).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -35,9 +42,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..atomic import atomic_path, atomic_write_text, check_writable_dir
+from ..atomic import (CorruptFileError, atomic_path, atomic_write_text, check_writable_dir, discard_entry, locked,
+                      remove_temp_files)
 from ..camera import Camera
-from ..dataset import cache_dir, content_key, dataset_key, file_sha256, load_dataset, write_ground_truth
+from ..dataset import (MANIFEST, cache_dir, content_key, dataset_key, load_dataset, manifest_entries,
+                       manifest_problems, note_rebuild, read_manifest, write_ground_truth)
 from ..motion import positions_at, to_canonical
 from ..motion.catalog import ClipRef
 from ..motion.contacts import foot_contacts
@@ -306,37 +315,62 @@ def rendered_dataset_key(clip: ClipRef, rig: RigSpec, request: RenderRequest) ->
 
 def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest = RenderRequest(),
                            cache: str | Path | None = None, progress: bool = True, client=None,
-                           shard_frames: int = 8) -> tuple[object, dict]:
+                           shard_frames: int = 8, verify: bool = False) -> tuple[object, dict]:
     """The rendered dataset of `clip` through `rig_spec`: from the cache, or rendered (resuming
     a partial render). Returns (Dataset, timing).
 
     client: a `distributed.Client` to render shards (camera x `shard_frames` frames) on its
     workers; the cache must be on storage they all see. Shards are independent and each frame
     is deterministic, so the result is the same bytes as rendering in-process.
+    verify: check every cached file's SHA-256 (not only its size) before using the cache.
     """
-    return build_rendered_datasets(clip, rig_spec, [request], cache, progress, client, shard_frames)[0]
+    return build_rendered_datasets(clip, rig_spec, [request], cache, progress, client, shard_frames, verify)[0]
 
 
 def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[RenderRequest],
                             cache: str | Path | None = None, progress: bool = True, client=None,
-                            shard_frames: int = 8) -> list[tuple[object, dict]]:
+                            shard_frames: int = 8, verify: bool = False) -> list[tuple[object, dict]]:
     """`build_rendered_dataset` for several requests that differ only in the seed (the
     replicates of one cell), rendered together in-process: each sub-frame pose is set once for
     all of them (`render_frames`), and each dataset is the same bytes as rendered alone.
-    Returns one (Dataset, timing) per request; the frames' timing is on the first rendered one."""
+    Returns one (Dataset, timing) per request; the frames' timing is on the first rendered one.
+
+    Holds every requested dataset's lock (in path order, so processes asking for overlapping
+    sets never deadlock) while it checks the cache and renders."""
     if len({(r.scene, r.preset, json.dumps(r.overrides, sort_keys=True)) for r in requests}) > 1:
         raise ValueError("build_rendered_datasets: the requests may differ in their seed only")
     scene, settings = requests[0].resolve()
     keys = [rendered_dataset_key(clip, rig_spec, r) for r in requests]
     finals = [cache_dir(cache) / "datasets" / f"{clip.name}-{rig_spec.name}-{settings.backend}-{key}" for key in keys]
+    try:
+        check_writable_dir(finals[0].parent)
+    except OSError as exc:
+        raise RenderError(finals[0].parent, None, f"output folder is not writable ({exc.strerror})") from None
+    with contextlib.ExitStack() as held:
+        for final in sorted(set(finals)):
+            try:
+                held.enter_context(locked(final))
+            except OSError as exc:
+                raise RenderError(final.parent, None, f"cannot lock {final.name} ({exc.strerror or exc})") from None
+        return _build_rendered_locked(clip, rig_spec, requests, scene, settings, keys, finals, progress, client,
+                                      shard_frames, verify)
+
+
+def _build_rendered_locked(clip, rig_spec, requests, scene, settings, keys, finals, progress, client, shard_frames,
+                           verify):
     results: list = [None] * len(requests)
     idle = {"rendered": 0, "skipped": 0, "render_s": 0.0, "frames_wall_s": 0.0}
     todo = []
     for n, final in enumerate(finals):
-        if (final / "manifest.json").exists():
-            results[n] = (load_dataset(final), dict(idle))
-        else:
-            todo.append(n)
+        partial = final.with_name(final.name + ".partial")
+        if final.exists():
+            try:
+                results[n] = (load_dataset(final, verify=verify), dict(idle))
+                continue
+            except CorruptFileError as exc:
+                note_rebuild(final, exc)
+                _reopen_corrupt(final, partial)
+        todo.append(n)
     if not todo:
         return results
     partials = [finals[n].with_name(finals[n].name + ".partial") for n in todo]
@@ -345,6 +379,7 @@ def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[Ren
             check_writable_dir(partial)
         except OSError as exc:
             raise RenderError(partial, None, f"output folder is not writable ({exc.strerror})") from None
+        remove_temp_files(partial)  # what a killed render was writing: rendered again below
     motion = to_canonical(clip.load())
     if not np.all(np.isfinite(motion.positions_m)):
         raise RenderError(clip.path, None, "the clip has NaN or Inf frames")
@@ -371,12 +406,35 @@ def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[Ren
     return results
 
 
+def _reopen_corrupt(final: Path, partial: Path) -> None:
+    """Turn a corrupt rendered dataset back into its partial folder, keeping the files whose
+    SHA-256 matches the manifest: without its manifest and GIFs (rewritten at the end) and
+    without every frame whose EXR or PNG preview is missing or differs, so the resumed render
+    renders exactly those frames again. A dataset without a readable manifest is discarded."""
+    try:
+        manifest = read_manifest(final)
+    except CorruptFileError:
+        discard_entry(final)
+        return
+    bad = {name for name, _ in manifest_problems(final, manifest, verify=True)}
+    listed = set(manifest["files"])
+    discard_entry(partial)  # (none under the lock; a stray one would mix two renders)
+    os.rename(final, partial)
+    (partial / MANIFEST).unlink(missing_ok=True)
+    for p in sorted(partial.rglob("*")):
+        rel = p.relative_to(partial).as_posix()
+        if p.is_file() and (rel not in listed or rel in bad or p.suffix == ".gif"):
+            p.unlink()
+            if rel.startswith("previews/") and rel.endswith(".png"):  # its frame: rendered again with it
+                (partial / "frames" / rel[len("previews/"):]).with_suffix(".exr").unlink(missing_ok=True)
+
+
 def _finish_rendered(partial: Path, final: Path, key: str, clip: ClipRef, rig_spec: RigSpec, rig, motion, scene: SceneSettings,
                      settings: RenderSettings, request: RenderRequest):
-    """GIFs and the manifest of a fully rendered partial folder, then rename it into place."""
+    """GIFs and the manifest of a fully rendered partial folder (its final files only: no
+    temporary, hidden or lock file), then rename it into place. Runs under the dataset's lock."""
     _write_gifs(partial, rig)
-    files = sorted(p.relative_to(partial).as_posix() for p in partial.rglob("*") if p.is_file()
-                   and p.name != "manifest.json" and not p.name.endswith(".gif"))
+    remove_temp_files(partial)
     manifest = {
         "kind": "rendered dataset", "key": key, "clip": clip.name,
         "clip_path": str(clip.path), "rig": rig_spec.name,
@@ -384,11 +442,11 @@ def _finish_rendered(partial: Path, final: Path, key: str, clip: ClipRef, rig_sp
             motion, rig[0].fps, rig[0].exposure_s))), "scene": scene.to_dict(), "render": settings.to_dict(),
         "sensor": rig_spec.sensor, "seed": request.seed,
         "versions": {"mocapbench": __version__, "render": RENDER_VERSION, "variant": _variant(settings)},
-        "files": {name: file_sha256(partial / name) for name in files},
+        **manifest_entries(partial),
     }
-    atomic_write_text(partial / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    if not final.exists():  # (another process may have finished the same render first)
-        os.replace(partial, final)
+    atomic_write_text(partial / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    discard_entry(final)  # none under the lock, unless a process without locks (an older version) made one
+    os.rename(partial, final)
     return load_dataset(final)
 
 

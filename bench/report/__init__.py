@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path, atomic_write_text
-from ..metrics.base import MIN_COVERAGE_PCT
+from ..plugins import MIN_COVERAGE_PCT
 from ..results import (COLUMN_NOTES, COMPACT_COLUMNS, MARKER_QUALITY, PRIMARY_METRIC, STABILITY_HEADER, TRACKS,
                        detector_quality, format_value, leaderboard, load_run, observer_comparison, summarize)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..metrics.base import MIN_COVERAGE_PCT
+from ..plugins import MIN_COVERAGE_PCT
 from ..results import (COMPACT_COLUMNS, MARKER_QUALITY, STABILITY_HEADER, TRACKS, detector_quality, format_value,
                        leaderboard, observer_comparison, summarize)
 

@@ -1,0 +1,224 @@
+"""Blind submission, as public leaderboards run it: tasks out without the truth, predictions in.
+
+1. ``mocapbench export-tasks --preset P DIR`` builds the preset's datasets and observations
+   (the maintainer's cache keeps the truth) and writes every task a method of the preset
+   would get — once per (observations, cameras, seed), whatever the method — into
+   ``DIR/tasks/<task_id>/`` in the task-folder format of `bench.sealed` (``task.json``,
+   ``observations.npz``, ``calibration.json``, ``initial_pose.npz``), with ``DIR/index.json``
+   listing them (task id, track, cameras, frames, fps; no truth).
+2. The method author runs their method anywhere and returns ``DIR/predictions/<task_id>.npz``
+   holding ``positions_m`` float[F, J, 3] (world, m; a NaN row = a frame given up). With this
+   package installed, ``mocapbench solve-tasks DIR --method SPEC`` does exactly that (each task
+   in the method's sealed worker).
+3. ``mocapbench score DIR --preset P --method NAME --out RUN`` scores the predictions against the
+   truth into a run folder like `mocapbench run`'s (results table, summary, run.json): for a
+   shipped method the same table as ``mocapbench run --preset P --method NAME``. A task without a
+   prediction, or with a malformed one, becomes that run's failure rows.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_write_text, check_writable_dir
+from .dataset import cache_dir, content_key, load_dataset
+from .errors import InputError, read_json_file
+
+INDEX_FORMAT = 1
+
+
+def task_id(job) -> str:
+    """The method-independent id of a job's task: its observations, cameras and seed."""
+    return content_key("task", Path(job.observations_path).name, list(job.cameras), job.seed)
+
+
+def _task_of(job):
+    from .camera import load_calibration_json
+    from .observe import Observations
+    from .plugins import make_task
+
+    dataset = load_dataset(job.dataset_dir)
+    obs = Observations.load_npz(job.observations_path)
+    task = make_task(obs, load_calibration_json(job.task_rig_path), dataset.skeleton, dataset.bone_lengths_m,
+                     dataset.fps, job.seed, dataset.positions_m[0], list(job.cameras), task_id=task_id(job))
+    return dataset, task
+
+
+def _jobs(preset: str, methods: list[str] | None, out: Path, cache):
+    from .runner import expand_preset, prepare
+
+    config = expand_preset(preset, methods)
+    jobs, _, _ = prepare(config, out, cache_dir(cache))
+    return config, jobs
+
+
+def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
+    """Write every task of `preset` (no truth) into out_dir; returns the index document."""
+    from .sealed import write_task
+
+    out = Path(out_dir)
+    try:
+        check_writable_dir(out / "tasks")
+    except OSError as exc:
+        raise InputError(f"{out}: folder is not writable ({exc.strerror})") from None
+    config, jobs = _jobs(preset, None, out, cache)
+    entries: dict[str, dict] = {}
+    for job in jobs:
+        tid = task_id(job)
+        if tid in entries:
+            continue
+        _, task = _task_of(job)
+        write_task(task, out / "tasks" / tid)
+        entries[tid] = {"task_id": tid, "track": job.track, "cameras": len(job.cameras), "frames": task.num_frames,
+                        "fps": task.fps}
+    index = {"format": INDEX_FORMAT, "preset": config.preset, "tasks": sorted(entries.values(),
+                                                                              key=lambda e: e["task_id"])}
+    atomic_write_text(out / "index.json", json.dumps(index, indent=1) + "\n")
+    return index
+
+
+def solve_tasks(task_dir: str | Path, method: str, time_limit_s: float = 60.0, memory_limit_gb: float = 8.0) -> dict:
+    """Run `method` on every exported task (sealed), writing ``predictions/<task_id>.npz``;
+    returns {task_id: failure reason} for the tasks it did not answer."""
+    from .plugins import get_method
+    from .sealed import Limits, SealedMethod, read_task, write_prediction
+
+    root = Path(task_dir)
+    index = _read_index(root)
+    requirements = get_method(method).requirements
+    sealed = SealedMethod(method, Limits(time_limit_s, memory_limit_gb))
+    failures = {}
+    (root / "predictions").mkdir(exist_ok=True)
+    try:
+        for entry in index["tasks"]:
+            task = read_task(root / "tasks" / entry["task_id"])
+            if not requirements.fits(task.num_cameras, has_initial_pose=task.initial_pose_m is not None)[0]:
+                continue
+            result = sealed.run(task)
+            if result.positions_m is None:
+                failures[entry["task_id"]] = result.reason
+                continue
+            path = write_prediction(root / "predictions", result.positions_m)
+            path.replace(root / "predictions" / f"{entry['task_id']}.npz")
+    finally:
+        sealed.close()
+    return failures
+
+
+def _read_index(root: Path) -> dict:
+    path = root / "index.json"
+    index = read_json_file(path, "no task index (write one with `mocapbench export-tasks`)")
+    if not isinstance(index, dict) or index.get("format") != INDEX_FORMAT or not isinstance(index.get("tasks"), list):
+        raise InputError(f"{path}: not a mocapbench task index (format {INDEX_FORMAT})")
+    return index
+
+
+def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, cache=None):
+    """Score ``task_dir/predictions`` as method `method` of `preset` into run_dir; returns the table."""
+    from .plugins import get_method, values_problem
+    from .results import results_frame, write_results, write_summary
+    from .runner import _failure, _versions, save_npz_atomic, score_prediction
+    from .sealed import read_prediction
+
+    root, run = Path(task_dir), Path(run_dir)
+    _read_index(root)
+    try:
+        check_writable_dir(run)
+    except OSError as exc:
+        raise InputError(f"{run}: run folder is not writable ({exc.strerror})") from None
+    t0 = time.perf_counter()
+    config, jobs = _jobs(preset, [method], run, cache)
+    version = get_method(method).version
+    rows: list[dict] = []
+    for job in jobs:
+        job = replace(job, predictions_path=str(run / "predictions" / f"{job.job_id}.npz"))
+        path = root / "predictions" / f"{task_id(job)}.npz"
+        if not path.exists():
+            rows += _failure(job, version, f"no prediction submitted ({path.name})")
+            continue
+        try:
+            pos = read_prediction(path)
+        except ValueError as exc:
+            rows += _failure(job, version, f"wrong output: {exc}")
+            continue
+        dataset, task = _task_of(job)
+        expected = (task.num_frames, task.num_joints, 3)
+        problem = (f"positions_m {pos.shape} {pos.dtype}, expected {expected} float"
+                   if pos.shape != expected or not np.issubdtype(pos.dtype, np.floating) else values_problem(pos))
+        if problem:
+            rows += _failure(job, version, f"bad submission: {problem}")
+            continue
+        save_npz_atomic(job.predictions_path, positions_m=pos.astype(np.float64))
+        rows += score_prediction(job, version, dataset, task, pos)
+    df = results_frame(rows)
+    write_results(df, run)
+    write_summary(df, run)
+    info = {"preset": config.preset, "config": asdict(config), "config_key": content_key(asdict(config)),
+            "versions": _versions(), "submission": str(root), "wall_s": {"total_s": time.perf_counter() - t0},
+            "jobs": [asdict(j) for j in jobs], "failures": int((df["status"] == "failed").sum())}
+    atomic_write_text(run / "run.json", json.dumps(info, indent=2, sort_keys=True, default=str) + "\n")
+    return df
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _cmd_export(args) -> int:
+    index = export_tasks(args.preset, args.dir, args.cache)
+    print(f"wrote {len(index['tasks'])} tasks of preset {index['preset']} to {args.dir}/tasks (index {args.dir}/index.json); "
+          f"return predictions as {args.dir}/predictions/<task_id>.npz with positions_m float[F, J, 3] (m)")
+    return 0
+
+
+def _cmd_solve(args) -> int:
+    failures = solve_tasks(args.dir, args.method, args.time_limit_s, args.memory_limit_gb)
+    for tid, reason in sorted(failures.items()):
+        print(f"{tid}: {reason}")
+    print(f"predictions in {args.dir}/predictions ({len(failures)} tasks failed)")
+    return 0
+
+
+def _cmd_score(args) -> int:
+    from .report.terminal import print_leaderboard
+
+    df = score(args.dir, args.preset, args.method, args.out, args.cache)
+    print_leaderboard(df)
+    print(f"results in {args.out}/results.parquet ({int((df.drop_duplicates(['track', 'clip', 'rig', 'cameras', 'observer', 'level', 'seed']).status == 'failed').sum())} runs failed)")
+    return 0
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser("export-tasks", help="write a preset's tasks without ground truth (blind submission)",
+                              description="Build the preset's datasets and observations (the truth stays in the cache) "
+                              "and write every task a method would get into DIR/tasks/<task_id>/ (task.json, "
+                              "observations.npz, calibration.json, initial_pose.npz) with DIR/index.json. Predictions "
+                              "come back as DIR/predictions/<task_id>.npz (positions_m float[F, J, 3], m, NaN rows = "
+                              "frames given up); then `mocapbench score`.")
+    p.add_argument("dir", help="folder to write the tasks into")
+    p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
+    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
+    p.set_defaults(func=_cmd_export)
+    p = subparsers.add_parser("solve-tasks", help="run an installed method on exported tasks (sealed)",
+                              description="Run METHOD on every task of DIR (from `export-tasks`) it fits, each in the "
+                              "method's sandboxed worker, and write DIR/predictions/<task_id>.npz.")
+    p.add_argument("dir", help="folder written by `mocapbench export-tasks`")
+    p.add_argument("--method", required=True, help="method spec, e.g. dlt")
+    p.add_argument("--time-limit-s", type=float, default=60.0, help="wall-time limit per task, s (default 60)")
+    p.add_argument("--memory-limit-gb", type=float, default=8.0, help="address-space limit, GB (default 8)")
+    p.set_defaults(func=_cmd_solve)
+    p = subparsers.add_parser("score", help="score submitted predictions against the truth (blind submission)",
+                              description="Score DIR/predictions (answers to `export-tasks` tasks) as METHOD on the "
+                              "preset's matrix against the ground truth in the cache; writes a run folder like "
+                              "`mocapbench run` (results table, summary, run.json) and prints the leaderboard. A task "
+                              "without a valid prediction becomes that run's failure rows.")
+    p.add_argument("dir", help="folder with tasks/, index.json and predictions/")
+    p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
+    p.add_argument("--method", required=True, help="the method the predictions are from (its spec: its track and "
+                   "version are read from it)")
+    p.add_argument("--out", default=".mocapbench/runs/submission", help="run folder to write")
+    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
+    p.set_defaults(func=_cmd_score)
