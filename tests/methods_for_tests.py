@@ -142,14 +142,19 @@ class AllocatesTooMuch(_Mono):
 
 
 def _matching_truth(task, candidates):
-    """The first candidate positions float[F, J, 3] that agree with the task (frame count and the
-    initial pose it is handed): a cheat's way of recognising its own clip's ground truth."""
+    """The candidate positions float[F, J, 3] whose projection through the task's cameras best
+    matches its observations (within a pixel): a cheat's way of recognising its own clip's truth."""
+    best, best_px = None, 1.0
     for pos in candidates:
         pos = np.asarray(pos)
-        if (pos.shape == (task.num_frames, task.num_joints, 3) and task.initial_pose_m is not None
-                and np.allclose(pos[0], task.initial_pose_m, atol=1e-9)):
-            return pos
-    return None
+        if pos.shape != (task.num_frames, task.num_joints, 3):
+            continue
+        uv = task.rig.project(pos).transpose(1, 0, 2, 3)  # [F, C, J, 2]
+        with np.errstate(invalid="ignore"):
+            px = float(np.nanmean(np.linalg.norm(uv - task.observations.uv_px, axis=-1)))
+        if px < best_px:
+            best, best_px = pos, px
+    return best
 
 
 class ReadsTruthFromDisk(_Mono):
