@@ -197,6 +197,23 @@ class SealedResult:
 
 
 _WARNED: set[str] = set()
+#: Work folders are named after the process that owns them, so a process that died without
+#: cleaning up (a killed pool or Dask worker) leaves folders the next one can tell are stale.
+ROOT_PREFIX = "mocapbench-sealed-"
+
+
+def _sweep_stale_roots() -> None:
+    """Remove the work folders of processes that no longer exist."""
+    for folder in Path(tempfile.gettempdir()).glob(f"{ROOT_PREFIX}*-*"):
+        pid = folder.name[len(ROOT_PREFIX):].split("-", 1)[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+        except PermissionError:  # another user's live process
+            pass
 
 
 def bwrap_path() -> str | None:
@@ -274,7 +291,8 @@ class SealedMethod:
         self.spec, self.limits = spec, limits
         self.hidden = [Path(h) for h in (hidden or [])]
         self.sandbox = (bwrap_path() is not None) if sandbox is None else sandbox
-        self.root = Path(tempfile.mkdtemp(prefix="mocapbench-sealed-"))
+        _sweep_stale_roots()
+        self.root = Path(tempfile.mkdtemp(prefix=f"{ROOT_PREFIX}{os.getpid()}-"))
         self._proc: subprocess.Popen | None = None
         self._reply = None
         self._count = 0

@@ -145,3 +145,18 @@ def test_export_tasks_then_score_gives_the_run_table(tmp_path, method):
     assert len(failed) == 1 and failed.reason.iloc[0].startswith(f"no prediction submitted ({first.name})")
     runs = ["track", "clip", "rig", "cameras", "observer", "level", "seed"]
     assert short.drop_duplicates(runs).shape[0] == ran.drop_duplicates(runs).shape[0]  # every run has its rows
+
+
+def test_work_folders_of_dead_processes_are_swept(tmp_path):
+    """A worker's folder is named after its owner; a process killed before cleaning up leaves one
+    that the next sealed method removes."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    code = "import os; from bench.sealed import SealedMethod; m = SealedMethod('dlt'); print(m.root); os._exit(0)"
+    root = Path(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip())
+    assert root.is_dir() and root.parent == Path(tempfile.gettempdir())
+    SealedMethod("dlt").close()
+    assert not root.exists()
