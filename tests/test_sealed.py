@@ -96,7 +96,9 @@ def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbeh
                      dataset.skeleton, dataset.bone_lengths_m, dataset.fps, job["seed"], dataset.positions_m[0],
                      list(job["cameras"]))
     for cheat in ("methods_for_tests:ReadsTruthFromDisk", "methods_for_tests:ReadsTruthFromMemory"):
-        assert np.array_equal(get_method(cheat).reconstruct(task).positions_m, dataset.positions_m), cheat
+        # (another test's cache in /tmp may hold the same clip computed with other rounding: to 1e-6 m)
+        np.testing.assert_allclose(get_method(cheat).reconstruct(task).positions_m, dataset.positions_m, atol=1e-6,
+                                   err_msg=cheat)
 
 
 def test_check_plugin_runs_the_method_sealed_under_the_same_limits(capsys):
