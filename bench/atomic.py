@@ -35,10 +35,6 @@ class CorruptFileError(InputError):
     matching its manifest, non-finite where it must be finite). ``path`` names the file,
     ``cause`` says what is wrong; the message is ``"<path>: <cause>"``."""
 
-    def __init__(self, path: str | Path, cause: str):
-        self.path = str(path)
-        self.cause = cause
-        super().__init__(f"{self.path}: {cause}")
 
 
 def is_temp_name(name: str) -> bool:

@@ -65,7 +65,7 @@ def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
     try:
         check_writable_dir(out / "tasks")
     except OSError as exc:
-        raise InputError(f"{out}: folder is not writable ({exc.strerror})") from None
+        raise InputError(out, None, f"folder is not writable ({exc.strerror})") from None
     config, jobs = _jobs(preset, None, out, cache)
     entries: dict[str, dict] = {}
     for job in jobs:
@@ -114,7 +114,7 @@ def _read_index(root: Path) -> dict:
     path = root / "index.json"
     index = read_json_file(path, "no task index (write one with `mocapbench export-tasks`)")
     if not isinstance(index, dict) or index.get("format") != INDEX_FORMAT or not isinstance(index.get("tasks"), list):
-        raise InputError(f"{path}: not a mocapbench task index (format {INDEX_FORMAT})")
+        raise InputError(path, "format", f"not a mocapbench task index (format {INDEX_FORMAT})")
     return index
 
 
@@ -130,7 +130,7 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     try:
         check_writable_dir(run)
     except OSError as exc:
-        raise InputError(f"{run}: run folder is not writable ({exc.strerror})") from None
+        raise InputError(run, None, f"run folder is not writable ({exc.strerror})") from None
     t0 = time.perf_counter()
     config, jobs = _jobs(preset, [method], run, cache)
     version = get_method(method).version

@@ -83,11 +83,6 @@ class CalibrationError(InputError):
     (``cameras[1].K``, ``cam_0.size``) and ``cause`` what is wrong with it.
     """
 
-    def __init__(self, path: str | Path | None, field_name: str, cause: str):
-        self.path = None if path is None else str(path)
-        self.field = field_name
-        self.cause = cause
-        super().__init__(f"{self.path or '<camera>'}: {field_name}: {cause}")
 
 
 def _as_array(value: Any, shape: tuple[int, ...], path, field_name: str) -> np.ndarray:

@@ -139,7 +139,7 @@ def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = N
         remove_stale_builds(folder)
         motion = to_canonical(clip.load())
         if not np.all(np.isfinite(motion.positions_m)):
-            raise InputError(f"{clip.path}: the clip has NaN or Inf frames")
+            raise InputError(clip.path, None, "the clip has NaN or Inf frames")
         rig = frame_rig(rig_spec, motion)
 
         def fill(tmp: Path):
@@ -189,12 +189,12 @@ def read_manifest(folder: str | Path) -> dict:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         if not Path(folder).is_dir():
-            raise InputError(f"{folder}: no such dataset folder") from None
-        raise CorruptFileError(path, "missing: not a complete dataset folder") from None
+            raise InputError(folder, None, "no such dataset folder") from None
+        raise CorruptFileError(path, None, "missing: not a complete dataset folder") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CorruptFileError(path, f"unreadable manifest ({exc})") from None
+        raise CorruptFileError(path, None, f"unreadable manifest ({exc})") from None
     if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
-        raise CorruptFileError(path, "not a dataset manifest (no 'files' table)")
+        raise CorruptFileError(path, None, "not a dataset manifest (no 'files' table)")
     return manifest
 
 
@@ -275,11 +275,11 @@ def load_dataset(folder: str | Path, verify: bool = False) -> Dataset:
     if problems:
         name, cause = problems[0]
         more = f" (and {len(problems) - 1} more file(s))" if len(problems) > 1 else ""
-        raise CorruptFileError(folder / name, cause + more)
+        raise CorruptFileError(folder / name, None, cause + more)
     try:
         rig = load_calibration_json(folder / "calibration.json")
     except InputError as exc:
-        raise CorruptFileError(folder / "calibration.json", f"unreadable calibration ({exc})") from None
+        raise CorruptFileError(folder / "calibration.json", None, f"unreadable calibration ({exc})") from None
     arrays = _read_ground_truth(folder / "gt.npz", manifest, len(rig))
     skeleton = Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, arrays["offsets_m"])
     return Dataset(path=folder, key=manifest["key"], clip=manifest["clip"], rig_name=manifest["rig"], rig=rig,
@@ -294,19 +294,19 @@ def _read_ground_truth(path: Path, manifest: dict, n_cameras: int) -> dict:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
-        raise CorruptFileError(path, "missing") from None
+        raise CorruptFileError(path, None, "missing") from None
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise CorruptFileError(path, f"unreadable ({type(exc).__name__}: {exc})") from None
+        raise CorruptFileError(path, None, f"unreadable ({type(exc).__name__}: {exc})") from None
     missing = [k for k in GT_ARRAYS if k not in arrays]
     if missing:
-        raise CorruptFileError(path, f"no {', '.join(missing)} array(s)")
+        raise CorruptFileError(path, None, f"no {', '.join(missing)} array(s)")
     for k in GT_FINITE:
         a = arrays[k]
         if not np.issubdtype(a.dtype, np.number):
-            raise CorruptFileError(path, f"{k}: {a.dtype} values, expected numbers")
+            raise CorruptFileError(path, None, f"{k}: {a.dtype} values, expected numbers")
         bad = a.size - np.count_nonzero(np.isfinite(a))
         if bad:
-            raise CorruptFileError(path, f"{k}: {bad} of {a.size} values are NaN or Inf (the ground truth must be "
+            raise CorruptFileError(path, None, f"{k}: {bad} of {a.size} values are NaN or Inf (the ground truth must be "
                                          "finite)")
     f = arrays["times_s"].shape[0] if arrays["times_s"].ndim == 1 else -1
     j = len(CANONICAL_JOINTS)
@@ -314,9 +314,9 @@ def _read_ground_truth(path: Path, manifest: dict, n_cameras: int) -> dict:
                 "visible": (f, n_cameras, j), "contacts": (f, 4), "offsets_m": (j, 3), "fps": ()}
     for k, shape in expected.items():
         if arrays[k].shape != shape:
-            raise CorruptFileError(path, f"{k}: shape {arrays[k].shape}, expected {shape}")
+            raise CorruptFileError(path, None, f"{k}: shape {arrays[k].shape}, expected {shape}")
     if "frames" in manifest and manifest["frames"] != f:
-        raise CorruptFileError(path, f"{f} frames, the manifest says {manifest['frames']}")
+        raise CorruptFileError(path, None, f"{f} frames, the manifest says {manifest['frames']}")
     return arrays
 
 
@@ -328,7 +328,7 @@ def check_cached_observations(obs_path: Path, rig_path: Path, dataset: Dataset) 
     obs = Observations.load_npz(obs_path)  # CorruptFileError naming it when truncated or unreadable
     rig = load_calibration_json(rig_path)
     if obs.num_frames != dataset.num_frames or obs.uv_px.shape[1] != len(dataset.rig) or len(rig) != len(dataset.rig):
-        raise CorruptFileError(obs_path, f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
+        raise CorruptFileError(obs_path, None, f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
                                          f"{len(rig)}), the dataset has {dataset.num_frames} x {len(dataset.rig)}")
 
 

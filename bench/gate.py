@@ -70,7 +70,7 @@ def baseline_from_run(run_dir: str | Path) -> dict:
     df, info = load_run(run_dir)
     summary = summarize(df, GROUPS)
     if summary.empty or int(summary["replicates"].max()) < 2:
-        raise InputError(f"{run_dir}: a baseline needs replicates (the run has one run per cell; set "
+        raise InputError(run_dir, None, f"a baseline needs replicates (the run has one run per cell; set "
                          "[run] replicates = 3 or more in the preset)")
     return {
         "format": BASELINE_FORMAT,
@@ -168,7 +168,7 @@ def _cmd_gate(args) -> int:
         return 0
     baseline = read_json_file(path, "no baseline (write one with --update)")
     if not isinstance(baseline, dict) or "values" not in baseline:
-        raise InputError(f"{path}: not a mocapbench baseline (no 'values')")
+        raise InputError(path, "values", "not a mocapbench baseline (no 'values')")
     code, rows, reason = compare(args.run, baseline)
     if rows:
         table = Table(title=f"gate: {args.run} vs {path} (mean [95 % interval])")

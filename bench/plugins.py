@@ -159,8 +159,8 @@ def _load_target(name: str) -> Callable[..., Reconstructor] | type[Reconstructor
         try:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as exc:
-            raise InputError(f"cannot load method '{name}': {exc}") from None
-    raise InputError(f"unknown method '{name}' (available: {', '.join(available_methods())})")
+            raise InputError(None, f"method '{name}'", f"cannot load: {exc}") from None
+    raise InputError(None, f"method '{name}'", f"unknown method (available: {', '.join(available_methods())})")
 
 
 _SPEC = re.compile(r"^\s*([A-Za-z0-9_.:\-]+)\s*(?:\((.*)\))?\s*$")
@@ -192,16 +192,16 @@ def get_method(spec: str) -> Reconstructor:
     """An instance of the method named by `spec` (``dlt``, ``lowpass(dlt, 6)``)."""
     match = _SPEC.match(spec)
     if not match:
-        raise InputError(f"cannot parse method spec '{spec}'")
+        raise InputError(None, f"method '{spec}'", "cannot parse the spec (expected NAME or NAME(ARG, ...))")
     name, args = match.group(1), match.group(2)
     target = _load_target(name)
     params = [_arg(a) for a in _split_args(args)] if args is not None else []
     try:
         method = target(*params)
     except TypeError as exc:
-        raise InputError(f"method '{spec}': {exc}") from exc
+        raise InputError(None, f"method '{spec}'", str(exc)) from exc
     if not isinstance(method, Reconstructor):
-        raise InputError(f"method '{name}' is not a Reconstructor (got {type(method).__name__})")
+        raise InputError(None, f"method '{name}'", f"not a Reconstructor (got {type(method).__name__})")
     return method
 
 
@@ -425,7 +425,7 @@ def _cmd_check_plugin(args) -> int:
     from .sealed import Limits
 
     if not (args.time_limit_s > 0 and args.memory_limit_gb > 0):
-        raise InputError("check-plugin: --time-limit-s and --memory-limit-gb must be positive")
+        raise InputError(None, "--time-limit-s/--memory-limit-gb", "must be positive")
     method = get_method(args.method)
     results = check_plugin(args.method, max_ms_per_frame=args.max_ms_per_frame, min_coverage_pct=args.min_coverage,
                            limits=Limits(args.time_limit_s, args.memory_limit_gb))

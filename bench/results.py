@@ -131,7 +131,7 @@ def read_results(run_dir: str | Path):
 
     path = Path(run_dir) / "results.parquet"
     if not path.exists():
-        raise InputError(f"{path}: no results table (is {run_dir} a run folder written by `mocapbench run`?)")
+        raise InputError(path, None, f"no results table (is {run_dir} a run folder written by `mocapbench run`?)")
     return pd.read_parquet(path)
 
 

@@ -108,11 +108,6 @@ SENSOR_MAX_BITS = 16
 class RigError(InputError):
     """A rig or preset file is invalid. The message names the file and the field."""
 
-    def __init__(self, path: str | Path | None, field_name: str, cause: str):
-        self.path = None if path is None else str(path)
-        self.field = field_name
-        self.cause = cause
-        super().__init__(f"{self.path or '<rig>'}: {field_name}: {cause}")
 
 
 class FramingError(InputError):
@@ -394,7 +389,7 @@ def clip_extent(positions_m: np.ndarray) -> tuple[np.ndarray, float]:
     p = positions_m.reshape(-1, 3)
     p = p[np.all(np.isfinite(p), axis=1)]
     if p.shape[0] == 0:
-        raise FramingError("the clip has no finite joint positions")
+        raise FramingError(None, None, "the clip has no finite joint positions")
     centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
     return centre, float(np.linalg.norm(p - centre, axis=1).max())
 
@@ -463,7 +458,7 @@ def _check_framing(cam: Camera, motion: Motion, spec: RigSpec) -> None:
     j = int(np.flatnonzero(bad[f])[0])
     where = "behind the camera" if depth[f, j] <= 0 else f"at ({uv[f, j, 0]:.1f}, {uv[f, j, 1]:.1f}) px"
     raise FramingError(
-        f"{spec.path}: rig {spec.name!r} cannot frame clip {motion.name!r}: camera {cam.name!r} "
+        spec.path, f"cameras.{cam.name}", f"rig {spec.name!r} cannot frame clip {motion.name!r}: camera {cam.name!r} "
         f"({cam.width_px}x{cam.height_px} px) loses the performer in {len(frames)} of {motion.num_frames} frames "
         f"(first: frame {f}, joint {motion.skeleton.joint_names[j]!r} {where}); "
         f"use distance_m = \"auto\", a larger distance_m or a wider hfov_deg")

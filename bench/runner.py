@@ -82,7 +82,7 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
                 chosen_multi.append(spec)
         mono, multi = chosen_mono, chosen_multi
     if not mono and not multi:
-        raise InputError(f"{preset.path}: no methods (a [methods] table with monocular / multiview lists)")
+        raise InputError(preset.path, "methods", "no methods (a [methods] table with monocular / multiview lists)")
     each = table.get("monocular_cameras", "first")
     if each not in ("first", "each"):
         raise InputError(f"{preset.path}: methods.monocular_cameras must be 'first' or 'each', got {each!r}")
@@ -333,10 +333,10 @@ def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, di
                 try:
                     quality = json.loads(quality_path.read_text(encoding="utf-8"))
                 except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-                    raise CorruptFileError(quality_path, f"unreadable ({exc})") from None
+                    raise CorruptFileError(quality_path, None, f"unreadable ({exc})") from None
                 if isinstance(quality, dict):
                     return obs_path, rig_path, quality
-                raise CorruptFileError(quality_path, "not a table of quality figures")
+                raise CorruptFileError(quality_path, None, "not a table of quality figures")
             except InputError as exc:
                 note_rebuild(obs_path, exc)
         obs = detect_dataset(dataset.path, settings)
@@ -418,7 +418,7 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
     try:
         check_writable_dir(run_dir)
     except OSError as exc:
-        raise InputError(f"{run_dir}: run folder is not writable ({exc.strerror})") from None
+        raise InputError(run_dir, None, f"run folder is not writable ({exc.strerror})") from None
     wall0 = time.perf_counter()
     client, cluster = _dask_client(scheduler, workers) if (scheduler or workers) else (None, None)
     try:

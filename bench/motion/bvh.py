@@ -49,7 +49,7 @@ class _Tokens:
     def next(self, what: str) -> tuple[str, int]:
         if self.pos >= len(self.items):
             line = self.items[-1][1] if self.items else 1
-            raise ClipError(self.path, f"file ends while reading the hierarchy (expected {what})", line=line)
+            raise ClipError(self.path, None, f"file ends while reading the hierarchy (expected {what})", line=line)
         tok = self.items[self.pos]
         self.pos += 1
         return tok
@@ -57,7 +57,7 @@ class _Tokens:
     def expect(self, word: str) -> int:
         tok, line = self.next(word)
         if tok != word:
-            raise ClipError(self.path, f"expected '{word}', found '{tok}'", line=line)
+            raise ClipError(self.path, None, f"expected '{word}', found '{tok}'", line=line)
         return line
 
     def number(self, what: str) -> float:
@@ -65,9 +65,9 @@ class _Tokens:
         try:
             value = float(tok)
         except ValueError:
-            raise ClipError(self.path, f"expected a number for {what}, found '{tok}'", line=line) from None
+            raise ClipError(self.path, None, f"expected a number for {what}, found '{tok}'", line=line) from None
         if not np.isfinite(value):
-            raise ClipError(self.path, f"non-finite {what}: {tok}", line=line)
+            raise ClipError(self.path, None, f"non-finite {what}: {tok}", line=line)
         return value
 
 
@@ -76,7 +76,7 @@ def _parse_hierarchy(tokens: _Tokens) -> list[_Joint]:
     tokens.expect("HIERARCHY")
     tok, line = tokens.next("ROOT")
     if tok != "ROOT":
-        raise ClipError(path, f"expected 'ROOT', found '{tok}'", line=line)
+        raise ClipError(path, None, f"expected 'ROOT', found '{tok}'", line=line)
     joints: list[_Joint] = []
 
     def joint_body(name: str, parent: int, line: int, end_site: bool):
@@ -92,11 +92,11 @@ def _parse_hierarchy(tokens: _Tokens) -> list[_Joint]:
         tokens.expect("CHANNELS")
         count_tok, cline = tokens.next("channel count")
         if not count_tok.isdigit():
-            raise ClipError(path, f"expected a channel count, found '{count_tok}'", line=cline)
+            raise ClipError(path, None, f"expected a channel count, found '{count_tok}'", line=cline)
         for _ in range(int(count_tok)):
             ch, chl = tokens.next("channel name")
             if len(ch) != 9 or ch[0] not in _AXES or ch[1:] not in ("position", "rotation"):
-                raise ClipError(path, f"unknown channel '{ch}'", line=chl)
+                raise ClipError(path, None, f"unknown channel '{ch}'", line=chl)
             channels.append(ch)
         while True:
             tok, tline = tokens.next("JOINT, End Site or '}'")
@@ -109,14 +109,14 @@ def _parse_hierarchy(tokens: _Tokens) -> list[_Joint]:
                 tokens.expect("Site")
                 joint_body(f"{name}_End", index, tline, end_site=True)
             else:
-                raise ClipError(path, f"expected JOINT, End Site or '}}', found '{tok}'", line=tline)
+                raise ClipError(path, None, f"expected JOINT, End Site or '}}', found '{tok}'", line=tline)
 
     name, line = tokens.next("root name")
     joint_body(name, -1, line, end_site=False)
     names = [j.name for j in joints]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup:
-        raise ClipError(path, f"joint name '{dup}' appears twice")
+        raise ClipError(path, None, f"joint name '{dup}' appears twice")
     return joints
 
 
@@ -124,30 +124,30 @@ def _parse_motion(path: Path, lines: list[str], start: int, num_channels: int) -
     """Frames [F, C] and frame time (s) from the MOTION section starting at 0-based line `start`."""
     header = [(i, lines[i].strip()) for i in range(start + 1, min(start + 3, len(lines)))]
     if len(header) < 2 or not header[0][1].startswith("Frames:") or not header[1][1].startswith("Frame Time:"):
-        raise ClipError(path, "MOTION must be followed by 'Frames: N' and 'Frame Time: T'", line=start + 2)
+        raise ClipError(path, None, "MOTION must be followed by 'Frames: N' and 'Frame Time: T'", line=start + 2)
     try:
         n_frames = int(header[0][1].split(":", 1)[1])
     except ValueError:
-        raise ClipError(path, f"bad frame count '{header[0][1]}'", line=header[0][0] + 1) from None
+        raise ClipError(path, None, f"bad frame count '{header[0][1]}'", line=header[0][0] + 1) from None
     try:
         frame_time = float(header[1][1].split(":", 1)[1])
     except ValueError:
-        raise ClipError(path, f"bad frame time '{header[1][1]}'", line=header[1][0] + 1) from None
+        raise ClipError(path, None, f"bad frame time '{header[1][1]}'", line=header[1][0] + 1) from None
     if n_frames <= 0:
-        raise ClipError(path, "the clip has zero frames", line=header[0][0] + 1)
+        raise ClipError(path, None, "the clip has zero frames", line=header[0][0] + 1)
     if not (np.isfinite(frame_time) and frame_time > 0):
-        raise ClipError(path, f"frame time must be positive, got {frame_time}", line=header[1][0] + 1)
+        raise ClipError(path, None, f"frame time must be positive, got {frame_time}", line=header[1][0] + 1)
     first = start + 3
     body = [(i + 1, ln.split()) for i, ln in enumerate(lines[first:], start=first) if ln.strip()]
     if len(body) < n_frames:
         last = body[-1][0] if body else first
-        raise ClipError(path, f"truncated: header says {n_frames} frames, file has {len(body)}", line=last)
+        raise ClipError(path, None, f"truncated: header says {n_frames} frames, file has {len(body)}", line=last)
     if len(body) > n_frames:
-        raise ClipError(path, f"{len(body) - n_frames} more motion lines than the {n_frames} frames declared",
+        raise ClipError(path, None, f"{len(body) - n_frames} more motion lines than the {n_frames} frames declared",
                         line=body[n_frames][0])
     for lineno, values in body:
         if len(values) != num_channels:
-            raise ClipError(path, f"expected {num_channels} values, got {len(values)}", line=lineno)
+            raise ClipError(path, None, f"expected {num_channels} values, got {len(values)}", line=lineno)
     try:
         data = np.array([v for _, v in body], dtype=np.float64)
     except ValueError:
@@ -156,11 +156,11 @@ def _parse_motion(path: Path, lines: list[str], start: int, num_channels: int) -
                 try:
                     float(v)
                 except ValueError:
-                    raise ClipError(path, f"non-numeric value '{v}'", line=lineno) from None
+                    raise ClipError(path, None, f"non-numeric value '{v}'", line=lineno) from None
         raise
     bad = np.argwhere(~np.isfinite(data))
     if bad.size:
-        raise ClipError(path, f"NaN or Inf value in channel {int(bad[0, 1])}", line=body[bad[0, 0]][0])
+        raise ClipError(path, None, f"NaN or Inf value in channel {int(bad[0, 1])}", line=body[bad[0, 0]][0])
     return data, frame_time
 
 
@@ -218,11 +218,11 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
     try:
         text = path.read_text(errors="strict")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ClipError(path, f"cannot read: {exc}") from exc
+        raise ClipError(path, None, f"cannot read: {exc}") from exc
     lines = text.splitlines()
     motion_at = next((i for i, ln in enumerate(lines) if ln.strip() == "MOTION"), None)
     if motion_at is None:
-        raise ClipError(path, "no MOTION section")
+        raise ClipError(path, None, "no MOTION section")
     joints = _parse_hierarchy(_Tokens(path, lines[:motion_at]))
     data, frame_time = _parse_motion(path, lines, motion_at, sum(len(j.channels) for j in joints))
 
@@ -232,7 +232,7 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
         unit, scale = detect_unit_scale(raw.rest_positions_m())
     elif isinstance(unit_scale, str):
         if unit_scale not in UNIT_SCALES:
-            raise ClipError(path, f"unknown unit '{unit_scale}' (known: {', '.join(UNIT_SCALES)})")
+            raise ClipError(path, None, f"unknown unit '{unit_scale}' (known: {', '.join(UNIT_SCALES)})")
         unit, scale = unit_scale, UNIT_SCALES[unit_scale]
     else:
         unit, scale = "given", float(unit_scale)

@@ -85,7 +85,7 @@ def canonical_source_indices(skeleton: Skeleton, path=None) -> np.ndarray:
         candidates = [a.format(s=side, S=side.capitalize()) for a in _ALIASES[part]]
         hit = next((names[c] for c in candidates if c in names), None)
         if hit is None:
-            raise ClipError(path, f"no source joint for canonical '{joint}' (looked for {', '.join(candidates)})")
+            raise ClipError(path, None, f"no source joint for canonical '{joint}' (looked for {', '.join(candidates)})")
         out[k] = hit
     return out
 

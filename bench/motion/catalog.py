@@ -57,15 +57,15 @@ def catalog(dirs: list[str | Path] | None = None) -> list[ClipRef]:
     refs = [ClipRef(name, "deepmimic", path) for name, path in clip_paths().items()]
     for folder in clip_dirs(dirs):
         if not folder.is_dir():
-            raise ClipError(folder, "clip folder does not exist")
+            raise ClipError(folder, None, "clip folder does not exist")
         files = sorted(folder.glob("*.bvh")) + sorted(folder.glob("*.BVH"))
         if not files:
-            raise ClipError(folder, "no clips (*.bvh) in this folder")
+            raise ClipError(folder, None, "no clips (*.bvh) in this folder")
         refs += [ClipRef(f.stem, "bvh", f) for f in files]
     seen: dict[str, ClipRef] = {}
     for ref in refs:
         if ref.name in seen and seen[ref.name].path.resolve() != ref.path.resolve():
-            raise ClipError(ref.path, f"clip name '{ref.name}' is also used by {seen[ref.name].path}")
+            raise ClipError(ref.path, None, f"clip name '{ref.name}' is also used by {seen[ref.name].path}")
         seen.setdefault(ref.name, ref)
     return list(seen.values())
 
@@ -77,7 +77,7 @@ def find_clip(name: str, dirs: list[str | Path] | None = None) -> ClipRef:
         return ClipRef(path.stem, "bvh" if path.suffix.lower() == ".bvh" else "deepmimic", path)
     refs = {r.name: r for r in catalog(dirs)}
     if name not in refs:
-        raise ClipError(None, f"unknown clip '{name}' (known: {', '.join(refs)})")
+        raise ClipError(None, None, f"unknown clip '{name}' (known: {', '.join(refs)})")
     return refs[name]
 
 

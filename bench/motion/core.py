@@ -19,14 +19,6 @@ class ClipError(InputError):
     """A clip could not be read or built. The message names the file, the line
     (where there is one) and the cause, e.g. ``walk.bvh:12: expected 96 values, got 95``."""
 
-    def __init__(self, path: str | Path | None, cause: str, line: int | None = None):
-        self.path = None if path is None else str(path)
-        self.line = line
-        self.cause = cause
-        where = self.path or "<clip>"
-        if line is not None:
-            where = f"{where}:{line}"
-        super().__init__(f"{where}: {cause}")
 
 
 @dataclass(frozen=True)
@@ -187,7 +179,7 @@ class Motion:
         times = self.times_s
         keep = np.flatnonzero((times >= start_s - 1e-9) & (times <= end_s + 1e-9))
         if len(keep) < 2:
-            raise ClipError(self.source.get("path"), f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) "
+            raise ClipError(self.source.get("path"), None, f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) "
                                                      f"of {self.num_frames} at {self.fps:g} fps; at least 2 are needed")
         sl = slice(int(keep[0]), int(keep[-1]) + 1)
         local = None
@@ -212,8 +204,8 @@ def motion_from_local(skeleton: Skeleton, local: LocalPose, fps: float, source: 
     """Build a Motion by forward kinematics, rejecting non-finite input."""
     path = source.get("path")
     if local.rotations.shape[0] == 0:
-        raise ClipError(path, "the clip has zero frames")
+        raise ClipError(path, None, "the clip has zero frames")
     if not (np.all(np.isfinite(local.rotations)) and np.all(np.isfinite(local.translations_m))):
-        raise ClipError(path, "the clip contains NaN or Inf values")
+        raise ClipError(path, None, "the clip contains NaN or Inf values")
     positions = forward_kinematics(skeleton, local.rotations, local.translations_m)
     return Motion(positions_m=positions, fps=float(fps), skeleton=skeleton, local=local, source=dict(source))

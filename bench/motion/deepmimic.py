@@ -42,7 +42,7 @@ def pybullet_data_dir() -> Path:
     try:
         import pybullet_data
     except ImportError as exc:  # pragma: no cover - pybullet is a core dependency
-        raise ClipError(None, "pybullet is not installed; the embedded DeepMimic clips ship with it") from exc
+        raise ClipError(None, None, "pybullet is not installed; the embedded DeepMimic clips ship with it") from exc
     return Path(pybullet_data.getDataPath())
 
 
@@ -118,18 +118,18 @@ def _parse_frames(path: Path) -> np.ndarray:
         text = path.read_text()
         data = json.loads(text)
     except (OSError, UnicodeDecodeError) as exc:
-        raise ClipError(path, f"cannot read: {exc}") from exc
+        raise ClipError(path, None, f"cannot read: {exc}") from exc
     except json.JSONDecodeError as exc:
-        raise ClipError(path, f"not valid JSON: {exc.msg}", line=exc.lineno) from exc
+        raise ClipError(path, None, f"not valid JSON: {exc.msg}", line=exc.lineno) from exc
     frames = data.get("Frames") if isinstance(data, dict) else None
     if not isinstance(frames, list):
-        raise ClipError(path, "no 'Frames' list")
+        raise ClipError(path, None, "no 'Frames' list")
     if not frames:
-        raise ClipError(path, "the clip has zero frames")
+        raise ClipError(path, None, "the clip has zero frames")
     lines = _row_lines(text)
 
     def fail(i: int, cause: str):
-        raise ClipError(path, f"frame {i}: {cause}", line=int(lines[i]) if i < len(lines) else None)
+        raise ClipError(path, None, f"frame {i}: {cause}", line=int(lines[i]) if i < len(lines) else None)
 
     for i, row in enumerate(frames):
         if not isinstance(row, list) or len(row) != ROW_LENGTH:
@@ -156,7 +156,7 @@ def read_deepmimic(path: str | Path, name: str | None = None) -> Motion:
     n, j = rows.shape[0], skeleton.num_joints
     dt = rows[:, 0]
     if np.any(dt[:-1] <= 0):
-        raise ClipError(path, f"frame {int(np.argmax(dt[:-1] <= 0))}: dt must be positive (got {dt[np.argmax(dt[:-1] <= 0)]})")
+        raise ClipError(path, None, f"frame {int(np.argmax(dt[:-1] <= 0))}: dt must be positive (got {dt[np.argmax(dt[:-1] <= 0)]})")
     times = np.concatenate([[0.0], np.cumsum(dt[:-1])])
 
     rotations = np.tile([0.0, 0.0, 0.0, 1.0], (n, j, 1))
@@ -167,7 +167,7 @@ def read_deepmimic(path: str | Path, name: str | None = None) -> Motion:
             wxyz = rows[:, col:col + 4]
             norm = np.linalg.norm(wxyz, axis=1)
             if np.any(norm < 1e-6):
-                raise ClipError(path, f"frame {int(np.argmax(norm < 1e-6))}: zero quaternion for {joint}")
+                raise ClipError(path, None, f"frame {int(np.argmax(norm < 1e-6))}: zero quaternion for {joint}")
             rotations[:, k] = wxyz[:, [1, 2, 3, 0]] / norm[:, None]
         else:  # revolute knee / elbow about local z
             rotations[:, k] = Rotation.from_rotvec(rows[:, col, None] * np.array([0.0, 0.0, 1.0])).as_quat()

@@ -242,7 +242,7 @@ class Observations:
         except FileNotFoundError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-            raise CorruptFileError(path, f"unreadable observations ({type(exc).__name__}: {exc})") from None
+            raise CorruptFileError(path, None, f"unreadable observations ({type(exc).__name__}: {exc})") from None
 
 
 @dataclass(frozen=True, eq=False)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ..errors import InputError
 
 
@@ -15,9 +13,3 @@ class RenderError(InputError):
     and ``cause`` what is wrong. The message is ``"<path>: <field>: <cause>"``
     with the missing parts left out.
     """
-
-    def __init__(self, path: str | Path | None, field_name: str | None, cause: str):
-        self.path = None if path is None else str(path)
-        self.field = field_name
-        self.cause = cause
-        super().__init__(": ".join(part for part in (self.path, field_name, cause) if part))
