@@ -116,6 +116,13 @@ def _check_positive_number(value: Any, path, field_name: str, strict: bool = Tru
     return v
 
 
+def _check_fps(value: Any, path, field_name: str) -> float:
+    fps = _check_positive_number(value, path, field_name)
+    if not 1 <= fps <= 10_000:
+        raise CalibrationError(path, field_name, f"frame rate must be 1 to 10,000 fps, got {fps:g}")
+    return fps
+
+
 def _check_size(value: Any, path, field_name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise CalibrationError(path, field_name, f"expected an integer pixel count, got {value!r}")
@@ -330,6 +337,24 @@ def intrinsics_from_fov(hfov_deg: float, width_px: int, height_px: int) -> np.nd
     return np.array([[f, 0.0, (width_px - 1) / 2], [0.0, f, (height_px - 1) / 2], [0.0, 0.0, 1.0]])
 
 
+_JSON_KEYS = ("format", "version", "cameras", "metadata")
+_JSON_CAMERA_KEYS = ("name", "K", "dist", "R", "t", "width_px", "height_px", "fps", "exposure_s", "readout_s")
+_ANIPOSE_CAMERA_KEYS = ("name", "size", "matrix", "distortions", "rotation", "translation", "fisheye", "fps",
+                        "exposure_s", "readout_s", "rotation_matrix")
+
+
+def _no_unknown_keys(raw: dict, known: Sequence[str], path, prefix: str | None) -> None:
+    """CalibrationError naming the first key of `raw` that is not `known`, with a "did you mean"."""
+    import difflib
+
+    for key in raw:
+        if key not in known:
+            hint = difflib.get_close_matches(key, known, n=1)
+            field_name = f"{prefix}.{key}" if prefix else key
+            raise CalibrationError(path, field_name, f"unknown key; did you mean {hint[0]!r}?" if hint
+                                   else f"unknown key (known: {', '.join(known)})")
+
+
 def _validate_camera_fields(raw: dict, path, prefix: str) -> dict:
     """Check and convert every Camera field; raise CalibrationError naming ``prefix.field``."""
     def f(key):
@@ -354,7 +379,7 @@ def _validate_camera_fields(raw: dict, path, prefix: str) -> dict:
         name=name, K=K, dist=dist, R=R, t=t,
         width_px=_check_size(raw["width_px"], path, f("width_px")),
         height_px=_check_size(raw["height_px"], path, f("height_px")),
-        fps=_check_positive_number(raw["fps"], path, f("fps")),
+        fps=_check_fps(raw["fps"], path, f("fps")),
         exposure_s=_check_positive_number(raw["exposure_s"], path, f("exposure_s"), strict=False),
         readout_s=_check_positive_number(raw["readout_s"], path, f("readout_s"), strict=False),
     )
@@ -431,6 +456,7 @@ def rig_from_json(text: str, path: str | Path | None = None) -> Rig:
         raise CalibrationError(path, "<file>", f"not valid JSON: {exc}") from None
     if not isinstance(doc, dict):
         raise CalibrationError(path, "<file>", "expected a JSON object at the top level")
+    _no_unknown_keys(doc, _JSON_KEYS, path, None)
     if doc.get("format") != JSON_FORMAT:
         raise CalibrationError(path, "format", f"expected {JSON_FORMAT!r}, got {doc.get('format')!r}")
     if doc.get("version") != JSON_VERSION:
@@ -445,6 +471,7 @@ def rig_from_json(text: str, path: str | Path | None = None) -> Rig:
     for i, raw in enumerate(cams_raw):
         if not isinstance(raw, dict):
             raise CalibrationError(path, f"cameras[{i}]", "expected an object")
+        _no_unknown_keys(raw, _JSON_CAMERA_KEYS, path, f"cameras[{i}]")
         cams.append(_camera_from_validated(_validate_camera_fields(raw, path, f"cameras[{i}]")))
     return _rig_checked(cams, metadata, path, "cameras")
 
@@ -569,6 +596,7 @@ def rig_from_anipose_toml(text: str, path: str | Path | None = None, length_unit
         raise CalibrationError(path, "metadata", "expected a table")
     cams = []
     for _, key, sec in sorted(sections):
+        _no_unknown_keys(sec, _ANIPOSE_CAMERA_KEYS, path, key)
         for req in ("name", "size", "matrix", "distortions", "rotation", "translation"):
             if req not in sec:
                 raise CalibrationError(path, f"{key}.{req}", "missing")

@@ -161,6 +161,9 @@ def _json_camera_file(tmp_path, mutate):
     ("K", lambda c: c["K"][0].__setitem__(0, -800.0), "focal length"),
     ("width_px", lambda c: c.__setitem__("width_px", 0), "image size"),
     ("height_px", lambda c: c.__setitem__("height_px", 0), "image size"),
+    ("fps", lambda c: c.__setitem__("fps", 1e7), "1 to 10,000 fps"),
+    ("focal", lambda c: c.__setitem__("focal", 800.0), "unknown key"),  # was silently ignored
+    ("exposure", lambda c: c.__setitem__("exposure", 0.01), "did you mean 'exposure_s'"),
 ])
 def test_bad_json_calibration_names_file_and_field(tmp_path, field, mutate, words):
     path = _json_camera_file(tmp_path, mutate)

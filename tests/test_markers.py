@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from bench.observe.markers import (
-    MarkerSettings, assign_blobs, detect_blobs, detect_dataset, hue_distance_deg, marker_hues_from_colors,
+    MarkerDetectorSettings, assign_blobs, detect_blobs, detect_dataset, hue_distance_deg, marker_hues_from_colors,
     marker_quality, rgb_to_hue_chroma,
 )
-from bench.render.body import MARKER_HUES_DEG, marker_colors
+from bench.body import MARKER_HUES_DEG, marker_colors
 
 HUES = marker_hues_from_colors(marker_colors(18))
 
@@ -46,7 +46,7 @@ def test_subpixel_centroids_and_identities():
     assert np.all(which >= 0)
     err = np.linalg.norm(blobs.uv_px[which] - centres, axis=1)
     assert np.median(err) <= 0.05 and err.max() <= 0.15
-    assert np.all(blobs.d_px[which] >= MarkerSettings().d_floor_px)
+    assert np.all(blobs.d_px[which] >= MarkerDetectorSettings().d_floor_px)
 
 
 def test_hidden_marker_is_missing_not_guessed():
@@ -88,7 +88,7 @@ def stereo_render(tmp_path_factory):
     pytest.importorskip("mitsuba")
     from bench.motion.catalog import find_clip
     from bench.render import RenderRequest, build_rendered_dataset
-    from bench.rigs import load_rig
+    from bench.config import load_rig
 
     ds, _ = build_rendered_dataset(
         find_clip("walk"), load_rig("stereo", overrides={"width_px": 160, "height_px": 120}),
@@ -137,7 +137,7 @@ def test_partly_covered_marker_located_by_its_free_arc():
     bar = ((u < centres[0, 0] - 1.5) & (u > 0)) | ((v > centres[1, 1] + 1.2) & (np.abs(u - centres[1, 0]) < 6))
     img = _cover(img, bar.reshape(h, s, w, s).mean(axis=(1, 3)))  # grey body in front of markers 0 and 1
     which, _ = assign_blobs(fit := detect_blobs(img, HUES), HUES, np.full((18, 2), np.nan), np.ones(18))
-    cen, _ = assign_blobs(plain := detect_blobs(img, HUES, MarkerSettings(circle_fit=False)), HUES,
+    cen, _ = assign_blobs(plain := detect_blobs(img, HUES, MarkerDetectorSettings(circle_fit=False)), HUES,
                           np.full((18, 2), np.nan), np.ones(18))
     assert np.all(which[:6] >= 0) and np.all(cen[:6] >= 0)
     err_fit = np.linalg.norm(fit.uv_px[which[:6]] - centres, axis=1)

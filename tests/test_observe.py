@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from bench.body import bone_radii_m, occluded_by_capsules, segment_segment_distance
 from bench.camera import Camera, Rig, intrinsics_from_fov
 from bench.motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, to_canonical
 from bench.motion.deepmimic import clip_paths, read_deepmimic
-from bench.observe import (
-    Observations, OracleConfig, observe_oracle, observe_positions, occluded_by_capsules, segment_segment_distance,
-)
-from bench.observe.oracle import bone_radii_m, grid_offsets_px
-from bench.rigs import frame_rig, load_rig
+from bench.observe import Observations, OracleConfig, observe_oracle, observe_positions
+from bench.observe.oracle import grid_offsets_px
+from bench.config import load_rig
+from bench.rigs import frame_rig
 from bench.seeding import derive_seed
 
 
@@ -207,6 +207,6 @@ def test_bad_config_is_rejected():
     for bad in ({"box_px": -1}, {"dropout": 1.5}, {"occlusion": "hide"}, {"capsule_radii_m": {"tail": 0.1}}):
         with pytest.raises(ValueError):
             OracleConfig(**bad)
-    with pytest.raises(ValueError, match="unknown observer setting"):
+    with pytest.raises(ValueError, match="observer.nosie_px: unknown key; did you mean .noise_px"):
         OracleConfig.from_dict({"nosie_px": 1.0})
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from bench.camera import Camera, intrinsics_from_fov
-from bench.rigs import RigError, SENSOR_DEFAULTS, load_rig
+from bench.config import ConfigError, SensorSettings, load_rig
 from bench.render.distortion import canvas_coordinates, distort_image, pinhole_canvas
 from bench.render.errors import RenderError
 from bench.render.exr import read_exr, write_exr
-from bench.render.scene import SCENES_DIR, load_scene, render_settings
+from bench.config import SCENES_DIR, load_scene, render_settings
 from bench.render.sensor import SensorModel
 from bench.errors import InputError
 
@@ -33,7 +33,7 @@ def test_studio_scene_loads_with_presets_and_json_dicts():
     quick = render_settings(scene, "quick")
     assert (quick.spp, quick.subframes) == (4, 2)
     assert render_settings(scene, "standard").spp > quick.spp
-    assert render_settings(scene, None).spp == scene.render_table["spp"]
+    assert render_settings(scene, None).spp == scene.render.spp == 64
     tweaked = render_settings(scene, "quick", spp=16, motion_blur=False, backend="raster")
     assert (tweaked.spp, tweaked.motion_blur, tweaked.backend, tweaked.subframes) == (16, False, "raster", 2)
     json.dumps(scene.to_dict()), json.dumps(quick.to_dict())
@@ -61,7 +61,7 @@ def _edit_scene(tmp_path, old, new):
 ])
 def test_bad_scene_files_name_the_file_and_field(tmp_path, old, new, field):
     path = _edit_scene(tmp_path, old, new)
-    with pytest.raises(RenderError) as info:
+    with pytest.raises(ConfigError) as info:
         load_scene(path)
     assert isinstance(info.value, InputError)
     assert info.value.path == str(path) and info.value.field == field
@@ -73,26 +73,26 @@ def test_bad_render_overrides_and_presets():
     for kwargs, field in [({"spp": -4}, "spp"), ({"aperture_radius_m": float("nan")}, "aperture_radius_m"),
                           ({"spp": 2, "subframes": 3}, "subframes"), ({"backend": "opengl"}, "backend"),
                           ({"defocus": True, "aperture_radius_m": 0.0}, "aperture_radius_m")]:
-        with pytest.raises(RenderError, match=field) as info:
+        with pytest.raises(ConfigError, match=field) as info:
             render_settings(scene, "quick", **kwargs)
         assert info.value.path == str(STUDIO)
-    with pytest.raises(RenderError, match="overrides.sppp"):
+    with pytest.raises(ConfigError, match="overrides.sppp"):
         render_settings(scene, "quick", sppp=4)
-    with pytest.raises(RenderError, match="no such render preset"):
+    with pytest.raises(ConfigError, match="no such render preset"):
         render_settings(scene, "huge")
-    with pytest.raises(RenderError, match="no such scene"):
+    with pytest.raises(ConfigError, match="no such scene"):
         load_scene("no-such-scene")
 
 
 # ---- the rig's [sensor] table ------------------------------------------------------------------
 
 def test_rig_sensor_table_defaults_and_validation(tmp_path):
-    assert load_rig("stereo").sensor == SENSOR_DEFAULTS
+    assert load_rig("stereo").sensor == SensorSettings()
     src = (load_rig("stereo").path).read_text()
     good = tmp_path / "noisy.toml"
     good.write_text(src + "\n[sensor]\nread_noise_e = 7.5\nbits = 10\nvignetting = true\n")
     spec = load_rig(good)
-    assert spec.sensor["read_noise_e"] == 7.5 and spec.sensor["bits"] == 10 and spec.sensor["vignetting"]
+    assert spec.sensor.read_noise_e == 7.5 and spec.sensor.bits == 10 and spec.sensor.vignetting
     model = SensorModel.from_rig(spec)
     assert (model.read_noise_e, model.bits, model.levels) == (7.5, 10, 1023)
     for extra, field in [("gain = 2.0", "sensor.gain"), ("bits = 0", "sensor.bits"), ("bits = 17", "sensor.bits"),
@@ -100,10 +100,10 @@ def test_rig_sensor_table_defaults_and_validation(tmp_path):
                          ("shot_noise = 1", "sensor.shot_noise"), ("vignetting_strength = 1.5", "sensor.vignetting_strength")]:
         bad = tmp_path / "bad_sensor.toml"
         bad.write_text(src + f"\n[sensor]\n{extra}\n")
-        with pytest.raises(RigError) as info:
+        with pytest.raises(ConfigError) as info:
             load_rig(bad)
         assert info.value.field == field and str(bad) in str(info.value)
-    with pytest.raises(RenderError, match="sensor.full_well_e"):
+    with pytest.raises(ValueError, match="full_well_e"):  # a model built in code is validated too
         SensorModel(full_well_e=-1.0)
 
 

@@ -1,17 +1,13 @@
 """bench.rigs: rig and preset files, auto-framing, framing errors, the `rigs` CLI."""
 
-import argparse
-
 import numpy as np
 import pytest
 
 from bench.motion import to_canonical
 from bench.motion.core import ClipError
 from bench.motion.deepmimic import clip_paths, read_deepmimic
-from bench.rigs import (
-    FramingError, RigError, clip_extent, clip_facing, frame_rig, list_presets, list_rigs, load_preset, load_rig,
-    register_cli,
-)
+from bench.config import ConfigError as RigError, list_presets, list_rigs, load_preset, load_rig
+from bench.rigs import FramingError, clip_extent, clip_facing, frame_rig
 
 
 @pytest.fixture(scope="module")
@@ -83,8 +79,8 @@ def test_rig_that_cannot_frame_the_clip_is_reported(tmp_path, walk):
 @pytest.mark.parametrize("text, field", [
     ('[[cameras]]\nname = "a"\n', "cameras[0].azimuth_deg"),
     ('[[cameras]]\nname = "a"\nazimuth_deg = 0.0\nhfvo_deg = 50.0\n', "cameras[0].hfvo_deg"),
-    ('[camera]\nwidth_px = 0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "cameras[0].width_px"),
-    ('[camera]\nhfov_deg = 200.0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "cameras[0].hfov_deg"),
+    ('[camera]\nwidth_px = 0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "camera.width_px"),
+    ('[camera]\nhfov_deg = 200.0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "camera.hfov_deg"),
     ('description = "no cameras"\n', "cameras"),
 ])
 def test_bad_rig_file_names_file_and_field(tmp_path, text, field):
@@ -104,11 +100,9 @@ def test_quick_preset_is_tiny_and_standard_is_the_full_set():
     assert set(standard.rigs) == {"mono-front", "mono-side", "stereo", "quad", "ring8"}
     known = set(clip_paths())
     assert set(quick.clips) <= known and set(standard.clips) <= known
-    from bench.observe import configs_from_preset
-    configs = configs_from_preset(quick.observer)
-    as_list = lambda v: v if isinstance(v, list) else [v]  # noqa: E731
-    assert [(c.box_px, c.noise_px) for c in configs] == [(b, n) for b in as_list(quick.observer["box_px"])
-                                                          for n in as_list(quick.observer["noise_px"])]
+    configs = quick.observer.configs()
+    assert [(c.box_px, c.noise_px) for c in configs] == [(b, n) for b in quick.observer.box_px
+                                                          for n in quick.observer.noise_px]
     assert len(configs) >= 2
 
 
@@ -155,15 +149,14 @@ def test_a_clip_window_keeps_its_frames_and_rotations(kick):
 def test_bad_preset_names_the_missing_rig(tmp_path):
     path = tmp_path / "p.toml"
     path.write_text('clips = ["walk"]\nrigs = ["no-such-rig"]\n')
-    with pytest.raises(RigError, match=r"p\.toml: rigs: rig 'no-such-rig'"):
+    with pytest.raises(RigError, match=r"p\.toml: rigs\[0\]: no rig 'no-such-rig'"):
         load_preset(path)
 
 
 def test_rigs_cli_lists_rigs_and_presets(capsys):
-    parser = argparse.ArgumentParser()
-    register_cli(parser.add_subparsers())
-    args = parser.parse_args(["rigs"])
-    assert args.func(args) == 0
+    from bench.cli import main
+
+    assert main(["rigs"]) == 0
     out = capsys.readouterr().out
     for name in ("mono-front", "mono-side", "stereo", "quad", "ring8", "quick", "standard"):
         assert name in out

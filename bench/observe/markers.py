@@ -1,7 +1,7 @@
 """The marker detector: `Observations` from the rendered RGB frames (the tracker, not the oracle).
 
 Every joint carries an emissive, fully saturated marker whose hue identifies it
-(`bench.render.body.marker_colors`: HSV hues 20 degrees apart). The detector sees only the
+(`bench.body.markers.marker_colors`: HSV hues 20 degrees apart). The detector sees only the
 RGB channels of ``frames/<cam>/<frame>.exr``; the part-id channel is ground truth and is read
 only by `marker_quality`.
 
@@ -72,78 +72,10 @@ import numpy as np
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
+from ..config import MarkerDetectorSettings
 from .oracle import Observations
 
 _INFEASIBLE = 1e6
-
-
-@dataclass(frozen=True)
-class MarkerSettings:
-    """Detector settings (units in the names; the steps in the module docstring).
-
-    min_chroma: chroma of a blob-core pixel, sensor units (a studio marker is ~0.9).
-    edge_chroma: least chroma of an edge pixel joining a blob.
-    support_radius_px: edge pixels this close to a blob's core join it, px.
-    edge_hue_tolerance_deg: hue tolerance of those edge pixels, degrees.
-    merge_radius_px: core fragments of one hue up to twice this far apart are one blob, px.
-    min_area_px: smallest blob core, pixels.
-    hue_tolerance_deg: a blob claims every marker whose hue is within this, degrees.
-    track_scale_px: distance to a marker's previous position that costs as much as a full
-        hue tolerance, px per frame since it was seen.
-    d_floor_px, k_sigma, extent_fraction: the half-width formula's terms.
-    confidence_half_weight: total blob weight (chroma x pixels) at which confidence halves.
-    pure_coverage: least coverage (chroma / the image's full marker chroma) of a *pure* pixel;
-        a blob without one is rejected (step 3b).
-    mix_hue_deg: a pixel with high-chroma neighbours more than this far in hue on both sides
-        of its own is a mixture of two markers, not pure (step 3b), degrees.
-    circle_fit: locate blobs by the occlusion-aware disc fit (step 4b) instead of the centroid.
-    fit_min_radius_px: expected radius below which a blob keeps its centroid, px.
-    fit_ring_px: pixels this far outside a blob take part in its fit (as empty), px.
-    fit_iterations: Gauss-Newton iterations per fit pass.
-    occlusion_weight: weight of a pixel the disc covers but the image shows empty (occluded?).
-    radius_prior_fraction, radius_prior_px: the radius prior's sigma, fraction of the
-        expected radius plus px.
-    shape_fraction: half-width term per unit of hidden disc fraction, in expected radii.
-    """
-
-    min_chroma: float = 0.2
-    edge_chroma: float = 0.03
-    support_radius_px: float = 1.5
-    edge_hue_tolerance_deg: float = 30.0
-    merge_radius_px: int = 1
-    min_area_px: int = 1
-    hue_tolerance_deg: float = 12.0
-    track_scale_px: float = 8.0
-    d_floor_px: float = 0.5
-    k_sigma: float = 3.0
-    extent_fraction: float = 0.25
-    confidence_half_weight: float = 0.5
-    pure_coverage: float = 0.7
-    mix_hue_deg: float = 8.0
-    circle_fit: bool = True
-    fit_min_radius_px: float = 1.2
-    fit_ring_px: float = 3.0
-    fit_iterations: int = 12
-    occlusion_weight: float = 0.03
-    radius_prior_fraction: float = 0.08
-    radius_prior_px: float = 0.15
-    shape_fraction: float = 0.5
-
-    def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"MarkerSettings.{f.name} must be finite and >= 0, got {v}")
-        if not 0 < self.hue_tolerance_deg < 180:
-            raise ValueError(f"MarkerSettings.hue_tolerance_deg must be in (0, 180), got {self.hue_tolerance_deg}")
-        if self.min_chroma <= 0:
-            raise ValueError("MarkerSettings.min_chroma must be > 0")
-
-    @classmethod
-    def from_dict(cls, raw: dict) -> "MarkerSettings":
-        from .oracle import settings_from_dict
-
-        return settings_from_dict(cls, raw, "marker detector setting")
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,7 +166,7 @@ def _mixture_pixels(hue: np.ndarray, chroma: np.ndarray, min_chroma: float, mix_
     return lower & higher
 
 
-def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerSettings"):
+def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerDetectorSettings"):
     """Occlusion-aware disc fit, all blobs at once (Gauss-Newton on per-blob 3x3 systems).
 
     u, v, alpha, blob: float[N] pixel coordinates, observed coverage in [0, 1], int[N] blob
@@ -280,7 +212,7 @@ def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerSet
     return c, r, info
 
 
-def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: "MarkerSettings") -> float:
+def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: "MarkerDetectorSettings") -> float:
     """The image's chroma of a pixel fully covered by a marker: the median over blobs of each
     blob's largest chroma (most markers show at least one whole pixel)."""
     peaks = ndimage.maximum(chroma, labels, np.arange(1, count + 1))
@@ -289,7 +221,7 @@ def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: "
 
 # ---- one image ---------------------------------------------------------------------------------
 
-def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerSettings = MarkerSettings(),
+def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerDetectorSettings = MarkerDetectorSettings(),
                  marker_radii: np.ndarray | None = None) -> Blobs:
     """The marker blobs of one image (module docstring, steps 1–5).
 
@@ -406,7 +338,7 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerS
 
 
 def assign_blobs(blobs: Blobs, marker_hues_deg: np.ndarray, last_uv_px: np.ndarray, frames_since: np.ndarray,
-                 settings: MarkerSettings = MarkerSettings()) -> tuple[np.ndarray, np.ndarray]:
+                 settings: MarkerDetectorSettings = MarkerDetectorSettings()) -> tuple[np.ndarray, np.ndarray]:
     """Which blob is which marker (module docstring, step 6).
 
     last_uv_px: float[J, 2] each marker's last reported position in this camera (NaN = never);
@@ -444,16 +376,16 @@ def _frame_paths(folder: Path, camera: str) -> list[Path]:
 
 
 def marker_radii_m() -> np.ndarray:
-    """float[J] the canonical marker set's radii, m (`bench.render.body.BodyModel` of the canonical
+    """float[J] the canonical marker set's radii, m (`bench.body.BodyModel` of the canonical
     skeleton with the studio scene's radius factor): the marker sizes a studio knows."""
+    from ..body import BodyModel
     from ..motion.canonical import canonical_skeleton
-    from ..render.body import BodyModel
-    from ..render.scene import load_scene
+    from ..config import load_scene
 
     return BodyModel(canonical_skeleton(), marker_radius_factor=load_scene().markers.radius_factor).marker_radii_m
 
 
-def detect_dataset(dataset_folder: str | Path, settings: MarkerSettings = MarkerSettings()) -> Observations:
+def detect_dataset(dataset_folder: str | Path, settings: MarkerDetectorSettings = MarkerDetectorSettings()) -> Observations:
     """Observe every camera-frame of a rendered dataset with the marker detector.
 
     dataset_folder: a folder written by `bench.render.build_rendered_dataset`. Reads
@@ -464,7 +396,7 @@ def detect_dataset(dataset_folder: str | Path, settings: MarkerSettings = Marker
     """
     from ..camera import load_calibration_json
     from ..motion import CANONICAL_JOINTS
-    from ..render.body import marker_colors
+    from ..body import marker_colors
     from ..render.exr import read_exr
 
     folder = Path(dataset_folder)
@@ -509,7 +441,7 @@ def detect_dataset(dataset_folder: str | Path, settings: MarkerSettings = Marker
 def rendered_marker_visibility(dataset, min_pixels: int = 1) -> np.ndarray:
     """bool[F, C, J]: the marker covers at least `min_pixels` pixels of the part-id channel
     (ground truth of the render, path-traced occlusion included). Reads every frame."""
-    from ..render.body import BodyModel
+    from ..body import BodyModel
     from ..render.exr import read_exr
 
     ids = BodyModel(dataset.skeleton).marker_part_ids.astype(np.int64)

@@ -19,14 +19,10 @@ outside the image, dropped out (probability ``dropout``), or self-occluded in
 ``occlusion = "missing"`` mode. In ``"flag"`` mode an occluded joint is still
 reported, with ``occluded = True`` and confidence ``flagged_confidence``.
 
-Self-occlusion: the body is one capsule per bone (radius per segment below,
-metres, keyed by the bone's child joint). Joint j is occluded in a camera when
-the sight line from the camera centre to j passes through a capsule of a bone
-that does not contain j — exactly when the distance between that segment and
-the bone's axis segment is below the bone's radius (analytic segment-segment
-distance, vectorised over frames x cameras x joints x bones). Bones ending at j
-are skipped, and so are capsules that contain j itself: a joint embedded in a
-neighbouring body part (the hip inside the pelvis) counts as lying on its surface.
+Self-occlusion: the body is one capsule per bone (`bench.body.capsules`: radii per
+segment, ``capsule_radii_m`` overrides them). Joint j is occluded in a camera when the
+sight line from the camera centre to j passes through a capsule of a bone that does not
+contain j (`bench.body.capsules.occluded_by_capsules`).
 
 Calibration error: the observations always come from the true cameras; the
 ``task_rig`` handed to a method is perturbed (focal length scaled by
@@ -40,116 +36,19 @@ frame's mid-exposure time (the renderer models it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..atomic import atomic_path
+from ..body.capsules import bone_radii_m, occluded_by_capsules
 from ..camera import Rig
+from ..config import OracleConfig
 from ..motion.core import Motion, Skeleton
-from ..motion.resample import positions_at
+from ..motion.resample import frame_times_s, positions_at
 from ..seeding import rng_for
-
-#: Capsule radius (m) per body segment, keyed by the segment's child joint in the canonical
-#: skeleton (with the left_/right_ prefix removed). Rough adult values: the torso is a
-#: 26 cm thick cylinder, thighs 14 cm, forearms 7 cm across.
-DEFAULT_CAPSULE_RADII_M: dict[str, float] = {
-    "spine": 0.13,     # pelvis -> chest: lower torso
-    "neck": 0.12,      # chest -> neck: upper torso
-    "head": 0.09,      # neck -> head top
-    "hip": 0.08,       # pelvis -> hip: the pelvis block
-    "knee": 0.07,      # thigh
-    "ankle": 0.05,     # shin
-    "toe": 0.04,       # foot
-    "shoulder": 0.05,  # neck -> shoulder: clavicle / trapezius
-    "elbow": 0.045,    # upper arm
-    "wrist": 0.035,    # forearm
-}
-
-OCCLUSION_MODES = ("missing", "flag", "off")
-BOX_PLACEMENTS = ("seeded", "aligned")
-
-
-@dataclass(frozen=True)
-class OracleConfig:
-    """Oracle observer settings (units in the names).
-
-    box_px: side of the observation box, px (seed: 1); 0 = exact projections.
-    box_placement: "seeded" (grid offset drawn per seed, clip and camera) or "aligned"
-        (boxes centred on multiples of box_px).
-    noise_px: standard deviation of isotropic Gaussian noise added to the projection, px.
-    dropout: probability that a joint is not reported, independently per frame, camera, joint.
-    occlusion: "missing" (occluded joints are NaN), "flag" (reported, flagged) or "off".
-    flagged_confidence: confidence reported for a flagged occluded joint (a weight in [0, 1]).
-    capsule_radii_m: segment radius overrides (keys of DEFAULT_CAPSULE_RADII_M).
-    focal_error_pct, rotation_error_deg, translation_error_mm: calibration error of the rig
-        handed to the method (the observations use the true rig).
-    """
-
-    box_px: float = 1.0
-    box_placement: str = "seeded"
-    noise_px: float = 0.0
-    dropout: float = 0.0
-    occlusion: str = "missing"
-    flagged_confidence: float = 0.5
-    capsule_radii_m: dict = field(default_factory=dict)
-    focal_error_pct: float = 0.0
-    rotation_error_deg: float = 0.0
-    translation_error_mm: float = 0.0
-
-    def __post_init__(self):
-        for name in ("box_px", "noise_px", "rotation_error_deg", "translation_error_mm"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"OracleConfig.{name} must be finite and >= 0, got {v}")
-        if not (0.0 <= self.dropout <= 1.0):
-            raise ValueError(f"OracleConfig.dropout must be in [0, 1], got {self.dropout}")
-        if not (0.0 <= self.flagged_confidence <= 1.0):
-            raise ValueError(f"OracleConfig.flagged_confidence must be in [0, 1], got {self.flagged_confidence}")
-        if self.box_placement not in BOX_PLACEMENTS:
-            raise ValueError(f"OracleConfig.box_placement must be one of {BOX_PLACEMENTS}, got {self.box_placement!r}")
-        if self.occlusion not in OCCLUSION_MODES:
-            raise ValueError(f"OracleConfig.occlusion must be one of {OCCLUSION_MODES}, got {self.occlusion!r}")
-        if not (np.isfinite(self.focal_error_pct) and self.focal_error_pct > -100):
-            raise ValueError(f"OracleConfig.focal_error_pct must be > -100, got {self.focal_error_pct}")
-        bad = sorted(set(self.capsule_radii_m) - set(DEFAULT_CAPSULE_RADII_M))
-        if bad:
-            raise ValueError(f"OracleConfig.capsule_radii_m: unknown segment {bad[0]!r} "
-                             f"(known: {', '.join(DEFAULT_CAPSULE_RADII_M)})")
-
-    @classmethod
-    def from_dict(cls, raw: dict) -> "OracleConfig":
-        return settings_from_dict(cls, raw, "observer setting")
-
-    def as_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-#: Observer settings a preset may list to sweep over (one observer per combination).
-SWEPT_SETTINGS = ("box_px", "noise_px")
-
-
-def settings_from_dict(cls, raw: dict, what: str):
-    """A settings dataclass from a dict, naming the first unknown key (``what``: e.g. "observer setting")."""
-    known = {f.name for f in fields(cls)}
-    bad = sorted(set(raw) - known)
-    if bad:
-        raise ValueError(f"unknown {what} {bad[0]!r} (known: {', '.join(sorted(known))})")
-    return cls(**raw)
-
-
-def configs_from_preset(observer: dict) -> list[OracleConfig]:
-    """A preset's ``[observer]`` table -> one OracleConfig per combination of the listed
-    ``box_px`` and ``noise_px`` values (each a list or a number), box size varying slowest."""
-    raw = dict(observer)
-    swept = [raw.pop(k, [OracleConfig.__dataclass_fields__[k].default]) for k in SWEPT_SETTINGS]
-    swept = [v if isinstance(v, list) else [v] for v in swept]
-    combos = np.array(np.meshgrid(*swept, indexing="ij")).reshape(len(swept), -1).T
-    return [OracleConfig.from_dict({**raw, **{k: float(v) for k, v in zip(SWEPT_SETTINGS, combo)}})
-            for combo in combos]
-
 
 def level_label(config: OracleConfig) -> str:
     """A short name for an observer setting in result tables: ``box 1px, noise 0px`` (+ dropout/calibration)."""
@@ -262,94 +161,6 @@ class ObserverResult:
     config: OracleConfig
 
 
-# ---- geometry ---------------------------------------------------------------------------------
-
-def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Shortest distance between segments [p1, q1] and [p2, q2], broadcast over leading axes (m).
-
-    Closed form (the clamped two-parameter minimisation, Ericson, *Real-Time Collision
-    Detection* 5.1.9), branch-free with ``np.where`` so it vectorises; degenerate
-    (zero-length) segments are handled.
-    """
-    eps = 1e-18
-    d1 = q1 - p1
-    d2 = q2 - p2
-    r = p1 - p2
-    a = np.einsum("...i,...i->...", d1, d1)
-    e = np.einsum("...i,...i->...", d2, d2)
-    f = np.einsum("...i,...i->...", d2, r)
-    c = np.einsum("...i,...i->...", d1, r)
-    b = np.einsum("...i,...i->...", d1, d2)
-    a_ok, e_ok = a > eps, e > eps
-    a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
-    denom = a * e - b * b
-    # general case: s from the unclamped minimum (0 for parallel segments), then t, then re-clamp s
-    s = np.where(denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
-    t = (b * s + f) / e_safe
-    s = np.where(t < 0, np.clip(-c / a_safe, 0, 1), np.where(t > 1, np.clip((b - c) / a_safe, 0, 1), s))
-    t = np.clip(t, 0, 1)
-    # degenerate segments
-    s = np.where(a_ok, s, 0.0)
-    t = np.where(a_ok, t, np.clip(f / e_safe, 0, 1))
-    s = np.where(a_ok & ~e_ok, np.clip(-c / a_safe, 0, 1), s)
-    t = np.where(e_ok, t, 0.0)
-    diff = (p1 + s[..., None] * d1) - (p2 + t[..., None] * d2)
-    return np.linalg.norm(diff, axis=-1)
-
-
-def bone_radii_m(skeleton: Skeleton, overrides: dict | None = None) -> np.ndarray:
-    """float[B] capsule radius per bone of ``skeleton.bones`` (by the child joint's segment name), m."""
-    radii = {**DEFAULT_CAPSULE_RADII_M, **(overrides or {})}
-    out = []
-    for _, child in skeleton.bones:
-        name = skeleton.joint_names[child]
-        seg = name.split("_", 1)[1] if name.startswith(("left_", "right_")) else name
-        if seg not in radii:
-            raise KeyError(f"no capsule radius for joint {name!r} (segment {seg!r}); pass capsule_radii_m")
-        out.append(radii[seg])
-    return np.array(out, dtype=np.float64)
-
-
-def occluded_by_capsules(centres_m: np.ndarray, positions_m: np.ndarray, skeleton: Skeleton,
-                         radii_m: np.ndarray, max_elements: int = 20_000_000) -> np.ndarray:
-    """bool[F, C, J]: joint hidden from camera centre c by a capsule of the body.
-
-    centres_m: float[C, 3] camera centres; positions_m: float[F, J, 3] joints (m);
-    radii_m: float[B] capsule radius per ``skeleton.bones``. Vectorised over
-    frames x cameras x joints x bones, in chunks of frames to bound memory.
-    """
-    bones = skeleton.bones
-    f_n, j_n = positions_m.shape[:2]
-    c_n, b_n = centres_m.shape[0], bones.shape[0]
-    # bones that end at joint j are part of j's own limb: never its occluders
-    own = (bones[None, :, 0] == np.arange(j_n)[:, None]) | (bones[None, :, 1] == np.arange(j_n)[:, None])  # [J, B]
-    out = np.zeros((f_n, c_n, j_n), dtype=bool)
-    chunk = max(1, int(max_elements // max(1, c_n * j_n * b_n * 3)))
-    for start in range(0, f_n, chunk):  # chunks of frames, not one frame at a time
-        pos = positions_m[start:start + chunk]                     # [f, J, 3]
-        a_end = pos[:, bones[:, 0]][:, None, None]                  # [f, 1, 1, B, 3]
-        b_end = pos[:, bones[:, 1]][:, None, None]
-        eye = centres_m[None, :, None, None, :]                     # [1, C, 1, 1, 3]
-        joint = pos[:, None, :, None, :]                            # [f, 1, J, 1, 3]
-        sight = segment_segment_distance(eye, joint, a_end, b_end)  # [f, C, J, B]
-        # does capsule b contain joint j? (then j lies on that body part's surface)
-        inside = segment_segment_distance(joint, joint, a_end, b_end)  # [f, 1, J, B]
-        hit = (sight < radii_m) & ~(inside < radii_m) & ~own[None, None]
-        out[start:start + chunk] = hit.any(axis=-1)
-    return out
-
-
-def frame_times_s(motion: Motion, fps: float, exposure_s: float) -> np.ndarray:
-    """float[F] mid-exposure times of the video frames whose exposure lies inside the clip, s.
-
-    Frame i is exposed over ``[i/fps, i/fps + exposure_s]`` (DESIGN.md).
-    """
-    n = int(np.floor((motion.duration_s - exposure_s) * fps + 1e-9)) + 1
-    if n < 1:
-        raise ValueError(f"clip {motion.name!r} ({motion.duration_s:.3f} s) is shorter than one exposure")
-    return np.arange(n) / fps + exposure_s / 2
-
-
 # ---- calibration error ------------------------------------------------------------------------
 
 def _random_unit(rng: np.random.Generator) -> np.ndarray:
@@ -453,7 +264,16 @@ def observe_oracle(motion: Motion, rig: Rig, config: OracleConfig = OracleConfig
     return observe_positions(pos, times, rig, motion.skeleton, config, seed, motion.name)
 
 
-def with_box(config: OracleConfig, box_px: float) -> OracleConfig:
-    """``config`` with another box size (for sweeps)."""
-    return replace(config, box_px=box_px)
+def check_cached_observations(obs_path: Path, rig_path: Path, dataset) -> None:
+    """Raise an `InputError` naming the file when cached observations (an `Observations` .npz and
+    the rig a method is handed) do not read whole or do not fit `dataset` (a `bench.dataset.Dataset`:
+    frames, cameras)."""
+    from ..atomic import CorruptFileError
+    from ..camera import load_calibration_json
+
+    obs = Observations.load_npz(obs_path)  # CorruptFileError naming it when truncated or unreadable
+    rig = load_calibration_json(rig_path)
+    if obs.num_frames != dataset.num_frames or obs.uv_px.shape[1] != len(dataset.rig) or len(rig) != len(dataset.rig):
+        raise CorruptFileError(obs_path, None, f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
+                                         f"{len(rig)}), the dataset has {dataset.num_frames} x {len(dataset.rig)}")
 

@@ -25,44 +25,24 @@ seeded generator (``bench.seeding.rng_for(seed, clip, camera, "sensor")``) gives
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, fields
 from typing import Any
 
 import numpy as np
+from pydantic.dataclasses import dataclass
 
-from ..rigs import SENSOR_DEFAULTS, RigError, RigSpec, validate_sensor_table
-from .errors import RenderError
-
-_D = SENSOR_DEFAULTS
+from ..config import _CONFIG, RigSpec, SensorSettings
 
 
-@dataclass(frozen=True)
-class SensorModel:
-    """Sensor parameters (defaults: `bench.rigs.SENSOR_DEFAULTS`; units in the module docstring)."""
-
-    exposure: bool = _D["exposure"]
-    exposure_gain: float = _D["exposure_gain"]             # radiance -> sensor value
-    vignetting: bool = _D["vignetting"]
-    vignetting_strength: float = _D["vignetting_strength"]  # 0..1
-    shot_noise: bool = _D["shot_noise"]
-    read_noise: bool = _D["read_noise"]
-    full_well_e: float = _D["full_well_e"]                  # electrons at value 1.0, e-
-    read_noise_e: float = _D["read_noise_e"]                # read-noise standard deviation, e-
-    quantization: bool = _D["quantization"]
-    bits: int = _D["bits"]                                  # ADC bits, 1..16
-
-    def __post_init__(self):
-        try:
-            validated = validate_sensor_table(asdict(self), None, "sensor")
-        except RigError as exc:
-            raise RenderError(None, exc.field, exc.cause) from None
-        for key, value in validated.items():
-            object.__setattr__(self, key, value)
+@dataclass(frozen=True, config=_CONFIG)
+class SensorModel(SensorSettings):
+    """The sensor model: a rig's `bench.config.SensorSettings` (validated there, defaults there;
+    units in the module docstring) and what they do to an image."""
 
     @classmethod
     def from_rig(cls, rig: RigSpec) -> "SensorModel":
-        """The rig's ``[sensor]`` table (already validated by `bench.rigs.load_rig`)."""
-        return cls(**rig.sensor)
+        """The rig's ``[sensor]`` table (already validated by `bench.config.load_rig`)."""
+        return cls(**asdict(rig.sensor))
 
     @classmethod
     def disabled(cls) -> "SensorModel":
