@@ -11,9 +11,12 @@ run of a single frame is left as it is. ``hz`` must be below Nyquist (fps / 2).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
+from bench.errors import InputError
 from bench.plugins import Prediction, Reconstructor, Task, get_method
 
 ORDER = 4
@@ -48,10 +51,13 @@ class Lowpass(Reconstructor):
     version = "1"
 
     def __init__(self, method: str | Reconstructor, hz: float):
+        try:
+            self.hz = math.nan if isinstance(hz, bool) else float(hz)
+        except (TypeError, ValueError):
+            self.hz = math.nan
+        if not (math.isfinite(self.hz) and self.hz > 0):
+            raise InputError(None, "lowpass", f"the cut-off must be a number of Hz > 0, got {hz!r}")
         self.inner = get_method(method) if isinstance(method, str) else method
-        self.hz = float(hz)
-        if not self.hz > 0:
-            raise ValueError(f"lowpass cut-off must be > 0 Hz, got {hz}")
         self.requirements = self.inner.requirements  # instance attribute: the inner method's needs
         self.version = f"1+{self.inner.version}"
 

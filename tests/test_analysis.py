@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bench.analysis import link_ambiguity, link_at_orientation, register_cli, save_csv, sweep
+from bench.analysis import link_ambiguity, link_at_orientation, save_csv, sweep
+from bench.cli.analyze import register_cli
 
 
 def along_axis_closed_form(distance_m, link_m, f_px, d_px):

@@ -554,7 +554,7 @@ def _walk120():
 
 
 def test_cli_registers_metrics_subcommand(capsys):
-    from bench.metrics import register_cli
+    from bench.cli.metrics import register_cli
 
     parser = argparse.ArgumentParser()
     register_cli(parser.add_subparsers(dest="command"))

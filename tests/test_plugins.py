@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from bench.errors import InputError
-from bench.plugins import (Prediction, Reconstructor, Requirements, available_methods, check_plugin,
-                           conformance_task, get_method)
+from bench.conformance import check_plugin, conformance_task
+from bench.plugins import Prediction, Reconstructor, Requirements, available_methods, get_method
 
 PLUGIN_SRC = Path(__file__).parent / "plugins" / "example_plugin"
 
@@ -177,7 +177,7 @@ def test_requirements_decide_where_a_method_runs():
 
 
 def test_unknown_method_and_bad_spec_are_user_errors():
-    with pytest.raises(InputError, match="unknown method 'nope'"):
+    with pytest.raises(InputError, match="method 'nope': unknown method"):
         get_method("nope")
     with pytest.raises(InputError, match="cannot parse"):
         get_method("dlt(")

@@ -315,7 +315,8 @@ def _walk_task(num_cameras=2, source_order=False):
     ``source_order``: the observations' joints permuted (a task whose joint axis is not the skeleton's)."""
     from dataclasses import replace
 
-    from bench.plugins import _synthetic_problem, task_from_observer
+    from bench.conformance import _synthetic_problem
+    from bench.plugins import task_from_observer
 
     result, motion = _synthetic_problem(num_cameras, 0.0, 0)
     task = task_from_observer(result, motion, seed=0, with_initial_pose=True)

@@ -16,7 +16,7 @@ from .base import (REGISTRY, Metric, MetricContext, MetricSettings, Score, Works
 
 __all__ = [
     "REGISTRY", "Metric", "MetricContext", "MetricSettings", "Score", "Workspace", "band_powers",
-    "band_signals", "evaluate", "register", "register_cli", "resolve_metrics", "run_selftest",
+    "band_signals", "evaluate", "register", "resolve_metrics", "run_selftest",
     "scores_table", "zero_phase_lowpass",
 ]
 
@@ -26,10 +26,3 @@ def run_selftest(*args, **kwargs):
     from .selftest import run_selftest as run
 
     return run(*args, **kwargs)
-
-
-def register_cli(subparsers):
-    """See `bench.metrics.selftest.register_cli`."""
-    from .selftest import register_cli as reg
-
-    return reg(subparsers)

@@ -46,7 +46,7 @@ from scipy.signal import butter, filtfilt
 from bench.motion import Motion, resample, to_canonical
 
 from .bands import MIN_PERIODS
-from .base import REGISTRY, MetricContext, evaluate
+from .base import MetricContext, evaluate
 
 DOMINANCE = 5.0
 OWN_METRIC = {"pop": "pops_per_min", "jitter": "jitter_rms", "wobble": "wobble_rms",
@@ -308,20 +308,6 @@ def run_selftest(gt: Motion | None = None, settings: Injection = Injection(), co
     return result.response, result.passed
 
 
-def _list_metrics(console) -> None:
-    from rich.table import Table
-
-    from .base import REGISTRY
-
-    table = Table(title="registered metrics")
-    for col in ("metric", "unit", "better", "needs", "groups", "description"):
-        table.add_column(col)
-    for m in REGISTRY.values():
-        table.add_row(m.name, m.unit, "higher" if m.higher_is_better else "lower", ", ".join(sorted(m.needs)) or "-",
-                      ", ".join(m.groups), m.description)
-    console.print(table)
-
-
 #: The smoothing table's clips (embedded) and predictions: the truth low-passed at these cut-offs
 #: (2nd-order Butterworth, zero phase) and the truth plus white noise of this SD per axis.
 SMOOTHING_CLIPS = ("kick", "spinkick", "walk")
@@ -354,55 +340,3 @@ def smoothing_table(motions: list[Motion]) -> pd.DataFrame:
                          **{m: sc[m] for m in SMOOTHING_METRICS},
                          "jitter_vs_noise_pct": 100.0 * sc["jitter_rms"] / noise_jitter})
     return pd.DataFrame(rows)
-
-
-def _print_smoothing(console, bvh_paths: list[str]) -> None:
-    from rich.table import Table
-
-    from bench.motion.bvh import read_bvh
-    from bench.motion.catalog import find_clip
-
-    motions = [find_clip(name).load() for name in SMOOTHING_CLIPS] + [read_bvh(p) for p in bvh_paths]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        table = smoothing_table(motions)
-    units = {m.name: m.unit for m in REGISTRY.values()}
-    out = Table(title="over-filtering vs noise: the truth low-passed (2nd-order Butterworth, zero phase) and "
-                      f"with {1000 * SMOOTHING_NOISE_M:g} mm white noise per axis")
-    for col in ("clip", "fps", "prediction", *SMOOTHING_METRICS, "jitter_vs_noise_pct"):
-        unit = units.get(col, "%" if col == "jitter_vs_noise_pct" else "")
-        out.add_column(f"{col} {unit}".strip(), justify="left" if col in ("clip", "prediction") else "right")
-    for r in table.itertuples(index=False):
-        out.add_row(r.clip, f"{r.fps:g}", r.prediction, *[f"{getattr(r, m):.3g}" for m in SMOOTHING_METRICS],
-                    f"{r.jitter_vs_noise_pct:.3g}")
-    console.print(out)
-
-
-def cli_main(args) -> int:
-    """``mocapbench metrics [--list] [--selftest] [--smoothing [BVH ...]]``: exit status 0 on
-    success, 1 if the selftest fails."""
-    from rich.console import Console
-
-    console = Console(width=max(150, Console().width))
-    smoothing = args.smoothing is not None
-    if args.list or not (args.selftest or smoothing):
-        _list_metrics(console)
-    if smoothing:
-        _print_smoothing(console, args.smoothing)
-    if args.selftest:
-        _, passed = run_selftest(console=console)
-        return 0 if passed else 1
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    """Add ``metrics`` (``--list``, ``--selftest``) to an argparse subparsers object; sets ``func=cli_main``."""
-    parser = subparsers.add_parser("metrics", help="list the metrics or prove them by injection")
-    parser.add_argument("--list", action="store_true", help="list registered metrics with units")
-    parser.add_argument("--selftest", action="store_true",
-                        help="inject pops, jitter, wobble, foot-slide, an offset and a 3 Hz low-pass into a "
-                             "shipped clip and check that each moves its own metric 5x more than any other does")
-    parser.add_argument("--smoothing", nargs="*", metavar="BVH", default=None,
-                        help="score the truth low-passed at 10, 6 and 3 Hz and with 5 mm noise on the kick, "
-                             "spinkick and walk (and these BVH files): pops, jitter, wobble, damping, foot-slide")
-    parser.set_defaults(func=cli_main)

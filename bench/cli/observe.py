@@ -1,4 +1,4 @@
-"""`mocapbench observe`: observe one clip through one rig and save the `Observations`.
+"""``mocapbench observe``: observe one clip through one rig and save the `Observations`.
 
 The oracle observes the dataset's ground truth (seed eq. 1 boxes); the marker detector
 renders the dataset first (cached) and observes its frames, then prints its quality
@@ -9,16 +9,23 @@ from __future__ import annotations
 
 import json
 
+from ..dataset import cache_dir
+from ._checks import writable_dir, writable_file
+from ._types import non_negative_float, pixels, probability
+
 
 def _cmd_observe(args) -> int:
     from ..dataset import build_dataset
     from ..motion.catalog import find_clip
-    from ..rigs import load_rig
-    from .oracle import OracleConfig, level_label, observe_positions
+    from ..observe.oracle import OracleConfig, level_label, observe_positions
+    from ..config import load_rig
 
-    overrides = {k: v for k, v in (("width_px", args.width), ("height_px", args.height)) if v}
+    writable_file(args.out, "--out")
+    writable_dir(cache_dir(args.cache), "--cache")
+    overrides = {k: v for k, v in (("width_px", args.width), ("height_px", args.height)) if v is not None}
     rig_spec = load_rig(args.rig, overrides=overrides or None)
     clip = find_clip(args.clip)
+    clip.load()  # a bad clip file fails now, before anything is written to the cache
     if args.observer == "oracle":
         dataset = build_dataset(clip, rig_spec, args.cache)
         config = OracleConfig(box_px=args.box_px, noise_px=args.noise_px, dropout=args.dropout,
@@ -27,8 +34,8 @@ def _cmd_observe(args) -> int:
                                 args.seed, dataset.clip).observations
         label = f"oracle ({level_label(config)})"
     else:
+        from ..observe import detect_dataset, marker_quality
         from ..render import RenderRequest, build_rendered_dataset
-        from .markers import detect_dataset, marker_quality
 
         dataset, _ = build_rendered_dataset(clip, rig_spec, RenderRequest(preset=args.render_preset, seed=args.seed),
                                             args.cache)
@@ -55,11 +62,12 @@ def register_cli(subparsers) -> None:
     p.add_argument("--rig", required=True, help="rig name or TOML file")
     p.add_argument("--observer", choices=("oracle", "markers"), default="oracle")
     p.add_argument("--out", required=True, help="output .npz")
-    p.add_argument("--width", type=int, help="image width override, px")
-    p.add_argument("--height", type=int, help="image height override, px")
-    p.add_argument("--box-px", type=float, default=1.0, help="oracle box side, px (default 1, as in the seed)")
-    p.add_argument("--noise-px", type=float, default=0.0, help="oracle Gaussian noise sigma, px")
-    p.add_argument("--dropout", type=float, default=0.0, help="oracle probability a joint is not reported")
+    p.add_argument("--width", type=pixels, help="image width override, px")
+    p.add_argument("--height", type=pixels, help="image height override, px")
+    p.add_argument("--box-px", type=non_negative_float, default=1.0,
+                   help="oracle box side, px (default 1, as in the seed; 0: exact projections)")
+    p.add_argument("--noise-px", type=non_negative_float, default=0.0, help="oracle Gaussian noise sigma, px")
+    p.add_argument("--dropout", type=probability, default=0.0, help="oracle probability a joint is not reported")
     p.add_argument("--occlusion", choices=("missing", "flag", "off"), default="missing",
                    help="oracle self-occlusion handling (default missing)")
     p.add_argument("--render-preset", default="quick", help="render preset for the detector (default quick)")

@@ -1,0 +1,7 @@
+"""``python -m bench.cli``: the `mocapbench` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
