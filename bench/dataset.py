@@ -40,13 +40,14 @@ import numpy as np
 from . import __version__
 from .atomic import (LOCK_SUFFIX, CorruptFileError, atomic_path, atomic_write_text, discard_entry, is_temp_name,
                      locked)
+from .body.capsules import bone_radii_m, occluded_by_capsules
 from .errors import InputError
 from .camera import Rig, load_calibration_json, save_calibration_json
-from .motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, positions_at, to_canonical
+from .motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, frame_times_s, positions_at, to_canonical
 from .motion.catalog import ClipRef
 from .motion.contacts import foot_contacts
-from .observe.oracle import bone_radii_m, frame_times_s, occluded_by_capsules
-from .rigs import RigSpec, frame_rig
+from .config import RigSpec
+from .rigs import frame_rig
 
 ENV_CACHE = "MOCAPBENCH_CACHE"
 #: Bump when the dataset contents change for the same inputs (invalidates the cache).
@@ -318,18 +319,6 @@ def _read_ground_truth(path: Path, manifest: dict, n_cameras: int) -> dict:
     if "frames" in manifest and manifest["frames"] != f:
         raise CorruptFileError(path, None, f"{f} frames, the manifest says {manifest['frames']}")
     return arrays
-
-
-def check_cached_observations(obs_path: Path, rig_path: Path, dataset: Dataset) -> None:
-    """Raise an `InputError` naming the file when cached observations (an `Observations` .npz and
-    the rig a method is handed) do not read whole or do not fit `dataset` (frames, cameras)."""
-    from .observe.oracle import Observations
-
-    obs = Observations.load_npz(obs_path)  # CorruptFileError naming it when truncated or unreadable
-    rig = load_calibration_json(rig_path)
-    if obs.num_frames != dataset.num_frames or obs.uv_px.shape[1] != len(dataset.rig) or len(rig) != len(dataset.rig):
-        raise CorruptFileError(obs_path, None, f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
-                                         f"{len(rig)}), the dataset has {dataset.num_frames} x {len(dataset.rig)}")
 
 
 def save_npz_atomic(path: str | Path, **arrays) -> Path:

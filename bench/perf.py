@@ -6,7 +6,10 @@
 2. Method speed on a longer clip (the DeepMimic kick slerped to 300 fps, 460 frames,
    18 joints, 1-px oracle boxes): frames/s per method, and points/s for `dlt`.
 3. The metric suite on 10,000 frames x 18 joints (`bench.metrics.perf`): joint-frames/s.
-4. With ``--dask-scaling``: the render stage on local Dask clusters of 1 and 2 workers, and
+4. Mitsuba frame rendering (320x240, 16 spp, 4 sub-frames, the studio scene): our
+   `MitsubaRenderer` against bare Mitsuba on the same loaded scene, in camera-frames/s and
+   pixel-samples/s, with our overhead in % (`render_throughput`).
+5. With ``--dask-scaling``: the render stage on local Dask clusters of 1 and 2 workers, and
    in-process (Dr.Jit on every core) for reference, in interleaved rounds (`render_scaling`).
 
 Figures are ratios or throughputs, so they compare across machines of one kind; they
@@ -15,15 +18,12 @@ depend on load (the machine has 2 cores), so each micro-benchmark takes the best
 
 from __future__ import annotations
 
-import json
 import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
-
-from .atomic import atomic_write_text
 
 
 def _quick_preset(preset: str) -> tuple[dict, list[tuple]]:
@@ -113,6 +113,96 @@ def _metrics_speed() -> list[tuple]:
     return rows
 
 
+def render_throughput(width: int = 320, height: int = 240, spp: int = 16, subframes: int = 4,
+                      frames: int = 8, scene: str = "studio") -> list[tuple]:
+    """Mitsuba frame rendering: our pipeline against bare Mitsuba on the same loaded scene.
+
+    The studio scene file with the DeepMimic walk body seen by a 60-degree camera from 4 m,
+    ``frames`` motion-blurred camera frames of ``subframes`` sub-frames each:
+
+    - **ours**: `MitsubaRenderer.render_exposure` per camera frame: K sub-frame poses of the
+      walk (in-place vertex updates), ``spp // K`` samples each, plus the depth/part-id rays;
+    - **bare**: ``mi.render(scene, spp=spp)`` once per frame, nothing around it (Mitsuba's
+      own cost of the same samples, no motion);
+    - **bare sub-frames**: K calls of ``mi.render(scene, spp=spp // K)``, no pose updates
+      (what splitting the samples over sub-frames costs by itself);
+    - **bare, same motion**: the same K sub-frames with the same moving body in bare Mitsuba,
+      the vertex buffers made as Dr.Jit arrays before timing, then per sub-frame only
+      ``params[...] = buffer; params.update(); mi.render(...)`` (BVH rebuilds included).
+
+    Rows: camera-frames/s of each, and pixel-samples/s of ours and of bare; each label
+    carries our overhead ``100 (t_ours / t_other - 1)`` in %. One warm-up frame of each
+    (kernel compilation) is excluded; the four are timed interleaved frame by frame (load
+    from other processes hits all alike) and summed over the frames.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    from .body import BodyModel
+    from .camera import Camera, intrinsics_from_fov
+    from .motion import to_canonical
+    from .motion.deepmimic import clip_paths, read_deepmimic
+    from .render.mitsuba_backend import MitsubaRenderer
+    from .config import load_scene
+
+    settings = load_scene(scene)
+    motion = to_canonical(read_deepmimic(clip_paths()["walk"]))
+    cam = Camera.look_at("bench", [2.5, 1.5, 3.2], [0.0, 0.9, 0.0], intrinsics_from_fov(60, width, height),
+                         width, height)
+    r = MitsubaRenderer(cam, BodyModel(motion.skeleton, marker_radius_factor=settings.markers.radius_factor),
+                        spp=spp, scene=settings, positions_m=motion.positions_m[0])
+    n, k = motion.positions_m.shape[0], int(subframes)
+    spp_k = max(1, spp // k)
+
+    def sub_poses(i):
+        return motion.positions_m[(i * k + np.arange(k)) % n]
+
+    def sync(img):
+        dr.eval(img)
+        dr.sync_thread()
+
+    buffers = [r.pose_parameters(pose) for i in range(frames) for pose in sub_poses(i + 1)]  # before any timing
+    for params in buffers:
+        dr.eval(*[a for _, a in params])
+    r.render_exposure(sub_poses(0), seed=0)                       # warm-ups (kernel compilation)
+    sync(mi.render(r.scene, spp=spp, seed=0))
+    sync(mi.render(r.scene, spp=spp_k, seed=0))
+    t = {"ours": 0.0, "bare": 0.0, "sub": 0.0, "moving": 0.0}
+    for i in range(frames):
+        t0 = time.perf_counter()
+        r.render_exposure(sub_poses(i + 1), seed=i + 1)
+        t1 = time.perf_counter()
+        sync(mi.render(r.scene, spp=spp, seed=i + 1))
+        t2 = time.perf_counter()
+        for j in range(k):
+            sync(mi.render(r.scene, spp=spp_k, seed=(i + 1) * k + j))
+        t3 = time.perf_counter()
+        for j in range(k):
+            for key, arr in buffers[i * k + j]:
+                r.params[key] = arr
+            r.params.update()
+            sync(mi.render(r.scene, spp=spp_k, seed=(i + 1) * k + j))
+        t4 = time.perf_counter()
+        for name, dt in (("ours", t1 - t0), ("bare", t2 - t1), ("sub", t3 - t2), ("moving", t4 - t3)):
+            t[name] += dt
+
+    def over(ref):
+        return f"{100.0 * (t['ours'] / t[ref] - 1.0):+.1f} %"
+
+    label = f"mitsuba {r.variant} {width}x{height}, {spp} spp, K = {k} sub-frames, {frames} frames"
+    samples = frames * width * height * spp
+    return [
+        (f"{label}: ours (render_exposure; overhead {over('bare')} vs bare, {over('sub')} vs bare sub-frames, "
+         f"{over('moving')} vs bare with the same motion)", frames, "camera-frames", t["ours"]),
+        (f"{label}: bare mitsuba (1 x mi.render, {spp} spp)", frames, "camera-frames", t["bare"]),
+        (f"{label}: bare mitsuba ({k} x mi.render, {spp_k} spp)", frames, "camera-frames", t["sub"]),
+        (f"{label}: bare mitsuba, same moving body ({k} x update + mi.render)", frames, "camera-frames",
+         t["moving"]),
+        (f"{label}: ours, path-traced samples", samples, "pixel-samples", t["ours"]),
+        (f"{label}: bare mitsuba, path-traced samples", samples, "pixel-samples", t["bare"]),
+    ]
+
+
 def _warm_worker() -> str:
     """Run on every worker before the clock starts: import Mitsuba and select its variant (a
     long-lived cluster has done this once; it is not part of rendering a dataset)."""
@@ -136,7 +226,7 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
 
     from .motion.catalog import find_clip
     from .render import RenderRequest, build_rendered_dataset
-    from .rigs import load_rig
+    from .config import load_rig
     from .runner import local_cluster
 
     spec = load_rig(rig, overrides={"width_px": width, "height_px": height})
@@ -180,42 +270,8 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
 def perf_report(preset: str = "quick", scaling: bool = False) -> list[dict]:
     """Every measured row: stage, work, unit, seconds, throughput per second."""
     _, rows = _quick_preset(preset)
-    rows += _method_speed() + _metrics_speed()
+    rows += _method_speed() + _metrics_speed() + render_throughput()
     if scaling:
         rows += render_scaling()
     return [{"stage": s, "work": int(n), "unit": u, "seconds": float(t), "per_second": float(n / t) if t > 0 else None}
             for s, n, u, t in rows]
-
-
-def _cmd_perf(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    rows = perf_report(args.preset, scaling=args.dask_scaling)
-    table = Table(title="mocapbench perf (this machine; best of 3 for the micro-benchmarks)")
-    for col, justify in (("stage", "left"), ("work", "right"), ("time (s)", "right"), ("throughput", "right")):
-        table.add_column(col, justify=justify)
-    for r in rows:
-        rate = "—" if r["per_second"] is None else f"{r['per_second']:,.0f} {r['unit']}/s"
-        table.add_row(r["stage"], f"{r['work']:,} {r['unit']}", f"{r['seconds']:.3f}", rate)
-    Console(width=max(120, Console().width)).print(table)
-    if args.json:
-        atomic_write_text(args.json, json.dumps(rows, indent=1) + "\n")
-        print(f"wrote {args.json}")
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        "perf", help="time every stage and print throughput (the performance report)",
-        description="Run the preset cold (fresh cache) and time each stage: datasets and observations "
-        "(camera-frames/s), each method's reconstruction and the scoring (frames/s); then method speed on a "
-        "460-frame clip (frames/s; dlt also in points/s) and the metric suite on 10,000 frames (joint-frames/s) "
-        "on one thread and on the default thread count.")
-    p.add_argument("--preset", default="quick", help="preset to time (default quick)")
-    p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
-    p.add_argument("--dask-scaling", action="store_true",
-                   help="also time the render stage (kick, stereo, 160x120, quick render preset) on started local "
-                   "Dask clusters of 1 and 2 workers and in-process, 3 interleaved rounds: best time and speed-ups "
-                   "(adds about 2 minutes)")
-    p.set_defaults(func=_cmd_perf)

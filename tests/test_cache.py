@@ -22,7 +22,7 @@ from bench.motion.catalog import find_clip
 from bench.observe import Observations
 from bench.observe.oracle import OracleConfig
 from bench.render import RenderRequest, build_rendered_dataset
-from bench.rigs import load_rig
+from bench.config import load_rig
 from bench.runner import _marker_observations, _observations
 
 TINY = {"width_px": 64, "height_px": 48}
@@ -107,7 +107,7 @@ def test_two_processes_on_one_cold_cache_build_once_and_agree(reference, tmp_pat
 RENDER_CODE = """from dataclasses import replace
 from bench.motion.catalog import find_clip
 from bench.render import RenderRequest, build_rendered_dataset
-from bench.rigs import load_rig
+from bench.config import load_rig
 build_rendered_dataset(replace(find_clip("walk"), window_s=(0.0, 0.6)), load_rig("stereo", overrides={TINY!r}),
                        RenderRequest(), {cache!r}, progress=False)
 """

@@ -91,7 +91,7 @@ def test_render_shards_on_the_cluster_give_the_in_process_bytes(cluster, tmp_pat
 
     from bench.motion.catalog import find_clip
     from bench.render import RenderRequest, build_rendered_dataset
-    from bench.rigs import load_rig
+    from bench.config import load_rig
 
     address, procs = cluster
     rig = load_rig("stereo", overrides={"width_px": 64, "height_px": 48})
@@ -126,7 +126,7 @@ def test_a_method_that_ends_its_process_costs_only_its_rows_and_no_dask_worker(c
 def test_render_shards_prefer_one_worker_per_run_of_cameras():
     """Camera-major shards are cut into one contiguous run per worker, so with as many cameras as
     workers each worker renders (and builds the renderer of) one camera; every shard has a home."""
-    from bench.render import _shard_homes
+    from bench.render.shards import _shard_homes
 
     workers = ["tcp://a:1", "tcp://b:1"]
     homes = _shard_homes(workers, 12)  # stereo: 2 cameras x 6 shards

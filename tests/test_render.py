@@ -10,11 +10,13 @@ import time
 import numpy as np
 import pytest
 
+from bench.config import ConfigError
+
 from bench.motion.catalog import ClipRef, find_clip
 from bench.render import RenderRequest, build_rendered_dataset, build_rendered_datasets
 from bench.render.errors import RenderError
 from bench.render.exr import read_exr
-from bench.rigs import load_rig
+from bench.config import load_rig
 
 TINY = {"width_px": 64, "height_px": 48}
 
@@ -115,14 +117,13 @@ def test_kill_and_resume_gives_the_uninterrupted_hashes(rendered, tmp_path):
 
 
 def test_bad_input_is_named(tmp_path):
-    with pytest.raises(RenderError, match="backend"):
+    with pytest.raises(ConfigError, match="backend"):
         render(tmp_path, overrides={"backend": "povray"})
     bad = tmp_path / "bad_rig.toml"
     text = tiny_rig("mono-front").path.read_text().replace("exposure_s = 0.01", "exposure_s = 0.5")
     bad.write_text(text)
-    with pytest.raises(RenderError, match="exposure"):
-        build_rendered_dataset(find_clip("walk"), load_rig(bad, overrides=TINY), RenderRequest(), tmp_path,
-                               progress=False)
+    with pytest.raises(ConfigError, match=r"bad_rig\.toml: camera\.exposure_s: .*longer than one frame"):
+        load_rig(bad, overrides=TINY)  # an exposure longer than the frame is the rig file's error
     blocked = tmp_path / "not-a-folder"
     blocked.write_text("a file where the cache folder should be")  # fails for root too, unlike chmod
     with pytest.raises(RenderError, match="not writable"):

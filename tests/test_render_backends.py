@@ -11,8 +11,20 @@ import pytest
 
 from bench.camera import Camera, intrinsics_from_fov
 from bench.motion import to_canonical
-from bench.render.body import BodyModel, marker_colors
+from bench.body import BodyModel, marker_colors
 from bench.render.errors import RenderError
+from bench.config import load_scene
+
+#: The studio scene file: every backend takes its scene values from it.
+STUDIO = load_scene("studio")
+
+
+def dark_scene():
+    """The studio without lights, environment or floor, body black: only the markers emit."""
+    from dataclasses import replace
+
+    return replace(STUDIO, lights=(), environment_radiance_rgb=(0.0, 0.0, 0.0), body_diffuse_rgb=(0.0, 0.0, 0.0),
+                   floor=replace(STUDIO.floor, size_m=0.01))
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +154,7 @@ def grid_render(thin_body):
     from bench.render.mitsuba_backend import MitsubaRenderer
 
     cam = make_camera()
-    r = MitsubaRenderer(cam, thin_body, spp=16, positions_m=grid_pose())
+    r = MitsubaRenderer(cam, thin_body, scene=STUDIO, spp=16, positions_m=grid_pose())
     return cam, r, r.render(grid_pose())
 
 
@@ -189,15 +201,15 @@ def test_in_place_update_matches_fresh_scene(walk_canonical):
     body = BodyModel(walk_canonical.skeleton)
     cam = Camera.look_at("c", [2.5, 1.3, 3.2], [0.0, 0.9, 0.0], intrinsics_from_fov(50, 64, 48), 64, 48)
     p1, p2 = walk_canonical.positions_m[3], walk_canonical.positions_m[17]
-    moved = MitsubaRenderer(cam, body, spp=16, positions_m=p1)
+    moved = MitsubaRenderer(cam, body, scene=STUDIO, spp=16, positions_m=p1)
     moved.render(p1, seed=3)
     a = moved.render(p2, seed=7)
-    fresh = MitsubaRenderer(cam, body, spp=16, positions_m=p2).render(p2, seed=7)
+    fresh = MitsubaRenderer(cam, body, scene=STUDIO, spp=16, positions_m=p2).render(p2, seed=7)
     np.testing.assert_array_equal(a.part_id, fresh.part_id)
     np.testing.assert_allclose(a.depth_m, fresh.depth_m, rtol=1e-6)
     # radiance: the same estimate up to Monte Carlo noise (the updated and the freshly built
     # BVH may differ in the last bits, and paths then diverge)
-    other_seed = MitsubaRenderer(cam, body, spp=16, positions_m=p2).render(p2, seed=8)
+    other_seed = MitsubaRenderer(cam, body, scene=STUDIO, spp=16, positions_m=p2).render(p2, seed=8)
     assert np.abs(a.rgb - fresh.rgb).mean() < 0.6 * np.abs(other_seed.rgb - fresh.rgb).mean()
     assert abs(a.rgb.mean() - fresh.rgb.mean()) < 0.01 * fresh.rgb.mean()
 
@@ -227,8 +239,7 @@ def test_motion_blur_streak_along_image_motion(thin_body):
     from bench.render.mitsuba_backend import MitsubaRenderer
 
     cam = make_camera()
-    r = MitsubaRenderer(cam, thin_body, spp=16, lights=(), environment_rgb=(0, 0, 0), body_rgb=(0, 0, 0),
-                        floor_size_m=0.01, positions_m=grid_pose())
+    r = MitsubaRenderer(cam, thin_body, spp=16, scene=dark_scene(), positions_m=grid_pose())
     motion = np.array([0.16, -0.10, 0.0])  # m over the exposure
     sub = np.stack([grid_pose() + f * motion for f in np.linspace(-0.5, 0.5, 8)])
     out = r.render_exposure(sub)
@@ -247,18 +258,20 @@ def test_rolling_shutter_and_defocus(thin_body):
 
     cam = make_camera(96, 72)
     static = np.stack([grid_pose()] * 4)
-    r = MitsubaRenderer(cam, thin_body, spp=8, positions_m=grid_pose())
+    r = MitsubaRenderer(cam, thin_body, scene=STUDIO, spp=8, positions_m=grid_pose())
     rs = r.render_rolling_shutter(static, np.linspace(0, 0.03, 4), 0.0, 0.01, 0.02)
     ref = r.render(grid_pose())
     np.testing.assert_array_equal(rs.part_id, ref.part_id)     # nothing moves: same ids
     # thin lens focused on the grid: markers stay where they project; out of focus they spread
+    # (in the dark scene: only the markers' own light, not the lit floor behind them)
     focus = float(cam.world_to_camera(grid_pose())[:, 2].mean())
-    sharp = MitsubaRenderer(cam, thin_body, spp=16, aperture_radius_m=0.02, focus_distance_m=focus,
+    sharp = MitsubaRenderer(cam, thin_body, scene=dark_scene(), spp=16, aperture_radius_m=0.02, focus_distance_m=focus,
                             positions_m=grid_pose()).render(grid_pose())
     uv = cam.project(grid_pose())
     err = np.linalg.norm(marker_centroids(sharp, thin_body) - uv, axis=1)
     assert np.nanmax(err) < 0.5
-    blurry = MitsubaRenderer(cam, thin_body, spp=16, aperture_radius_m=0.15, focus_distance_m=focus * 0.4,
+    blurry = MitsubaRenderer(cam, thin_body, scene=dark_scene(), spp=16, aperture_radius_m=0.15,
+                             focus_distance_m=focus * 0.4,
                              positions_m=grid_pose()).render(grid_pose())
     def peak(out):   # brightest pixel near marker 7's projection
         h, w = out.part_id.shape
@@ -280,7 +293,7 @@ def raster_cls():
 
 def test_raster_projection_and_depth(raster_cls, thin_body):
     cam = make_camera()
-    out = raster_cls(cam, thin_body).render(grid_pose())
+    out = raster_cls(cam, thin_body, scene=STUDIO).render(grid_pose())
     assert out.rgb.shape == (96, 128, 3) and out.part_id.dtype == np.uint32
     uv = cam.project(grid_pose())
     got = marker_centroids(out, thin_body, weights=np.ones(out.part_id.shape), dilate=False)
@@ -301,8 +314,8 @@ def test_silhouette_iou_mitsuba_vs_raster(raster_cls, walk_canonical):
     body = BodyModel(walk_canonical.skeleton)
     cam = Camera.look_at("c", [2.6, 1.4, 3.0], [0.0, 0.9, 0.0], intrinsics_from_fov(45, 96, 72), 96, 72)
     pose = walk_canonical.positions_m[10]
-    mit = MitsubaRenderer(cam, body, spp=4, positions_m=pose).render(pose)
-    ras = raster_cls(cam, body).render(pose)
+    mit = MitsubaRenderer(cam, body, scene=STUDIO, spp=4, positions_m=pose).render(pose)
+    ras = raster_cls(cam, body, scene=STUDIO).render(pose)
     a, b = mit.part_id > 0, ras.part_id > 0
     iou = (a & b).sum() / (a | b).sum()
     assert a.sum() > 300 and iou >= 0.95, iou

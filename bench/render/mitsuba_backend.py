@@ -51,11 +51,16 @@ import re
 import warnings
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from ..body import BodyModel
 from ..camera import Camera
-from .body import BodyModel
 from .errors import RenderError
+
+if TYPE_CHECKING:
+    from ..config import SceneSettings
 
 #: Where to look for a libLLVM >= 17 (newest first) when DRJIT_LIBLLVM_PATH is not usable.
 LLVM_SEARCH_GLOBS = (
@@ -202,31 +207,19 @@ class MitsubaRenderer:
 
     width_px, height_px: rendered image size (default the camera's); K_px: float[3, 3]
     intrinsics of that image (default ``camera.K``; pass `pinhole_canvas`'s K_pin when the
-    camera has distortion). spp: samples per pixel per camera frame. Scene parameters
-    (units in the names; ``scene`` — a `bench.render.scene.SceneSettings` — overrides the
-    keyword defaults): floor (``floor_size_m``, checker colours and square size,
-    ``floor_roughness``), ``lights`` (sequence of (centre_m, target_m, size_m, radiance_rgb)),
-    ``environment_rgb`` (constant radiance), ``body_rgb`` (diffuse reflectance of bones,
-    head, feet; None = the parts' own colours), ``marker_radiance_scale`` (a marker emits
-    that times its colour; 0 = a diffuse marker of its colour). ``max_depth``: path length.
+    camera has distortion). spp: samples per pixel per camera frame. scene: the
+    `bench.config.SceneSettings` (a scene file, `load_scene`) every scene value comes
+    from: the checkerboard floor, the area lights, the constant environment radiance, the
+    diffuse reflectance of bones, head and feet (``body.diffuse_rgb``) and the markers'
+    emission (``markers.radiance_scale``: a marker emits that times its colour; 0 = a diffuse
+    marker of its colour). ``max_depth``: path length.
     aperture_radius_m > 0 with ``focus_distance_m``: thin-lens defocus. variant: Mitsuba
     variant preference (`select_variant`). positions_m: optional float[J, 3] pose the scene
     is built with (default: the skeleton's rest pose, lifted 1 m).
     """
 
-    DEFAULT_LIGHTS = (
-        ((3.0, 4.0, 3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (6.0, 6.0, 5.8)),
-        ((-3.0, 4.0, 3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (6.0, 6.0, 5.8)),
-        ((3.0, 4.0, -3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (4.0, 4.0, 4.2)),
-        ((-3.0, 4.0, -3.0), (0.0, 1.0, 0.0), (1.5, 1.5), (4.0, 4.0, 4.2)),
-    )
-
     def __init__(self, camera: Camera, body: BodyModel, width_px: int | None = None, height_px: int | None = None,
-                 K_px: np.ndarray | None = None, spp: int = 16, *, scene=None,
-                 floor_size_m: float = 12.0, floor_rgb_a=(0.55, 0.55, 0.55), floor_rgb_b=(0.25, 0.25, 0.27),
-                 floor_square_m: float = 0.5, floor_roughness: float = 0.6, lights=DEFAULT_LIGHTS,
-                 environment_rgb=(0.08, 0.08, 0.09), body_rgb=(0.45, 0.42, 0.40),
-                 marker_radiance_scale: float = 4.0, max_depth: int = 4,
+                 K_px: np.ndarray | None = None, spp: int = 16, *, scene: SceneSettings, max_depth: int = 4,
                  aperture_radius_m: float = 0.0, focus_distance_m: float | None = None,
                  variant: str = "llvm_ad_rgb", positions_m: np.ndarray | None = None):
         self.variant = select_variant(variant)
@@ -234,14 +227,9 @@ class MitsubaRenderer:
         import mitsuba as mi
 
         self._mi, self._dr = mi, dr
-        if scene is not None:
-            fl = scene.floor
-            floor_size_m, floor_rgb_a, floor_rgb_b = fl.size_m, fl.checker_rgb_a, fl.checker_rgb_b
-            floor_square_m, floor_roughness = fl.checker_square_m, fl.roughness
-            lights = tuple((lt.centre_m, lt.target_m, lt.size_m, lt.radiance_rgb) for lt in scene.lights)
-            environment_rgb, body_rgb = scene.environment_radiance_rgb, scene.body_diffuse_rgb
-            marker_radiance_scale = scene.markers.radiance_scale
-        self.camera, self.body = camera, body
+        fl = scene.floor
+        marker_radiance_scale = scene.markers.radiance_scale
+        self.camera, self.body, self.scene_settings = camera, body, scene
         self.width_px = int(camera.width_px if width_px is None else width_px)
         self.height_px = int(camera.height_px if height_px is None else height_px)
         if self.width_px <= 0 or self.height_px <= 0:
@@ -266,20 +254,21 @@ class MitsubaRenderer:
             return {"type": "rgb", "value": [float(c) for c in value]}
 
         T = mi.ScalarTransform4f
-        squares = floor_size_m / (2.0 * floor_square_m)   # checkerboard: 2x2 squares per unit uv
+        squares = fl.size_m / (2.0 * fl.checker_square_m)   # checkerboard: 2x2 squares per unit uv
         d: dict = {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": int(max_depth)},
             "sensor": sensor,
-            "environment": {"type": "constant", "radiance": rgb(environment_rgb)},
+            "environment": {"type": "constant", "radiance": rgb(scene.environment_radiance_rgb)},
             "floor": {"type": "rectangle",
-                      "to_world": T().rotate([1, 0, 0], -90).scale([floor_size_m / 2, floor_size_m / 2, 1]),
-                      "bsdf": {"type": "roughplastic", "alpha": float(max(floor_roughness, 1e-3)),
-                               "diffuse_reflectance": {"type": "checkerboard", "color0": rgb(floor_rgb_a),
-                                                       "color1": rgb(floor_rgb_b),
+                      "to_world": T().rotate([1, 0, 0], -90).scale([fl.size_m / 2, fl.size_m / 2, 1]),
+                      "bsdf": {"type": "roughplastic", "alpha": float(max(fl.roughness, 1e-3)),
+                               "diffuse_reflectance": {"type": "checkerboard", "color0": rgb(fl.checker_rgb_a),
+                                                       "color1": rgb(fl.checker_rgb_b),
                                                        "to_uv": T().scale([squares, squares, 1])}}},
         }
-        for i, (centre, target, size, radiance) in enumerate(lights):
+        for i, light in enumerate(scene.lights):
+            centre, target, size, radiance = light.centre_m, light.target_m, light.size_m, light.radiance_rgb
             fwd = np.subtract(target, centre)
             up = [0, 1, 0] if np.linalg.norm(np.cross(fwd, [0, 1, 0])) > 1e-6 * np.linalg.norm(fwd) else [1, 0, 0]
             d[f"light_{i}"] = {"type": "rectangle",
@@ -298,7 +287,7 @@ class MitsubaRenderer:
                 props["emitter"] = mi.load_dict({"type": "area",
                                                  "radiance": rgb(np.asarray(part.rgb) * marker_radiance_scale)})
             else:
-                colour = part.rgb if (part.kind == "marker" or body_rgb is None) else body_rgb
+                colour = part.rgb if part.kind == "marker" else scene.body_diffuse_rgb
                 props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb(colour)})
             key = f"part_{i:03d}"
             mesh = mi.Mesh(key, len(v), len(part.faces), has_vertex_normals=True, props=props)
@@ -348,13 +337,19 @@ class MitsubaRenderer:
 
     # ---- per frame ---------------------------------------------------------------------------
 
+    def pose_parameters(self, positions_m: np.ndarray) -> list[tuple[str, object]]:
+        """What `set_pose` writes for the pose ``positions_m`` float[J, 3] (m): (scene parameter
+        key, Dr.Jit array) of every part's vertex positions and normals, in update order."""
+        mi = self._mi
+        out = []
+        for kp, kn, (v, n) in zip(self._pos_keys, self._nrm_keys, self.body.pose(positions_m)):
+            out += [(kp, mi.Float(v.ravel())), (kn, mi.Float(n.ravel()))]
+        return out
+
     def set_pose(self, positions_m: np.ndarray) -> None:
         """Move the body to ``positions_m`` float[J, 3] (m) in place (traverse + update)."""
-        mi = self._mi
-        posed = self.body.pose(positions_m)
-        for kp, kn, (v, n) in zip(self._pos_keys, self._nrm_keys, posed):
-            self.params[kp] = mi.Float(v.ravel())
-            self.params[kn] = mi.Float(n.ravel())
+        for key, value in self.pose_parameters(positions_m):
+            self.params[key] = value
         self.params.update()
 
     def _render_rgb(self, spp: int, seed: int) -> np.ndarray:

@@ -18,14 +18,19 @@ integers, so our (integer-centre) principal point is passed as ``(cx + 0.5, cy +
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..body import BodyModel
 from ..camera import Camera
-from .body import BodyModel
 from .errors import RenderError
 from .mitsuba_backend import RenderOutput
 
+if TYPE_CHECKING:
+    from ..config import SceneSettings
+
+#: The preview's flat floor colour (the raster path draws no checkerboard; linear RGB).
 FLOOR_RGB = (0.5, 0.5, 0.5)
 
 
@@ -69,14 +74,16 @@ class RasterRenderer:
     """pyrender renders of ``body`` through ``camera`` (module docstring).
 
     width_px, height_px, K_px: rendered image size and intrinsics (default the camera's);
-    z_near_m, z_far_m: clip distances; floor_size_m: edge of the square floor at y = 0
-    (0 = no floor); light_intensity: directional light strength (pyrender units).
+    scene: the `bench.config.SceneSettings` the floor's size comes from (the square
+    floor at y = 0; flat grey, no checkerboard: the raster path is for masks and previews);
+    z_near_m, z_far_m: clip distances; light_intensity: directional light strength
+    (pyrender units).
     Raises `RenderError` naming the cause when EGL cannot start.
     """
 
     def __init__(self, camera: Camera, body: BodyModel, width_px: int | None = None, height_px: int | None = None,
-                 K_px: np.ndarray | None = None, z_near_m: float = 0.05, z_far_m: float = 100.0,
-                 floor_size_m: float = 12.0, light_intensity: float = 3.0):
+                 K_px: np.ndarray | None = None, *, scene: SceneSettings, z_near_m: float = 0.05,
+                 z_far_m: float = 100.0, light_intensity: float = 3.0):
         pyrender = _import_pyrender()
         import trimesh
 
@@ -102,6 +109,7 @@ class RasterRenderer:
         self.scene.add(cam, pose=pose)
         self.scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=light_intensity), pose=pose)
         self._seg = {}
+        floor_size_m = scene.floor.size_m
         if floor_size_m > 0:
             h = floor_size_m / 2
             quad = trimesh.Trimesh(vertices=[[-h, 0, -h], [h, 0, -h], [h, 0, h], [-h, 0, h]],

@@ -1,0 +1,22 @@
+"""What is filmed: the body the renderer draws and the observers reason about.
+
+Below render and observe (DESIGN.md): imports only bench.errors/atomic/seeding,
+bench.motion and bench.camera.
+
+- `bench.body.capsules`: one capsule per bone — radii (`DEFAULT_CAPSULE_RADII_M`,
+  `bone_radii_m`), `segment_segment_distance` and the self-occlusion test
+  `occluded_by_capsules` (the oracle's and the ground truth's visibility).
+- `bench.body.markers`: the LED marker per joint and its colour (`marker_hues_deg`,
+  `marker_colors`, `MARKER_HUES_DEG`).
+- `bench.body.model`: `BodyModel`, the triangle meshes of those capsules, head, feet and
+  markers for a pose (what the render backends draw), and its `Part` list.
+"""
+
+from .capsules import DEFAULT_CAPSULE_RADII_M, bone_radii_m, occluded_by_capsules, segment_segment_distance
+from .markers import MARKER_HUES_DEG, marker_colors, marker_hues_deg
+from .model import BodyModel, Part
+
+__all__ = [
+    "BodyModel", "DEFAULT_CAPSULE_RADII_M", "MARKER_HUES_DEG", "Part", "bone_radii_m", "marker_colors",
+    "marker_hues_deg", "occluded_by_capsules", "segment_segment_distance",
+]
