@@ -91,12 +91,12 @@ def solve_tasks(task_dir: str | Path, method: str, time_limit_s: float = 60.0, m
     root = Path(task_dir)
     index = _read_index(root)
     requirements = get_method(method).requirements
-    sealed = SealedMethod(method, Limits(time_limit_s, memory_limit_gb))
+    tasks = [(entry, read_task(root / "tasks" / entry["task_id"])) for entry in index["tasks"]]  # all read first:
+    sealed = SealedMethod(method, Limits(time_limit_s, memory_limit_gb))  # a damaged task folder is named
     failures = {}
-    (root / "predictions").mkdir(exist_ok=True)
+    (root / "predictions").mkdir(exist_ok=True)  # before a worker starts or anything is written
     try:
-        for entry in index["tasks"]:
-            task = read_task(root / "tasks" / entry["task_id"])
+        for entry, task in tasks:
             if not requirements.fits(task.num_cameras, has_initial_pose=task.initial_pose_m is not None)[0]:
                 continue
             result = sealed.run(task)
@@ -121,7 +121,7 @@ def _read_index(root: Path) -> dict:
 def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, cache=None):
     """Score ``task_dir/predictions`` as method `method` of `preset` into run_dir; returns the table."""
     from .plugins import get_method, values_problem
-    from .results import results_frame, write_results, write_summary
+    from .results import portable_run_info, results_frame, write_results, write_summary
     from .runner import _failure, _versions, save_npz_atomic, score_prediction
     from .sealed import read_prediction
 
@@ -161,64 +161,6 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     info = {"preset": config.preset, "config": asdict(config), "config_key": content_key(asdict(config)),
             "versions": _versions(), "submission": str(root), "wall_s": {"total_s": time.perf_counter() - t0},
             "jobs": [asdict(j) for j in jobs], "failures": int((df["status"] == "failed").sum())}
-    atomic_write_text(run / "run.json", json.dumps(info, indent=2, sort_keys=True, default=str) + "\n")
+    atomic_write_text(run / "run.json", json.dumps(portable_run_info(info, run), indent=2, sort_keys=True,
+                                                   default=str) + "\n")
     return df
-
-
-# --------------------------------------------------------------------------- CLI
-
-def _cmd_export(args) -> int:
-    index = export_tasks(args.preset, args.dir, args.cache)
-    print(f"wrote {len(index['tasks'])} tasks of preset {index['preset']} to {args.dir}/tasks (index {args.dir}/index.json); "
-          f"return predictions as {args.dir}/predictions/<task_id>.npz with positions_m float[F, J, 3] (m)")
-    return 0
-
-
-def _cmd_solve(args) -> int:
-    failures = solve_tasks(args.dir, args.method, args.time_limit_s, args.memory_limit_gb)
-    for tid, reason in sorted(failures.items()):
-        print(f"{tid}: {reason}")
-    print(f"predictions in {args.dir}/predictions ({len(failures)} tasks failed)")
-    return 0
-
-
-def _cmd_score(args) -> int:
-    from .report.terminal import print_leaderboard
-
-    df = score(args.dir, args.preset, args.method, args.out, args.cache)
-    print_leaderboard(df)
-    print(f"results in {args.out}/results.parquet ({int((df.drop_duplicates(['track', 'clip', 'rig', 'cameras', 'observer', 'level', 'seed']).status == 'failed').sum())} runs failed)")
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser("export-tasks", help="write a preset's tasks without ground truth (blind submission)",
-                              description="Build the preset's datasets and observations (the truth stays in the cache) "
-                              "and write every task a method would get into DIR/tasks/<task_id>/ (task.json, "
-                              "observations.npz, calibration.json, initial_pose.npz) with DIR/index.json. Predictions "
-                              "come back as DIR/predictions/<task_id>.npz (positions_m float[F, J, 3], m, NaN rows = "
-                              "frames given up); then `mocapbench score`.")
-    p.add_argument("dir", help="folder to write the tasks into")
-    p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
-    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
-    p.set_defaults(func=_cmd_export)
-    p = subparsers.add_parser("solve-tasks", help="run an installed method on exported tasks (sealed)",
-                              description="Run METHOD on every task of DIR (from `export-tasks`) it fits, each in the "
-                              "method's sandboxed worker, and write DIR/predictions/<task_id>.npz.")
-    p.add_argument("dir", help="folder written by `mocapbench export-tasks`")
-    p.add_argument("--method", required=True, help="method spec, e.g. dlt")
-    p.add_argument("--time-limit-s", type=float, default=60.0, help="wall-time limit per task, s (default 60)")
-    p.add_argument("--memory-limit-gb", type=float, default=8.0, help="address-space limit, GB (default 8)")
-    p.set_defaults(func=_cmd_solve)
-    p = subparsers.add_parser("score", help="score submitted predictions against the truth (blind submission)",
-                              description="Score DIR/predictions (answers to `export-tasks` tasks) as METHOD on the "
-                              "preset's matrix against the ground truth in the cache; writes a run folder like "
-                              "`mocapbench run` (results table, summary, run.json) and prints the leaderboard. A task "
-                              "without a valid prediction becomes that run's failure rows.")
-    p.add_argument("dir", help="folder with tasks/, index.json and predictions/")
-    p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
-    p.add_argument("--method", required=True, help="the method the predictions are from (its spec: its track and "
-                   "version are read from it)")
-    p.add_argument("--out", default=".mocapbench/runs/submission", help="run folder to write")
-    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
-    p.set_defaults(func=_cmd_score)

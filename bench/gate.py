@@ -5,7 +5,10 @@ by several per cent), so the gate compares distributions, not values. The baseli
 (``reports/baseline.json``) holds, per (track, observer, method, metric, group), the mean over
 the run's matrix, its 95 % bootstrap interval, the replicate spread ``sd`` (the replicate
 standard deviation pooled over cells, `bench.results`), the number of cells and replicates, the
-unit and direction, plus the tolerances.
+unit and direction, plus the tolerances, and the run it was made from: preset, config key and
+(format 3) the config itself, so that a run made with other settings is refused naming the
+settings that differ (``config.monocular: run has [...], baseline has [...]``). The file is
+schema-checked (`Baseline`): a missing, empty or mistyped field is an InputError naming it.
 
 A key *regresses* when both hold:
 
@@ -34,10 +37,20 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Annotated, Any, Literal
 
-from .atomic import atomic_write_text
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
+
 from .errors import InputError, read_json_file
-from .results import SUMMARY_GROUPS, format_interval, load_run, summarize
+from .config import validation_error
+from .results import SUMMARY_GROUPS, load_run, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
 DEFAULT_ABS_TOL = {"mm": 1.0, "%": 1.0, "px": 0.05, "1/min": 10.0, "m/s²": 0.5, "mm/frame²": 0.5, "m/s³": 50.0,
@@ -46,7 +59,91 @@ DEFAULT_REL_TOL = 0.05
 #: Family-wise false-alarm level of the significance test (split over the keys).
 DEFAULT_ALPHA = 0.05
 GROUPS = SUMMARY_GROUPS
-BASELINE_FORMAT = 2
+#: Format 3 stores the run's config beside its key (a mismatch names the settings that differ);
+#: format 2 (the key only) is still read.
+BASELINE_FORMAT = 3
+READS_FORMATS = (2, 3)
+
+
+class _Record(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class KeyStats(_Record):
+    """One baseline value: a (track, observer, method, metric, group) key's distribution."""
+
+    value: float | None            # the mean over the run's matrix; None: no finite value
+    ci_low: float | None           # its 95 % bootstrap interval (None: one run)
+    ci_high: float | None
+    sd: float | None               # replicate standard deviation pooled over cells
+    n_runs: int = Field(ge=1)
+    n_cells: int = Field(ge=1)
+    replicates: int = Field(ge=1)
+    unit: str
+    higher_is_better: bool
+
+
+class MetricTolerance(_Record):
+    absolute: float | None = Field(default=None, ge=0)
+    relative: float | None = Field(default=None, ge=0)
+
+
+class Tolerances(_Record):
+    relative: float = Field(default=DEFAULT_REL_TOL, ge=0)
+    absolute_by_unit: dict[str, float] = Field(default_factory=lambda: dict(DEFAULT_ABS_TOL))
+    per_metric: dict[str, MetricTolerance] = Field(default_factory=dict)
+    alpha: float = Field(default=DEFAULT_ALPHA, gt=0, lt=1)
+
+
+def _check_key(key: str) -> str:
+    parts = key.split(" | ")
+    if len(parts) != 5 or not all(parts):
+        raise ValueError("expected 'track | observer | method | metric | group'")
+    return key
+
+
+class Baseline(_Record):
+    """reports/baseline.json: the run it was made from (preset, config and its key) and its values."""
+
+    format: Literal[2, 3]
+    preset: str
+    config_key: str
+    config: dict[str, Any] | None = None   # format 3: the run's config (run.json's), to name what differs
+    tolerances: Tolerances = Field(default_factory=Tolerances)
+    values: dict[Annotated[str, AfterValidator(_check_key)], KeyStats] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _config_from_format_3(self):
+        if self.format >= 3 and self.config is None:
+            raise ValueError("format 3 stores the run's config: 'config' is missing")
+        return self
+
+
+def parse_baseline(doc, path: str | Path | None = None) -> Baseline:
+    """A baseline document (parsed JSON) as a `Baseline`; InputError naming the file and the
+    dotted field (``values['multi-view | oracle | dlt | mpjpe | all'].sd``) otherwise."""
+    if isinstance(doc, Baseline):
+        return doc
+    if not isinstance(doc, dict):
+        raise InputError(path, None, f"not a mocapbench baseline (a JSON object), got {type(doc).__name__}")
+    if doc.get("format") not in READS_FORMATS:
+        raise InputError(path, "format", f"baseline format {doc.get('format')!r}, this gate reads formats "
+                         f"{', '.join(map(str, READS_FORMATS))}; rewrite it with --update from a run with replicates")
+    if not doc.get("values"):
+        raise InputError(path, "values", "the baseline holds no values (write one with --update from a run with "
+                         "replicates)")
+    try:
+        return Baseline.model_validate(doc)
+    except ValidationError as exc:
+        raise validation_error(path, exc, Baseline, error=InputError) from None
+
+
+def load_baseline(path: str | Path) -> dict:
+    """The baseline document in `path`, schema-checked (`Baseline`): InputError naming the file
+    and the field when it is missing, not JSON, another format, empty or mistyped."""
+    doc = read_json_file(path, "no baseline (write one with --update)")
+    parse_baseline(doc, path)
+    return doc
 
 
 def _key(row) -> str:
@@ -70,23 +167,59 @@ def baseline_from_run(run_dir: str | Path) -> dict:
     df, info = load_run(run_dir)
     summary = summarize(df, GROUPS)
     if summary.empty or int(summary["replicates"].max()) < 2:
-        raise InputError(run_dir, None, f"a baseline needs replicates (the run has one run per cell; set "
+        raise InputError(run_dir, None, "a baseline needs replicates (the run has one run per cell; set "
                          "[run] replicates = 3 or more in the preset)")
     return {
         "format": BASELINE_FORMAT,
-        "preset": info.get("preset"),
-        "config_key": info.get("config_key"),
+        "preset": info.preset,
+        "config_key": info.config_key,
+        "config": info.config.model_dump(mode="json"),
         "tolerances": {"relative": DEFAULT_REL_TOL, "absolute_by_unit": DEFAULT_ABS_TOL, "per_metric": {},
                        "alpha": DEFAULT_ALPHA},
         "values": {_key(r): _stats(r) for _, r in summary.iterrows()},
     }
 
 
-def _floor(baseline: dict, metric: str, unit: str, value: float) -> float:
-    tol = baseline.get("tolerances", {})
-    per = tol.get("per_metric", {}).get(metric, {})
-    absolute = per.get("absolute", tol.get("absolute_by_unit", DEFAULT_ABS_TOL).get(unit, 0.0))
-    relative = per.get("relative", tol.get("relative", DEFAULT_REL_TOL))
+def config_differences(run: dict, baseline: dict, prefix: str = "config") -> list[str]:
+    """``config.monocular: run has [...], baseline has [...]``, one line per setting that differs
+    (nested tables and lists of tables field by field)."""
+    out = []
+    for name in sorted(set(run) | set(baseline)):
+        field = f"{prefix}.{name}"
+        r, b = run.get(name, "(not set)"), baseline.get(name, "(not set)")
+        if r == b:
+            continue
+        if isinstance(r, dict) and isinstance(b, dict):
+            out += config_differences(r, b, field)
+        elif (isinstance(r, list) and isinstance(b, list) and len(r) == len(b)
+              and all(isinstance(x, dict) for x in r + b)):
+            for k, (x, y) in enumerate(zip(r, b)):
+                out += config_differences(x, y, f"{field}[{k}]")
+        else:
+            out.append(f"{field}: run has {json.dumps(r)}, baseline has {json.dumps(b)}")
+    return out
+
+
+def mismatch(info, baseline: Baseline) -> str:
+    """Why the run cannot be compared with the baseline ("" when it can): what differs."""
+    if baseline.preset == info.preset and baseline.config_key == info.config_key:
+        return ""
+    head = (f"different benchmark: baseline is preset {baseline.preset!r} (config {baseline.config_key}), run is "
+            f"{info.preset!r} (config {info.config_key})")
+    if baseline.config is None:
+        return (f"{head}; the baseline (format {baseline.format}) stores only the config key, not which settings "
+                "differ (rewrite it with --update)")
+    diffs = config_differences(info.config.model_dump(mode="json"), baseline.config)
+    if not diffs:
+        return f"{head}; the settings are equal, only their keys differ (computed by another mocapbench version?)"
+    return f"{head}: " + "; ".join(diffs)
+
+
+def _floor(baseline: Baseline, metric: str, unit: str, value: float) -> float:
+    tol = baseline.tolerances
+    per = tol.per_metric.get(metric, MetricTolerance())
+    absolute = per.absolute if per.absolute is not None else tol.absolute_by_unit.get(unit, 0.0)
+    relative = per.relative if per.relative is not None else tol.relative
     return max(absolute, relative * abs(value))
 
 
@@ -107,21 +240,21 @@ def worse_p_value(worse: float, base: dict, now: dict) -> float:
     return float(student_t.sf(worse / math.sqrt(v_b + v_n), max(dof, 1.0)))
 
 
-def compare(run_dir: str | Path, baseline: dict) -> tuple[int, list[dict], str]:
-    """(exit code, rows of what changed, reason when the code is 2)."""
+def compare(run_dir: str | Path, baseline: dict | Baseline, path: str | Path | None = None) -> tuple[int, list[dict], str]:
+    """(exit code, rows of what changed, reason when the code is 2). `baseline`: a baseline
+    document (checked here; `path` names it in errors) or a `Baseline`."""
+    baseline = parse_baseline(baseline, path)
     df, info = load_run(run_dir)
-    if baseline.get("preset") != info.get("preset") or baseline.get("config_key") != info.get("config_key"):
-        return 2, [], (f"different benchmark: baseline is preset {baseline.get('preset')!r} (config "
-                       f"{baseline.get('config_key')}), run is {info.get('preset')!r} (config {info.get('config_key')})")
-    if baseline.get("format") != BASELINE_FORMAT:
-        return 2, [], (f"baseline format {baseline.get('format')!r}, this gate reads format {BASELINE_FORMAT} "
-                       "(distributions); rewrite it with --update from a run with replicates")
+    reason = mismatch(info, baseline)
+    if reason:
+        return 2, [], f"{path}: {reason}" if path is not None else reason
     current = {_key(r): _stats(r) for _, r in summarize(df, GROUPS).iterrows()}
     failed_methods = set(df.loc[df["status"] == "failed", "method"])
-    alpha = baseline.get("tolerances", {}).get("alpha", DEFAULT_ALPHA) / max(len(baseline["values"]), 1)
+    alpha = baseline.tolerances.alpha / max(len(baseline.values), 1)
     rows, missing = [], []
-    for key, base in baseline["values"].items():
-        track, observer, method, metric, group = key.split(" | ")
+    for key, stats in baseline.values.items():
+        base = stats.model_dump()
+        _, _, method, metric, _ = key.split(" | ")
         now = current.get(key)
         if now is None or base["value"] is None:
             if now is None and method in failed_methods:
@@ -147,53 +280,3 @@ def compare(run_dir: str | Path, baseline: dict) -> tuple[int, list[dict], str]:
     if missing:
         return 2, rows, f"{len(missing)} baseline metrics missing from the run, e.g. {missing[0]}"
     return (1 if any(r["change"] == "regressed" for r in rows) else 0), rows, ""
-
-
-def _interval(stats: dict | None) -> str:
-    if stats is None or stats.get("value") is None:
-        return "—"
-    nan = float("nan")
-    low, high = stats.get("ci_low"), stats.get("ci_high")
-    return format_interval(stats["value"], nan if low is None else low, nan if high is None else high, bracket=True)
-
-
-def _cmd_gate(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    path = Path(args.baseline)
-    if args.update:
-        atomic_write_text(path, json.dumps(baseline_from_run(args.run), indent=1, sort_keys=True) + "\n")
-        print(f"wrote baseline {path} from {args.run}")
-        return 0
-    baseline = read_json_file(path, "no baseline (write one with --update)")
-    if not isinstance(baseline, dict) or "values" not in baseline:
-        raise InputError(path, "values", "not a mocapbench baseline (no 'values')")
-    code, rows, reason = compare(args.run, baseline)
-    if rows:
-        table = Table(title=f"gate: {args.run} vs {path} (mean [95 % interval])")
-        for col in ("change", "track | observer | method | metric | group", "baseline", "run", "unit", "why"):
-            table.add_column(col)
-        for r in sorted(rows, key=lambda r: (r["change"] != "regressed", r["key"])):
-            table.add_row(r["change"], r["key"], _interval(r["baseline"]), _interval(r["run"]), r["unit"], r["why"])
-        Console(width=max(160, Console().width)).print(table)
-    verdict = {0: "PASS: no regression", 1: "FAIL: regression", 2: f"CANNOT COMPARE: {reason}"}[code]
-    print(f"gate {verdict} ({len(baseline['values'])} baseline values, "
-          f"{sum(r['change'] == 'regressed' for r in rows)} regressed, {sum(r['change'] == 'improved' for r in rows)} improved)")
-    return code
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        "gate", help="compare a run with a baseline; exit 1 on a regression (for CI)",
-        description="Compare RUN (from `mocapbench run`) with a baseline, per (track, observer, method, metric, joint "
-        "group): a change regresses when the replicate spread does not explain it (one-sided Welch t-test on the "
-        "pooled replicate variances, family-wise level alpha Bonferroni-split over the keys) and it exceeds the floor "
-        "(max of absolute-by-unit and relative; both editable in the baseline file). Prints the baseline's and the "
-        "run's mean and 95 %% interval for each flagged key. Exit 0 pass, 1 regression, 2 cannot compare (another "
-        "preset or configuration, metrics missing). --update writes the baseline from RUN, which needs replicates.")
-    p.add_argument("run", help="run folder")
-    p.add_argument("--baseline", default="reports/baseline.json", help="baseline file (default reports/baseline.json)")
-    p.add_argument("--update", action="store_true",
-                   help="write the baseline from this run (one with replicates) instead of comparing")
-    p.set_defaults(func=_cmd_gate)

@@ -29,11 +29,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from .atomic import atomic_path
-from .errors import InputError
+from .config import validation_error
+from .errors import InputError, read_json_file
 from .plugins import MIN_COVERAGE_PCT
 
 #: Columns of the results table, in order.
@@ -126,24 +129,237 @@ def write_summary(df, run_dir: Path):
     return summary
 
 
+#: What each column of the results table holds: "str", "int", "float" (NaN allowed) or "bool".
+COLUMN_KINDS = {**{c: "str" for c in RESULT_COLUMNS}, "seed": "int", "value": "float", "higher_is_better": "bool"}
+#: The values the categorical columns take.
+COLUMN_VALUES = {"status": ("ok", "failed"), "track": (*TRACKS, "observer")}
+#: Text columns that may be empty (a failure's detail, an ok row's reason).
+_MAY_BE_EMPTY = ("reason", "detail", "unit", "version")
+
+
 def read_results(run_dir: str | Path):
+    """The results table of a run folder (``results.parquet``, else ``results.csv``) or of one
+    such file, schema-checked: every column of `RESULT_COLUMNS` present with its kind
+    (`COLUMN_KINDS`) and the categorical columns within `COLUMN_VALUES`. InputError naming the
+    file, the column and the cause otherwise (an unreadable, truncated or foreign file too)."""
     import pandas as pd
 
-    path = Path(run_dir) / "results.parquet"
+    path = Path(run_dir)
+    if path.is_dir():
+        path = path / "results.parquet"
+        if not path.exists() and (path.with_suffix(".csv")).exists():
+            path = path.with_suffix(".csv")
     if not path.exists():
         raise InputError(path, None, f"no results table (is {run_dir} a run folder written by `mocapbench run`?)")
-    return pd.read_parquet(path)
+    try:
+        if path.suffix == ".csv":
+            df = pd.read_csv(path, dtype=str, keep_default_na=False)
+        else:
+            df = pd.read_parquet(path)
+    except (OSError, ValueError, ImportError) as exc:  # ArrowInvalid, ParserError, UnicodeDecodeError are ValueErrors
+        cause = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(path, None, f"unreadable results table ({type(exc).__name__}: {cause})") from None
+    except Exception as exc:  # pyarrow's own errors that are not ValueErrors (ArrowException)
+        if type(exc).__module__.startswith("pyarrow"):
+            raise InputError(path, None, f"unreadable results table ({type(exc).__name__}: {exc})") from None
+        raise
+    return _checked_table(df, path)
 
 
-def load_run(run_dir: str | Path) -> tuple[object, dict]:
-    """(results DataFrame, run.json dict) of a run folder."""
-    import json
+def _checked_table(df, path: Path):
+    """`df` with the results table's columns and kinds, or InputError(path, column, cause)."""
+    import pandas as pd
 
+    missing = [c for c in RESULT_COLUMNS if c not in df.columns]
+    if missing:
+        more = f" (also missing: {', '.join(missing[1:])})" if len(missing) > 1 else ""
+        raise InputError(path, missing[0], f"missing column{more}; a results table has columns "
+                         f"{', '.join(RESULT_COLUMNS)}")
+    csv = path.suffix == ".csv"
+    row_of = (lambda k: "the cell") if csv else (lambda k: f"row {k}")  # a CSV error names its line
+    out = {}
+    for col, kind in COLUMN_KINDS.items():
+        series = df[col]
+        if kind == "str":
+            bad = ~np.array(series.map(lambda v: isinstance(v, str)), dtype=bool)
+            if col not in _MAY_BE_EMPTY:
+                bad |= np.array(series.map(lambda v: v == "" if isinstance(v, str) else False), dtype=bool)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise InputError(path, col, f"expected text, {row_of(k)} holds {series.iloc[k]!r}",
+                                 line=k + 2 if csv else None)
+            out[col] = series.astype(object)
+            continue
+        if csv:  # CSV cells are text: parse them
+            if kind == "bool":
+                text = series.str.strip()
+                parsed = text.map({"True": True, "False": False, "true": True, "false": False})
+                bad = np.array(parsed.isna(), dtype=bool)
+            else:
+                parsed = pd.to_numeric(series.str.strip(), errors="coerce")
+                is_nan_text = series.str.strip().str.lower().isin(["nan", "", "inf", "-inf"]) if kind == "float" else False
+                bad = np.array(parsed.isna() & ~is_nan_text, dtype=bool)
+                if kind == "int":
+                    bad |= np.array(parsed.notna() & (parsed != np.round(parsed)), dtype=bool)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise InputError(path, col, f"expected {_KIND_WORDS[kind]}, {row_of(k)} holds {series.iloc[k]!r}",
+                                 line=k + 2)
+            series = parsed
+        elif not _kind_fits(series, kind):
+            raise InputError(path, col, f"expected {_KIND_WORDS[kind]}, the column holds {series.dtype} "
+                             f"(e.g. {series.iloc[0]!r})" if len(series) else f"expected {_KIND_WORDS[kind]}, "
+                             f"the column holds {series.dtype}")
+        out[col] = series.astype({"int": "int64", "float": "float64", "bool": bool}[kind])
+    for col, allowed in COLUMN_VALUES.items():
+        bad = ~np.array(pd.Series(out[col]).isin(allowed), dtype=bool)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise InputError(path, col, f"unknown value {out[col].iloc[k]!r}{'' if csv else f' ({row_of(k)})'}; expected one of "
+                             f"{', '.join(allowed)}", line=k + 2 if csv else None)
+    extra = [c for c in df.columns if c not in COLUMN_KINDS]
+    table = pd.DataFrame(out, columns=RESULT_COLUMNS)
+    for col in extra:  # columns a later version may add ride along
+        table[col] = df[col]
+    return table.reset_index(drop=True)
+
+
+_KIND_WORDS = {"int": "whole numbers", "float": "numbers", "bool": "True or False", "str": "text"}
+
+
+def _kind_fits(series, kind: str) -> bool:
+    """Whether a parquet column's dtype holds `kind` without loss."""
+    from pandas.api import types
+
+    if kind == "bool":
+        return types.is_bool_dtype(series.dtype)
+    if kind == "int":
+        return types.is_integer_dtype(series.dtype) and not types.is_bool_dtype(series.dtype)
+    return (types.is_float_dtype(series.dtype) or types.is_integer_dtype(series.dtype)) \
+        and not types.is_bool_dtype(series.dtype)
+
+
+# --------------------------------------------------------------------------- run.json
+
+class _Record(BaseModel):
+    """A record mocapbench writes and reads back: strict types, no unknown keys, frozen."""
+
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True)
+
+
+class JobRecord(_Record):
+    """One method run of run.json's ``jobs`` (`bench.runner.Job`, as written). Paths inside the
+    run folder are relative to it; `load_run` resolves them (`resolve_run_path`)."""
+
+    job_id: str
+    track: str
+    clip: str
+    rig: str
+    cameras: tuple[int, ...]
+    camera_label: str
+    level: str
+    seed: int
+    method: str
+    dataset_dir: str
+    observations_path: str
+    task_rig_path: str
+    time_limit_s: float
+    predictions_path: str
+    num_frames: int
+    observer: str = "oracle"
+    memory_limit_gb: float | None = 8.0
+    hidden: tuple[str, ...] = ()
+
+
+class RunConfigRecord(BaseModel):
+    """run.json's ``config``: the expanded preset (`bench.runner.RunConfig`). The fields the
+    report and the gate read are typed; the rest of the settings ride along as written (the
+    gate compares them all)."""
+
+    model_config = ConfigDict(strict=True, extra="allow", frozen=True)
+
+    preset: str
+    clips: tuple[str, ...]
+    rigs: tuple[str, ...]
+    observers: tuple[dict[str, Any], ...]
+    seeds: tuple[int, ...]
+    monocular: tuple[str, ...]
+    multiview: tuple[str, ...]
+
+
+class RunInfo(_Record):
+    """run.json of a run folder (written by `mocapbench run` and `mocapbench score`)."""
+
+    preset: str
+    config: RunConfigRecord
+    config_key: str
+    versions: dict[str, str]
+    jobs: tuple[JobRecord, ...]
+    failures: int
+    wall_s: dict[str, float]
+    cache: str | None = None
+    executor: str | None = None
+    submission: str | None = None     # `mocapbench score`: the folder the predictions came from
+    camera_frames: dict[str, Any] = {}  # free-form: the runner's frame counts per stage
+    methods: dict[str, dict[str, Any]] = {}  # free-form: the runner's timings per method
+
+
+#: Fields of a job that name files; inside the run folder they are written relative to it.
+JOB_PATH_FIELDS = ("dataset_dir", "observations_path", "task_rig_path", "predictions_path")
+
+
+def portable_run_info(info: dict, run_dir: str | Path) -> dict:
+    """run.json's document for writing: the jobs' file paths inside the run folder relative to
+    it (``predictions/<job>.npz``), the others absolute, so the folder can be moved or copied
+    and still be read from anywhere."""
+    root = Path(run_dir).resolve()
+
+    def portable(value: str) -> str:
+        p = Path(value).resolve()
+        return p.relative_to(root).as_posix() if p.is_relative_to(root) else str(p)
+
+    jobs = [{**job, **{k: portable(job[k]) for k in JOB_PATH_FIELDS if isinstance(job.get(k), str)}}
+            for job in info.get("jobs", [])]
+    out = {**info, "jobs": jobs}
+    if isinstance(info.get("cache"), str):
+        out["cache"] = str(Path(info["cache"]).resolve())
+    return out
+
+
+def resolve_run_path(run_dir: str | Path, value: str, *, in_run: str | None = None) -> Path:
+    """A path written in run.json, for reading: a relative path is the run folder's (written by
+    this version) or the working directory's (older run folders); an absolute one is itself.
+    `in_run` names the run sub-folder the file was written into (``predictions``): where an
+    older folder was moved, the file is looked for there. The first that exists, else the
+    first candidate."""
+    run_dir, p = Path(run_dir), Path(value)
+    candidates = [p] if p.is_absolute() else [run_dir / p, p]
+    if in_run:
+        candidates.append(run_dir / in_run / p.name)
+    return next((c for c in candidates if c.exists()), candidates[0])
+
+
+def read_run_info(run_dir: str | Path) -> RunInfo:
+    """run.json of a run folder, schema-checked (`RunInfo`), its jobs' paths resolved
+    (`resolve_run_path`). InputError naming run.json and the dotted field otherwise."""
+    path = Path(run_dir) / "run.json"
+    read_json_file(path, f"no run.json (is {run_dir} a run folder written by `mocapbench run`?)")
+    try:
+        info = RunInfo.model_validate_json(path.read_bytes())
+    except ValidationError as exc:
+        raise validation_error(path, exc, RunInfo, error=InputError) from None
+    jobs = tuple(job.model_copy(update={k: str(resolve_run_path(run_dir, getattr(job, k),
+                                                                in_run="predictions" if k == "predictions_path"
+                                                                else None)) for k in JOB_PATH_FIELDS})
+                 for job in info.jobs)
+    return info.model_copy(update={"jobs": jobs})
+
+
+def load_run(run_dir: str | Path) -> tuple[object, RunInfo]:
+    """(results DataFrame, run.json as a `RunInfo`) of a run folder, both schema-checked."""
     run_dir = Path(run_dir)
     df = read_results(run_dir)
-    info_path = run_dir / "run.json"
-    info = json.loads(info_path.read_text()) if info_path.exists() else {}
-    return df, info
+    return df, read_run_info(run_dir)
 
 
 # --------------------------------------------------------------------------- summaries

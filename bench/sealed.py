@@ -103,10 +103,17 @@ def read_task(folder: Path):
     from .observe import Observations
     from .plugins import Task
 
+    from .errors import InputError, read_json_file
+
     folder = Path(folder)
-    doc = json.loads((folder / "task.json").read_text())
-    if doc.get("format") != TASK_FORMAT:
-        raise ValueError(f"{folder / 'task.json'}: format {doc.get('format')!r}, expected {TASK_FORMAT}")
+    path = folder / "task.json"
+    doc = read_json_file(path, "no task.json (not a task folder written by `mocapbench export-tasks`)")
+    if not isinstance(doc, dict) or doc.get("format") != TASK_FORMAT:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(path, "format", f"expected task format {TASK_FORMAT}, got {got!r}")
+    missing = [k for k in ("skeleton", "bone_lengths_m", "fps", "seed") if k not in doc]
+    if missing:
+        raise InputError(path, missing[0], "missing")
     sk = doc["skeleton"]
     initial = None
     if (folder / "initial_pose.npz").exists():

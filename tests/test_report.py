@@ -122,8 +122,7 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     worse = tmp_path / "worse"
     shutil.copytree(out, worse)
     df, info = load_run(worse)
-    redo = [Job(**{**j, "cameras": tuple(j["cameras"]), "hidden": tuple(j["hidden"])})
-            for j in info["jobs"] if j["method"] == "dlt"]
+    redo = [Job(**j.model_dump()) for j in info.jobs if j.method == "dlt"]
     assert redo
     rows = [dict(r, method="dlt") for job in redo for r in run_job(replace(
         job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / "p" / f"{job.job_id}.npz")))[0]]

@@ -5,8 +5,15 @@ import pandas as pd
 import pytest
 
 from bench.gate import worse_p_value
-from bench.results import (RESULT_COLUMNS, bootstrap_intervals, format_interval, leaderboard, rank_ranges,
-                           results_frame, summarize)
+from bench.results import (
+    RESULT_COLUMNS,
+    bootstrap_intervals,
+    format_interval,
+    leaderboard,
+    rank_ranges,
+    results_frame,
+    summarize,
+)
 
 
 def test_bootstrap_interval_brackets_the_mean_is_deterministic_and_per_sample():
@@ -112,3 +119,75 @@ def test_a_summary_of_a_table_with_observer_rows_leaves_them_out():
     s = summarize(df)
     assert set(s["method"]) == {"m"}
     assert isinstance(s, pd.DataFrame)
+
+
+# --------------------------------------------------------------------------- the table on disk is schema-checked
+
+def _table(tmp_path):
+    from bench.results import write_results
+
+    df = results_frame(_rows("m", {"walk": [1.0, float("nan")]}) + _rows("f", {"walk": [0.0]}, status="failed"))
+    write_results(df, tmp_path)
+    return df
+
+
+def test_the_results_table_reads_back_the_same_from_parquet_and_csv(tmp_path):
+    from bench.results import read_results
+
+    df = _table(tmp_path)
+    pd.testing.assert_frame_equal(read_results(tmp_path), df, check_dtype=False)
+    (tmp_path / "results.parquet").unlink()  # the CSV alone stands in
+    back = read_results(tmp_path)
+    pd.testing.assert_frame_equal(back, df, check_dtype=False)
+    assert back["seed"].dtype == "int64" and back["value"].dtype == "float64" and back["higher_is_better"].dtype == bool
+    ok = back[back["method"] == "m"]
+    assert (ok["reason"] == "").all() and np.isnan(ok["value"]).sum() == 1
+
+
+@pytest.mark.parametrize("damage, field, words", [
+    (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), None, "unreadable results table"),
+    (lambda p: p.write_bytes(b"\xff\xfe not a table"), None, "unreadable results table"),
+    (lambda p: pd.read_parquet(p).drop(columns=["unit"]).to_parquet(p), "unit", "missing column"),
+    (lambda p: pd.read_parquet(p).assign(value="12 mm").to_parquet(p), "value", "expected numbers"),
+    (lambda p: pd.read_parquet(p).assign(seed=0.5).to_parquet(p), "seed", "expected whole numbers"),
+    (lambda p: pd.read_parquet(p).assign(status="maybe").to_parquet(p), "status", "unknown value 'maybe'"),
+    (lambda p: pd.read_parquet(p).assign(track="3d").to_parquet(p), "track", "unknown value '3d'"),
+    (lambda p: pd.read_parquet(p).assign(method=None).to_parquet(p), "method", "expected text"),
+])
+def test_a_damaged_parquet_table_names_the_file_and_the_column(tmp_path, damage, field, words):
+    from bench.errors import InputError
+    from bench.results import read_results
+
+    _table(tmp_path)
+    damage(tmp_path / "results.parquet")
+    with pytest.raises(InputError) as err:
+        read_results(tmp_path)
+    assert err.value.path == str(tmp_path / "results.parquet") and err.value.field == field
+    assert words in err.value.cause and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("edit, field, line", [
+    (lambda text: text.replace(",1.0,mm,", ",one,mm,", 1), "value", 3),
+    (lambda text: text.replace(",False,ok,", ",no,ok,", 1), "higher_is_better", 3),
+    (lambda text: text.replace(",failed,boom", ",crashed,boom", 1), "status", 2),
+    (lambda text: text.split("\n", 1)[0].replace("detail", "details") + "\n" + text.split("\n", 1)[1], "detail", None),
+])
+def test_a_damaged_csv_table_names_the_file_the_column_and_the_line(tmp_path, edit, field, line):
+    from bench.errors import InputError
+    from bench.results import read_results
+
+    _table(tmp_path)
+    (tmp_path / "results.parquet").unlink()
+    csv = tmp_path / "results.csv"
+    csv.write_text(edit(csv.read_text()))
+    with pytest.raises(InputError) as err:
+        read_results(tmp_path)
+    assert err.value.path == str(csv) and err.value.field == field and err.value.line == line
+
+
+def test_a_folder_without_a_table_is_an_input_error(tmp_path):
+    from bench.errors import InputError
+    from bench.results import read_results
+
+    with pytest.raises(InputError, match="no results table"):
+        read_results(tmp_path)

@@ -125,7 +125,7 @@ def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run)
 
 def test_bad_presets_are_user_errors(tmp_path):
     bad = write_preset(tmp_path, ["no-such-method"])
-    with pytest.raises(InputError, match="unknown method 'no-such-method'"):
+    with pytest.raises(InputError, match=r"p\.toml: methods\.monocular\[0\]: 'no-such-method': unknown method"):
         expand_preset(str(bad))
     text = PRESET.format(mono='["dlt"]').replace("[methods]", "[methods]\nmonocular_cameras = 'some'")
     (tmp_path / "b.toml").write_text(text)
@@ -149,8 +149,7 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     worse = tmp_path / "worse"
     worse.mkdir()
     (worse / "run.json").write_text((tmp / "out" / "run.json").read_text())
-    redo = [Job(**{**j, "cameras": tuple(j["cameras"]), "hidden": tuple(j["hidden"])})
-            for j in info["jobs"] if j["method"] == "dlt"]
+    redo = [Job(**j.model_dump()) for j in info.jobs if j.method == "dlt"]
     rows = [dict(r, method="dlt") for job in redo for r in run_job(replace(
         job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / f"{job.job_id}.npz")))[0]]
     write_results(results_frame(df[df["method"] != "dlt"].to_dict("records") + rows), worse)
@@ -167,8 +166,8 @@ def test_gate_cannot_compare_another_preset(small_run, tmp_path):
     baseline["preset"] = "standard"
     assert compare(tmp / "out", baseline)[0] == 2
     baseline = baseline_from_run(tmp / "out")
-    baseline["values"]["multi-view | oracle | dlt | no_such_metric | all"] = {"value": 1.0, "unit": "mm",
-                                                                    "higher_is_better": False}
+    baseline["values"]["multi-view | oracle | dlt | no_such_metric | all"] = dict(
+        baseline["values"]["multi-view | oracle | dlt | mpjpe | all"])
     code, _, reason = compare(tmp / "out", baseline)
     assert code == 2 and "missing" in reason
 

@@ -6,7 +6,8 @@ import shutil
 import numpy as np
 import pytest
 
-from bench.plugins import conformance_task, get_method
+from bench.conformance import conformance_task
+from bench.plugins import get_method
 from bench.results import summarize
 from bench.runner import expand_preset, run
 from bench.sealed import Limits, SealedMethod, read_task, write_task

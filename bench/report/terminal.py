@@ -5,8 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from ..plugins import MIN_COVERAGE_PCT
-from ..results import (COMPACT_COLUMNS, MARKER_QUALITY, STABILITY_HEADER, TRACKS, detector_quality, format_value,
-                       leaderboard, observer_comparison, summarize)
+from ..results import (
+    COMPACT_COLUMNS,
+    MARKER_QUALITY,
+    STABILITY_HEADER,
+    TRACKS,
+    detector_quality,
+    format_value,
+    leaderboard,
+    observer_comparison,
+    summarize,
+)
 
 BOARD_NOTE = ("mean over clips, rigs, observer levels and replicates; MPJPE with its 95 % bootstrap interval, "
               "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "

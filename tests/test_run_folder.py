@@ -1,0 +1,238 @@
+"""What `report` and `gate` read is schema-checked, and a run folder is relocatable.
+
+A run folder (`mocapbench run`'s results table, summary, run.json and predictions) names the
+files inside it relative to itself, so a copied or moved folder reports the same from any
+working directory; a damaged table, run.json or baseline is exit 2 with one line naming the
+file and the field, never a traceback."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_runner import PRESET
+
+from bench.cli import main
+from bench.errors import InputError
+from bench.results import load_run
+
+TINY = (PRESET.format(mono='["taylor"]').replace('rigs = ["mono-front", "stereo"]', 'rigs = ["stereo"]')
+        .replace("box_px = [1.0, 4.0]", "box_px = [1.0]"))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """One clip, the stereo rig, 1-px boxes, 2 replicates of taylor (monocular) and dlt (multi-view)."""
+    from bench.runner import expand_preset, run
+
+    tmp = tmp_path_factory.mktemp("tiny")
+    (tmp / "p.toml").write_text(TINY)
+    run(expand_preset(str(tmp / "p.toml")), tmp / "run", tmp / "cache")
+    return tmp / "run"
+
+
+def _copy(run_dir: Path, to: Path) -> Path:
+    shutil.copytree(run_dir, to)
+    return to
+
+
+def _edit_run_json(folder: Path, edit) -> Path:
+    doc = json.loads((folder / "run.json").read_text())
+    edit(doc)
+    (folder / "run.json").write_text(json.dumps(doc))
+    return folder / "run.json"
+
+
+def _fails_with_one_line(argv, capsys) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    return err
+
+
+# --------------------------------------------------------------------------- relocatable
+
+def test_run_json_names_the_files_in_the_run_folder_relative_to_it(tiny_run):
+    doc = json.loads((tiny_run / "run.json").read_text())
+    assert doc["jobs"]
+    for job in doc["jobs"]:
+        assert job["predictions_path"] == f"predictions/{job['job_id']}.npz"
+        assert Path(job["dataset_dir"]).is_absolute() and Path(job["observations_path"]).is_absolute()
+    assert Path(doc["cache"]).is_absolute()
+
+
+def test_a_moved_run_folder_reports_with_its_predictions_from_another_directory(tiny_run, tmp_path, monkeypatch):
+    from bench.report import build_report
+    from bench.report.plots import load_pair
+
+    moved = _copy(tiny_run, tmp_path / "elsewhere" / "moved-run")
+    away = tiny_run.with_name(tiny_run.name + "-away")
+    tiny_run.rename(away)  # the original is gone: nothing may be read from it
+    try:
+        monkeypatch.chdir(tmp_path / "elsewhere")
+        _, info = load_run("moved-run")
+        assert info.jobs and all(Path(j.predictions_path).resolve().is_relative_to(moved) for j in info.jobs)
+        assert all(load_pair(j.model_dump()) is not None for j in info.jobs)  # every prediction found
+        md_path, html_path = build_report("moved-run", tmp_path / "out")
+    finally:
+        away.rename(tiny_run)
+    md = md_path.read_text()
+    assert "preset p" in md and "## monocular track" in md and "## multi-view track" in md
+    for fig in ("trajectories", "spectrum", "artefacts"):
+        assert (tmp_path / "out" / "figures" / f"{fig}.png").stat().st_size > 10_000
+        assert f"figures/{fig}.png" in md
+    assert html_path.read_text().count("data:image/png;base64,") == 3
+
+
+def test_an_old_run_folder_with_cwd_relative_or_stale_absolute_paths_still_reads(tiny_run, tmp_path, monkeypatch):
+    old = _copy(tiny_run, tmp_path / "runs" / "old")
+    monkeypatch.chdir(tmp_path)
+    jobs = json.loads((old / "run.json").read_text())["jobs"]
+    # as older versions wrote them: relative to the working directory, or absolute in a folder since moved
+    cwd_relative = {j["job_id"]: f"runs/old/predictions/{j['job_id']}.npz" for j in jobs[::2]}
+    stale = {j["job_id"]: f"/gone/run/predictions/{j['job_id']}.npz" for j in jobs[1::2]}
+
+    def edit(doc):
+        for j in doc["jobs"]:
+            j["predictions_path"] = {**cwd_relative, **stale}[j["job_id"]]
+    _edit_run_json(old, edit)
+    _, info = load_run("runs/old")
+    for job in info.jobs:
+        assert Path(job.predictions_path).resolve() == (old / "predictions" / f"{job.job_id}.npz").resolve()
+        assert Path(job.predictions_path).exists()
+
+
+def test_the_report_and_the_gate_never_import_the_runner(tiny_run, tmp_path):
+    code = (f"import sys; from bench.report import build_report; from bench.gate import baseline_from_run, compare; "
+            f"build_report({str(tiny_run)!r}, {str(tmp_path)!r}); "
+            f"code, _, reason = compare({str(tiny_run)!r}, baseline_from_run({str(tiny_run)!r})); "
+            f"assert code == 0, reason; "
+            f"loaded = sorted(m for m in sys.modules if m.startswith('bench.runner') or m == 'bench.blind'); "
+            f"assert not loaded, loaded")
+    proc = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+# --------------------------------------------------------------------------- run.json is schema-checked
+
+def test_a_folder_without_run_json_is_an_error_for_report_and_gate(tiny_run, tmp_path, capsys):
+    folder = _copy(tiny_run, tmp_path / "r")
+    (folder / "run.json").unlink()
+    err = _fails_with_one_line(["report", str(folder), "--out", str(tmp_path / "out")], capsys)
+    assert f"{folder / 'run.json'}: no run.json" in err and "preset ?" not in err
+    assert not (tmp_path / "out" / "leaderboard.md").exists()
+    err = _fails_with_one_line(["gate", str(folder), "--baseline", str(tmp_path / "b.json")], capsys)
+    assert "run.json" in err or "no baseline" in err
+
+
+@pytest.mark.parametrize("edit, field, words", [
+    (lambda d: d["jobs"][1].__setitem__("seed", "one"), "jobs[1].seed", "expected an integer"),
+    (lambda d: d["config"].pop("clips"), "config.clips", "missing"),
+    (lambda d: d.pop("preset"), "preset", "missing"),
+    (lambda d: d["jobs"][0].__setitem__("cameras", "0"), "jobs[0].cameras", "expected a list"),
+    (lambda d: d.__setitem__("surprise", 1), "surprise", "unknown key"),
+    (lambda d: d["versions"].__setitem__("numpy", 2), "versions.numpy", "expected a string"),
+])
+def test_a_mistyped_run_json_names_its_field(tiny_run, tmp_path, capsys, edit, field, words):
+    folder = _copy(tiny_run, tmp_path / "r")
+    path = _edit_run_json(folder, edit)
+    with pytest.raises(InputError) as exc:
+        load_run(folder)
+    assert exc.value.path == str(path) and exc.value.field == field and words in exc.value.cause
+    err = _fails_with_one_line(["report", str(folder), "--out", str(tmp_path / "out")], capsys)
+    assert f"{path}: {field}: " in err
+
+
+def test_a_truncated_run_json_or_table_is_one_line_not_a_traceback(tiny_run, tmp_path, capsys):
+    folder = _copy(tiny_run, tmp_path / "r")
+    text = (folder / "run.json").read_text()
+    (folder / "run.json").write_text(text[: len(text) // 2])
+    err = _fails_with_one_line(["report", str(folder), "--out", str(tmp_path / "out")], capsys)
+    assert "run.json:" in err and "not valid JSON" in err
+    (folder / "run.json").write_text(text)
+    table = (folder / "results.parquet").read_bytes()
+    (folder / "results.parquet").write_bytes(table[: len(table) // 3])
+    err = _fails_with_one_line(["gate", str(folder), "--baseline", str(tmp_path / "b.json"), "--update"], capsys)
+    assert "results.parquet: unreadable results table" in err
+
+
+# --------------------------------------------------------------------------- the baseline is schema-checked
+
+KEY = "multi-view | oracle | dlt | mpjpe | all"
+
+
+@pytest.fixture
+def baseline(tiny_run, tmp_path):
+    path = tmp_path / "baseline.json"
+    assert main(["gate", str(tiny_run), "--baseline", str(path), "--update"]) == 0
+    return path
+
+
+def _edit(path: Path, edit) -> None:
+    doc = json.loads(path.read_text())
+    edit(doc)
+    path.write_text(json.dumps(doc))
+
+
+def test_update_writes_format_3_with_the_runs_config_and_a_rerun_passes(tiny_run, baseline, capsys):
+    doc = json.loads(baseline.read_text())
+    assert doc["format"] == 3 and doc["config"]["monocular"] == ["taylor"] and KEY in doc["values"]
+    assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 0
+    assert "gate PASS" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("edit, field, words", [
+    (lambda d: d.__setitem__("values", {}), "values", "no values"),
+    (lambda d: d.pop("values"), "values", "no values"),
+    (lambda d: d.__setitem__("format", 1), "format", "reads formats 2, 3"),
+    (lambda d: d["values"][KEY].__setitem__("sd", "wide"), f"values['{KEY}'].sd", "expected a number"),
+    (lambda d: d["values"][KEY].pop("n_cells"), f"values['{KEY}'].n_cells", "missing"),
+    (lambda d: d["values"][KEY].__setitem__("replicates", 0), f"values['{KEY}'].replicates", "greater than"),
+    (lambda d: d["values"][KEY].__setitem__("higher_is_better", "no"), f"values['{KEY}'].higher_is_better",
+     "expected true or false"),
+    (lambda d: d["values"].__setitem__("dlt mpjpe", d["values"][KEY]), "values['dlt mpjpe'] (key)", "track |"),
+    (lambda d: d["tolerances"].__setitem__("alpha", 2), "tolerances.alpha", "less than 1"),
+    (lambda d: d["tolerances"]["per_metric"].__setitem__("mpjpe", {"absolut": 2}),
+     "tolerances.per_metric.mpjpe.absolut", "unknown key"),
+    (lambda d: d.pop("config"), None, "format 3 stores the run's config"),
+])
+def test_a_damaged_baseline_is_exit_2_naming_the_file_and_field(tiny_run, baseline, capsys, edit, field, words):
+    _edit(baseline, edit)
+    err = _fails_with_one_line(["gate", str(tiny_run), "--baseline", str(baseline)], capsys)
+    assert f"{baseline}: " in err and words in err
+    if field:
+        assert f"{baseline}: {field}: " in err
+
+
+def test_another_config_is_exit_2_naming_the_settings_that_differ(tiny_run, baseline, capsys):
+    def other(doc):
+        doc["config_key"] = "0123456789abcdef"
+        doc["config"]["monocular"] = ["seed-constraint-p0"]
+        doc["config"]["observers"][0]["box_px"] = 4.0
+    _edit(baseline, other)
+    assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 2
+    out = capsys.readouterr().out
+    assert 'config.monocular: run has ["taylor"], baseline has ["seed-constraint-p0"]' in out
+    assert "config.observers[0].box_px: run has 1.0, baseline has 4.0" in out
+
+
+def test_a_format_2_baseline_still_gates_and_says_only_the_keys_differ(tiny_run, baseline, capsys):
+    def format_2(doc):
+        doc["format"] = 2
+        doc.pop("config")
+    _edit(baseline, format_2)
+    assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 0
+    capsys.readouterr()
+    _edit(baseline, lambda d: d.__setitem__("config_key", "0123456789abcdef"))
+    assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 2
+    assert "stores only the config key" in capsys.readouterr().out
+
+
+def test_the_committed_baseline_reads():
+    from bench.gate import load_baseline, parse_baseline
+
+    path = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"
+    assert len(parse_baseline(load_baseline(path), path).values) > 100
