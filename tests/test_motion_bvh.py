@@ -5,7 +5,6 @@ from bench.motion import ClipError, to_canonical
 from bench.motion.bvh import read_bvh, write_bvh
 from bench.motion.contacts import foot_contacts
 from bench.motion.deepmimic import clip_paths, read_deepmimic
-
 from test_motion_deepmimic import onsets_alternate
 
 TWO_BONES = """HIERARCHY
@@ -66,12 +65,12 @@ def test_cmu_walk_contacts_alternate(cmu_dir):
 
 def test_channel_order_is_per_joint(tmp_path):
     """Z then X intrinsic vs X then Z give different, hand-computable knee-end positions."""
-    rows = "0 100 0 0 0 0 90 90 0"  # root: no rotation; knee: first channel 90, second 90, third 0
+    rows = "0 100 0 0 0 0 90 90 0\n" * 2  # root: no rotation; knee: first channel 90, second 90, third 0
     zx = read_bvh(write(tmp_path, TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                                                   knee_channels="3 Zrotation Xrotation Yrotation", n=1, rows=rows)),
+                                                   knee_channels="3 Zrotation Xrotation Yrotation", n=2, rows=rows)),
                   unit_scale=0.01)
     xz = read_bvh(write(tmp_path, TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                                                   knee_channels="3 Xrotation Zrotation Yrotation", n=1, rows=rows),
+                                                   knee_channels="3 Xrotation Zrotation Yrotation", n=2, rows=rows),
                         "b.bvh"), unit_scale=0.01)
     # R = Rz(90) Rx(90) applied to (0, -0.4, 0): Rx(90) -> (0, 0, -0.4); Rz(90) keeps z -> (0, 0, -0.4)
     np.testing.assert_allclose(zx.joint("Knee_End")[0], [0, 0.6, -0.4], atol=1e-12)
@@ -93,13 +92,14 @@ def test_position_channels_on_a_child_joint_replace_its_offset(tmp_path):
 
 def test_unit_detection(tmp_path):
     text = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                            knee_channels="3 Zrotation Yrotation Xrotation", n=1, rows="0 170 0 0 0 0 0 0 0")
+                            knee_channels="3 Zrotation Yrotation Xrotation", n=2,
+                            rows="0 170 0 0 0 0 0 0 0\n0 170 0 0 0 0 0 0 0")
     # a 170-unit figure: centimetres make it 1.7 m (inches 4.3 m, CMU units 9.6 m, metres 170 m)
     cm = read_bvh(write(tmp_path, text.replace("OFFSET 0 -40 0", "OFFSET 0 -85 0")))
     assert cm.source["unit"] == "cm"
     np.testing.assert_allclose(cm.joint("Knee_End")[0], [0, 0.0, 0], atol=1e-12)
     # the same file read with an explicit scale
-    assert read_bvh(write(tmp_path, text, "m.bvh"), unit_scale=1.0).joint("Knee_End")[0][1] == pytest.approx(90)
+    assert read_bvh(write(tmp_path, text, "m.bvh"), unit_scale=0.01).joint("Knee_End")[0][1] == pytest.approx(0.9)
 
 
 def test_round_trip_cmu_and_deepmimic(tmp_path, cmu_dir):
@@ -166,10 +166,10 @@ def test_bad_motion_sections(tmp_path, case):
 
 def test_missing_motion_zero_frames_and_truncated_hierarchy(tmp_path):
     base = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation", knee_channels="3 Zrotation Yrotation Xrotation",
-                            n=1, rows="0 100 0 0 0 0 0 0 0")
+                            n=2, rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0")
     cases = {
         "no MOTION section": base.split("MOTION")[0],
-        "zero frames": base.replace("Frames: 1", "Frames: 0"),
+        "zero frames": base.replace("Frames: 2", "Frames: 0"),
         "file ends while reading the hierarchy": "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\nMOTION\nFrames: 1\n",
         "expected a number for OFFSET": base.replace("OFFSET 0 -40 0", "OFFSET 0 abc 0", 1),
         "unknown channel": base.replace("Xrotation\n  JOINT", "Wrotation\n  JOINT"),
@@ -179,3 +179,75 @@ def test_missing_motion_zero_frames_and_truncated_hierarchy(tmp_path):
         with pytest.raises(ClipError, match=cause) as err:
             read_bvh(path)
         assert str(path) in str(err.value)
+
+
+# ---- physical ranges: absurd clips fail when read, naming the file (and line) ---------------------------
+
+def two_bones(n=3, rows=None, frame_time="0.04", knee="0 -40 0"):
+    """TWO_BONES in cm (a 0.8 m figure), n frames of `rows` (default: standing still)."""
+    text = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation", knee_channels="3 Zrotation Yrotation Xrotation",
+                            n=n, rows=rows or "\n".join(["0 100 0 0 0 0 0 0 0"] * n))
+    return text.replace("Frame Time: 0.04", f"Frame Time: {frame_time}").replace("OFFSET 0 -40 0", f"OFFSET {knee}", 1)
+
+
+PHYSICAL = {
+    # case: (text, read_bvh options, cause, line)
+    "one frame": (two_bones(n=1), {}, "the clip has 1 frame; at least 2 are needed", 17),
+    "frame time too short": (two_bones(frame_time="1e-9"), {},
+                             "Frame Time 1e-09 s is outside 0.0001 .. 1 s (1 to 10,000 fps)", 18),
+    "frame time too long": (two_bones(frame_time="1e7"), {}, "Frame Time 1e+07 s is outside 0.0001 .. 1 s", 18),
+    "huge offset": (two_bones(knee="1e300 0 0"), {}, "OFFSET 1e300 is beyond ±1e+07 file units", 8),
+    "huge channel value": (two_bones(rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 1e300 0"), {},
+                           "value 1e+300 in channel 7 (Knee Yrotation) is beyond ±1e+07", 21),
+    "huge root position": (two_bones(rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0\n0 100 5e6 0 0 0 0 0 0"),
+                           {"unit_scale": "cm"}, "a local translation of 5e+04 m is beyond ±10000 m", None),
+    "giant (given scale)": (two_bones(), {"unit_scale": 1.0},
+                            "the performer is 80 m tall (vertical extent of the rest pose), outside 0.3 .. 3 m", None),
+    "dwarf (given unit)": (two_bones(), {"unit_scale": "mm"}, "the performer is 0.08 m tall", None),
+    "giant (detected unit)": (two_bones(knee="0 -1e6 0"), {}, "the performer is 1e+03 m tall", None),
+    "bad unit scale": (two_bones(), {"unit_scale": -1.0}, "unit_scale must be a positive number", None),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PHYSICAL))
+def test_absurd_clips_are_rejected_naming_the_file(tmp_path, case):
+    text, options, cause, line = PHYSICAL[case]
+    path = write(tmp_path, text, "walk.bvh")
+    with pytest.raises(ClipError) as err:
+        read_bvh(path, **options)
+    assert cause in str(err.value), str(err.value)
+    assert str(err.value).startswith(f"{path}:" if line is None else f"{path}:{line}: ")
+    assert err.value.path == str(path) and err.value.line == line
+
+
+def test_physical_range_edges_are_accepted(tmp_path):
+    for frame_time, fps in (("0.0001", 10_000), ("1", 1)):
+        motion = read_bvh(write(tmp_path, two_bones(n=2, frame_time=frame_time), f"{fps}.bvh"))
+        assert motion.fps == fps and motion.num_frames == 2
+    # a 0.3 m figure (two 15 cm bones) and a 3 m one, in the units given
+    assert read_bvh(write(tmp_path, two_bones(knee="0 -15 0"), "small.bvh"), unit_scale=0.01).num_frames == 3
+    assert read_bvh(write(tmp_path, two_bones(knee="0 -260 0"), "tall.bvh"), unit_scale=0.01).num_frames == 3
+
+
+def test_performer_height_is_the_rest_pose_vertical_extent(cmu_dir):
+    from bench.motion.core import performer_height_m
+
+    for path in sorted(cmu_dir.glob("*.bvh")):
+        motion = read_bvh(path)
+        height = performer_height_m(motion.skeleton, motion.local)
+        assert height == pytest.approx(np.ptp(to_canonical(motion).skeleton.rest_positions_m()[:, 1]), abs=0.05)
+        assert 1.3 < height < 2.0
+
+
+def test_clip_shorter_than_one_exposure_names_the_file(tmp_path):
+    from bench.motion.resample import frame_times_s
+
+    motion = read_bvh(write(tmp_path, two_bones(n=2, frame_time="0.008"), "short.bvh"), unit_scale="cm")
+    assert len(frame_times_s(motion, 30.0, 0.008)) == 1
+    with pytest.raises(ClipError) as err:
+        frame_times_s(motion, 30.0, 1 / 60)
+    msg = str(err.value)
+    assert msg.startswith(f"{tmp_path / 'short.bvh'}: ") and "shorter than one 0.0166667 s exposure" in msg
+    window = read_bvh(write(tmp_path, two_bones(n=10), "long.bvh"), unit_scale="cm").window(0.0, 0.04)
+    with pytest.raises(ClipError, match=r"long\.bvh: .*window \[0, 0\.04\] s lasts 0\.04 s"):
+        frame_times_s(window, 30.0, 0.05)

@@ -100,3 +100,52 @@ def test_bad_deepmimic_files_raise_clip_error_naming_file_and_line(tmp_path, mut
     if cause.startswith("frame "):
         frame = int(cause.split()[1].rstrip(":"))
         assert err.value.line == frame + 1  # one row per line, the first on line 1
+
+
+# ---- physical ranges: absurd clips fail when read, naming the file (and the row's line) -----------------
+
+def _set_all_dt(value):
+    def mutate(d):
+        for row in d["Frames"]:
+            row[0] = value
+    return mutate
+
+
+@pytest.mark.parametrize(
+    "mutate, cause",
+    [
+        (lambda d: d.__setitem__("Frames", d["Frames"][:1]), "the clip has 1 frame; at least 2 are needed"),
+        (lambda d: d["Frames"][2].__setitem__(0, 1e-9), "frame 2: dt 1e-09 s is outside 0.0001 .. 1 s"),
+        (_set_all_dt(1e7), "frame 0: dt 1e+07 s is outside 0.0001 .. 1 s (1 to 10,000 fps)"),
+        (lambda d: d["Frames"][4].__setitem__(2, 1e300), "frame 4: value 1e+300 in column 2 is beyond ±10000"),
+        (lambda d: d["Frames"][1].__setitem__(9, -2e4), "frame 1: value -20000 in column 9 is beyond ±10000"),
+    ],
+)
+def test_absurd_deepmimic_clips_are_rejected_naming_file_and_line(tmp_path, mutate, cause):
+    data = json.loads(clip_paths()["walk"].read_text())
+    mutate(data)
+    path = tmp_path / "absurd.txt"
+    path.write_text(json.dumps(data).replace("], [", "],\n["))
+    with pytest.raises(ClipError) as err:
+        read_deepmimic(path)
+    assert str(err.value).startswith(f"{path}") and cause in str(err.value), str(err.value)
+    if cause.startswith("frame "):
+        assert err.value.line == int(cause.split()[1].rstrip(":")) + 1
+
+
+def test_deepmimic_resampling_is_bounded(tmp_path):
+    """Rows 1e-4 s apart with long gaps between them would need millions of frames on the 10 kHz grid."""
+    row = json.loads(clip_paths()["walk"].read_text())["Frames"][0]
+    rows = [[1.0 if i % 2 else 1e-4] + row[1:] for i in range(302)]
+    path = tmp_path / "gaps.txt"
+    path.write_text(json.dumps({"Loop": "none", "Frames": rows}))
+    with pytest.raises(ClipError, match=r"gaps\.txt: 150\.015 s at 10000 fps is 1,500,152 frames; at most 1,000,000"):
+        read_deepmimic(path)
+
+
+def test_deepmimic_performer_height_is_measured_at_rest_not_in_the_first_frame():
+    from bench.motion.core import performer_height_m
+
+    motion = read_deepmimic(clip_paths()["getup_faceup"])  # starts lying on its back
+    assert np.ptp(motion.positions_m[0, :, 1]) < 0.3
+    assert performer_height_m(motion.skeleton, motion.local) == pytest.approx(1.62, abs=0.01)

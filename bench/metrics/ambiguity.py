@@ -16,13 +16,6 @@ from .position import _dot3, _norm3
 MM = 1000.0
 
 
-def bone_vectors(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
-    """(gt, pred) float[n, B, 3]: child - parent per bone on valid frames, m (views of
-    `bone_vectors_components`)."""
-    gt, pred = bone_vectors_components(ws)
-    return gt.transpose(2, 1, 0), pred.transpose(2, 1, 0)
-
-
 def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) float[3, B, n]: child - parent per bone on valid frames, component layout, m."""
     def fn():

@@ -317,17 +317,9 @@ class Workspace:
             return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
         return self.memo("runs", fn)
 
-    def valid_positions(self) -> tuple[np.ndarray, np.ndarray]:
-        """(gt, pred) float[n, J, 3] on valid frames only."""
-        return self.memo("valid_positions", lambda: (self.gt[self.valid], self.pred[self.valid]))
-
     def errors(self) -> np.ndarray:
         """float[F, J, 3]: e = pred - gt on every frame (NaN rows on invalid frames), m."""
         return self.memo("errors", lambda: self.pred - self.gt)
-
-    def valid_errors(self) -> np.ndarray:
-        """float[n, J, 3]: e = pred - gt on valid frames only, m."""
-        return self.memo("valid_errors", lambda: self.errors()[self.valid])
 
     def valid_components(self) -> tuple[np.ndarray, np.ndarray]:
         """(gt, pred) float[3, J, n] on valid frames in component layout (axis, joint, frame), C-contiguous, m.
@@ -361,7 +353,7 @@ class Workspace:
         return self.memo(f"valid_windows{width}", fn)
 
     def valid_error_components(self) -> np.ndarray:
-        """float[3, J, n]: `valid_errors` in component layout (time last), C-contiguous, m."""
+        """float[3, J, n]: e = pred - gt on valid frames only, component layout (time last), C-contiguous, m."""
         def fn():
             gt, pred = self.valid_components()
             return pred - gt

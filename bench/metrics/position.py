@@ -26,14 +26,6 @@ def root_positions(ws: Workspace, positions: np.ndarray) -> np.ndarray:
     return positions[:, idx].mean(axis=1, keepdims=True)
 
 
-def root_aligned(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
-    """(gt, pred) float[n, J, 3] on valid frames, each relative to its own root (m).
-
-    Views of `root_aligned_components` (no copy)."""
-    gt, pred = root_aligned_components(ws)
-    return gt.transpose(2, 1, 0), pred.transpose(2, 1, 0)
-
-
 def root_aligned_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) float[3, J, n] on valid frames, each relative to its own root, component layout (m)."""
     def fn():

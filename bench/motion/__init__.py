@@ -2,9 +2,9 @@
 
 from .canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, FOOT_JOINTS, JOINT_GROUPS, to_canonical
 from .core import ClipError, LocalPose, Motion, Skeleton, forward_kinematics
-from .resample import positions_at, resample
+from .resample import frame_times_s, positions_at, resample
 
 __all__ = [
     "CANONICAL_JOINTS", "CANONICAL_PARENTS", "FOOT_JOINTS", "JOINT_GROUPS", "ClipError", "LocalPose",
-    "Motion", "Skeleton", "forward_kinematics", "positions_at", "resample", "to_canonical",
+    "Motion", "Skeleton", "forward_kinematics", "frame_times_s", "positions_at", "resample", "to_canonical",
 ]

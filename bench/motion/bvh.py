@@ -7,6 +7,12 @@ performer's rest-pose size (metres, centimetres, millimetres, inches or CMU
 units, where x 0.056444 = m). A leading T-pose frame, as cgspeed's CMU exports
 have, is detected and dropped unless ``keep_tpose=True``.
 
+Physical ranges (ClipError naming the file and line): at least 2 frames; ``Frame Time``
+between 1e-4 and 1 s (1 to 10,000 fps); every OFFSET and channel value within ±1e7 file
+units (degrees for rotations: 10 km in millimetres, 27,000 turns), so nothing overflows
+later; after unit scaling, a performer 0.3 to 3 m tall (the vertical extent of the rest
+pose, `bench.motion.core.performer_height_m`) and every joint within 10 km of the origin.
+
 Position channels give the joint's local position (they replace its OFFSET),
 as Blender and MotionBuilder read them. Rotation channels ``Zrotation
 Yrotation Xrotation`` mean ``R = Rz @ Ry @ Rx`` (intrinsic, scipy "ZYX").
@@ -21,12 +27,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..atomic import atomic_write_text
-from .core import ClipError, LocalPose, Motion, Skeleton, motion_from_local
+from .core import FRAME_TIME_RANGE_S, MIN_FRAMES, ClipError, LocalPose, Motion, Skeleton, motion_from_local
 
 #: Metres per file unit for the units we recognise.
 UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.056444}
 _TYPICAL_HEIGHT_M = 1.7
 _AXES = {"X": 0, "Y": 1, "Z": 2}
+#: Largest magnitude of an OFFSET or channel value, file units (or degrees).
+MAX_FILE_VALUE = 1e7
 
 
 @dataclass
@@ -68,6 +76,8 @@ class _Tokens:
             raise ClipError(self.path, None, f"expected a number for {what}, found '{tok}'", line=line) from None
         if not np.isfinite(value):
             raise ClipError(self.path, None, f"non-finite {what}: {tok}", line=line)
+        if abs(value) > MAX_FILE_VALUE:
+            raise ClipError(self.path, None, f"{what} {tok} is beyond ±{MAX_FILE_VALUE:g} file units", line=line)
         return value
 
 
@@ -120,8 +130,12 @@ def _parse_hierarchy(tokens: _Tokens) -> list[_Joint]:
     return joints
 
 
-def _parse_motion(path: Path, lines: list[str], start: int, num_channels: int) -> tuple[np.ndarray, float]:
-    """Frames [F, C] and frame time (s) from the MOTION section starting at 0-based line `start`."""
+def _parse_motion(path: Path, lines: list[str], start: int, channels: list[str]) -> tuple[np.ndarray, float]:
+    """Frames [F, C] and frame time (s) from the MOTION section starting at 0-based line `start`.
+
+    channels: one label per column (``"Hips Xposition"``), for the messages.
+    """
+    num_channels = len(channels)
     header = [(i, lines[i].strip()) for i in range(start + 1, min(start + 3, len(lines)))]
     if len(header) < 2 or not header[0][1].startswith("Frames:") or not header[1][1].startswith("Frame Time:"):
         raise ClipError(path, None, "MOTION must be followed by 'Frames: N' and 'Frame Time: T'", line=start + 2)
@@ -135,8 +149,13 @@ def _parse_motion(path: Path, lines: list[str], start: int, num_channels: int) -
         raise ClipError(path, None, f"bad frame time '{header[1][1]}'", line=header[1][0] + 1) from None
     if n_frames <= 0:
         raise ClipError(path, None, "the clip has zero frames", line=header[0][0] + 1)
-    if not (np.isfinite(frame_time) and frame_time > 0):
-        raise ClipError(path, None, f"frame time must be positive, got {frame_time}", line=header[1][0] + 1)
+    if n_frames < MIN_FRAMES:
+        raise ClipError(path, None, f"the clip has {n_frames} frame; at least {MIN_FRAMES} are needed",
+                        line=header[0][0] + 1)
+    lo, hi = FRAME_TIME_RANGE_S
+    if not (np.isfinite(frame_time) and lo * (1 - 1e-9) <= frame_time <= hi * (1 + 1e-9)):
+        raise ClipError(path, None, f"Frame Time {frame_time:g} s is outside {lo:g} .. {hi:g} s "
+                                    f"({1 / hi:g} to {1 / lo:,.0f} fps)", line=header[1][0] + 1)
     first = start + 3
     body = [(i + 1, ln.split()) for i, ln in enumerate(lines[first:], start=first) if ln.strip()]
     if len(body) < n_frames:
@@ -161,6 +180,11 @@ def _parse_motion(path: Path, lines: list[str], start: int, num_channels: int) -
     bad = np.argwhere(~np.isfinite(data))
     if bad.size:
         raise ClipError(path, None, f"NaN or Inf value in channel {int(bad[0, 1])}", line=body[bad[0, 0]][0])
+    bad = np.argwhere(np.abs(data) > MAX_FILE_VALUE)
+    if bad.size:
+        row, col = int(bad[0, 0]), int(bad[0, 1])
+        raise ClipError(path, None, f"value {data[row, col]:g} in channel {col} ({channels[col]}) is beyond "
+                                    f"±{MAX_FILE_VALUE:g}", line=body[row][0])
     return data, frame_time
 
 
@@ -213,6 +237,9 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
 
     unit_scale: metres per file unit, a unit name from UNIT_SCALES, or None to detect.
     keep_tpose: keep a detected leading T-pose frame instead of dropping it.
+
+    Raises ClipError naming the file (and line) for a malformed file or one outside the
+    physical ranges in the module docstring.
     """
     path = Path(path)
     try:
@@ -224,7 +251,7 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
     if motion_at is None:
         raise ClipError(path, None, "no MOTION section")
     joints = _parse_hierarchy(_Tokens(path, lines[:motion_at]))
-    data, frame_time = _parse_motion(path, lines, motion_at, sum(len(j.channels) for j in joints))
+    data, frame_time = _parse_motion(path, lines, motion_at, [f"{j.name} {ch}" for j in joints for ch in j.channels])
 
     raw = Skeleton(tuple(j.name for j in joints), np.array([j.parent for j in joints]),
                    np.array([j.offset for j in joints]))
@@ -236,6 +263,9 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
         unit, scale = unit_scale, UNIT_SCALES[unit_scale]
     else:
         unit, scale = "given", float(unit_scale)
+        if not (np.isfinite(scale) and scale > 0):
+            raise ClipError(path, None, f"unit_scale must be a positive number of metres per file unit, "
+                                        f"got {unit_scale}")
     skeleton = Skeleton(raw.joint_names, raw.parents, raw.offsets_m * scale)
     fps = 1.0 / frame_time
     if abs(fps - round(fps)) < 1e-3 * fps:  # "Frame Time: .0083333" is 120 fps
@@ -280,14 +310,16 @@ def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path
     def emit(j: int, depth: int):
         pad = "\t" * depth
         if end_site[j]:
-            out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}\tOFFSET {_fmt(sk.offsets_m[j] / unit_scale)}", f"{pad}}}"])
+            offset = _fmt(sk.offsets_m[j] / unit_scale)
+            out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}\tOFFSET {offset}", f"{pad}}}"])
             return
         order.append(j)
         out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.joint_names[j]}")
         out.append(f"{pad}{{")
         offset = np.zeros(3) if j == 0 else sk.offsets_m[j]
         out.append(f"{pad}\tOFFSET {_fmt(offset / unit_scale)}")
-        chans = (["Xposition", "Yposition", "Zposition"] if has_pos[j] else []) + ["Zrotation", "Yrotation", "Xrotation"]
+        chans = ["Xposition", "Yposition", "Zposition"] if has_pos[j] else []
+        chans += ["Zrotation", "Yrotation", "Xrotation"]
         out.append(f"{pad}\tCHANNELS {len(chans)} {' '.join(chans)}")
         for c in children[j]:
             emit(c, depth + 1)

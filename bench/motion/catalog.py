@@ -7,15 +7,13 @@ DeepMimic clip name (``walk``) or the BVH file stem (``131_01``).
 
 from __future__ import annotations
 
-import argparse
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .bvh import read_bvh, write_bvh
+from .bvh import read_bvh
 from .canonical import to_canonical
 from .contacts import foot_contacts
 from .core import ClipError, Motion
@@ -100,56 +98,3 @@ def summarize(ref: ClipRef, motion: Motion) -> dict:
         "contact_left": float(contact[0]),
         "contact_right": float(contact[1]),
     }
-
-
-# --------------------------------------------------------------------------- CLI
-
-def _cmd_clips(args: argparse.Namespace) -> int:
-    if args.export:
-        name, out = args.export
-        motion = load_clip(name, args.clips)
-        write_bvh(motion, out)
-        print(f"wrote {out}: {motion.name}, {motion.num_frames} frames at {motion.fps:g} fps, metres")
-        return 0
-    refs = catalog(args.clips)
-    rows = [summarize(ref, ref.load()) for ref in _progress(refs, "reading clips")]
-    _print_table(rows)
-    if any(ref.source == "bvh" and "cmu" in (part.lower() for part in ref.path.parts) for ref in refs):
-        print("CMU clips: data obtained from mocap.cs.cmu.edu; the database was created with funding from "
-              "NSF EIA-0196217.")
-    return 0
-
-
-def _progress(items, label):
-    from rich.progress import track
-
-    return track(items, description=label, transient=True, disable=not sys.stderr.isatty())
-
-
-def _print_table(rows: list[dict]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"{len(rows)} clips")
-    for col, justify in (("name", "left"), ("source", "left"), ("fps", "right"), ("frames", "right"),
-                         ("duration (s)", "right"), ("height (m)", "right"), ("contact L (%)", "right"),
-                         ("contact R (%)", "right")):
-        table.add_column(col, justify=justify, no_wrap=True)
-    for r in rows:
-        table.add_row(r["name"], r["source"], f"{r['fps']:g}", str(r["frames"]), f"{r['duration_s']:.2f}",
-                      f"{r['height_m']:.2f}", f"{100 * r['contact_left']:.0f}", f"{100 * r['contact_right']:.0f}")
-    Console(width=max(110, Console().width)).print(table)
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        "clips",
-        help="list the motion clips (embedded DeepMimic + BVH folders) or export one as BVH",
-        description="List every clip the benchmark can use: the 15 DeepMimic clips embedded in pybullet's data "
-        f"package and the BVH files in --clips folders and ${ENV_CLIPS}. Columns: frame rate, frames, duration "
-        "(s), performer height (m, rest pose) and the share of frames each foot is on the ground (%).",
-    )
-    p.add_argument("--clips", action="append", metavar="DIR", help="folder with .bvh clips (repeatable)")
-    p.add_argument("--export", nargs=2, metavar=("NAME", "OUT.bvh"),
-                   help="write clip NAME as a BVH file in metres (Z Y X rotation channels)")
-    p.set_defaults(func=_cmd_clips)

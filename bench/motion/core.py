@@ -7,7 +7,6 @@ rotations are unit quaternions in scipy's scalar-last ``(x, y, z, w)`` order.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -18,6 +17,45 @@ from ..errors import InputError
 class ClipError(InputError):
     """A clip could not be read or built. The message names the file, the line
     (where there is one) and the cause, e.g. ``walk.bvh:12: expected 96 values, got 95``."""
+
+
+# Physical ranges every clip must lie in (checked by the readers and `motion_from_local`), so
+# that an absurd file fails when it is read, naming the file, instead of later (an 85 GiB
+# allocation, a camera aimed at a 1e297 m performer, "shorter than one exposure").
+
+#: A clip has at least this many frames (velocities, windows and exposures need two).
+MIN_FRAMES = 2
+#: Frame rate range, frames per second (a BVH ``Frame Time`` between 1e-4 and 1 s).
+FPS_RANGE = (1.0, 10_000.0)
+FRAME_TIME_RANGE_S = (1.0 / FPS_RANGE[1], 1.0 / FPS_RANGE[0])
+#: Performer height range, m: the vertical (Y) extent of the rest pose (see `performer_height_m`).
+HEIGHT_RANGE_M = (0.3, 3.0)
+#: Largest local translation or world joint coordinate, m (10 km: no overflow downstream).
+MAX_COORDINATE_M = 1e4
+
+
+def check_fps(fps: float, path=None, line: int | None = None) -> float:
+    """``fps`` when it lies in FPS_RANGE (to 1e-9 relative), else ClipError naming ``path``."""
+    lo, hi = FPS_RANGE
+    if not (np.isfinite(fps) and lo * (1 - 1e-9) <= fps <= hi * (1 + 1e-9)):
+        raise ClipError(path, None, f"frame rate {fps:g} fps is outside {lo:g} .. {hi:,.0f} fps "
+                                    f"(frame time {FRAME_TIME_RANGE_S[0]:g} .. {FRAME_TIME_RANGE_S[1]:g} s)", line=line)
+    return float(fps)
+
+
+def performer_height_m(skeleton: Skeleton, local: LocalPose | None = None) -> float:
+    """The performer's height, m: the vertical (Y) extent of the source tree's rest pose.
+
+    Rest pose = every local rotation at identity and every local translation as in the first
+    frame of ``local`` (the skeleton offset, or the position channels of a joint that has
+    them), after unit scaling; all joints of the tree, End Sites included (head top, toe
+    tips). The rest pose, not a frame of the clip: a clip may start lying down
+    (DeepMimic's getup_faceup is 0.19 m tall in its first frame, 1.62 m at rest).
+    """
+    trans = skeleton.offsets_m[None] if local is None else local.translations_m[:1]
+    rot = np.tile([0.0, 0.0, 0.0, 1.0], (1, skeleton.num_joints, 1))
+    rest = forward_kinematics(skeleton, rot, trans)[0]
+    return float(np.ptp(rest[:, 1]))
 
 
 
@@ -174,13 +212,14 @@ class Motion:
     def name(self) -> str:
         return str(self.source.get("name", "clip"))
 
-    def window(self, start_s: float, end_s: float) -> "Motion":
+    def window(self, start_s: float, end_s: float) -> Motion:
         """The frames with ``start_s <= i / fps <= end_s``, re-timed to start at 0 (rotations kept)."""
         times = self.times_s
         keep = np.flatnonzero((times >= start_s - 1e-9) & (times <= end_s + 1e-9))
         if len(keep) < 2:
-            raise ClipError(self.source.get("path"), None, f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) "
-                                                     f"of {self.num_frames} at {self.fps:g} fps; at least 2 are needed")
+            raise ClipError(self.source.get("path"), None,
+                            f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) of {self.num_frames} "
+                            f"at {self.fps:g} fps; at least {MIN_FRAMES} are needed")
         sl = slice(int(keep[0]), int(keep[-1]) + 1)
         local = None
         if self.local is not None:
@@ -201,11 +240,36 @@ class Motion:
 
 
 def motion_from_local(skeleton: Skeleton, local: LocalPose, fps: float, source: dict) -> Motion:
-    """Build a Motion by forward kinematics, rejecting non-finite input."""
+    """Build a Motion by forward kinematics, rejecting input outside the physical ranges.
+
+    ClipError (naming ``source["path"]``) unless the clip has at least MIN_FRAMES frames, a
+    frame rate in FPS_RANGE, finite rotations and translations with every local translation
+    and world joint coordinate within MAX_COORDINATE_M, and a performer height
+    (`performer_height_m`) in HEIGHT_RANGE_M.
+    """
     path = source.get("path")
-    if local.rotations.shape[0] == 0:
+    n = local.rotations.shape[0]
+    if n == 0:
         raise ClipError(path, None, "the clip has zero frames")
+    if n < MIN_FRAMES:
+        raise ClipError(path, None, f"the clip has {n} frame; at least {MIN_FRAMES} are needed")
+    fps = check_fps(float(fps), path)
     if not (np.all(np.isfinite(local.rotations)) and np.all(np.isfinite(local.translations_m))):
         raise ClipError(path, None, "the clip contains NaN or Inf values")
+    big = float(np.max(np.abs(local.translations_m)))
+    if big > MAX_COORDINATE_M:
+        raise ClipError(path, None, f"a local translation of {big:.3g} m is beyond ±{MAX_COORDINATE_M:g} m")
+    height = performer_height_m(skeleton, local)
+    lo, hi = HEIGHT_RANGE_M
+    if not lo <= height <= hi:
+        unit = ""
+        if "unit" in source:
+            unit = (f"; read in unit '{source['unit']}' = {source.get('unit_scale', 1.0):g} m, "
+                    "pass another unit_scale if that is wrong")
+        raise ClipError(path, None, f"the performer is {height:.3g} m tall (vertical extent of the rest pose), "
+                                    f"outside {lo:g} .. {hi:g} m{unit}")
     positions = forward_kinematics(skeleton, local.rotations, local.translations_m)
-    return Motion(positions_m=positions, fps=float(fps), skeleton=skeleton, local=local, source=dict(source))
+    big = float(np.max(np.abs(positions)))
+    if not big <= MAX_COORDINATE_M:
+        raise ClipError(path, None, f"a joint reaches {big:.3g} m from the origin, beyond ±{MAX_COORDINATE_M:g} m")
+    return Motion(positions_m=positions, fps=fps, skeleton=skeleton, local=local, source=dict(source))

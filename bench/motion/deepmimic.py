@@ -10,19 +10,25 @@ The skeleton comes from ``pybullet_data/humanoid/humanoid.urdf`` (joint origins,
 scaled by DeepMimic's global scaling 0.25). Two joints the humanoid lacks are
 derived from its collision geometry: each toe is the front-bottom centre of the
 foot box, the head top is the top of the head sphere.
+
+Physical ranges (ClipError naming the file and the row's line): at least 2 rows; every
+value within ±1e4 (m, rad, quaternion components: nothing overflows later); every ``dt``
+but the last between 1e-4 and 1 s, and the nominal rate 1 to 10,000 fps; at most
+1,000,000 frames after re-sampling; then the common checks of `motion_from_local`
+(performer height 0.3 to 3 m, joints within 10 km of the origin).
 """
 
 from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .core import ClipError, LocalPose, Motion, Skeleton, motion_from_local
+from .core import FRAME_TIME_RANGE_S, MIN_FRAMES, ClipError, LocalPose, Motion, Skeleton, check_fps, motion_from_local
 from .resample import sample_local
 
 #: DeepMimic's ``globalScaling`` for humanoid.urdf: URDF units x 0.25 = metres.
@@ -35,6 +41,10 @@ _ROW_JOINTS = (
     ("left_hip", 4), ("left_knee", 1), ("left_ankle", 4), ("left_shoulder", 4), ("left_elbow", 1),
 )
 ROW_LENGTH = 1 + 3 + sum(n for _, n in _ROW_JOINTS)  # 44
+#: Largest magnitude of any value in a row (m, rad, quaternion components).
+MAX_VALUE = 1e4
+#: Most frames a clip may have after re-sampling onto its nominal rate.
+MAX_FRAMES = 1_000_000
 
 
 def pybullet_data_dir() -> Path:
@@ -56,7 +66,7 @@ def _vec(text: str | None) -> np.ndarray:
     return np.array([float(v) for v in (text or "0 0 0").split()])
 
 
-@lru_cache(maxsize=None)
+@cache
 def humanoid_skeleton(urdf_path: str | None = None) -> Skeleton:
     """The humanoid's joint tree from the URDF, in metres, plus derived toe and head-top joints."""
     path = Path(urdf_path) if urdf_path else pybullet_data_dir() / "humanoid" / "humanoid.urdf"
@@ -126,6 +136,8 @@ def _parse_frames(path: Path) -> np.ndarray:
         raise ClipError(path, None, "no 'Frames' list")
     if not frames:
         raise ClipError(path, None, "the clip has zero frames")
+    if len(frames) < MIN_FRAMES:
+        raise ClipError(path, None, f"the clip has {len(frames)} frame; at least {MIN_FRAMES} are needed")
     lines = _row_lines(text)
 
     def fail(i: int, cause: str):
@@ -140,6 +152,13 @@ def _parse_frames(path: Path) -> np.ndarray:
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         fail(int(bad[0, 0]), f"NaN or Inf value in column {int(bad[0, 1])}")
+    lo, hi = FRAME_TIME_RANGE_S
+    bad = np.flatnonzero((arr[:-1, 0] < lo * (1 - 1e-9)) | (arr[:-1, 0] > hi * (1 + 1e-9)))
+    if bad.size:
+        fail(int(bad[0]), f"dt {arr[bad[0], 0]:g} s is outside {lo:g} .. {hi:g} s ({1 / hi:g} to {1 / lo:,.0f} fps)")
+    bad = np.argwhere(np.abs(arr) > MAX_VALUE)
+    if bad.size:
+        fail(int(bad[0, 0]), f"value {arr[bad[0, 0], bad[0, 1]]:g} in column {int(bad[0, 1])} is beyond ±{MAX_VALUE:g}")
     return arr
 
 
@@ -154,9 +173,7 @@ def read_deepmimic(path: str | Path, name: str | None = None) -> Motion:
     rows = _parse_frames(path)
     skeleton = humanoid_skeleton()
     n, j = rows.shape[0], skeleton.num_joints
-    dt = rows[:, 0]
-    if np.any(dt[:-1] <= 0):
-        raise ClipError(path, None, f"frame {int(np.argmax(dt[:-1] <= 0))}: dt must be positive (got {dt[np.argmax(dt[:-1] <= 0)]})")
+    dt = rows[:, 0]  # every dt but the last is in FRAME_TIME_RANGE_S (_parse_frames)
     times = np.concatenate([[0.0], np.cumsum(dt[:-1])])
 
     rotations = np.tile([0.0, 0.0, 0.0, 1.0], (n, j, 1))
@@ -176,15 +193,18 @@ def read_deepmimic(path: str | Path, name: str | None = None) -> Motion:
     translations[:, 0] = rows[:, 1:4]
     local = LocalPose(rotations, translations)
 
-    step = np.median(dt[:-1]) if n > 1 else 1.0 / 30.0
-    fps = 1.0 / step
+    fps = 1.0 / np.median(dt[:-1])
     if abs(fps - round(fps)) < 0.01 * fps:
         fps = float(round(fps))
+    fps = check_fps(fps, path)
     # Rows whose dt all match the nominal rate (to 1 %, i.e. file rounding) are
     # taken as they are; a clip with mixed dt (roll) is slerped onto the grid.
-    if n > 1 and np.any(np.abs(dt[:-1] * fps - 1.0) > 0.01):
+    if np.any(np.abs(dt[:-1] * fps - 1.0) > 0.01):
         # within 1 % of a frame counts as reaching it (files round dt to 6 digits)
-        uniform = np.arange(int(np.floor(times[-1] * fps + 0.01)) + 1) / fps
+        count = int(np.floor(times[-1] * fps + 0.01)) + 1
+        if count > MAX_FRAMES:
+            raise ClipError(path, None, f"{times[-1]:g} s at {fps:g} fps is {count:,} frames; at most {MAX_FRAMES:,}")
+        uniform = np.arange(count) / fps
         local = sample_local(local, times, uniform)
     source = {
         "name": name or path.stem.removeprefix("humanoid3d_"),

@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .core import LocalPose, Motion
+from .core import ClipError, LocalPose, Motion
 
 
 def _brackets(times_s: np.ndarray, new_times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,6 +76,22 @@ def positions_at(motion: Motion, times_s: np.ndarray) -> np.ndarray:
         )
         return lerp(motion.times_s, motion.positions_m, times_s)
     return motion.positions_from_local(sample_local(motion.local, motion.times_s, times_s))
+
+
+def frame_times_s(motion: Motion, fps: float, exposure_s: float) -> np.ndarray:
+    """float[F] mid-exposure times of the video frames whose exposure lies inside the clip, s.
+
+    Frame i is exposed over ``[i/fps, i/fps + exposure_s]`` (DESIGN.md); its ground truth is
+    the pose at that time (`positions_at`).
+    """
+    n = int(np.floor((motion.duration_s - exposure_s) * fps + 1e-9)) + 1
+    if n < 1:  # a user error: the clip (or its window) is too short for the rig, named by its file
+        window = motion.source.get("window_s")
+        span = f"window [{window[0]:g}, {window[1]:g}] s" if window else "clip"
+        raise ClipError(motion.source.get("path"), None,
+                        f"clip {motion.name!r}: {span} lasts {motion.duration_s:.4g} s ({motion.num_frames} frames "
+                        f"at {motion.fps:g} fps), shorter than one {exposure_s:g} s exposure of the rig's cameras")
+    return np.arange(n) / fps + exposure_s / 2
 
 
 def resample(motion: Motion, fps: float) -> Motion:
