@@ -39,38 +39,42 @@ from .dataset import Dataset, build_dataset, cache_dir, content_key, load_datase
 from .errors import InputError
 from .metrics import MetricContext, evaluate
 from .motion.catalog import find_clip
-from .observe import Observations, configs_from_preset, observe_positions
-from .observe.oracle import OracleConfig, level_label
+from .observe import Observations, observe_positions
+from .config import OracleConfig
+from .observe.oracle import level_label
 from .plugins import get_method, make_task, values_problem
 from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results, write_summary
-from .rigs import load_preset
+from .config import CameraPatch, RenderRequestTable, load_preset
 
 
 
 @dataclass(frozen=True)
 class RunConfig:
-    """A preset expanded: everything that decides the results."""
+    """A preset expanded: everything that decides the results (typed settings from `bench.config`)."""
 
     preset: str
     clips: tuple[str, ...]
     rigs: tuple[str, ...]
-    observers: tuple[dict, ...]          # OracleConfig fields, one per level
+    observers: tuple[OracleConfig, ...]  # one oracle observer per level
     seeds: tuple[int, ...]
     monocular: tuple[str, ...]
     multiview: tuple[str, ...]
     monocular_cameras: str = "first"     # "first" | "each"
     time_limit_s: float = 60.0
-    memory_limit_gb: float | None = 8.0  # address space of a method's process (RLIMIT_AS)
-    camera_overrides: dict = field(default_factory=dict)
-    render: dict = field(default_factory=dict)   # rigs, scene, preset, overrides (RenderSettings keys)
+    memory_limit_gb: float = 8.0         # address space of a method's process (RLIMIT_AS)
+    camera: CameraPatch = CameraPatch()  # the preset's overrides of every camera
+    render: RenderRequestTable | None = None  # which cells are also rendered and marker-observed, how
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
+
+    def rendered(self, rig: str, clip: str) -> bool:
+        """Whether the (clip, rig) cell is also rendered."""
+        return self.render is not None and rig in self.render.rigs and clip in (self.render.clips or self.clips)
 
 
 def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunConfig:
     """Read a preset into a RunConfig; `methods` (specs) replaces both method lists when given."""
     preset = load_preset(name_or_path)
-    table = preset.methods
-    mono, multi = list(table.get("monocular", [])), list(table.get("multiview", []))
+    mono, multi = list(preset.methods.monocular), list(preset.methods.multiview)
     if methods:  # --method: these specs only, on the preset's tracks for them, else where they fit
         chosen_mono = [m for m in methods if m in mono]
         chosen_multi = [m for m in methods if m in multi]
@@ -83,44 +87,28 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
         mono, multi = chosen_mono, chosen_multi
     if not mono and not multi:
         raise InputError(preset.path, "methods", "no methods (a [methods] table with monocular / multiview lists)")
-    each = table.get("monocular_cameras", "first")
-    if each not in ("first", "each"):
-        raise InputError(f"{preset.path}: methods.monocular_cameras must be 'first' or 'each', got {each!r}")
-    limit = float(preset.run.get("time_limit_s", 60.0))
-    if not limit > 0:
-        raise InputError(f"{preset.path}: run.time_limit_s must be positive, got {limit}")
-    memory = preset.run.get("memory_limit_gb", 8.0)
-    if isinstance(memory, bool) or not isinstance(memory, (int, float)) or not 0.25 <= memory <= 1024:
-        raise InputError(f"{preset.path}: run.memory_limit_gb must be a number of GB from 0.25 to 1024, got {memory!r}")
-    try:
-        observers = tuple(c.as_dict() for c in configs_from_preset(preset.observer))
-    except ValueError as exc:
-        raise InputError(f"{preset.path}: observer: {exc}") from None
-    for spec in mono + multi:
-        get_method(spec)  # unknown methods fail now, naming the spec
-    render = dict(preset.render)
-    unknown = sorted(set(render) - {"rigs", "clips", "scene", "preset", "overrides"})
-    if unknown:
-        raise InputError(f"{preset.path}: render.{unknown[0]}: unknown key "
-                         "(known: rigs, clips, scene, preset, overrides)")
-    if render:
-        for key, known in (("rigs", preset.rigs), ("clips", preset.clips)):
-            missing = sorted(set(render.get(key, [])) - set(known))
-            if missing:
-                raise InputError(f"{preset.path}: render.{key}: {missing[0]!r} is not one of the preset's {key}")
-        _render_request(render).resolve()  # bad scene / settings fail now, naming the file and field
-    return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=observers,
-                     seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi), monocular_cameras=each,
-                     time_limit_s=limit, memory_limit_gb=float(memory), camera_overrides=dict(preset.camera_overrides),
-                     render=render,
+    for i, clip_name in enumerate(preset.clips):  # an unknown clip fails now, naming the preset's field
+        try:
+            find_clip(clip_name)
+        except InputError as exc:
+            raise InputError(preset.path, f"clips[{i}]", exc.cause) from None
+    for track, specs in (("monocular", preset.methods.monocular), ("multiview", preset.methods.multiview)):
+        for i, spec in enumerate(specs):
+            try:
+                get_method(spec)  # unknown methods and bad arguments fail now, naming the preset's field
+            except InputError as exc:
+                raise InputError(preset.path, f"methods.{track}[{i}]", f"{spec!r}: {exc.cause}") from None
+    return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=preset.observer.configs(),
+                     seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi),
+                     monocular_cameras=preset.methods.monocular_cameras, time_limit_s=preset.run.time_limit_s,
+                     memory_limit_gb=preset.run.memory_limit_gb, camera=preset.camera, render=preset.render,
                      clip_windows=dict(preset.clip_windows))
 
 
-def _render_request(render: dict, seed: int = 0):
+def _render_request(render: RenderRequestTable, seed: int = 0):
     from .render import RenderRequest
 
-    return RenderRequest(scene=render.get("scene", "studio"), preset=render.get("preset", "quick"),
-                         overrides=dict(render.get("overrides", {})), seed=seed)
+    return RenderRequest(scene=render.scene, preset=render.preset, overrides=render.overrides.items(), seed=seed)
 
 
 @dataclass(frozen=True)
@@ -252,7 +240,7 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=N
     each batch of jobs as soon as its inputs exist, so an executor runs the oracle cells'
     methods while the frames render; with a process ``pool`` the detector runs there too.
     """
-    from .rigs import load_rig
+    from .config import load_rig
 
     submit = submit or (lambda batch: None)
     times = {"dataset_s": 0.0, "observe_s": 0.0}
@@ -263,14 +251,13 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=N
         clip = _clip_ref(config, clip_name)
         for rig_name in config.rigs:
             t0 = time.perf_counter()
-            rig_spec = load_rig(rig_name, overrides=config.camera_overrides)
-            if rig_name in config.render.get("rigs", []) and clip_name in config.render.get("clips", config.clips):
+            rig_spec = load_rig(rig_name, overrides=config.camera)
+            if config.rendered(rig_name, clip_name):
                 rendered_cells.append((clip, rig_spec))
             dataset = build_dataset(clip, rig_spec, cache, verify=verify)  # ground truth + calibration: the oracle's input
             times["dataset_s"] += time.perf_counter() - t0
             frames["dataset"] += dataset.num_frames * len(dataset.rig)
-            for observer in config.observers:
-                oracle = OracleConfig.from_dict(observer)
+            for oracle in config.observers:
                 for seed in config.seeds:
                     t0 = time.perf_counter()
                     obs_path, rig_path = _observations(dataset, oracle, seed, cache)
@@ -317,11 +304,12 @@ def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, di
     Takes the dataset's folder, so a pool worker can run it. Built under the entry's lock; cached
     files that do not read whole or do not fit the dataset are detected again."""
     from .atomic import CorruptFileError, locked
-    from .dataset import check_cached_observations, note_rebuild
-    from .observe.markers import MarkerSettings, detect_dataset, marker_quality
+    from .dataset import note_rebuild
+    from .observe.markers import MarkerDetectorSettings, detect_dataset, marker_quality
+    from .observe.oracle import check_cached_observations
 
     dataset = load_dataset(dataset_dir)
-    settings = MarkerSettings()
+    settings = MarkerDetectorSettings()
     key = content_key("markers", "2", dataset.key, asdict(settings))
     folder = cache / "observations"
     obs_path = folder / f"{dataset.clip}-{dataset.rig_name}-markers-{key}.npz"
@@ -361,7 +349,8 @@ def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path
     wait and then read it); a cached pair that does not read whole (a truncated .npz, a bad
     rig file) or does not fit the dataset is observed again."""
     from .atomic import locked
-    from .dataset import check_cached_observations, note_rebuild
+    from .dataset import note_rebuild
+    from .observe.oracle import check_cached_observations
 
     key = content_key("observations", dataset.key, oracle.as_dict(), seed)
     folder = cache / "observations"
@@ -433,7 +422,10 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
             cluster.close()
     info["executor"] = (f"dask {scheduler}" if scheduler else f"dask local cluster ({workers} workers)" if workers
                         else "in-process" if jobs <= 1 else f"process pool ({jobs} workers)")
-    atomic_write_text(run_dir / "run.json", json.dumps(info, indent=2, sort_keys=True, default=_jsonable) + "\n")
+    from .results import portable_run_info  # paths in the run folder relative to it: the folder can move
+
+    atomic_write_text(run_dir / "run.json",
+                      json.dumps(portable_run_info(info, run_dir), indent=2, sort_keys=True, default=_jsonable) + "\n")
     return df, info
 
 
@@ -564,51 +556,3 @@ def _versions() -> dict:
         except metadata.PackageNotFoundError:
             pass
     return out
-
-
-# --------------------------------------------------------------------------- CLI
-
-def _cmd_run(args) -> int:
-    config = expand_preset(args.preset, args.method)
-    from .report.terminal import print_leaderboard
-
-    df, info = run(config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers,
-                   verify=args.verify)
-    print_leaderboard(df)
-    wall = info["wall_s"]
-    print(f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
-          f"(datasets {wall['dataset_s']:.1f} s, observations {wall['observe_s']:.1f} s, "
-          f"methods+metrics {wall['methods_s']:.1f} s); results in {args.out}/results.parquet")
-    if args.report:
-        from .report import build_report
-
-        paths = build_report(args.out, args.report)
-        print("report: " + ", ".join(str(p) for p in paths))
-    return 0
-
-
-def register_cli(subparsers) -> None:
-    p = subparsers.add_parser(
-        "run", help="run the benchmark matrix of a preset and write the results table",
-        description="Expand a preset (scenes/presets/NAME.toml: clips x rigs x observers x seeds x methods) and "
-        "run it: datasets and observations are cached by content in $MOCAPBENCH_CACHE (default .mocapbench/), "
-        "every method run is isolated (a crash, bad output or time-out becomes failure rows). Writes "
-        "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units), OUT/run.json "
-        "and prints the leaderboard.")
-    p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
-    p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")
-    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes for method runs (default 1: in-process)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run method jobs on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (cache and --out "
-                   "must be on storage every worker sees)")
-    p.add_argument("--workers", type=int, default=0, metavar="N",
-                   help="run method jobs on a local Dask cluster of N worker processes")
-    p.add_argument("--method", action="append", metavar="SPEC",
-                   help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'")
-    p.add_argument("--verify", action="store_true",
-                   help="check every cached file against its manifest's SHA-256 (by default: sizes and that the "
-                   "ground truth reads whole and finite); a corrupt entry is rebuilt")
-    p.add_argument("--report", metavar="DIR", default=None,
-                   help="also write the leaderboard report (Markdown + HTML) into DIR, e.g. reports")
-    p.set_defaults(func=_cmd_run)
