@@ -54,10 +54,10 @@ class LinkAmbiguity:
     """Result for one link. Angles in degrees; components ordered near (camera side) first."""
 
     n_components: int
-    theta_deg: tuple[float, ...]        # angular diameter per component
-    theta_z_deg: tuple[float, ...]      # seed's theta (max-z vs min-z point) per component
-    fork_angle_deg: float               # angle between the central ray's two solutions (NaN if tangent/missing)
-    component_gap_deg: float            # min angle between components (NaN unless 2 components)
+    theta_deg: tuple[float, ...]  # angular diameter per component
+    theta_z_deg: tuple[float, ...]  # seed's theta (max-z vs min-z point) per component
+    fork_angle_deg: float  # angle between the central ray's two solutions (NaN if tangent/missing)
+    component_gap_deg: float  # min angle between components (NaN unless 2 components)
     box_inside_silhouette: bool
 
 
@@ -76,7 +76,7 @@ def _extreme_pair_angle_deg(u: np.ndarray, v: np.ndarray, largest: bool) -> floa
     """
     best_val, best = None, (0, 0)
     for start in range(0, len(u), 2048):
-        dots = u[start:start + 2048] @ v.T
+        dots = u[start : start + 2048] @ v.T
         idx = np.unravel_index(np.argmin(dots) if largest else np.argmax(dots), dots.shape)
         val = dots[idx]
         if best_val is None or (val < best_val if largest else val > best_val):
@@ -94,8 +94,9 @@ def _theta_z_deg(points: np.ndarray, a_cam: np.ndarray, l_m: float) -> float:
     return float(_angles_deg((b1 - a_cam) / l_m, (b2 - a_cam) / l_m))
 
 
-def link_ambiguity(a_cam_m, b_cam_m, d_px: float, fx_px: float, fy_px: float | None = None,
-                   samples: int = 400) -> LinkAmbiguity:
+def link_ambiguity(
+    a_cam_m, b_cam_m, d_px: float, fx_px: float, fy_px: float | None = None, samples: int = 400
+) -> LinkAmbiguity:
     """Feasible set of B for the link A->B seen by a pinhole camera at the origin (camera frame, m).
 
     a_cam_m, b_cam_m: float[3] in the camera frame (z forward, in front of the camera);
@@ -138,8 +139,8 @@ def link_ambiguity(a_cam_m, b_cam_m, d_px: float, fx_px: float, fy_px: float | N
         free = lo + (hi - lo) * t
         # crossings: disc along the edge is a quadratic in the free coordinate
         if fixed_is_x:
-            p, q = a[1], a[0] * fixed + a[2]        # w.A = p*y + q
-            k = fixed * fixed + 1.0                 # |w|^2 = y^2 + k
+            p, q = a[1], a[0] * fixed + a[2]  # w.A = p*y + q
+            k = fixed * fixed + 1.0  # |w|^2 = y^2 + k
         else:
             p, q = a[0], a[1] * fixed + a[2]
             k = fixed * fixed + 1.0
@@ -197,8 +198,9 @@ def link_ambiguity(a_cam_m, b_cam_m, d_px: float, fx_px: float, fy_px: float | N
     pts = np.vstack([near, far])
     zc = pole_candidates("both")
     zp = np.vstack([pts] + zc) if zc else pts
-    return LinkAmbiguity(1, (_max_pairwise_angle_deg((pts - a) / l_m),), (_theta_z_deg(zp, a, l_m),),
-                         fork, float("nan"), False)
+    return LinkAmbiguity(
+        1, (_max_pairwise_angle_deg((pts - a) / l_m),), (_theta_z_deg(zp, a, l_m),), fork, float("nan"), False
+    )
 
 
 def link_at_orientation(link_m: float, distance_m: float, elevation_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -212,10 +214,14 @@ def link_at_orientation(link_m: float, distance_m: float, elevation_deg: float) 
     return a, a + link_m * np.array([math.cos(e), 0.0, math.sin(e)])
 
 
-def sweep(link_m: float = 0.25, distance_m: float = 1.5, focal_px: float = 800.0,
-          d_px: tuple[float, ...] = (0.5, 1.0, 2.0),
-          elevations_deg: tuple[float, ...] = (0, 5, 10, 20, 30, 45, 60, 75, 85, 90),
-          samples: int = 400) -> pd.DataFrame:
+def sweep(
+    link_m: float = 0.25,
+    distance_m: float = 1.5,
+    focal_px: float = 800.0,
+    d_px: tuple[float, ...] = (0.5, 1.0, 2.0),
+    elevations_deg: tuple[float, ...] = (0, 5, 10, 20, 30, 45, 60, 75, 85, 90),
+    samples: int = 400,
+) -> pd.DataFrame:
     """The seed's §4 sweep: one row per (elevation, d). Columns in degrees, px, m."""
     rows = []
     for d in d_px:
@@ -224,13 +230,22 @@ def sweep(link_m: float = 0.25, distance_m: float = 1.5, focal_px: float = 800.0
             r = link_ambiguity(a, b, d, focal_px, samples=samples)
             th = list(r.theta_deg) + [float("nan")] * (2 - len(r.theta_deg))
             tz = list(r.theta_z_deg) + [float("nan")] * (2 - len(r.theta_z_deg))
-            rows.append({
-                "link_m": link_m, "distance_m": distance_m, "focal_px": focal_px, "d_px": d,
-                "elevation_deg": e, "components": r.n_components,
-                "theta_near_deg": th[0], "theta_far_deg": th[1],
-                "theta_z_near_deg": tz[0], "theta_z_far_deg": tz[1],
-                "fork_angle_deg": r.fork_angle_deg, "component_gap_deg": r.component_gap_deg,
-            })
+            rows.append(
+                {
+                    "link_m": link_m,
+                    "distance_m": distance_m,
+                    "focal_px": focal_px,
+                    "d_px": d,
+                    "elevation_deg": e,
+                    "components": r.n_components,
+                    "theta_near_deg": th[0],
+                    "theta_far_deg": th[1],
+                    "theta_z_near_deg": tz[0],
+                    "theta_z_far_deg": tz[1],
+                    "fork_angle_deg": r.fork_angle_deg,
+                    "component_gap_deg": r.component_gap_deg,
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -239,6 +254,15 @@ def save_csv(df: pd.DataFrame, path: str | Path) -> Path:
 
 
 def format_table(df: pd.DataFrame) -> str:
-    cols = ["d_px", "elevation_deg", "components", "theta_near_deg", "theta_far_deg",
-            "theta_z_near_deg", "theta_z_far_deg", "fork_angle_deg", "component_gap_deg"]
+    cols = [
+        "d_px",
+        "elevation_deg",
+        "components",
+        "theta_near_deg",
+        "theta_far_deg",
+        "theta_z_near_deg",
+        "theta_z_far_deg",
+        "fork_angle_deg",
+        "component_gap_deg",
+    ]
     return df[cols].to_string(index=False, float_format=lambda v: f"{v:.3f}", na_rep="-")

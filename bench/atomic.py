@@ -19,8 +19,8 @@ import os
 import shutil
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from .errors import InputError
 
@@ -34,7 +34,6 @@ class CorruptFileError(InputError):
     """A cached or written file that is not what it should be (truncated, unreadable, not
     matching its manifest, non-finite where it must be finite). ``path`` names the file,
     ``cause`` says what is wrong; the message is ``"<path>: <cause>"``."""
-
 
 
 def is_temp_name(name: str) -> bool:
@@ -135,6 +134,8 @@ def check_writable_dir(folder: Path) -> None:
     """Create `folder` (and parents) and prove a file can be written in it; raises OSError."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    fd, probe = tempfile.mkstemp(prefix=".write-test.", suffix=TEMP_SUFFIX, dir=folder)  # unique: processes share folders
+    fd, probe = tempfile.mkstemp(
+        prefix=".write-test.", suffix=TEMP_SUFFIX, dir=folder
+    )  # unique: processes share folders
     os.close(fd)
     os.unlink(probe)

@@ -44,8 +44,17 @@ def _task_of(job):
 
     dataset = load_dataset(job.dataset_dir)
     obs = Observations.load_npz(job.observations_path)
-    task = make_task(obs, load_calibration_json(job.task_rig_path), dataset.skeleton, dataset.bone_lengths_m,
-                     dataset.fps, job.seed, dataset.positions_m[0], list(job.cameras), task_id=task_id(job))
+    task = make_task(
+        obs,
+        load_calibration_json(job.task_rig_path),
+        dataset.skeleton,
+        dataset.bone_lengths_m,
+        dataset.fps,
+        job.seed,
+        dataset.positions_m[0],
+        list(job.cameras),
+        task_id=task_id(job),
+    )
     return dataset, task
 
 
@@ -74,10 +83,18 @@ def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
             continue
         _, task = _task_of(job)
         write_task(task, out / "tasks" / tid)
-        entries[tid] = {"task_id": tid, "track": job.track, "cameras": len(job.cameras), "frames": task.num_frames,
-                        "fps": task.fps}
-    index = {"format": INDEX_FORMAT, "preset": config.preset, "tasks": sorted(entries.values(),
-                                                                              key=lambda e: e["task_id"])}
+        entries[tid] = {
+            "task_id": tid,
+            "track": job.track,
+            "cameras": len(job.cameras),
+            "frames": task.num_frames,
+            "fps": task.fps,
+        }
+    index = {
+        "format": INDEX_FORMAT,
+        "preset": config.preset,
+        "tasks": sorted(entries.values(), key=lambda e: e["task_id"]),
+    }
     atomic_write_text(out / "index.json", json.dumps(index, indent=1) + "\n")
     return index
 
@@ -148,8 +165,11 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
             continue
         dataset, task = _task_of(job)
         expected = (task.num_frames, task.num_joints, 3)
-        problem = (f"positions_m {pos.shape} {pos.dtype}, expected {expected} float"
-                   if pos.shape != expected or not np.issubdtype(pos.dtype, np.floating) else values_problem(pos))
+        problem = (
+            f"positions_m {pos.shape} {pos.dtype}, expected {expected} float"
+            if pos.shape != expected or not np.issubdtype(pos.dtype, np.floating)
+            else values_problem(pos)
+        )
         if problem:
             rows += _failure(job, version, f"bad submission: {problem}")
             continue
@@ -158,9 +178,17 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     df = results_frame(rows)
     write_results(df, run)
     write_summary(df, run)
-    info = {"preset": config.preset, "config": asdict(config), "config_key": content_key(asdict(config)),
-            "versions": _versions(), "submission": str(root), "wall_s": {"total_s": time.perf_counter() - t0},
-            "jobs": [asdict(j) for j in jobs], "failures": int((df["status"] == "failed").sum())}
-    atomic_write_text(run / "run.json", json.dumps(portable_run_info(info, run), indent=2, sort_keys=True,
-                                                   default=str) + "\n")
+    info = {
+        "preset": config.preset,
+        "config": asdict(config),
+        "config_key": content_key(asdict(config)),
+        "versions": _versions(),
+        "submission": str(root),
+        "wall_s": {"total_s": time.perf_counter() - t0},
+        "jobs": [asdict(j) for j in jobs],
+        "failures": int((df["status"] == "failed").sum()),
+    }
+    atomic_write_text(
+        run / "run.json", json.dumps(portable_run_info(info, run), indent=2, sort_keys=True, default=str) + "\n"
+    )
     return df

@@ -59,9 +59,10 @@ import json
 import math
 import re
 import tomllib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -82,7 +83,6 @@ class CalibrationError(InputError):
     ``path`` is the file (None for cameras built in code), ``field`` the key path
     (``cameras[1].K``, ``cam_0.size``) and ``cause`` what is wrong with it.
     """
-
 
 
 def _as_array(value: Any, shape: tuple[int, ...], path, field_name: str) -> np.ndarray:
@@ -156,19 +156,36 @@ class Camera:
 
     def __post_init__(self):
         validated = _validate_camera_fields(
-            dict(name=self.name, K=self.K, dist=self.dist, R=self.R, t=self.t, width_px=self.width_px,
-                 height_px=self.height_px, fps=self.fps, exposure_s=self.exposure_s, readout_s=self.readout_s),
-            path=None, prefix=f"camera {self.name!r}")
+            dict(
+                name=self.name,
+                K=self.K,
+                dist=self.dist,
+                R=self.R,
+                t=self.t,
+                width_px=self.width_px,
+                height_px=self.height_px,
+                fps=self.fps,
+                exposure_s=self.exposure_s,
+                readout_s=self.readout_s,
+            ),
+            path=None,
+            prefix=f"camera {self.name!r}",
+        )
         for key, value in validated.items():
             object.__setattr__(self, key, value)
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, Camera):
             return NotImplemented
-        return (self.name == other.name and self.width_px == other.width_px and self.height_px == other.height_px
-                and self.fps == other.fps and self.exposure_s == other.exposure_s
-                and self.readout_s == other.readout_s
-                and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("K", "dist", "R", "t")))
+        return (
+            self.name == other.name
+            and self.width_px == other.width_px
+            and self.height_px == other.height_px
+            and self.fps == other.fps
+            and self.exposure_s == other.exposure_s
+            and self.readout_s == other.readout_s
+            and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in ("K", "dist", "R", "t"))
+        )
 
     __hash__ = None  # mutable arrays inside
 
@@ -242,8 +259,9 @@ class Camera:
         with np.errstate(invalid="ignore"):
             return (u >= -0.5) & (u <= self.width_px - 0.5) & (v >= -0.5) & (v <= self.height_px - 0.5)
 
-    def undistort_points(self, uv_px: np.ndarray, output: str = "normalized", max_iter: int = 30,
-                         tol: float = 1e-15) -> np.ndarray:
+    def undistort_points(
+        self, uv_px: np.ndarray, output: str = "normalized", max_iter: int = 30, tol: float = 1e-15
+    ) -> np.ndarray:
         """Remove lens distortion from pixel coords, by Newton's method on the distortion model.
 
         uv_px: float[..., 2] observed (distorted) pixel coords.
@@ -297,10 +315,20 @@ class Camera:
     # ---- constructors ---------------------------------------------------------------------
 
     @classmethod
-    def look_at(cls, name: str, eye_m: Sequence[float], target_m: Sequence[float], K: np.ndarray,
-                width_px: int, height_px: int, up: Sequence[float] = (0.0, 1.0, 0.0),
-                dist: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0), fps: float = 30.0,
-                exposure_s: float = 1.0 / 60.0, readout_s: float = 0.0) -> "Camera":
+    def look_at(
+        cls,
+        name: str,
+        eye_m: Sequence[float],
+        target_m: Sequence[float],
+        K: np.ndarray,
+        width_px: int,
+        height_px: int,
+        up: Sequence[float] = (0.0, 1.0, 0.0),
+        dist: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0),
+        fps: float = 30.0,
+        exposure_s: float = 1.0 / 60.0,
+        readout_s: float = 0.0,
+    ) -> Camera:
         """A camera at ``eye_m`` looking at ``target_m`` (world, m) with image-up along ``up``.
 
         The optical axis (camera +z) points from eye to target; camera +x is
@@ -318,11 +346,20 @@ class Camera:
         right /= np.linalg.norm(right)
         down = np.cross(forward, right)
         R = np.stack([right, down, forward])
-        return cls(name=name, K=np.asarray(K, dtype=np.float64), dist=np.asarray(dist, dtype=np.float64), R=R,
-                   t=-R @ eye, width_px=width_px, height_px=height_px, fps=fps, exposure_s=exposure_s,
-                   readout_s=readout_s)
+        return cls(
+            name=name,
+            K=np.asarray(K, dtype=np.float64),
+            dist=np.asarray(dist, dtype=np.float64),
+            R=R,
+            t=-R @ eye,
+            width_px=width_px,
+            height_px=height_px,
+            fps=fps,
+            exposure_s=exposure_s,
+            readout_s=readout_s,
+        )
 
-    def replaced(self, **changes) -> "Camera":
+    def replaced(self, **changes) -> Camera:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
@@ -339,8 +376,19 @@ def intrinsics_from_fov(hfov_deg: float, width_px: int, height_px: int) -> np.nd
 
 _JSON_KEYS = ("format", "version", "cameras", "metadata")
 _JSON_CAMERA_KEYS = ("name", "K", "dist", "R", "t", "width_px", "height_px", "fps", "exposure_s", "readout_s")
-_ANIPOSE_CAMERA_KEYS = ("name", "size", "matrix", "distortions", "rotation", "translation", "fisheye", "fps",
-                        "exposure_s", "readout_s", "rotation_matrix")
+_ANIPOSE_CAMERA_KEYS = (
+    "name",
+    "size",
+    "matrix",
+    "distortions",
+    "rotation",
+    "translation",
+    "fisheye",
+    "fps",
+    "exposure_s",
+    "readout_s",
+    "rotation_matrix",
+)
 
 
 def _no_unknown_keys(raw: dict, known: Sequence[str], path, prefix: str | None) -> None:
@@ -351,12 +399,16 @@ def _no_unknown_keys(raw: dict, known: Sequence[str], path, prefix: str | None) 
         if key not in known:
             hint = difflib.get_close_matches(key, known, n=1)
             field_name = f"{prefix}.{key}" if prefix else key
-            raise CalibrationError(path, field_name, f"unknown key; did you mean {hint[0]!r}?" if hint
-                                   else f"unknown key (known: {', '.join(known)})")
+            raise CalibrationError(
+                path,
+                field_name,
+                f"unknown key; did you mean {hint[0]!r}?" if hint else f"unknown key (known: {', '.join(known)})",
+            )
 
 
 def _validate_camera_fields(raw: dict, path, prefix: str) -> dict:
     """Check and convert every Camera field; raise CalibrationError naming ``prefix.field``."""
+
     def f(key):
         return f"{prefix}.{key}"
 
@@ -376,7 +428,11 @@ def _validate_camera_fields(raw: dict, path, prefix: str) -> dict:
     _check_rotation(R, path, f("R"))
     t = _as_array(raw["t"], (3,), path, f("t"))
     return dict(
-        name=name, K=K, dist=dist, R=R, t=t,
+        name=name,
+        K=K,
+        dist=dist,
+        R=R,
+        t=t,
         width_px=_check_size(raw["width_px"], path, f("width_px")),
         height_px=_check_size(raw["height_px"], path, f("height_px")),
         fps=_check_fps(raw["fps"], path, f("fps")),
@@ -433,18 +489,30 @@ class Rig:
 
 # ---- mocapbench JSON ----------------------------------------------------------------------------
 
+
 def camera_to_dict(cam: Camera) -> dict:
     return {
-        "name": cam.name, "width_px": cam.width_px, "height_px": cam.height_px,
-        "K": cam.K.tolist(), "dist": cam.dist.tolist(), "R": cam.R.tolist(), "t": cam.t.tolist(),
-        "fps": cam.fps, "exposure_s": cam.exposure_s, "readout_s": cam.readout_s,
+        "name": cam.name,
+        "width_px": cam.width_px,
+        "height_px": cam.height_px,
+        "K": cam.K.tolist(),
+        "dist": cam.dist.tolist(),
+        "R": cam.R.tolist(),
+        "t": cam.t.tolist(),
+        "fps": cam.fps,
+        "exposure_s": cam.exposure_s,
+        "readout_s": cam.readout_s,
     }
 
 
 def rig_to_json(rig: Rig) -> str:
     """The rig as mocapbench calibration JSON text (schema in the module docstring)."""
-    doc = {"format": JSON_FORMAT, "version": JSON_VERSION,
-           "cameras": [camera_to_dict(c) for c in rig.cameras], "metadata": rig.metadata}
+    doc = {
+        "format": JSON_FORMAT,
+        "version": JSON_VERSION,
+        "cameras": [camera_to_dict(c) for c in rig.cameras],
+        "metadata": rig.metadata,
+    }
     return json.dumps(doc, indent=2, allow_nan=False) + "\n"
 
 
@@ -564,15 +632,23 @@ def rig_to_anipose_toml(rig: Rig, length_unit_m: float = 1.0) -> str:
             "distortions": cam.dist.tolist(),
             "rotation": Rotation.from_matrix(cam.R).as_rotvec().tolist(),
             "translation": (cam.t / length_unit_m).tolist(),
-            "fps": cam.fps, "exposure_s": cam.exposure_s, "readout_s": cam.readout_s,
+            "fps": cam.fps,
+            "exposure_s": cam.exposure_s,
+            "readout_s": cam.readout_s,
             "rotation_matrix": cam.R.tolist(),
         }
     doc["metadata"] = dict(rig.metadata)
     return dumps_toml(doc)
 
 
-def rig_from_anipose_toml(text: str, path: str | Path | None = None, length_unit_m: float = 1.0,
-                          fps: float = 30.0, exposure_s: float = 1.0 / 60.0, readout_s: float = 0.0) -> Rig:
+def rig_from_anipose_toml(
+    text: str,
+    path: str | Path | None = None,
+    length_unit_m: float = 1.0,
+    fps: float = 30.0,
+    exposure_s: float = 1.0 / 60.0,
+    readout_s: float = 0.0,
+) -> Rig:
     """Parse an aniposelib calibration TOML.
 
     Translations are multiplied by ``length_unit_m`` (1.0: file in metres; 0.001: mm).
@@ -607,7 +683,9 @@ def rig_from_anipose_toml(text: str, path: str | Path | None = None, length_unit
             raise CalibrationError(path, f"{key}.size", f"expected [width, height], got {size!r}")
         dl = sec["distortions"]
         if not isinstance(dl, list) or len(dl) not in (4, 5):
-            raise CalibrationError(path, f"{key}.distortions", f"expected 4 or 5 numbers (k1 k2 p1 p2 [k3]), got {dl!r}")
+            raise CalibrationError(
+                path, f"{key}.distortions", f"expected 4 or 5 numbers (k1 k2 p1 p2 [k3]), got {dl!r}"
+            )
         dist = _as_array(dl, (len(dl),), path, f"{key}.distortions")
         if dist.shape == (4,):
             dist = np.append(dist, 0.0)
@@ -617,13 +695,23 @@ def rig_from_anipose_toml(text: str, path: str | Path | None = None, length_unit
             R_exact = _as_array(sec["rotation_matrix"], (3, 3), path, f"{key}.rotation_matrix")
             _check_rotation(R_exact, path, f"{key}.rotation_matrix")
             if np.abs(R_exact - R).max() > 1e-9:
-                raise CalibrationError(path, f"{key}.rotation_matrix",
-                                       "disagrees with `rotation` (edit both, or remove rotation_matrix)")
+                raise CalibrationError(
+                    path, f"{key}.rotation_matrix", "disagrees with `rotation` (edit both, or remove rotation_matrix)"
+                )
             R = R_exact
         t = _as_array(sec["translation"], (3,), path, f"{key}.translation") * length_unit_m
-        raw = dict(name=sec["name"], K=sec["matrix"], dist=dist, R=R, t=t, width_px=size[0], height_px=size[1],
-                   fps=sec.get("fps", fps), exposure_s=sec.get("exposure_s", exposure_s),
-                   readout_s=sec.get("readout_s", readout_s))
+        raw = dict(
+            name=sec["name"],
+            K=sec["matrix"],
+            dist=dist,
+            R=R,
+            t=t,
+            width_px=size[0],
+            height_px=size[1],
+            fps=sec.get("fps", fps),
+            exposure_s=sec.get("exposure_s", exposure_s),
+            readout_s=sec.get("readout_s", readout_s),
+        )
         fields = _validate_camera_fields(raw, path, key)
         cams.append(_camera_from_validated(fields))
     return _rig_checked(cams, metadata, path, "name")

@@ -109,6 +109,7 @@ class ConfigError(InputError):
 
 # ---- reading and validating ----------------------------------------------------------------------
 
+
 def resolve(name_or_path: str | Path, folder: Path) -> Path:
     """A bare name (``quick``) is ``folder/quick.toml``; anything with a suffix or a folder is a path."""
     p = Path(name_or_path)
@@ -156,8 +157,13 @@ def parse(kind: Any, data: Any, path: str | Path | None, prefix: str = "", error
         raise validation_error(path, exc, kind, prefix, error) from None
 
 
-def validation_error(path: str | Path | None, exc: ValidationError, kind: Any = None, prefix: str = "",
-                     error: type[InputError] = ConfigError) -> InputError:
+def validation_error(
+    path: str | Path | None,
+    exc: ValidationError,
+    kind: Any = None,
+    prefix: str = "",
+    error: type[InputError] = ConfigError,
+) -> InputError:
     """A pydantic error as one `InputError(path, dotted field, cause)`: its first problem (and how
     many more there are). ``kind``: the validated type, for "did you mean" hints and union tags."""
     field, cause = describe(exc, kind)
@@ -213,9 +219,14 @@ def _cause(error: dict) -> str:
     for old, new in (("Input should be ", "expected "), ("Value error, ", ""), ("Assertion failed, ", "")):
         msg = msg.replace(old, new)
     if error["type"] in ("float_type", "int_type", "bool_type", "string_type", "tuple_type", "dict_type"):
-        msg = {"float_type": "expected a number", "int_type": "expected an integer",
-               "bool_type": "expected true or false", "string_type": "expected a string",
-               "tuple_type": "expected a list", "dict_type": "expected a table"}[error["type"]]
+        msg = {
+            "float_type": "expected a number",
+            "int_type": "expected an integer",
+            "bool_type": "expected true or false",
+            "string_type": "expected a string",
+            "tuple_type": "expected a list",
+            "dict_type": "expected a table",
+        }[error["type"]]
     if error["type"] == "finite_number":
         msg = "expected a finite number"
     if error["type"] in ("too_short", "too_long"):
@@ -314,6 +325,7 @@ Int = Annotated[int, Strict()]
 Bool = Annotated[bool, Strict()]
 Str = Annotated[str, Strict()]
 
+
 def _scalar_to_tuple(value: Any) -> Any:
     return value if isinstance(value, (tuple, list)) else (value,)
 
@@ -335,8 +347,9 @@ Unit = Annotated[Float, Field(ge=0, le=1)]
 Fps = Annotated[Float, Field(ge=1, le=10_000)]
 ImagePx = Annotated[Int, Field(ge=1, le=16_384)]
 Rgb = tuple[Unit, Unit, Unit]
-Radiance = tuple[Annotated[Float, Field(ge=0, le=1e6)], Annotated[Float, Field(ge=0, le=1e6)],
-                 Annotated[Float, Field(ge=0, le=1e6)]]
+Radiance = tuple[
+    Annotated[Float, Field(ge=0, le=1e6)], Annotated[Float, Field(ge=0, le=1e6)], Annotated[Float, Field(ge=0, le=1e6)]
+]
 WorldM = Annotated[Float, Field(ge=-1e4, le=1e4)]
 Point3 = tuple[WorldM, WorldM, WorldM]
 
@@ -356,16 +369,16 @@ class CameraPatch:
     """Camera keys a rig's ``[camera]``, a ``[[cameras]]`` entry or a preset's ``[camera]`` may set
     (None = not set here). Units: deg, px, frames per second, s, m."""
 
-    hfov_deg: HfovDeg | None = None        # horizontal field of view, edge to edge of the image width
+    hfov_deg: HfovDeg | None = None  # horizontal field of view, edge to edge of the image width
     width_px: ImagePx | None = None
     height_px: ImagePx | None = None
     fps: Fps | None = None
-    exposure_s: ExposureS | None = None    # shutter open time per frame, <= 1/fps
-    readout_s: ExposureS | None = None     # rolling-shutter readout, first to last row, <= 1/fps
-    height_m: HeightM | None = None        # camera centre height above the floor (world y)
-    margin: Margin | None = None           # bounding sphere radius x margin must fit the narrower FOV
-    distance_m: DistanceM | None = None    # horizontal distance from the clip centre, or "auto"
-    dist: Distortion | None = None         # lens distortion k1 k2 p1 p2 k3
+    exposure_s: ExposureS | None = None  # shutter open time per frame, <= 1/fps
+    readout_s: ExposureS | None = None  # rolling-shutter readout, first to last row, <= 1/fps
+    height_m: HeightM | None = None  # camera centre height above the floor (world y)
+    margin: Margin | None = None  # bounding sphere radius x margin must fit the narrower FOV
+    distance_m: DistanceM | None = None  # horizontal distance from the clip centre, or "auto"
+    dist: Distortion | None = None  # lens distortion k1 k2 p1 p2 k3
 
     def items(self) -> dict[str, Any]:
         """The camera keys this patch sets (a [[cameras]] entry's name and azimuth are not among them)."""
@@ -374,8 +387,15 @@ class CameraPatch:
 
 #: Every camera key's default (a rig file's ``[camera]`` table overrides them).
 CAMERA_DEFAULTS: dict[str, Any] = {
-    "hfov_deg": 60.0, "width_px": 640, "height_px": 480, "fps": 30.0, "exposure_s": 0.008,
-    "readout_s": 0.0, "height_m": 1.4, "margin": 1.15, "distance_m": "auto",
+    "hfov_deg": 60.0,
+    "width_px": 640,
+    "height_px": 480,
+    "fps": 30.0,
+    "exposure_s": 0.008,
+    "readout_s": 0.0,
+    "height_m": 1.4,
+    "margin": 1.15,
+    "distance_m": "auto",
     "dist": (0.0, 0.0, 0.0, 0.0, 0.0),
 }
 
@@ -392,15 +412,15 @@ class CameraEntry(CameraPatch):
 class SensorSettings:
     """A rig's ``[sensor]`` table: the image sensor of every camera (bench.render.sensor)."""
 
-    exposure: Bool = True                     # stage switch: multiply linear radiance by exposure_gain
+    exposure: Bool = True  # stage switch: multiply linear radiance by exposure_gain
     exposure_gain: Annotated[Float, Field(ge=0, le=1e6)] = 1.0  # linear radiance -> sensor value
-    vignetting: Bool = False                  # stage switch: cos^4 falloff with the off-axis angle
-    vignetting_strength: Unit = 1.0           # 0 = none, 1 = full cos^4
-    shot_noise: Bool = True                   # stage switch: Poisson photon noise
-    read_noise: Bool = True                   # stage switch: Gaussian read noise
+    vignetting: Bool = False  # stage switch: cos^4 falloff with the off-axis angle
+    vignetting_strength: Unit = 1.0  # 0 = none, 1 = full cos^4
+    shot_noise: Bool = True  # stage switch: Poisson photon noise
+    read_noise: Bool = True  # stage switch: Gaussian read noise
     full_well_e: Annotated[Float, Field(gt=0, le=1e9)] = 10000.0  # electrons at sensor value 1.0, e-
-    read_noise_e: Annotated[Float, Field(ge=0, le=1e6)] = 3.0     # read noise standard deviation, e-
-    quantization: Bool = True                 # stage switch: clip to [0, 1], round to 2^bits - 1 levels
+    read_noise_e: Annotated[Float, Field(ge=0, le=1e6)] = 3.0  # read noise standard deviation, e-
+    quantization: Bool = True  # stage switch: clip to [0, 1], round to 2^bits - 1 levels
     bits: Annotated[Int, Field(ge=1, le=16)] = 8  # ADC bit depth
 
 
@@ -430,8 +450,7 @@ def _known_segments(radii: dict) -> dict:
     return radii
 
 
-CapsuleRadii = Annotated[dict[str, Annotated[Float, Field(gt=0, le=1)]],
-                         AfterValidator(_known_segments)]
+CapsuleRadii = Annotated[dict[str, Annotated[Float, Field(gt=0, le=1)]], AfterValidator(_known_segments)]
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -472,8 +491,9 @@ class OracleConfig:
 #: Observer settings a preset may list (one observer per combination of their values).
 SWEPT_SETTINGS = ("box_px", "noise_px")
 
-SweptPx = Annotated[tuple[NonNegativePx, ...], Field(min_length=1), BeforeValidator(_scalar_to_tuple),
-                    AfterValidator(_unique)]
+SweptPx = Annotated[
+    tuple[NonNegativePx, ...], Field(min_length=1), BeforeValidator(_scalar_to_tuple), AfterValidator(_unique)
+]
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -495,8 +515,9 @@ class ObserverTable:
     def configs(self) -> tuple[OracleConfig, ...]:
         """One OracleConfig per (box_px, noise_px) combination, box size varying slowest."""
         common = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in SWEPT_SETTINGS}
-        return tuple(OracleConfig(box_px=float(b), noise_px=float(n), **common)
-                     for b in self.box_px for n in self.noise_px)
+        return tuple(
+            OracleConfig(box_px=float(b), noise_px=float(n), **common) for b in self.box_px for n in self.noise_px
+        )
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -565,21 +586,21 @@ BACKENDS = ("mitsuba", "raster")
 class FloorSettings:
     """Square floor at y = 0 centred on the origin, with a checkerboard texture."""
 
-    size_m: Annotated[Float, Field(gt=0, le=1e4)]   # edge length, m
-    checker_rgb_a: Rgb                              # reflectance of one set of squares, [0, 1]
-    checker_rgb_b: Rgb                              # reflectance of the other set, [0, 1]
+    size_m: Annotated[Float, Field(gt=0, le=1e4)]  # edge length, m
+    checker_rgb_a: Rgb  # reflectance of one set of squares, [0, 1]
+    checker_rgb_b: Rgb  # reflectance of the other set, [0, 1]
     checker_square_m: Annotated[Float, Field(gt=0, le=1e3)]  # edge length of one square, m
-    roughness: Unit                                 # microfacet alpha, [0, 1]
+    roughness: Unit  # microfacet alpha, [0, 1]
 
 
 @dataclass(frozen=True, config=_CONFIG)
 class AreaLight:
     """A rectangular one-sided emitter centred at ``centre_m`` facing ``target_m``."""
 
-    centre_m: Point3                                # world, m
-    target_m: Point3                                # world, m (the light's normal points at it)
+    centre_m: Point3  # world, m
+    target_m: Point3  # world, m (the light's normal points at it)
     size_m: tuple[Annotated[Float, Field(gt=0, le=1e3)], Annotated[Float, Field(gt=0, le=1e3)]]  # width, height
-    radiance_rgb: Radiance                          # emitted radiance, linear, >= 0
+    radiance_rgb: Radiance  # emitted radiance, linear, >= 0
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -587,7 +608,7 @@ class MarkerAppearance:
     """How the LED markers look (scene ``[markers]``)."""
 
     radiance_scale: Annotated[Float, Field(ge=0, le=1e6)]  # emitted radiance = scale x marker colour
-    radius_factor: Annotated[Float, Field(gt=0, le=100)]   # marker radius / limb radius at the joint
+    radius_factor: Annotated[Float, Field(gt=0, le=100)]  # marker radius / limb radius at the joint
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -613,15 +634,15 @@ class RenderSettings:
     """How to render: backend, sampling and which camera effects are on (units in the names).
     Every key comes from the scene file's ``[render]`` table (the one place the defaults live)."""
 
-    backend: Literal["mitsuba", "raster"]   # path traced or pyrender
+    backend: Literal["mitsuba", "raster"]  # path traced or pyrender
     spp: Annotated[Int, Field(ge=1, le=65_536)]  # samples per pixel per frame, split across the sub-frames
     subframes: Annotated[Int, Field(ge=1, le=1024)]  # K sub-frame renders over the exposure; <= spp
-    motion_blur: Bool                       # integrate sub-frames over [t, t + exposure_s]
-    rolling_shutter: Bool                   # row-dependent time from the camera's readout_s
-    defocus: Bool                           # thin-lens depth of field
+    motion_blur: Bool  # integrate sub-frames over [t, t + exposure_s]
+    rolling_shutter: Bool  # row-dependent time from the camera's readout_s
+    defocus: Bool  # thin-lens depth of field
     aperture_radius_m: Annotated[Float, Field(ge=0, le=1)]  # thin-lens aperture radius, m (> 0 with defocus)
-    distortion: Bool                        # resample through the camera's lens distortion
-    sensor: Bool                            # apply the rig's sensor model
+    distortion: Bool  # resample through the camera's lens distortion
+    sensor: Bool  # apply the rig's sensor model
 
     def __post_init__(self):
         if self.subframes > self.spp:
@@ -658,18 +679,19 @@ class SceneFile:
 
 # ---- presets -------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True, config=_CONFIG)
 class MethodsTable:
     """A preset's ``[methods]``: which methods run on which track (method specs, e.g. ``lowpass(dlt, 6)``)."""
 
-    monocular: OptionalNames = ()                 # run on one camera of every rig ...
-    multiview: OptionalNames = ()                 # ... and on all cameras of every rig with two or more
+    monocular: OptionalNames = ()  # run on one camera of every rig ...
+    multiview: OptionalNames = ()  # ... and on all cameras of every rig with two or more
     monocular_cameras: Literal["first", "each"] = "first"  # the monocular track's camera: the first, or each
 
 
 #: Most replicates a preset may ask for (each multiplies the method runs).
 MAX_REPLICATES = 1000
-Seed = Annotated[Int, Field(ge=0, lt=2 ** 63)]
+Seed = Annotated[Int, Field(ge=0, lt=2**63)]
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -677,9 +699,8 @@ class RunTable:
     """A preset's ``[run]``: replicates (seeds 0 .. R-1) or explicit seeds, and each method run's limits."""
 
     replicates: Annotated[Int, Field(ge=1, le=MAX_REPLICATES)] | None = None
-    seeds: Annotated[tuple[Seed, ...], Field(min_length=1),
-                     AfterValidator(_unique)] | None = None
-    time_limit_s: Annotated[Float, Field(gt=0, le=86_400)] = 60.0   # per method run; past it, failure rows
+    seeds: Annotated[tuple[Seed, ...], Field(min_length=1), AfterValidator(_unique)] | None = None
+    time_limit_s: Annotated[Float, Field(gt=0, le=86_400)] = 60.0  # per method run; past it, failure rows
     memory_limit_gb: Annotated[Float, Field(ge=0.25, le=1024)] = 8.0  # address space of a method's process
 
     def __post_init__(self):
@@ -697,10 +718,10 @@ class RunTable:
 class RenderRequestTable:
     """A preset's ``[render]``: which (rig, clip) datasets are also rendered and marker-observed, how."""
 
-    rigs: OptionalNames = ()          # of these rigs (default: none rendered unless listed)
-    clips: OptionalNames = ()         # ... and these clips (default: all of the preset's)
-    scene: Name = "studio"            # scenes/<scene>.toml
-    preset: Name = "quick"            # its [render.<preset>] settings
+    rigs: OptionalNames = ()  # of these rigs (default: none rendered unless listed)
+    clips: OptionalNames = ()  # ... and these clips (default: all of the preset's)
+    scene: Name = "studio"  # scenes/<scene>.toml
+    preset: Name = "quick"  # its [render.<preset>] settings
     overrides: RenderPatch = RenderPatch()
 
 
@@ -712,11 +733,11 @@ class PresetFile:
     """A preset file as written (``scenes/presets/*.toml``); `bench.rigs.load_preset` checks what
     needs the other files (its rigs, its render scene)."""
 
-    clips: Names                                   # clip names (the clip catalog resolves them)
-    rigs: Names                                    # rig names in scenes/rigs/ (or paths)
+    clips: Names  # clip names (the clip catalog resolves them)
+    rigs: Names  # rig names in scenes/rigs/ (or paths)
     description: Str = ""
     clip_windows: dict[str, ClipWindow] = Field(default_factory=dict)  # clip -> [start_s, end_s]
-    camera: CameraPatch = CameraPatch()            # overrides every camera of every rig
+    camera: CameraPatch = CameraPatch()  # overrides every camera of every rig
     observer: ObserverTable = ObserverTable()
     methods: MethodsTable = MethodsTable()
     run: RunTable = RunTable()
@@ -727,7 +748,9 @@ class PresetFile:
             if name not in self.clips:
                 _fail(f"clip_windows.{name}", f"{name!r} is not one of the preset's clips ({', '.join(self.clips)})")
             if not start < end:
-                _fail(f"clip_windows.{name}", f"expected [start_s, end_s] with start_s < end_s, got [{start:g}, {end:g}]")
+                _fail(
+                    f"clip_windows.{name}", f"expected [start_s, end_s] with start_s < end_s, got [{start:g}, {end:g}]"
+                )
         if self.render is not None:
             for key in ("rigs", "clips"):
                 missing = [n for n in getattr(self.render, key) if n not in getattr(self, key)]
@@ -735,8 +758,8 @@ class PresetFile:
                     _fail(f"render.{key}", f"{missing[0]!r} is not one of the preset's {key}")
 
 
-
 # ---- loading: rigs -------------------------------------------------------------------------------
+
 
 @dataclasses.dataclass(frozen=True)
 class CameraSpec:
@@ -785,8 +808,9 @@ def _patch(value: CameraPatch | dict | None, path, prefix: str) -> CameraPatch:
     return value if isinstance(value, CameraPatch) else parse(CameraPatch, value, path, prefix)
 
 
-def load_rig(name_or_path: str | Path, overrides: CameraPatch | dict | None = None,
-             overrides_path: str | Path | None = None) -> RigSpec:
+def load_rig(
+    name_or_path: str | Path, overrides: CameraPatch | dict | None = None, overrides_path: str | Path | None = None
+) -> RigSpec:
     """Read a rig file (a name in scenes/rigs/ or a path). ``overrides`` (a preset's ``[camera]``
     table, from ``overrides_path``) win over every camera's values."""
     path = resolve(name_or_path, RIGS_DIR)
@@ -796,20 +820,34 @@ def load_rig(name_or_path: str | Path, overrides: CameraPatch | dict | None = No
     for i, entry in enumerate(rig.cameras):
         values: dict[str, Any] = dict(CAMERA_DEFAULTS)
         origin: dict[str, tuple[Any, str]] = {}
-        for source, where, prefix in ((rig.camera, path, "camera"), (entry, path, f"cameras[{i}]"),
-                                      (over, overrides_path, "camera")):
+        for source, where, prefix in (
+            (rig.camera, path, "camera"),
+            (entry, path, f"cameras[{i}]"),
+            (over, overrides_path, "camera"),
+        ):
             for key, value in source.items().items():
                 values[key], origin[key] = value, (where, f"{prefix}.{key}")
         for key in ("exposure_s", "readout_s"):  # a frame's exposure and readout fit in the frame
             if values[key] > 1.0 / values["fps"]:
-                blamed = max((origin.get(k, (path, f"cameras[{i}].{k}")) for k in (key, "fps")),
-                             key=lambda o: o[0] == overrides_path and overrides_path is not None)
-                raise ConfigError(blamed[0], blamed[1], f"camera {entry.name!r}: {key} = {values[key]:g} s is longer "
-                                  f"than one frame at {values['fps']:g} fps ({1.0 / values['fps']:.6g} s)")
+                blamed = max(
+                    (origin.get(k, (path, f"cameras[{i}].{k}")) for k in (key, "fps")),
+                    key=lambda o: o[0] == overrides_path and overrides_path is not None,
+                )
+                raise ConfigError(
+                    blamed[0],
+                    blamed[1],
+                    f"camera {entry.name!r}: {key} = {values[key]:g} s is longer "
+                    f"than one frame at {values['fps']:g} fps ({1.0 / values['fps']:.6g} s)",
+                )
         distance = values.pop("distance_m")
-        cameras.append(CameraSpec(name=entry.name, azimuth_deg=float(entry.azimuth_deg),
-                                  distance_m=None if distance == "auto" else float(distance),
-                                  **{k: (tuple(float(x) for x in v) if k == "dist" else v) for k, v in values.items()}))
+        cameras.append(
+            CameraSpec(
+                name=entry.name,
+                azimuth_deg=float(entry.azimuth_deg),
+                distance_m=None if distance == "auto" else float(distance),
+                **{k: (tuple(float(x) for x in v) if k == "dist" else v) for k, v in values.items()},
+            )
+        )
     names = [c.name for c in cameras]
     if len(set(names)) != len(names):
         raise ConfigError(path, "cameras", f"camera names are not unique: {names}")
@@ -827,6 +865,7 @@ def list_presets() -> list[str]:
 
 
 # ---- loading: scenes -----------------------------------------------------------------------------
+
 
 @dataclasses.dataclass(frozen=True)
 class SceneSettings:
@@ -852,7 +891,8 @@ class SceneSettings:
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able values (lists for vectors); the render settings are left out (see RenderSettings)."""
         d = {
-            "name": self.name, "description": self.description,
+            "name": self.name,
+            "description": self.description,
             "floor": dataclasses.asdict(self.floor),
             "lights": [dataclasses.asdict(light) for light in self.lights],
             "environment_radiance_rgb": self.environment_radiance_rgb,
@@ -885,14 +925,27 @@ def load_scene(name_or_path: str | Path = "studio") -> SceneSettings:
         if isinstance(table, dict):
             presets[name] = parse(RenderPatch, table, path, f"render.{name}")
             parse(RenderSettings, {**base.to_dict(), **presets[name].items()}, path, f"render.{name}")
-    return SceneSettings(name=path.stem, path=path, description=doc.description, floor=doc.floor,
-                         lights=doc.lights, environment_radiance_rgb=doc.environment.radiance_rgb,
-                         body_diffuse_rgb=doc.body.diffuse_rgb, markers=doc.markers, render=base,
-                         render_presets=presets)
+    return SceneSettings(
+        name=path.stem,
+        path=path,
+        description=doc.description,
+        floor=doc.floor,
+        lights=doc.lights,
+        environment_radiance_rgb=doc.environment.radiance_rgb,
+        body_diffuse_rgb=doc.body.diffuse_rgb,
+        markers=doc.markers,
+        render=base,
+        render_presets=presets,
+    )
 
 
-def render_settings(scene: SceneSettings, preset: str | None = "quick", overrides: RenderPatch | dict | None = None,
-                    overrides_path: str | Path | None = None, **more: Any) -> RenderSettings:
+def render_settings(
+    scene: SceneSettings,
+    preset: str | None = "quick",
+    overrides: RenderPatch | dict | None = None,
+    overrides_path: str | Path | None = None,
+    **more: Any,
+) -> RenderSettings:
     """``[render]`` merged with ``[render.<preset>]`` (None: no preset), then the overrides, validated.
 
     ``render_settings(scene, "quick", spp=16, motion_blur=False)``. An unknown preset or
@@ -902,8 +955,9 @@ def render_settings(scene: SceneSettings, preset: str | None = "quick", override
     fld = "render"
     if preset is not None:
         if preset not in scene.render_presets:
-            raise ConfigError(scene.path, f"render.{preset}",
-                              f"no such render preset (have: {', '.join(scene.presets) or 'none'})")
+            raise ConfigError(
+                scene.path, f"render.{preset}", f"no such render preset (have: {', '.join(scene.presets) or 'none'})"
+            )
         merged.update(scene.render_presets[preset].items())
         fld = f"render.{preset}"
     where = overrides_path or scene.path
@@ -920,6 +974,7 @@ def render_settings(scene: SceneSettings, preset: str | None = "quick", override
 
 # ---- loading: presets ----------------------------------------------------------------------------
 
+
 @dataclasses.dataclass(frozen=True)
 class Preset:
     """A preset file, validated and checked against the files it names (its rigs, its render scene)."""
@@ -929,8 +984,8 @@ class Preset:
     description: str
     clips: tuple[str, ...]
     rigs: tuple[str, ...]
-    clip_windows: dict[str, tuple[float, float]]   # clip name -> (start_s, end_s) of its frames to use
-    camera: CameraPatch                            # overrides for every camera of every rig
+    clip_windows: dict[str, tuple[float, float]]  # clip name -> (start_s, end_s) of its frames to use
+    camera: CameraPatch  # overrides for every camera of every rig
     observer: ObserverTable
     methods: MethodsTable
     run: RunTable
@@ -955,14 +1010,25 @@ def load_preset(name_or_path: str | Path) -> Preset:
     loaded too, so a bad one fails now, naming its file and field."""
     path = resolve(name_or_path, PRESETS_DIR)
     doc = parse(PresetFile, read_toml(path, "preset"), path)
-    preset = Preset(name=path.stem, path=path, description=doc.description, clips=doc.clips, rigs=doc.rigs,
-                    clip_windows={k: (float(a), float(b)) for k, (a, b) in doc.clip_windows.items()},
-                    camera=doc.camera, observer=doc.observer, methods=doc.methods, run=doc.run, render=doc.render)
+    preset = Preset(
+        name=path.stem,
+        path=path,
+        description=doc.description,
+        clips=doc.clips,
+        rigs=doc.rigs,
+        clip_windows={k: (float(a), float(b)) for k, (a, b) in doc.clip_windows.items()},
+        camera=doc.camera,
+        observer=doc.observer,
+        methods=doc.methods,
+        run=doc.run,
+        render=doc.render,
+    )
     for i, rig in enumerate(preset.rigs):
         rig_path = resolve(rig, RIGS_DIR)
         if not rig_path.is_file():
-            raise ConfigError(path, f"rigs[{i}]", f"no rig {rig!r} ({rig_path} does not exist; have: "
-                              f"{', '.join(list_rigs())})")
+            raise ConfigError(
+                path, f"rigs[{i}]", f"no rig {rig!r} ({rig_path} does not exist; have: {', '.join(list_rigs())})"
+            )
         load_rig(rig, overrides=preset.camera, overrides_path=path)
     if preset.render is not None:
         scene_path = resolve(preset.render.scene, SCENES_DIR)
@@ -970,7 +1036,11 @@ def load_preset(name_or_path: str | Path) -> Preset:
             raise ConfigError(path, "render.scene", f"no scene {preset.render.scene!r} ({scene_path} does not exist)")
         scene = load_scene(scene_path)
         if preset.render.preset not in scene.render_presets:  # the preset file names it: blame that
-            raise ConfigError(path, "render.preset", f"no render preset {preset.render.preset!r} in {scene_path} "
-                              f"(have: {', '.join(scene.presets) or 'none'})")
+            raise ConfigError(
+                path,
+                "render.preset",
+                f"no render preset {preset.render.preset!r} in {scene_path} "
+                f"(have: {', '.join(scene.presets) or 'none'})",
+            )
         render_settings(scene, preset.render.preset, preset.render.overrides, overrides_path=path)
     return preset

@@ -56,8 +56,12 @@ def conformance_task(method: Reconstructor, dropout: float = 0.0, seed: int = 0)
     return task, result.gt_positions_m
 
 
-def check_plugin(method: Reconstructor | str, max_ms_per_frame: float = 200.0,
-                 min_coverage_pct: float = MIN_COVERAGE_PCT, limits=None) -> list[CheckResult]:
+def check_plugin(
+    method: Reconstructor | str,
+    max_ms_per_frame: float = 200.0,
+    min_coverage_pct: float = MIN_COVERAGE_PCT,
+    limits=None,
+) -> list[CheckResult]:
     """Run a method on small synthetic tasks and check the Prediction contract.
 
     Checks: it runs; output shape [F, J, 3] and float dtype; values finite or whole
@@ -108,40 +112,68 @@ def _checks(method: Reconstructor, call, max_ms_per_frame: float, min_coverage_p
         return [CheckResult("runs", "fail", f"{type(exc).__name__}: {exc}")]
     results.append(CheckResult("runs", "pass", f"{task.num_frames} frames, {task.num_cameras} camera(s)"))
     pos = np.asarray(getattr(first, "positions_m", None))
-    shape_ok = isinstance(first, Prediction) and pos.shape == (task.num_frames, task.num_joints, 3) \
+    shape_ok = (
+        isinstance(first, Prediction)
+        and pos.shape == (task.num_frames, task.num_joints, 3)
         and np.issubdtype(pos.dtype, np.floating)
-    results.append(CheckResult("shape", "pass" if shape_ok else "fail",
-                               f"positions_m {pos.shape} {pos.dtype}, expected "
-                               f"({task.num_frames}, {task.num_joints}, 3) float"))
+    )
+    results.append(
+        CheckResult(
+            "shape",
+            "pass" if shape_ok else "fail",
+            f"positions_m {pos.shape} {pos.dtype}, expected ({task.num_frames}, {task.num_joints}, 3) float",
+        )
+    )
     if not shape_ok:
         return results
     problem = values_problem(pos)
     failed = int(np.isnan(pos).all(axis=(1, 2)).sum())
     err_mm = 1000 * np.nanmean(np.linalg.norm(pos - gt, axis=-1)) if failed < task.num_frames else float("nan")
-    results.append(CheckResult("values", "fail" if problem else "pass",
-                               problem or f"{failed} failed frame(s); mean joint error {err_mm:.1f} mm"))
+    results.append(
+        CheckResult(
+            "values",
+            "fail" if problem else "pass",
+            problem or f"{failed} failed frame(s); mean joint error {err_mm:.1f} mm",
+        )
+    )
     answered = 100.0 * float(np.isfinite(pos).all(axis=(1, 2)).mean())
-    results.append(CheckResult("coverage", "pass" if answered >= min_coverage_pct else "fail",
-                               f"answered {answered:.1f} % of {task.num_frames} frames (at least "
-                               f"{min_coverage_pct:g} % required)"))
+    results.append(
+        CheckResult(
+            "coverage",
+            "pass" if answered >= min_coverage_pct else "fail",
+            f"answered {answered:.1f} % of {task.num_frames} frames (at least {min_coverage_pct:g} % required)",
+        )
+    )
     second = call(task).positions_m
     same = np.array_equal(np.asarray(second), pos, equal_nan=True)
-    results.append(CheckResult("deterministic", "pass" if same else "fail",
-                               "identical output for the same task and seed" if same else
-                               "two runs on the same task and seed differ"))
+    results.append(
+        CheckResult(
+            "deterministic",
+            "pass" if same else "fail",
+            "identical output for the same task and seed" if same else "two runs on the same task and seed differ",
+        )
+    )
     if method.requirements.supports_missing:
         holey, _ = conformance_task(method, dropout=0.3, seed=1)
         try:
             out = np.asarray(call(holey).positions_m)
             ok = out.shape == pos.shape and not values_problem(out)
-            detail = (f"30 % of observations missing: {int(np.isnan(out).all(axis=(1, 2)).sum())} failed frame(s)"
-                      if ok else f"bad output with missing observations: {out.shape}, {values_problem(out)}")
+            detail = (
+                f"30 % of observations missing: {int(np.isnan(out).all(axis=(1, 2)).sum())} failed frame(s)"
+                if ok
+                else f"bad output with missing observations: {out.shape}, {values_problem(out)}"
+            )
         except Exception as exc:
             ok, detail = False, f"raised {type(exc).__name__}: {exc}"
         results.append(CheckResult("missing observations", "pass" if ok else "fail", detail))
     else:
         results.append(CheckResult("missing observations", "skip", "method declares supports_missing=False"))
     ms = 1000 * elapsed / task.num_frames
-    results.append(CheckResult("time per frame", "pass" if ms <= max_ms_per_frame else "fail",
-                               f"{ms:.2f} ms/frame (limit {max_ms_per_frame:g} ms/frame)"))
+    results.append(
+        CheckResult(
+            "time per frame",
+            "pass" if ms <= max_ms_per_frame else "fail",
+            f"{ms:.2f} ms/frame (limit {max_ms_per_frame:g} ms/frame)",
+        )
+    )
     return results

@@ -38,15 +38,14 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .atomic import (LOCK_SUFFIX, CorruptFileError, atomic_path, atomic_write_text, discard_entry, is_temp_name,
-                     locked)
+from .atomic import LOCK_SUFFIX, CorruptFileError, atomic_path, atomic_write_text, discard_entry, is_temp_name, locked
 from .body.capsules import bone_radii_m, occluded_by_capsules
-from .errors import InputError
 from .camera import Rig, load_calibration_json, save_calibration_json
+from .config import RigSpec
+from .errors import InputError
 from .motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, frame_times_s, positions_at, to_canonical
 from .motion.catalog import ClipRef
 from .motion.contacts import foot_contacts
-from .config import RigSpec
 from .rigs import frame_rig
 
 ENV_CACHE = "MOCAPBENCH_CACHE"
@@ -98,8 +97,16 @@ class Dataset:
 
 def dataset_key(clip: ClipRef, rig: RigSpec) -> str:
     """Content key of a dataset's inputs: the clip file and window, the rig file and overrides, the code version."""
-    parts = ["dataset", DATASET_VERSION, clip.name, clip.source, file_sha256(clip.path),
-             rig.name, file_sha256(rig.path), [c.__dict__ for c in rig.cameras]]
+    parts = [
+        "dataset",
+        DATASET_VERSION,
+        clip.name,
+        clip.source,
+        file_sha256(clip.path),
+        rig.name,
+        file_sha256(rig.path),
+        [c.__dict__ for c in rig.cameras],
+    ]
     if clip.window_s is not None:  # whole clips keep the keys they had
         parts.append(["window_s", list(clip.window_s)])
     return content_key(*parts)
@@ -122,8 +129,7 @@ def _write_atomic_dir(final: Path, fill) -> None:
         raise
 
 
-def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = None,
-                  verify: bool = False) -> Dataset:
+def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = None, verify: bool = False) -> Dataset:
     """The dataset of `clip` filmed by `rig_spec` (auto-framed), from the cache or built into it.
 
     Under the entry's lock: a cached dataset that fails `load_dataset`'s checks (every SHA-256
@@ -146,9 +152,15 @@ def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = N
         def fill(tmp: Path):
             frames = write_ground_truth(tmp, motion, rig)
             manifest = {
-                "kind": "dataset", "key": key, "clip": clip.name, "clip_path": str(clip.path),
-                "rig": rig_spec.name, "rig_path": str(rig_spec.path), "frames": frames,
-                "cameras": list(rig.names), "versions": {"mocapbench": __version__, "dataset": DATASET_VERSION},
+                "kind": "dataset",
+                "key": key,
+                "clip": clip.name,
+                "clip_path": str(clip.path),
+                "rig": rig_spec.name,
+                "rig_path": str(rig_spec.path),
+                "frames": frames,
+                "cameras": list(rig.names),
+                "versions": {"mocapbench": __version__, "dataset": DATASET_VERSION},
                 **manifest_entries(tmp, ["calibration.json", "gt.npz"]),
             }
             atomic_write_text(tmp / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
@@ -168,8 +180,12 @@ def manifest_files(folder: str | Path) -> list[str]:
     names = []
     for p in folder.rglob("*"):
         rel = p.relative_to(folder)
-        if (not p.is_file() or rel.as_posix() == MANIFEST or any(is_temp_name(part) for part in rel.parts)
-                or p.name.endswith(LOCK_SUFFIX)):
+        if (
+            not p.is_file()
+            or rel.as_posix() == MANIFEST
+            or any(is_temp_name(part) for part in rel.parts)
+            or p.name.endswith(LOCK_SUFFIX)
+        ):
             continue
         names.append(rel.as_posix())
     return sorted(names)
@@ -180,7 +196,10 @@ def manifest_entries(folder: str | Path, names: list[str] | None = None) -> dict
     (default `manifest_files(folder)`)."""
     folder = Path(folder)
     names = manifest_files(folder) if names is None else sorted(names)
-    return {"files": {n: file_sha256(folder / n) for n in names}, "sizes": {n: (folder / n).stat().st_size for n in names}}
+    return {
+        "files": {n: file_sha256(folder / n) for n in names},
+        "sizes": {n: (folder / n).stat().st_size for n in names},
+    }
 
 
 def read_manifest(folder: str | Path) -> dict:
@@ -205,8 +224,11 @@ def manifest_problems(folder: str | Path, manifest: dict, verify: bool = False) 
     with `verify`, of another SHA-256. Empty when all is well."""
     folder = Path(folder)
     sizes = manifest.get("sizes") or {}
-    problems = [(name, "a temporary or hidden file listed in the manifest") for name in sorted(manifest["files"])
-                if any(is_temp_name(part) for part in Path(name).parts)]
+    problems = [
+        (name, "a temporary or hidden file listed in the manifest")
+        for name in sorted(manifest["files"])
+        if any(is_temp_name(part) for part in Path(name).parts)
+    ]
     for name, digest in sorted(manifest["files"].items()):
         path = folder / name
         try:
@@ -249,9 +271,17 @@ def write_ground_truth(folder: Path, motion, rig: Rig) -> int:
     hidden = occluded_by_capsules(centres, positions, motion.skeleton, bone_radii_m(motion.skeleton))
     nearest = np.clip(np.round(times * motion.fps).astype(int), 0, motion.num_frames - 1)
     save_calibration_json(rig, folder / "calibration.json")
-    save_npz_atomic(folder / "gt.npz", times_s=times, positions_m=positions, uv_px=uv, visible=in_image & ~hidden,
-                    contacts=foot_contacts(motion).contact[nearest], offsets_m=motion.skeleton.offsets_m,
-                    bone_lengths_m=np.median(motion.bone_lengths_m(), axis=0), fps=np.array(cam0.fps))
+    save_npz_atomic(
+        folder / "gt.npz",
+        times_s=times,
+        positions_m=positions,
+        uv_px=uv,
+        visible=in_image & ~hidden,
+        contacts=foot_contacts(motion).contact[nearest],
+        offsets_m=motion.skeleton.offsets_m,
+        bone_lengths_m=np.median(motion.bone_lengths_m(), axis=0),
+        fps=np.array(cam0.fps),
+    )
     return int(times.shape[0])
 
 
@@ -283,10 +313,21 @@ def load_dataset(folder: str | Path, verify: bool = False) -> Dataset:
         raise CorruptFileError(folder / "calibration.json", None, f"unreadable calibration ({exc})") from None
     arrays = _read_ground_truth(folder / "gt.npz", manifest, len(rig))
     skeleton = Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, arrays["offsets_m"])
-    return Dataset(path=folder, key=manifest["key"], clip=manifest["clip"], rig_name=manifest["rig"], rig=rig,
-                   fps=float(arrays["fps"]), times_s=arrays["times_s"], positions_m=arrays["positions_m"],
-                   uv_px=arrays["uv_px"], visible=arrays["visible"], contacts=arrays["contacts"],
-                   skeleton=skeleton, bone_lengths_m=arrays["bone_lengths_m"])
+    return Dataset(
+        path=folder,
+        key=manifest["key"],
+        clip=manifest["clip"],
+        rig_name=manifest["rig"],
+        rig=rig,
+        fps=float(arrays["fps"]),
+        times_s=arrays["times_s"],
+        positions_m=arrays["positions_m"],
+        uv_px=arrays["uv_px"],
+        visible=arrays["visible"],
+        contacts=arrays["contacts"],
+        skeleton=skeleton,
+        bone_lengths_m=arrays["bone_lengths_m"],
+    )
 
 
 def _read_ground_truth(path: Path, manifest: dict, n_cameras: int) -> dict:
@@ -307,12 +348,20 @@ def _read_ground_truth(path: Path, manifest: dict, n_cameras: int) -> dict:
             raise CorruptFileError(path, None, f"{k}: {a.dtype} values, expected numbers")
         bad = a.size - np.count_nonzero(np.isfinite(a))
         if bad:
-            raise CorruptFileError(path, None, f"{k}: {bad} of {a.size} values are NaN or Inf (the ground truth must be "
-                                         "finite)")
+            raise CorruptFileError(
+                path, None, f"{k}: {bad} of {a.size} values are NaN or Inf (the ground truth must be finite)"
+            )
     f = arrays["times_s"].shape[0] if arrays["times_s"].ndim == 1 else -1
     j = len(CANONICAL_JOINTS)
-    expected = {"times_s": (f,), "positions_m": (f, j, 3), "uv_px": (f, n_cameras, j, 2),
-                "visible": (f, n_cameras, j), "contacts": (f, 4), "offsets_m": (j, 3), "fps": ()}
+    expected = {
+        "times_s": (f,),
+        "positions_m": (f, j, 3),
+        "uv_px": (f, n_cameras, j, 2),
+        "visible": (f, n_cameras, j),
+        "contacts": (f, 4),
+        "offsets_m": (j, 3),
+        "fps": (),
+    }
     for k, shape in expected.items():
         if arrays[k].shape != shape:
             raise CorruptFileError(path, None, f"{k}: shape {arrays[k].shape}, expected {shape}")

@@ -48,13 +48,23 @@ from pydantic import (
     model_validator,
 )
 
-from .errors import InputError, read_json_file
 from .config import validation_error
+from .errors import InputError, read_json_file
 from .results import SUMMARY_GROUPS, load_run, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
-DEFAULT_ABS_TOL = {"mm": 1.0, "%": 1.0, "px": 0.05, "1/min": 10.0, "m/s²": 0.5, "mm/frame²": 0.5, "m/s³": 50.0,
-                   "mm/s": 5.0, "mm/frame": 0.2, "degrees": 0.5}
+DEFAULT_ABS_TOL = {
+    "mm": 1.0,
+    "%": 1.0,
+    "px": 0.05,
+    "1/min": 10.0,
+    "m/s²": 0.5,
+    "mm/frame²": 0.5,
+    "m/s³": 50.0,
+    "mm/s": 5.0,
+    "mm/frame": 0.2,
+    "degrees": 0.5,
+}
 DEFAULT_REL_TOL = 0.05
 #: Family-wise false-alarm level of the significance test (split over the keys).
 DEFAULT_ALPHA = 0.05
@@ -72,10 +82,10 @@ class _Record(BaseModel):
 class KeyStats(_Record):
     """One baseline value: a (track, observer, method, metric, group) key's distribution."""
 
-    value: float | None            # the mean over the run's matrix; None: no finite value
-    ci_low: float | None           # its 95 % bootstrap interval (None: one run)
+    value: float | None  # the mean over the run's matrix; None: no finite value
+    ci_low: float | None  # its 95 % bootstrap interval (None: one run)
     ci_high: float | None
-    sd: float | None               # replicate standard deviation pooled over cells
+    sd: float | None  # replicate standard deviation pooled over cells
     n_runs: int = Field(ge=1)
     n_cells: int = Field(ge=1)
     replicates: int = Field(ge=1)
@@ -108,7 +118,7 @@ class Baseline(_Record):
     format: Literal[2, 3]
     preset: str
     config_key: str
-    config: dict[str, Any] | None = None   # format 3: the run's config (run.json's), to name what differs
+    config: dict[str, Any] | None = None  # format 3: the run's config (run.json's), to name what differs
     tolerances: Tolerances = Field(default_factory=Tolerances)
     values: dict[Annotated[str, AfterValidator(_check_key)], KeyStats] = Field(min_length=1)
 
@@ -127,11 +137,16 @@ def parse_baseline(doc, path: str | Path | None = None) -> Baseline:
     if not isinstance(doc, dict):
         raise InputError(path, None, f"not a mocapbench baseline (a JSON object), got {type(doc).__name__}")
     if doc.get("format") not in READS_FORMATS:
-        raise InputError(path, "format", f"baseline format {doc.get('format')!r}, this gate reads formats "
-                         f"{', '.join(map(str, READS_FORMATS))}; rewrite it with --update from a run with replicates")
+        raise InputError(
+            path,
+            "format",
+            f"baseline format {doc.get('format')!r}, this gate reads formats "
+            f"{', '.join(map(str, READS_FORMATS))}; rewrite it with --update from a run with replicates",
+        )
     if not doc.get("values"):
-        raise InputError(path, "values", "the baseline holds no values (write one with --update from a run with "
-                         "replicates)")
+        raise InputError(
+            path, "values", "the baseline holds no values (write one with --update from a run with replicates)"
+        )
     try:
         return Baseline.model_validate(doc)
     except ValidationError as exc:
@@ -156,10 +171,17 @@ def _finite_or_none(value) -> float | None:
 
 
 def _stats(row) -> dict:
-    return {"value": _finite_or_none(row["value"]), "ci_low": _finite_or_none(row["ci_low"]),
-            "ci_high": _finite_or_none(row["ci_high"]), "sd": _finite_or_none(row["within_sd"]),
-            "n_runs": int(row["n_runs"]), "n_cells": int(row["n_cells"]), "replicates": int(row["replicates"]),
-            "unit": row["unit"], "higher_is_better": bool(row["higher_is_better"])}
+    return {
+        "value": _finite_or_none(row["value"]),
+        "ci_low": _finite_or_none(row["ci_low"]),
+        "ci_high": _finite_or_none(row["ci_high"]),
+        "sd": _finite_or_none(row["within_sd"]),
+        "n_runs": int(row["n_runs"]),
+        "n_cells": int(row["n_cells"]),
+        "replicates": int(row["replicates"]),
+        "unit": row["unit"],
+        "higher_is_better": bool(row["higher_is_better"]),
+    }
 
 
 def baseline_from_run(run_dir: str | Path) -> dict:
@@ -167,15 +189,23 @@ def baseline_from_run(run_dir: str | Path) -> dict:
     df, info = load_run(run_dir)
     summary = summarize(df, GROUPS)
     if summary.empty or int(summary["replicates"].max()) < 2:
-        raise InputError(run_dir, None, "a baseline needs replicates (the run has one run per cell; set "
-                         "[run] replicates = 3 or more in the preset)")
+        raise InputError(
+            run_dir,
+            None,
+            "a baseline needs replicates (the run has one run per cell; set "
+            "[run] replicates = 3 or more in the preset)",
+        )
     return {
         "format": BASELINE_FORMAT,
         "preset": info.preset,
         "config_key": info.config_key,
         "config": info.config.model_dump(mode="json"),
-        "tolerances": {"relative": DEFAULT_REL_TOL, "absolute_by_unit": DEFAULT_ABS_TOL, "per_metric": {},
-                       "alpha": DEFAULT_ALPHA},
+        "tolerances": {
+            "relative": DEFAULT_REL_TOL,
+            "absolute_by_unit": DEFAULT_ABS_TOL,
+            "per_metric": {},
+            "alpha": DEFAULT_ALPHA,
+        },
         "values": {_key(r): _stats(r) for _, r in summary.iterrows()},
     }
 
@@ -191,8 +221,9 @@ def config_differences(run: dict, baseline: dict, prefix: str = "config") -> lis
             continue
         if isinstance(r, dict) and isinstance(b, dict):
             out += config_differences(r, b, field)
-        elif (isinstance(r, list) and isinstance(b, list) and len(r) == len(b)
-              and all(isinstance(x, dict) for x in r + b)):
+        elif (
+            isinstance(r, list) and isinstance(b, list) and len(r) == len(b) and all(isinstance(x, dict) for x in r + b)
+        ):
             for k, (x, y) in enumerate(zip(r, b)):
                 out += config_differences(x, y, f"{field}[{k}]")
         else:
@@ -204,11 +235,15 @@ def mismatch(info, baseline: Baseline) -> str:
     """Why the run cannot be compared with the baseline ("" when it can): what differs."""
     if baseline.preset == info.preset and baseline.config_key == info.config_key:
         return ""
-    head = (f"different benchmark: baseline is preset {baseline.preset!r} (config {baseline.config_key}), run is "
-            f"{info.preset!r} (config {info.config_key})")
+    head = (
+        f"different benchmark: baseline is preset {baseline.preset!r} (config {baseline.config_key}), run is "
+        f"{info.preset!r} (config {info.config_key})"
+    )
     if baseline.config is None:
-        return (f"{head}; the baseline (format {baseline.format}) stores only the config key, not which settings "
-                "differ (rewrite it with --update)")
+        return (
+            f"{head}; the baseline (format {baseline.format}) stores only the config key, not which settings "
+            "differ (rewrite it with --update)"
+        )
     diffs = config_differences(info.config.model_dump(mode="json"), baseline.config)
     if not diffs:
         return f"{head}; the settings are equal, only their keys differ (computed by another mocapbench version?)"
@@ -236,11 +271,13 @@ def worse_p_value(worse: float, base: dict, now: dict) -> float:
     (v_b, df_b), (v_n, df_n) = side(base), side(now)
     if v_b + v_n == 0.0:
         return 0.0 if worse > 0 else 1.0
-    dof = (v_b + v_n) ** 2 / ((v_b ** 2 / df_b if df_b else 0.0) + (v_n ** 2 / df_n if df_n else 0.0) or math.inf)
+    dof = (v_b + v_n) ** 2 / ((v_b**2 / df_b if df_b else 0.0) + (v_n**2 / df_n if df_n else 0.0) or math.inf)
     return float(student_t.sf(worse / math.sqrt(v_b + v_n), max(dof, 1.0)))
 
 
-def compare(run_dir: str | Path, baseline: dict | Baseline, path: str | Path | None = None) -> tuple[int, list[dict], str]:
+def compare(
+    run_dir: str | Path, baseline: dict | Baseline, path: str | Path | None = None
+) -> tuple[int, list[dict], str]:
     """(exit code, rows of what changed, reason when the code is 2). `baseline`: a baseline
     document (checked here; `path` names it in errors) or a `Baseline`."""
     baseline = parse_baseline(baseline, path)
@@ -258,15 +295,31 @@ def compare(run_dir: str | Path, baseline: dict | Baseline, path: str | Path | N
         now = current.get(key)
         if now is None or base["value"] is None:
             if now is None and method in failed_methods:
-                rows.append({"key": key, "baseline": base, "run": None, "unit": base["unit"],
-                             "change": "regressed", "why": "method runs now fail"})
+                rows.append(
+                    {
+                        "key": key,
+                        "baseline": base,
+                        "run": None,
+                        "unit": base["unit"],
+                        "change": "regressed",
+                        "why": "method runs now fail",
+                    }
+                )
             elif now is None:
                 missing.append(key)
             continue
         value = now["value"]
         if value is None:
-            rows.append({"key": key, "baseline": base, "run": now, "unit": base["unit"], "change": "regressed",
-                         "why": "no finite value now"})
+            rows.append(
+                {
+                    "key": key,
+                    "baseline": base,
+                    "run": now,
+                    "unit": base["unit"],
+                    "change": "regressed",
+                    "why": "no finite value now",
+                }
+            )
             continue
         delta = value - base["value"]
         worse = -delta if base["higher_is_better"] else delta
@@ -274,9 +327,17 @@ def compare(run_dir: str | Path, baseline: dict | Baseline, path: str | Path | N
         p = worse_p_value(abs(worse), base, now)
         if abs(worse) > floor and p < alpha:
             change = "regressed" if worse > 0 else "improved"
-            rows.append({"key": key, "baseline": base, "run": now, "unit": base["unit"], "change": change,
-                         "why": f"{'worse' if worse > 0 else 'better'} by {abs(delta):.4g} > floor {floor:.4g}, "
-                                f"p = {p:.2g} < {alpha:.2g}"})
+            rows.append(
+                {
+                    "key": key,
+                    "baseline": base,
+                    "run": now,
+                    "unit": base["unit"],
+                    "change": change,
+                    "why": f"{'worse' if worse > 0 else 'better'} by {abs(delta):.4g} > floor {floor:.4g}, "
+                    f"p = {p:.2g} < {alpha:.2g}",
+                }
+            )
     if missing:
         return 2, rows, f"{len(missing)} baseline metrics missing from the run, e.g. {missing[0]}"
     return (1 if any(r["change"] == "regressed" for r in rows) else 0), rows, ""

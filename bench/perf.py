@@ -35,30 +35,58 @@ def _quick_preset(preset: str) -> tuple[dict, list[tuple]]:
         wall = time.perf_counter() - t0
     w, frames = info["wall_s"], info["camera_frames"]
     render_s, detect_s = w.get("render_s", 0.0), w.get("detect_s", 0.0)
-    rows = [("preset " + preset + ": datasets (framing, GT, contacts, scene set-up)", frames["dataset"], "camera-frames",
-             w["dataset_s"] - render_s - detect_s)]
+    rows = [
+        (
+            "preset " + preset + ": datasets (framing, GT, contacts, scene set-up)",
+            frames["dataset"],
+            "camera-frames",
+            w["dataset_s"] - render_s - detect_s,
+        )
+    ]
     if frames.get("render"):
-        rows.append(("preset " + preset + ": rendering (Mitsuba, EXR, previews)", frames["render"], "camera-frames",
-                     render_s))
+        rows.append(
+            ("preset " + preset + ": rendering (Mitsuba, EXR, previews)", frames["render"], "camera-frames", render_s)
+        )
     if frames.get("detect"):
         rows.append(("preset " + preset + ": marker detector", frames["detect"], "camera-frames", detect_s))
     rows.append(("preset " + preset + ": oracle observations", frames["observe"], "camera-frames", w["observe_s"]))
     for method, m in sorted(info["methods"].items()):
-        rows.append((f"preset {preset}: {method} (reconstruct, {m['runs']} runs)", m["frames"], "frames",
-                     m["reconstruct_s"]))
+        rows.append(
+            (f"preset {preset}: {method} (reconstruct, {m['runs']} runs)", m["frames"], "frames", m["reconstruct_s"])
+        )
     runs = sum(m["runs"] for m in info["methods"].values())
     isolation_s = sum(m.get("isolation_s", 0.0) for m in info["methods"].values())
     started = sum(m.get("workers_started", 0) for m in info["methods"].values())
-    rows.append((f"preset {preset}: sealed-run isolation (task I/O + messages, "
-                 f"{1000 * isolation_s / max(runs, 1):.1f} ms per run)", runs, "method runs", isolation_s))
-    rows.append((f"preset {preset}: sealed worker starts ({started} workers, "
-                 f"{sum(m.get('worker_start_s', 0.0) for m in info['methods'].values()) / max(started, 1):.2f} s each)",
-                 started, "workers", sum(m.get("worker_start_s", 0.0) for m in info["methods"].values())))
+    rows.append(
+        (
+            f"preset {preset}: sealed-run isolation (task I/O + messages, "
+            f"{1000 * isolation_s / max(runs, 1):.1f} ms per run)",
+            runs,
+            "method runs",
+            isolation_s,
+        )
+    )
+    rows.append(
+        (
+            f"preset {preset}: sealed worker starts ({started} workers, "
+            f"{sum(m.get('worker_start_s', 0.0) for m in info['methods'].values()) / max(started, 1):.2f} s each)",
+            started,
+            "workers",
+            sum(m.get("worker_start_s", 0.0) for m in info["methods"].values()),
+        )
+    )
     evaluate_s = sum(m["evaluate_s"] for m in info["methods"].values())
-    rows.append((f"preset {preset}: metrics (all runs)", sum(m["frames"] for m in info["methods"].values()),
-                 "frames", evaluate_s))
-    rows.append((f"preset {preset}: whole run, cold", sum(m["frames"] for m in info["methods"].values()),
-                 "method-frames", wall))
+    rows.append(
+        (
+            f"preset {preset}: metrics (all runs)",
+            sum(m["frames"] for m in info["methods"].values()),
+            "frames",
+            evaluate_s,
+        )
+    )
+    rows.append(
+        (f"preset {preset}: whole run, cold", sum(m["frames"] for m in info["methods"].values()), "method-frames", wall)
+    )
     return {"wall_s": wall, "info_wall_s": w}, rows
 
 
@@ -83,18 +111,32 @@ def _method_speed() -> list[tuple]:
     K = intrinsics_from_fov(60.0, 640, 480)
 
     def rig(n):
-        return Rig(tuple(Camera.look_at(f"c{k}", centre + [4 * np.sin(2 * np.pi * k / n + 0.3), 0.3,
-                                                           4 * np.cos(2 * np.pi * k / n + 0.3)], centre, K, 640, 480,
-                                        fps=300, exposure_s=1e-4) for k in range(n)))
+        return Rig(
+            tuple(
+                Camera.look_at(
+                    f"c{k}",
+                    centre + [4 * np.sin(2 * np.pi * k / n + 0.3), 0.3, 4 * np.cos(2 * np.pi * k / n + 0.3)],
+                    centre,
+                    K,
+                    640,
+                    480,
+                    fps=300,
+                    exposure_s=1e-4,
+                )
+                for k in range(n)
+            )
+        )
 
     rows = []
-    for n, methods in ((3, ("dlt", "skeleton-fit")),
-                       (1, ("seed-constraint-p0", "seed-constraint-p1", "seed-constraint-limits", "taylor"))):
+    for n, methods in (
+        (3, ("dlt", "skeleton-fit")),
+        (1, ("seed-constraint-p0", "seed-constraint-p1", "seed-constraint-limits", "taylor")),
+    ):
         result = observe_oracle(motion, rig(n), OracleConfig(box_px=1.0, occlusion="off"), seed=0)
         task = task_from_observer(result, motion, seed=0)
         for spec in methods:
             method = get_method(spec)
-            best = _best_of(lambda: method.reconstruct(task))
+            best = _best_of(lambda method=method, task=task: method.reconstruct(task))
             rows.append((f"kick @300 fps, {n} camera(s): {spec}", task.num_frames, "frames", best))
             if spec == "dlt":
                 rows.append((f"kick @300 fps, {n} cameras: dlt", task.num_frames * task.num_joints, "points", best))
@@ -108,13 +150,21 @@ def _metrics_speed() -> list[tuple]:
     rows = []
     for threads in dict.fromkeys((1, default_threads())):
         m = measure_throughput(frames=10000, repeats=3, threads=threads)
-        rows.append((f"metric suite, 10,000 frames x {m['joints']} joints ({m['metrics']} metrics), "
-                     f"{threads} thread{'s' if threads > 1 else ''}", 10000 * m["joints"], "joint-frames", m["best_s"]))
+        rows.append(
+            (
+                f"metric suite, 10,000 frames x {m['joints']} joints ({m['metrics']} metrics), "
+                f"{threads} thread{'s' if threads > 1 else ''}",
+                10000 * m["joints"],
+                "joint-frames",
+                m["best_s"],
+            )
+        )
     return rows
 
 
-def render_throughput(width: int = 320, height: int = 240, spp: int = 16, subframes: int = 4,
-                      frames: int = 8, scene: str = "studio") -> list[tuple]:
+def render_throughput(
+    width: int = 320, height: int = 240, spp: int = 16, subframes: int = 4, frames: int = 8, scene: str = "studio"
+) -> list[tuple]:
     """Mitsuba frame rendering: our pipeline against bare Mitsuba on the same loaded scene.
 
     The studio scene file with the DeepMimic walk body seen by a 60-degree camera from 4 m,
@@ -140,17 +190,23 @@ def render_throughput(width: int = 320, height: int = 240, spp: int = 16, subfra
 
     from .body import BodyModel
     from .camera import Camera, intrinsics_from_fov
+    from .config import load_scene
     from .motion import to_canonical
     from .motion.deepmimic import clip_paths, read_deepmimic
     from .render.mitsuba_backend import MitsubaRenderer
-    from .config import load_scene
 
     settings = load_scene(scene)
     motion = to_canonical(read_deepmimic(clip_paths()["walk"]))
-    cam = Camera.look_at("bench", [2.5, 1.5, 3.2], [0.0, 0.9, 0.0], intrinsics_from_fov(60, width, height),
-                         width, height)
-    r = MitsubaRenderer(cam, BodyModel(motion.skeleton, marker_radius_factor=settings.markers.radius_factor),
-                        spp=spp, scene=settings, positions_m=motion.positions_m[0])
+    cam = Camera.look_at(
+        "bench", [2.5, 1.5, 3.2], [0.0, 0.9, 0.0], intrinsics_from_fov(60, width, height), width, height
+    )
+    r = MitsubaRenderer(
+        cam,
+        BodyModel(motion.skeleton, marker_radius_factor=settings.markers.radius_factor),
+        spp=spp,
+        scene=settings,
+        positions_m=motion.positions_m[0],
+    )
     n, k = motion.positions_m.shape[0], int(subframes)
     spp_k = max(1, spp // k)
 
@@ -164,7 +220,7 @@ def render_throughput(width: int = 320, height: int = 240, spp: int = 16, subfra
     buffers = [r.pose_parameters(pose) for i in range(frames) for pose in sub_poses(i + 1)]  # before any timing
     for params in buffers:
         dr.eval(*[a for _, a in params])
-    r.render_exposure(sub_poses(0), seed=0)                       # warm-ups (kernel compilation)
+    r.render_exposure(sub_poses(0), seed=0)  # warm-ups (kernel compilation)
     sync(mi.render(r.scene, spp=spp, seed=0))
     sync(mi.render(r.scene, spp=spp_k, seed=0))
     t = {"ours": 0.0, "bare": 0.0, "sub": 0.0, "moving": 0.0}
@@ -192,12 +248,16 @@ def render_throughput(width: int = 320, height: int = 240, spp: int = 16, subfra
     label = f"mitsuba {r.variant} {width}x{height}, {spp} spp, K = {k} sub-frames, {frames} frames"
     samples = frames * width * height * spp
     return [
-        (f"{label}: ours (render_exposure; overhead {over('bare')} vs bare, {over('sub')} vs bare sub-frames, "
-         f"{over('moving')} vs bare with the same motion)", frames, "camera-frames", t["ours"]),
+        (
+            f"{label}: ours (render_exposure; overhead {over('bare')} vs bare, {over('sub')} vs bare sub-frames, "
+            f"{over('moving')} vs bare with the same motion)",
+            frames,
+            "camera-frames",
+            t["ours"],
+        ),
         (f"{label}: bare mitsuba (1 x mi.render, {spp} spp)", frames, "camera-frames", t["bare"]),
         (f"{label}: bare mitsuba ({k} x mi.render, {spp_k} spp)", frames, "camera-frames", t["sub"]),
-        (f"{label}: bare mitsuba, same moving body ({k} x update + mi.render)", frames, "camera-frames",
-         t["moving"]),
+        (f"{label}: bare mitsuba, same moving body ({k} x update + mi.render)", frames, "camera-frames", t["moving"]),
         (f"{label}: ours, path-traced samples", samples, "pixel-samples", t["ours"]),
         (f"{label}: bare mitsuba, path-traced samples", samples, "pixel-samples", t["bare"]),
     ]
@@ -211,9 +271,16 @@ def _warm_worker() -> str:
     return select_variant()
 
 
-def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: str = "stereo",
-                   width: int = 160, height: int = 120, repeats: int = 3, preset: str = "quick",
-                   overrides: dict | None = None) -> list[tuple]:
+def render_scaling(
+    workers: tuple[int, ...] = (1, 2),
+    clip: str = "kick",
+    rig: str = "stereo",
+    width: int = 160,
+    height: int = 120,
+    repeats: int = 3,
+    preset: str = "quick",
+    overrides: dict | None = None,
+) -> list[tuple]:
     """The render stage on local Dask clusters of 1 and 2 single-threaded workers: camera-frames/s
     and the speed-up over one worker.
 
@@ -224,9 +291,9 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
     also give the median over rounds of the per-round speed-up."""
     from distributed import Client
 
+    from .config import load_rig
     from .motion.catalog import find_clip
     from .render import RenderRequest, build_rendered_dataset
-    from .config import load_rig
     from .runner import local_cluster
 
     spec = load_rig(rig, overrides={"width_px": width, "height_px": height})
@@ -244,8 +311,9 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
             for n in sizes:
                 with tempfile.TemporaryDirectory(prefix="mocapbench-scaling-") as tmp:
                     t0 = time.perf_counter()
-                    _, timing = build_rendered_dataset(find_clip(clip), spec, request, tmp, progress=False,
-                                                       client=clients[n])
+                    _, timing = build_rendered_dataset(
+                        find_clip(clip), spec, request, tmp, progress=False, client=clients[n]
+                    )
                     whole_s[n].append(time.perf_counter() - t0)
                     frames_s[n].append(timing["frames_wall_s"])
                     count = timing["rendered"]
@@ -254,16 +322,38 @@ def render_scaling(workers: tuple[int, ...] = (1, 2), clip: str = "kick", rig: s
     n1 = workers[0]
     for n in sizes:
         if n == 0:
-            rows.append((f"{label}, in-process (no Dask; Dr.Jit on every core): frame rendering, best of {repeats}",
-                         count, "camera-frames", min(frames_s[0])))
+            rows.append(
+                (
+                    f"{label}, in-process (no Dask; Dr.Jit on every core): frame rendering, best of {repeats}",
+                    count,
+                    "camera-frames",
+                    min(frames_s[0]),
+                )
+            )
             continue
-        speedup = {ref: (min(frames_s[ref]) / min(frames_s[n]),
-                         float(np.median(np.divide(frames_s[ref], frames_s[n])))) for ref in (n1, 0)}
-        rows.append((f"{label}, dask {n} worker(s): frame rendering, best of {repeats} (speed-up over 1 worker "
-                     f"{speedup[n1][0]:.2f}x, median of the rounds {speedup[n1][1]:.2f}x; over in-process "
-                     f"{speedup[0][0]:.2f}x, {speedup[0][1]:.2f}x)", count, "camera-frames", min(frames_s[n])))
-        rows.append((f"{label}, dask {n} worker(s): whole dataset incl. GT, GIFs, hashes (speed-up over 1 worker "
-                     f"{min(whole_s[n1]) / min(whole_s[n]):.2f}x)", count, "camera-frames", min(whole_s[n])))
+        speedup = {
+            ref: (min(frames_s[ref]) / min(frames_s[n]), float(np.median(np.divide(frames_s[ref], frames_s[n]))))
+            for ref in (n1, 0)
+        }
+        rows.append(
+            (
+                f"{label}, dask {n} worker(s): frame rendering, best of {repeats} (speed-up over 1 worker "
+                f"{speedup[n1][0]:.2f}x, median of the rounds {speedup[n1][1]:.2f}x; over in-process "
+                f"{speedup[0][0]:.2f}x, {speedup[0][1]:.2f}x)",
+                count,
+                "camera-frames",
+                min(frames_s[n]),
+            )
+        )
+        rows.append(
+            (
+                f"{label}, dask {n} worker(s): whole dataset incl. GT, GIFs, hashes (speed-up over 1 worker "
+                f"{min(whole_s[n1]) / min(whole_s[n]):.2f}x)",
+                count,
+                "camera-frames",
+                min(whole_s[n]),
+            )
+        )
     return rows
 
 
@@ -273,5 +363,7 @@ def perf_report(preset: str = "quick", scaling: bool = False) -> list[dict]:
     rows += _method_speed() + _metrics_speed() + render_throughput()
     if scaling:
         rows += render_scaling()
-    return [{"stage": s, "work": int(n), "unit": u, "seconds": float(t), "per_second": float(n / t) if t > 0 else None}
-            for s, n, u, t in rows]
+    return [
+        {"stage": s, "work": int(n), "unit": u, "seconds": float(t), "per_second": float(n / t) if t > 0 else None}
+        for s, n, u, t in rows
+    ]

@@ -23,9 +23,10 @@ from __future__ import annotations
 import ast
 import importlib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
-from typing import TYPE_CHECKING, Any, Callable, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -55,8 +56,8 @@ class Task:
     task_id: a name for logs (clip/rig/observer), never needed to solve the task.
     """
 
-    observations: "Observations"
-    rig: "Rig"
+    observations: Observations
+    rig: Rig
     skeleton: Skeleton
     bone_lengths_m: np.ndarray
     fps: float
@@ -107,8 +108,15 @@ class Requirements:
         return True, ""
 
     def describe(self) -> str:
-        cams = f"{self.min_cameras}+" if self.max_cameras is None else (
-            str(self.min_cameras) if self.min_cameras == self.max_cameras else f"{self.min_cameras}-{self.max_cameras}")
+        cams = (
+            f"{self.min_cameras}+"
+            if self.max_cameras is None
+            else (
+                str(self.min_cameras)
+                if self.min_cameras == self.max_cameras
+                else f"{self.min_cameras}-{self.max_cameras}"
+            )
+        )
         bits = [f"cameras {cams}"]
         if self.needs_initial_pose:
             bits.append("initial pose")
@@ -140,6 +148,7 @@ class Reconstructor:
 
 
 # --------------------------------------------------------------------------- registry
+
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
     return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
@@ -213,9 +222,18 @@ def get_method(spec: str) -> Reconstructor:
 
 # --------------------------------------------------------------------------- tasks
 
-def make_task(observations: "Observations", rig: "Rig", skeleton: Skeleton, bone_lengths_m: np.ndarray,
-              fps: float, seed: int, initial_pose_m: np.ndarray | None = None, cameras: list[int] | None = None,
-              task_id: str = "") -> Task:
+
+def make_task(
+    observations: Observations,
+    rig: Rig,
+    skeleton: Skeleton,
+    bone_lengths_m: np.ndarray,
+    fps: float,
+    seed: int,
+    initial_pose_m: np.ndarray | None = None,
+    cameras: list[int] | None = None,
+    task_id: str = "",
+) -> Task:
     """A Task over a subset of cameras (all by default; a monocular track passes one index).
 
     Raises ValueError when the observations' joints are not the skeleton's, in order.
@@ -225,22 +243,36 @@ def make_task(observations: "Observations", rig: "Rig", skeleton: Skeleton, bone
 
     obs = observations
     if tuple(obs.joint_names) != tuple(skeleton.joint_names):
-        raise ValueError(f"observations are of joints {obs.joint_names[:4]}..., the skeleton is "
-                         f"{skeleton.joint_names[:4]}...: observe the canonical motion")
+        raise ValueError(
+            f"observations are of joints {obs.joint_names[:4]}..., the skeleton is "
+            f"{skeleton.joint_names[:4]}...: observe the canonical motion"
+        )
     cams = list(range(len(obs.camera_names))) if cameras is None else list(cameras)
     sub = Observations(
-        uv_px=obs.uv_px[:, cams], d_px=obs.d_px[:, cams], confidence=obs.confidence[:, cams],
-        occluded=obs.occluded[:, cams], times_s=obs.times_s,
-        camera_names=tuple(obs.camera_names[c] for c in cams), joint_names=obs.joint_names, noise_px=obs.noise_px,
+        uv_px=obs.uv_px[:, cams],
+        d_px=obs.d_px[:, cams],
+        confidence=obs.confidence[:, cams],
+        occluded=obs.occluded[:, cams],
+        times_s=obs.times_s,
+        camera_names=tuple(obs.camera_names[c] for c in cams),
+        joint_names=obs.joint_names,
+        noise_px=obs.noise_px,
     )
-    return Task(observations=sub, rig=Rig(tuple(rig[c] for c in cams)), skeleton=skeleton,
-                bone_lengths_m=np.asarray(bone_lengths_m, dtype=np.float64), fps=float(fps), seed=int(seed),
-                initial_pose_m=None if initial_pose_m is None else np.array(initial_pose_m, dtype=np.float64),
-                task_id=task_id)
+    return Task(
+        observations=sub,
+        rig=Rig(tuple(rig[c] for c in cams)),
+        skeleton=skeleton,
+        bone_lengths_m=np.asarray(bone_lengths_m, dtype=np.float64),
+        fps=float(fps),
+        seed=int(seed),
+        initial_pose_m=None if initial_pose_m is None else np.array(initial_pose_m, dtype=np.float64),
+        task_id=task_id,
+    )
 
 
-def task_from_observer(result, motion, seed: int, cameras: list[int] | None = None,
-                       with_initial_pose: bool = True, task_id: str = "") -> Task:
+def task_from_observer(
+    result, motion, seed: int, cameras: list[int] | None = None, with_initial_pose: bool = True, task_id: str = ""
+) -> Task:
     """The Task for one method run, from an observer's result.
 
     result: `bench.observe.ObserverResult`; only its observations and the rig it
@@ -249,12 +281,21 @@ def task_from_observer(result, motion, seed: int, cameras: list[int] | None = No
         carry: bone lengths (the performer's skeleton) and the pose at the first
         observed frame (the seed's known initial pose).
     """
-    return make_task(result.observations, result.task_rig, motion.skeleton,
-                     np.median(motion.bone_lengths_m(), axis=0), result.true_rig[0].fps, seed,
-                     result.gt_positions_m[0] if with_initial_pose else None, cameras, task_id)
+    return make_task(
+        result.observations,
+        result.task_rig,
+        motion.skeleton,
+        np.median(motion.bone_lengths_m(), axis=0),
+        result.true_rig[0].fps,
+        seed,
+        result.gt_positions_m[0] if with_initial_pose else None,
+        cameras,
+        task_id,
+    )
 
 
 # --------------------------------------------------------------------------- conformance kit
+
 
 def values_problem(pos: np.ndarray) -> str:
     """Why a prediction's values break the contract (Inf, a partly-NaN frame), or ""."""

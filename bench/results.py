@@ -40,8 +40,25 @@ from .errors import InputError, read_json_file
 from .plugins import MIN_COVERAGE_PCT
 
 #: Columns of the results table, in order.
-RESULT_COLUMNS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "version", "seed",
-                  "metric", "group", "value", "unit", "higher_is_better", "status", "reason", "detail"]
+RESULT_COLUMNS = [
+    "track",
+    "clip",
+    "rig",
+    "cameras",
+    "observer",
+    "level",
+    "method",
+    "version",
+    "seed",
+    "metric",
+    "group",
+    "value",
+    "unit",
+    "higher_is_better",
+    "status",
+    "reason",
+    "detail",
+]
 SORT_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed", "metric", "group"]
 #: What identifies one method run (a cell and a replicate seed) and one cell.
 RUN_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed"]
@@ -56,21 +73,31 @@ BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 20261218
 
 #: Columns of the compact leaderboard: (metric, short header with unit).
-COMPACT_COLUMNS = (("mpjpe", "MPJPE mm"), ("pa_mpjpe", "PA-MPJPE mm"), ("accel_error", "accel m/s²"),
-                   ("jitter_rms", "jitter mm"), ("wobble_rms", "wobble mm"), ("damping", "damping %"),
-                   ("pops_per_min", "pops /min"), ("foot_slide", "foot-slide mm/s"), ("wrong_fork_rate", "forks %"),
-                   ("reprojection_error", "reproj px"), ("coverage", "coverage %"), ("runs_failed", "failed %"))
+COMPACT_COLUMNS = (
+    ("mpjpe", "MPJPE mm"),
+    ("pa_mpjpe", "PA-MPJPE mm"),
+    ("accel_error", "accel m/s²"),
+    ("jitter_rms", "jitter mm"),
+    ("wobble_rms", "wobble mm"),
+    ("damping", "damping %"),
+    ("pops_per_min", "pops /min"),
+    ("foot_slide", "foot-slide mm/s"),
+    ("wrong_fork_rate", "forks %"),
+    ("reprojection_error", "reproj px"),
+    ("coverage", "coverage %"),
+    ("runs_failed", "failed %"),
+)
 #: One line per board column: what it measures, with its unit (the report prints them under the boards).
 COLUMN_NOTES = {
     "mpjpe": "mean per-joint position error in world coordinates, mm; a frame the method gave up on holds its last "
-             "answered pose and is scored",
+    "answered pose and is scored",
     "pa_mpjpe": "MPJPE after a per-frame similarity Procrustes alignment, mm",
     "accel_error": "mean |Δ²pred - Δ²truth| x fps², m/s²",
     "jitter_rms": "jitter: RMS of the high-band (> 6 Hz) motion the prediction adds beyond following the truth, mm",
     "wobble_rms": "wobble: RMS of the mid-band (1-6 Hz) motion the prediction adds beyond following the truth, mm",
     "damping": "damping (the seed's over-filtering): share of the truth's high-band motion the prediction lost, %",
     "pops_per_min": "pops: isolated frames where a joint moves impossibly far (its step exceeds the truth's by "
-                    "2 m/s x frame time), per minute",
+    "2 m/s x frame time), per minute",
     "foot_slide": "horizontal speed of the predicted foot while the true foot is planted, mm/s",
     "wrong_fork_rate": "bones whose depth order relative to the camera is the wrong fork of the seed's ambiguity, %",
     "reprojection_error": "distance between the prediction's projection and the observations, px",
@@ -83,17 +110,21 @@ STABILITY_HEADER = "stability mm"
 #: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit). Misses and
 #: false reports are counted against the rendered images' own part ids (what the camera saw).
 MARKER_LEVEL = "detector"
-MARKER_QUALITY = {"detection_median_error": ("median_px", "px"), "detection_p95_error": ("p95_px", "px"),
-                  "detection_miss_rate": ("render_miss_pct", "%"),
-                  "detection_false_reports": ("render_false_report_pct", "%"),
-                  "detection_identity_swaps": ("swap_pct", "%"),
-                  "detection_error_along_motion": ("along_median_px", "px"),
-                  "detection_error_across_motion": ("across_median_px", "px")}
+MARKER_QUALITY = {
+    "detection_median_error": ("median_px", "px"),
+    "detection_p95_error": ("p95_px", "px"),
+    "detection_miss_rate": ("render_miss_pct", "%"),
+    "detection_false_reports": ("render_false_report_pct", "%"),
+    "detection_identity_swaps": ("swap_pct", "%"),
+    "detection_error_along_motion": ("along_median_px", "px"),
+    "detection_error_across_motion": ("across_median_px", "px"),
+}
 #: The oracle setting the detector is compared with: the seed's 1-pixel boxes, no noise.
 REFERENCE_ORACLE_LEVEL = "box 1px, noise 0px"
 
 
 # --------------------------------------------------------------------------- the table on disk
+
 
 def results_frame(rows: list[dict]):
     """Rows as the sorted results DataFrame (the table written to results.parquet / .csv)."""
@@ -173,8 +204,9 @@ def _checked_table(df, path: Path):
     missing = [c for c in RESULT_COLUMNS if c not in df.columns]
     if missing:
         more = f" (also missing: {', '.join(missing[1:])})" if len(missing) > 1 else ""
-        raise InputError(path, missing[0], f"missing column{more}; a results table has columns "
-                         f"{', '.join(RESULT_COLUMNS)}")
+        raise InputError(
+            path, missing[0], f"missing column{more}; a results table has columns {', '.join(RESULT_COLUMNS)}"
+        )
     csv = path.suffix == ".csv"
     row_of = (lambda k: "the cell") if csv else (lambda k: f"row {k}")  # a CSV error names its line
     out = {}
@@ -186,8 +218,9 @@ def _checked_table(df, path: Path):
                 bad |= np.array(series.map(lambda v: v == "" if isinstance(v, str) else False), dtype=bool)
             if bad.any():
                 k = int(np.flatnonzero(bad)[0])
-                raise InputError(path, col, f"expected text, {row_of(k)} holds {series.iloc[k]!r}",
-                                 line=k + 2 if csv else None)
+                raise InputError(
+                    path, col, f"expected text, {row_of(k)} holds {series.iloc[k]!r}", line=k + 2 if csv else None
+                )
             out[col] = series.astype(object)
             continue
         if csv:  # CSV cells are text: parse them
@@ -197,26 +230,38 @@ def _checked_table(df, path: Path):
                 bad = np.array(parsed.isna(), dtype=bool)
             else:
                 parsed = pd.to_numeric(series.str.strip(), errors="coerce")
-                is_nan_text = series.str.strip().str.lower().isin(["nan", "", "inf", "-inf"]) if kind == "float" else False
+                is_nan_text = (
+                    series.str.strip().str.lower().isin(["nan", "", "inf", "-inf"]) if kind == "float" else False
+                )
                 bad = np.array(parsed.isna() & ~is_nan_text, dtype=bool)
                 if kind == "int":
                     bad |= np.array(parsed.notna() & (parsed != np.round(parsed)), dtype=bool)
             if bad.any():
                 k = int(np.flatnonzero(bad)[0])
-                raise InputError(path, col, f"expected {_KIND_WORDS[kind]}, {row_of(k)} holds {series.iloc[k]!r}",
-                                 line=k + 2)
+                raise InputError(
+                    path, col, f"expected {_KIND_WORDS[kind]}, {row_of(k)} holds {series.iloc[k]!r}", line=k + 2
+                )
             series = parsed
         elif not _kind_fits(series, kind):
-            raise InputError(path, col, f"expected {_KIND_WORDS[kind]}, the column holds {series.dtype} "
-                             f"(e.g. {series.iloc[0]!r})" if len(series) else f"expected {_KIND_WORDS[kind]}, "
-                             f"the column holds {series.dtype}")
+            raise InputError(
+                path,
+                col,
+                f"expected {_KIND_WORDS[kind]}, the column holds {series.dtype} (e.g. {series.iloc[0]!r})"
+                if len(series)
+                else f"expected {_KIND_WORDS[kind]}, the column holds {series.dtype}",
+            )
         out[col] = series.astype({"int": "int64", "float": "float64", "bool": bool}[kind])
     for col, allowed in COLUMN_VALUES.items():
         bad = ~np.array(pd.Series(out[col]).isin(allowed), dtype=bool)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
-            raise InputError(path, col, f"unknown value {out[col].iloc[k]!r}{'' if csv else f' ({row_of(k)})'}; expected one of "
-                             f"{', '.join(allowed)}", line=k + 2 if csv else None)
+            raise InputError(
+                path,
+                col,
+                f"unknown value {out[col].iloc[k]!r}{'' if csv else f' ({row_of(k)})'}; expected one of "
+                f"{', '.join(allowed)}",
+                line=k + 2 if csv else None,
+            )
     extra = [c for c in df.columns if c not in COLUMN_KINDS]
     table = pd.DataFrame(out, columns=RESULT_COLUMNS)
     for col in extra:  # columns a later version may add ride along
@@ -235,11 +280,13 @@ def _kind_fits(series, kind: str) -> bool:
         return types.is_bool_dtype(series.dtype)
     if kind == "int":
         return types.is_integer_dtype(series.dtype) and not types.is_bool_dtype(series.dtype)
-    return (types.is_float_dtype(series.dtype) or types.is_integer_dtype(series.dtype)) \
-        and not types.is_bool_dtype(series.dtype)
+    return (types.is_float_dtype(series.dtype) or types.is_integer_dtype(series.dtype)) and not types.is_bool_dtype(
+        series.dtype
+    )
 
 
 # --------------------------------------------------------------------------- run.json
+
 
 class _Record(BaseModel):
     """A record mocapbench writes and reads back: strict types, no unknown keys, frozen."""
@@ -299,7 +346,7 @@ class RunInfo(_Record):
     wall_s: dict[str, float]
     cache: str | None = None
     executor: str | None = None
-    submission: str | None = None     # `mocapbench score`: the folder the predictions came from
+    submission: str | None = None  # `mocapbench score`: the folder the predictions came from
     camera_frames: dict[str, Any] = {}  # free-form: the runner's frame counts per stage
     methods: dict[str, dict[str, Any]] = {}  # free-form: the runner's timings per method
 
@@ -318,8 +365,10 @@ def portable_run_info(info: dict, run_dir: str | Path) -> dict:
         p = Path(value).resolve()
         return p.relative_to(root).as_posix() if p.is_relative_to(root) else str(p)
 
-    jobs = [{**job, **{k: portable(job[k]) for k in JOB_PATH_FIELDS if isinstance(job.get(k), str)}}
-            for job in info.get("jobs", [])]
+    jobs = [
+        {**job, **{k: portable(job[k]) for k in JOB_PATH_FIELDS if isinstance(job.get(k), str)}}
+        for job in info.get("jobs", [])
+    ]
     out = {**info, "jobs": jobs}
     if isinstance(info.get("cache"), str):
         out["cache"] = str(Path(info["cache"]).resolve())
@@ -348,10 +397,19 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
         info = RunInfo.model_validate_json(path.read_bytes())
     except ValidationError as exc:
         raise validation_error(path, exc, RunInfo, error=InputError) from None
-    jobs = tuple(job.model_copy(update={k: str(resolve_run_path(run_dir, getattr(job, k),
-                                                                in_run="predictions" if k == "predictions_path"
-                                                                else None)) for k in JOB_PATH_FIELDS})
-                 for job in info.jobs)
+    jobs = tuple(
+        job.model_copy(
+            update={
+                k: str(
+                    resolve_run_path(
+                        run_dir, getattr(job, k), in_run="predictions" if k == "predictions_path" else None
+                    )
+                )
+                for k in JOB_PATH_FIELDS
+            }
+        )
+        for job in info.jobs
+    )
     return info.model_copy(update={"jobs": jobs})
 
 
@@ -364,23 +422,30 @@ def load_run(run_dir: str | Path) -> tuple[object, RunInfo]:
 
 # --------------------------------------------------------------------------- summaries
 
+
 def run_values(df, groups: tuple[str, ...] = ("all",)):
     """One row per run x metric x group: the successful runs' finite values, plus a
     ``runs_failed`` row per run (100 % for a failed run, 0 % otherwise, unit %)."""
     import pandas as pd
 
     cols = RUN_KEYS + ["metric", "group", "value", "unit", "higher_is_better"]
-    ok = df[(df["status"] == "ok") & df["group"].isin(groups) & np.isfinite(df["value"])
-            & (df["track"] != "observer")][cols]
+    ok = df[(df["status"] == "ok") & df["group"].isin(groups) & np.isfinite(df["value"]) & (df["track"] != "observer")][
+        cols
+    ]
     runs = df[df["track"] != "observer"].drop_duplicates(RUN_KEYS)
-    failed = runs[RUN_KEYS].assign(metric="runs_failed", group="all",
-                                   value=np.where(runs["status"] == "failed", 100.0, 0.0), unit="%",
-                                   higher_is_better=False)
+    failed = runs[RUN_KEYS].assign(
+        metric="runs_failed",
+        group="all",
+        value=np.where(runs["status"] == "failed", 100.0, 0.0),
+        unit="%",
+        higher_is_better=False,
+    )
     return pd.concat([ok, failed[cols]], ignore_index=True)
 
 
-def bootstrap_intervals(samples: list[np.ndarray], confidence: float = CONFIDENCE,
-                        resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[np.ndarray, np.ndarray]:
+def bootstrap_intervals(
+    samples: list[np.ndarray], confidence: float = CONFIDENCE, resamples: int = BOOTSTRAP_RESAMPLES
+) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) float[K]: the percentile-bootstrap interval of the mean of each sample.
 
     Samples of one size are bootstrapped together (one vectorised `scipy.stats.bootstrap` call,
@@ -392,13 +457,21 @@ def bootstrap_intervals(samples: list[np.ndarray], confidence: float = CONFIDENC
     sizes = np.array([len(s) for s in samples])
     for n in np.unique(sizes[sizes >= 2]):
         members = np.flatnonzero(sizes == n)
-        data = np.stack([samples[k] for k in members])                 # [G, n]
+        data = np.stack([samples[k] for k in members])  # [G, n]
         spread = np.ptp(data, axis=1) > 0
         low[members[~spread]] = high[members[~spread]] = data[~spread, 0]  # constant: the interval is the value
         if spread.any():
-            ci = bootstrap((data[spread],), np.mean, axis=-1, vectorized=True, n_resamples=resamples,
-                           confidence_level=confidence, method="percentile", batch=max(1, 2 ** 22 // data.size),
-                           random_state=np.random.default_rng([BOOTSTRAP_SEED, int(n)])).confidence_interval
+            ci = bootstrap(
+                (data[spread],),
+                np.mean,
+                axis=-1,
+                vectorized=True,
+                n_resamples=resamples,
+                confidence_level=confidence,
+                method="percentile",
+                batch=max(1, 2**22 // data.size),
+                random_state=np.random.default_rng([BOOTSTRAP_SEED, int(n)]),
+            ).confidence_interval
             low[members[spread]], high[members[spread]] = ci.low, ci.high
     return low, high
 
@@ -412,24 +485,49 @@ def summarize(df, groups: tuple[str, ...] = ("all",)):
     higher_is_better (see the module docstring)."""
     values = run_values(df, groups)
     keys = values.groupby(SUMMARY_KEYS, sort=True)
-    out = keys.agg(value=("value", "mean"), n_runs=("value", "size"), unit=("unit", "first"),
-                   higher_is_better=("higher_is_better", "first")).reset_index()
-    cells = (values.groupby(SUMMARY_KEYS + ["clip", "rig", "cameras", "level"], sort=True)["value"]  # cells of a key
-                   .agg(var="var", sd="std", count="size").reset_index())
-    spread = cells.groupby(SUMMARY_KEYS, sort=True).agg(within_var=("var", "mean"), replicate_sd=("sd", "median"),
-                                                          n_cells=("count", "size"), replicates=("count", "max"))
+    out = keys.agg(
+        value=("value", "mean"),
+        n_runs=("value", "size"),
+        unit=("unit", "first"),
+        higher_is_better=("higher_is_better", "first"),
+    ).reset_index()
+    cells = (
+        values.groupby(SUMMARY_KEYS + ["clip", "rig", "cameras", "level"], sort=True)["value"]  # cells of a key
+        .agg(var="var", sd="std", count="size")
+        .reset_index()
+    )
+    spread = cells.groupby(SUMMARY_KEYS, sort=True).agg(
+        within_var=("var", "mean"),
+        replicate_sd=("sd", "median"),
+        n_cells=("count", "size"),
+        replicates=("count", "max"),
+    )
     out = out.merge(spread.reset_index(), on=SUMMARY_KEYS, how="left")
     out["within_sd"] = np.sqrt(out.pop("within_var"))
     samples = [g.to_numpy(float) for _, g in keys["value"]]  # same key order as `out` (both sorted)
     out["ci_low"], out["ci_high"] = bootstrap_intervals(samples)
     out["n_cells"] = out["n_cells"].astype("int64")
     out["replicates"] = out["replicates"].astype("int64")
-    return out[SUMMARY_KEYS + ["value", "ci_low", "ci_high", "within_sd", "replicate_sd", "n_runs", "n_cells",
-                               "replicates", "unit", "higher_is_better"]].reset_index(drop=True)
+    return out[
+        SUMMARY_KEYS
+        + [
+            "value",
+            "ci_low",
+            "ci_high",
+            "within_sd",
+            "replicate_sd",
+            "n_runs",
+            "n_cells",
+            "replicates",
+            "unit",
+            "higher_is_better",
+        ]
+    ].reset_index(drop=True)
 
 
-def rank_ranges(mean: np.ndarray, low: np.ndarray, high: np.ndarray,
-                higher_is_better: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def rank_ranges(
+    mean: np.ndarray, low: np.ndarray, high: np.ndarray, higher_is_better: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """(best rank, worst rank) int[N] of N methods from their means and intervals.
 
     A method's best rank is 1 + the number of methods whose interval lies entirely on the
@@ -443,7 +541,7 @@ def rank_ranges(mean: np.ndarray, low: np.ndarray, high: np.ndarray,
     low = np.where(np.isfinite(low), low, mean)
     high = np.where(np.isfinite(high), high, mean)
     low, high = np.where(np.isfinite(mean), low, np.inf), np.where(np.isfinite(mean), high, np.inf)
-    better = high[None, :] < low[:, None]   # [i, j]: j is entirely better than i
+    better = high[None, :] < low[:, None]  # [i, j]: j is entirely better than i
     worse = low[None, :] > high[:, None]
     n = len(mean)
     return 1 + better.sum(axis=1), n - worse.sum(axis=1)
@@ -456,11 +554,11 @@ class Board:
 
     track: str
     observer: str
-    mean: object          # DataFrame [methods, metrics]
-    low: object           # DataFrame, lower end of the 95 % interval
-    high: object          # DataFrame, upper end
-    rank_best: object     # Series of int
-    rank_worst: object    # Series of int
+    mean: object  # DataFrame [methods, metrics]
+    low: object  # DataFrame, lower end of the 95 % interval
+    high: object  # DataFrame, upper end
+    rank_best: object  # Series of int
+    rank_worst: object  # Series of int
     stability_mm: object  # Series: median over cells of the replicate SD of MPJPE, mm
 
     @property
@@ -477,8 +575,12 @@ class Board:
 
     def cell(self, method: str, metric: str) -> str:
         """``mean [low, high]`` for the primary metric, ``mean ±half-width`` for the others."""
-        return format_interval(self.mean.at[method, metric], self.low.at[method, metric],
-                               self.high.at[method, metric], bracket=metric == PRIMARY_METRIC)
+        return format_interval(
+            self.mean.at[method, metric],
+            self.low.at[method, metric],
+            self.high.at[method, metric],
+            bracket=metric == PRIMARY_METRIC,
+        )
 
 
 def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
@@ -489,30 +591,47 @@ def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
 
     sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["group"] == "all")]
     wanted = [m for m, _ in COMPACT_COLUMNS if m in set(sub["metric"])]
-    tables = {col: sub.pivot_table(index="method", columns="metric", values=col, aggfunc="first", dropna=False)
-                      .reindex(columns=wanted) for col in ("value", "ci_low", "ci_high", "replicate_sd")}
+    tables = {
+        col: sub.pivot_table(index="method", columns="metric", values=col, aggfunc="first", dropna=False).reindex(
+            columns=wanted
+        )
+        for col in ("value", "ci_low", "ci_high", "replicate_sd")
+    }
     mean = tables["value"]
     # a method that answers too few frames ranks after every one that does the job (MIN_COVERAGE_PCT)
     covered = (mean["coverage"] >= MIN_COVERAGE_PCT) if "coverage" in mean.columns else mean.index.notna()
     if PRIMARY_METRIC in mean.columns:
-        mean = (mean.assign(_short=~covered).sort_values(["_short", PRIMARY_METRIC], na_position="last", kind="stable")
-                .drop(columns="_short"))
+        mean = (
+            mean.assign(_short=~covered)
+            .sort_values(["_short", PRIMARY_METRIC], na_position="last", kind="stable")
+            .drop(columns="_short")
+        )
     order = mean.index
     covered = pd.Series(covered, index=tables["value"].index).reindex(order).to_numpy(bool)
     low, high = tables["ci_low"].reindex(order), tables["ci_high"].reindex(order)
     if PRIMARY_METRIC in mean.columns and len(order):
         best, worst = np.zeros(len(order), int), np.zeros(len(order), int)
         for group, offset in ((covered, 0), (~covered, int(covered.sum()))):
-            b, w = rank_ranges(mean[PRIMARY_METRIC].to_numpy()[group], low[PRIMARY_METRIC].to_numpy()[group],
-                               high[PRIMARY_METRIC].to_numpy()[group])
+            b, w = rank_ranges(
+                mean[PRIMARY_METRIC].to_numpy()[group],
+                low[PRIMARY_METRIC].to_numpy()[group],
+                high[PRIMARY_METRIC].to_numpy()[group],
+            )
             best[group], worst[group] = b + offset, w + offset
         stability = tables["replicate_sd"].reindex(order)[PRIMARY_METRIC]
     else:
         best = worst = np.arange(1, len(order) + 1)
         stability = pd.Series(np.nan, index=order, dtype=float)
-    return Board(track=track, observer=observer, mean=mean, low=low, high=high,
-                 rank_best=pd.Series(best, index=order), rank_worst=pd.Series(worst, index=order),
-                 stability_mm=stability)
+    return Board(
+        track=track,
+        observer=observer,
+        mean=mean,
+        low=low,
+        high=high,
+        rank_best=pd.Series(best, index=order),
+        rank_worst=pd.Series(worst, index=order),
+        stability_mm=stability,
+    )
 
 
 def format_value(value: float) -> str:
@@ -544,8 +663,12 @@ def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
         return pd.DataFrame()
     ok = ok.merge(seen, on=["clip", "rig"])
     oracle = ok[(ok["observer"] == "oracle") & (ok["level"] == REFERENCE_ORACLE_LEVEL)]
-    table = pd.DataFrame({"oracle": oracle.groupby("method")["value"].mean(),
-                          "detector": ok[ok["observer"] == "markers"].groupby("method")["value"].mean()})
+    table = pd.DataFrame(
+        {
+            "oracle": oracle.groupby("method")["value"].mean(),
+            "detector": ok[ok["observer"] == "markers"].groupby("method")["value"].mean(),
+        }
+    )
     table["cost"] = table["detector"] - table["oracle"]
     return table.sort_values("detector", na_position="last")
 

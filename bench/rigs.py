@@ -88,12 +88,28 @@ def frame_rig(spec: RigSpec, motion: Motion) -> Rig:
             horizontal = cs.distance_m
         eye = centre + horizontal * direction
         eye[1] = cs.height_m
-        cam = Camera.look_at(cs.name, eye, centre, cs.K, cs.width_px, cs.height_px, dist=cs.dist, fps=cs.fps,
-                             exposure_s=cs.exposure_s, readout_s=cs.readout_s)
+        cam = Camera.look_at(
+            cs.name,
+            eye,
+            centre,
+            cs.K,
+            cs.width_px,
+            cs.height_px,
+            dist=cs.dist,
+            fps=cs.fps,
+            exposure_s=cs.exposure_s,
+            readout_s=cs.readout_s,
+        )
         _check_framing(cam, motion, spec)
         cams.append(cam)
-    meta = {"rig": spec.name, "rig_file": str(spec.path), "clip": motion.name,
-            "clip_centre_m": centre.tolist(), "clip_radius_m": radius, "facing": facing.tolist()}
+    meta = {
+        "rig": spec.name,
+        "rig_file": str(spec.path),
+        "clip": motion.name,
+        "clip_centre_m": centre.tolist(),
+        "clip_radius_m": radius,
+        "facing": facing.tolist(),
+    }
     return Rig(tuple(cams), meta)
 
 
@@ -110,7 +126,10 @@ def _check_framing(cam: Camera, motion: Motion, spec: RigSpec) -> None:
     j = int(np.flatnonzero(bad[f])[0])
     where = "behind the camera" if depth[f, j] <= 0 else f"at ({uv[f, j, 0]:.1f}, {uv[f, j, 1]:.1f}) px"
     raise FramingError(
-        spec.path, f"cameras.{cam.name}", f"rig {spec.name!r} cannot frame clip {motion.name!r}: camera {cam.name!r} "
+        spec.path,
+        f"cameras.{cam.name}",
+        f"rig {spec.name!r} cannot frame clip {motion.name!r}: camera {cam.name!r} "
         f"({cam.width_px}x{cam.height_px} px) loses the performer in {len(frames)} of {motion.num_frames} frames "
         f"(first: frame {f}, joint {motion.skeleton.joint_names[j]!r} {where}); "
-        f"use distance_m = \"auto\", a larger distance_m or a wider hfov_deg")
+        f'use distance_m = "auto", a larger distance_m or a wider hfov_deg',
+    )

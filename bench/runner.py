@@ -35,17 +35,15 @@ import numpy as np
 from . import __version__
 from .atomic import atomic_write_text, check_writable_dir
 from .camera import load_calibration_json, save_calibration_json
+from .config import CameraPatch, OracleConfig, RenderRequestTable, load_preset
 from .dataset import Dataset, build_dataset, cache_dir, content_key, load_dataset, save_npz_atomic
 from .errors import InputError
 from .metrics import MetricContext, evaluate
 from .motion.catalog import find_clip
 from .observe import Observations, observe_positions
-from .config import OracleConfig
 from .observe.oracle import level_label
 from .plugins import get_method, make_task, values_problem
 from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results, write_summary
-from .config import CameraPatch, RenderRequestTable, load_preset
-
 
 
 @dataclass(frozen=True)
@@ -59,9 +57,9 @@ class RunConfig:
     seeds: tuple[int, ...]
     monocular: tuple[str, ...]
     multiview: tuple[str, ...]
-    monocular_cameras: str = "first"     # "first" | "each"
+    monocular_cameras: str = "first"  # "first" | "each"
     time_limit_s: float = 60.0
-    memory_limit_gb: float = 8.0         # address space of a method's process (RLIMIT_AS)
+    memory_limit_gb: float = 8.0  # address space of a method's process (RLIMIT_AS)
     camera: CameraPatch = CameraPatch()  # the preset's overrides of every camera
     render: RenderRequestTable | None = None  # which cells are also rendered and marker-observed, how
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
@@ -98,11 +96,21 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
                 get_method(spec)  # unknown methods and bad arguments fail now, naming the preset's field
             except InputError as exc:
                 raise InputError(preset.path, f"methods.{track}[{i}]", f"{spec!r}: {exc.cause}") from None
-    return RunConfig(preset=preset.name, clips=preset.clips, rigs=preset.rigs, observers=preset.observer.configs(),
-                     seeds=preset.seeds, monocular=tuple(mono), multiview=tuple(multi),
-                     monocular_cameras=preset.methods.monocular_cameras, time_limit_s=preset.run.time_limit_s,
-                     memory_limit_gb=preset.run.memory_limit_gb, camera=preset.camera, render=preset.render,
-                     clip_windows=dict(preset.clip_windows))
+    return RunConfig(
+        preset=preset.name,
+        clips=preset.clips,
+        rigs=preset.rigs,
+        observers=preset.observer.configs(),
+        seeds=preset.seeds,
+        monocular=tuple(mono),
+        multiview=tuple(multi),
+        monocular_cameras=preset.methods.monocular_cameras,
+        time_limit_s=preset.run.time_limit_s,
+        memory_limit_gb=preset.run.memory_limit_gb,
+        camera=preset.camera,
+        render=preset.render,
+        clip_windows=dict(preset.clip_windows),
+    )
 
 
 def _render_request(render: RenderRequestTable, seed: int = 0):
@@ -132,17 +140,37 @@ class Job:
     num_frames: int
     observer: str = "oracle"
     memory_limit_gb: float | None = 8.0
-    hidden: tuple[str, ...] = ()   # folders the method's sandbox must not see (cache, run folder)
+    hidden: tuple[str, ...] = ()  # folders the method's sandbox must not see (cache, run folder)
 
 
 def _base_row(job: Job, version: str) -> dict:
-    return {"track": job.track, "clip": job.clip, "rig": job.rig, "cameras": job.camera_label,
-            "observer": job.observer, "level": job.level, "method": job.method, "version": version, "seed": job.seed}
+    return {
+        "track": job.track,
+        "clip": job.clip,
+        "rig": job.rig,
+        "cameras": job.camera_label,
+        "observer": job.observer,
+        "level": job.level,
+        "method": job.method,
+        "version": version,
+        "seed": job.seed,
+    }
 
 
 def _failure(job: Job, version: str, reason: str) -> list[dict]:
-    return [dict(_base_row(job, version), metric="failure_rate", group="all", value=100.0, unit="%",
-                 higher_is_better=False, status="failed", reason=reason, detail="")]
+    return [
+        dict(
+            _base_row(job, version),
+            metric="failure_rate",
+            group="all",
+            value=100.0,
+            unit="%",
+            higher_is_better=False,
+            status="failed",
+            reason=reason,
+            detail="",
+        )
+    ]
 
 
 def run_job(job: Job) -> tuple[list[dict], dict]:
@@ -159,8 +187,17 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
     version = get_method(job.method).version
     dataset = load_dataset(job.dataset_dir)
     obs = Observations.load_npz(job.observations_path)
-    task = make_task(obs, load_calibration_json(job.task_rig_path), dataset.skeleton, dataset.bone_lengths_m,
-                     dataset.fps, job.seed, dataset.positions_m[0], list(job.cameras), task_id=job.job_id)
+    task = make_task(
+        obs,
+        load_calibration_json(job.task_rig_path),
+        dataset.skeleton,
+        dataset.bone_lengths_m,
+        dataset.fps,
+        job.seed,
+        dataset.positions_m[0],
+        list(job.cameras),
+        task_id=job.job_id,
+    )
     worker = sealed_method(job.method, Limits(job.time_limit_s, job.memory_limit_gb), [Path(h) for h in job.hidden])
     result = worker.run(task)
     timings["reconstruct_s"], timings["isolation_s"] = result.method_s, result.overhead_s
@@ -170,8 +207,9 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
     pos = result.positions_m
     expected = (task.num_frames, task.num_joints, 3)
     if pos.shape != expected or not np.issubdtype(pos.dtype, np.floating):
-        return _failure(job, version, f"wrong output: positions_m {pos.shape} {pos.dtype}, "
-                                      f"expected {expected} float"), timings
+        return _failure(
+            job, version, f"wrong output: positions_m {pos.shape} {pos.dtype}, expected {expected} float"
+        ), timings
     problem = values_problem(pos)
     if problem:
         return _failure(job, version, f"bad values: {problem}"), timings
@@ -184,14 +222,30 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
 
 def score_prediction(job: Job, version: str, dataset: Dataset, task, positions_m: np.ndarray) -> list[dict]:
     """The result rows of one method run's answer against the dataset's ground truth."""
-    ctx = MetricContext(fps=dataset.fps, joint_names=dataset.skeleton.joint_names, bones=dataset.skeleton.bones,
-                        contacts=dataset.contacts, cameras=list(task.rig), observations=task.observations)
+    ctx = MetricContext(
+        fps=dataset.fps,
+        joint_names=dataset.skeleton.joint_names,
+        bones=dataset.skeleton.bones,
+        contacts=dataset.contacts,
+        cameras=list(task.rig),
+        observations=task.observations,
+    )
     scores = evaluate(dataset.positions_m, positions_m, ctx)
     base = _base_row(job, version)
-    return [dict(base, metric=s.metric, group=s.group, value=float(s.value), unit=s.unit,
-                 higher_is_better=bool(s.higher_is_better), status="ok", reason="",
-                 detail=json.dumps(s.detail, sort_keys=True, default=_jsonable) if s.detail else "")
-            for s in scores]
+    return [
+        dict(
+            base,
+            metric=s.metric,
+            group=s.group,
+            value=float(s.value),
+            unit=s.unit,
+            higher_is_better=bool(s.higher_is_better),
+            status="ok",
+            reason="",
+            detail=json.dumps(s.detail, sort_keys=True, default=_jsonable) if s.detail else "",
+        )
+        for s in scores
+    ]
 
 
 def _jsonable(value):
@@ -218,8 +272,15 @@ def _one_metric_thread() -> None:
 def _progress(total: int, label: str):
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    return Progress(TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TextColumn("{task.description}"), transient=False, disable=not sys.stderr.isatty())
+    return Progress(
+        TextColumn(f"[bold]{label}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.description}"),
+        transient=False,
+        disable=not sys.stderr.isatty(),
+    )
 
 
 def _clip_ref(config: RunConfig, clip_name: str):
@@ -229,8 +290,9 @@ def _clip_ref(config: RunConfig, clip_name: str):
     return clip
 
 
-def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=None,
-            pool=None, verify: bool = False) -> tuple[list[Job], dict, list[dict]]:
+def prepare(
+    config: RunConfig, run_dir: Path, cache: Path, client=None, submit=None, pool=None, verify: bool = False
+) -> tuple[list[Job], dict, list[dict]]:
     """Stages 1-2: datasets and observations, both cached; returns the method jobs (in a fixed
     order), stage times and the detector-quality rows.
 
@@ -254,7 +316,9 @@ def prepare(config: RunConfig, run_dir: Path, cache: Path, client=None, submit=N
             rig_spec = load_rig(rig_name, overrides=config.camera)
             if config.rendered(rig_name, clip_name):
                 rendered_cells.append((clip, rig_spec))
-            dataset = build_dataset(clip, rig_spec, cache, verify=verify)  # ground truth + calibration: the oracle's input
+            dataset = build_dataset(
+                clip, rig_spec, cache, verify=verify
+            )  # ground truth + calibration: the oracle's input
             times["dataset_s"] += time.perf_counter() - t0
             frames["dataset"] += dataset.num_frames * len(dataset.rig)
             for oracle in config.observers:
@@ -336,11 +400,27 @@ def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, di
 
 
 def _quality_rows(dataset: Dataset, quality: dict, seed: int) -> list[dict]:
-    base = {"track": "observer", "clip": dataset.clip, "rig": dataset.rig_name, "cameras": "all",
-            "observer": "markers", "level": MARKER_LEVEL, "method": "markers", "version": "1", "seed": seed,
-            "group": "all", "higher_is_better": False, "status": "ok", "reason": "", "detail": ""}
-    return [dict(base, metric=metric, value=float(quality[key]), unit=unit)
-            for metric, (key, unit) in MARKER_QUALITY.items() if key in quality]
+    base = {
+        "track": "observer",
+        "clip": dataset.clip,
+        "rig": dataset.rig_name,
+        "cameras": "all",
+        "observer": "markers",
+        "level": MARKER_LEVEL,
+        "method": "markers",
+        "version": "1",
+        "seed": seed,
+        "group": "all",
+        "higher_is_better": False,
+        "status": "ok",
+        "reason": "",
+        "detail": "",
+    }
+    return [
+        dict(base, metric=metric, value=float(quality[key]), unit=unit)
+        for metric, (key, unit) in MARKER_QUALITY.items()
+        if key in quality
+    ]
 
 
 def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path) -> tuple[Path, Path]:
@@ -362,15 +442,24 @@ def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path
                 return obs_path, rig_path
             except InputError as exc:
                 note_rebuild(obs_path, exc)
-        result = observe_positions(dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, oracle,
-                                   seed, dataset.clip)
+        result = observe_positions(
+            dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, oracle, seed, dataset.clip
+        )
         save_calibration_json(result.task_rig, rig_path)
         result.observations.save_npz(obs_path)  # written last: its presence means both are complete
     return obs_path, rig_path
 
 
-def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_path: Path, rig_path: Path,
-              run_dir: Path, observer: str = "oracle") -> list[Job]:
+def _jobs_for(
+    config: RunConfig,
+    dataset: Dataset,
+    level: str,
+    seed: int,
+    obs_path: Path,
+    rig_path: Path,
+    run_dir: Path,
+    observer: str = "oracle",
+) -> list[Job]:
     n_cams = len(dataset.rig)
     cells: list[tuple[str, tuple[int, ...], str, str]] = []
     mono_cams = [0] if config.monocular_cameras == "first" else list(range(n_cams))
@@ -384,18 +473,40 @@ def _jobs_for(config: RunConfig, dataset: Dataset, level: str, seed: int, obs_pa
         if not ok:
             continue
         job_id = content_key(track, dataset.key, observer, level, seed, cams, spec)
-        jobs.append(Job(job_id=job_id, track=track, clip=dataset.clip, rig=dataset.rig_name, cameras=cams,
-                        camera_label=label, level=level, seed=seed, method=spec, dataset_dir=str(dataset.path),
-                        observations_path=str(obs_path), task_rig_path=str(rig_path),
-                        time_limit_s=config.time_limit_s,
-                        predictions_path=str(run_dir / "predictions" / f"{job_id}.npz"),
-                        num_frames=dataset.num_frames, observer=observer, memory_limit_gb=config.memory_limit_gb,
-                        hidden=(str(Path(dataset.path).parents[1].resolve()), str(run_dir.resolve()))))
+        jobs.append(
+            Job(
+                job_id=job_id,
+                track=track,
+                clip=dataset.clip,
+                rig=dataset.rig_name,
+                cameras=cams,
+                camera_label=label,
+                level=level,
+                seed=seed,
+                method=spec,
+                dataset_dir=str(dataset.path),
+                observations_path=str(obs_path),
+                task_rig_path=str(rig_path),
+                time_limit_s=config.time_limit_s,
+                predictions_path=str(run_dir / "predictions" / f"{job_id}.npz"),
+                num_frames=dataset.num_frames,
+                observer=observer,
+                memory_limit_gb=config.memory_limit_gb,
+                hidden=(str(Path(dataset.path).parents[1].resolve()), str(run_dir.resolve())),
+            )
+        )
     return jobs
 
 
-def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None, jobs: int = 1, verify: bool = False,
-        scheduler: str | None = None, workers: int = 0) -> tuple[object, dict]:
+def run(
+    config: RunConfig,
+    run_dir: str | Path,
+    cache: str | Path | None = None,
+    jobs: int = 1,
+    verify: bool = False,
+    scheduler: str | None = None,
+    workers: int = 0,
+) -> tuple[object, dict]:
     """Run the matrix; writes the run folder. Returns (results DataFrame, run.json dict).
 
     Executor: in-process (jobs=1), a local process pool (jobs=N), or Dask distributed — an
@@ -420,12 +531,21 @@ def run(config: RunConfig, run_dir: str | Path, cache: str | Path | None = None,
             client.close()
         if cluster is not None:
             cluster.close()
-    info["executor"] = (f"dask {scheduler}" if scheduler else f"dask local cluster ({workers} workers)" if workers
-                        else "in-process" if jobs <= 1 else f"process pool ({jobs} workers)")
+    info["executor"] = (
+        f"dask {scheduler}"
+        if scheduler
+        else f"dask local cluster ({workers} workers)"
+        if workers
+        else "in-process"
+        if jobs <= 1
+        else f"process pool ({jobs} workers)"
+    )
     from .results import portable_run_info  # paths in the run folder relative to it: the folder can move
 
-    atomic_write_text(run_dir / "run.json",
-                      json.dumps(portable_run_info(info, run_dir), indent=2, sort_keys=True, default=_jsonable) + "\n")
+    atomic_write_text(
+        run_dir / "run.json",
+        json.dumps(portable_run_info(info, run_dir), indent=2, sort_keys=True, default=_jsonable) + "\n",
+    )
     return df, info
 
 
@@ -457,9 +577,18 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
     def collect(bar, task, job: Job, out: tuple[list[dict], dict]):
         job_rows, timing = out
         rows.extend(job_rows)
-        acc = method_times.setdefault(job.method, {"reconstruct_s": 0.0, "evaluate_s": 0.0, "isolation_s": 0.0,
-                                                   "worker_start_s": 0.0, "workers_started": 0, "frames": 0,
-                                                   "runs": 0})
+        acc = method_times.setdefault(
+            job.method,
+            {
+                "reconstruct_s": 0.0,
+                "evaluate_s": 0.0,
+                "isolation_s": 0.0,
+                "worker_start_s": 0.0,
+                "workers_started": 0,
+                "frames": 0,
+                "runs": 0,
+            },
+        )
         acc["reconstruct_s"] += timing["reconstruct_s"]
         acc["evaluate_s"] += timing["evaluate_s"]
         acc["isolation_s"] += timing.get("isolation_s", 0.0)
@@ -533,16 +662,22 @@ def _run_dask(job_list: list[Job], collect, client) -> None:
     """
     from distributed import as_completed as dask_completed
 
-    futures = {client.submit(run_job, job, key=f"job-{job.job_id}", retries=DASK_RETRIES, pure=False): job
-               for job in job_list}
+    futures = {
+        client.submit(run_job, job, key=f"job-{job.job_id}", retries=DASK_RETRIES, pure=False): job for job in job_list
+    }
     for fut in dask_completed(futures):
         job = futures[fut]
         try:
             out = fut.result()
         except Exception as exc:  # failed on every try (not the method's fault: run_job isolates those)
-            out = (_failure(job, get_method(job.method).version,
-                            f"job failed on every try ({DASK_RETRIES + 1}): {type(exc).__name__}: {exc}"[:500]),
-                   {"reconstruct_s": 0.0, "evaluate_s": 0.0})
+            out = (
+                _failure(
+                    job,
+                    get_method(job.method).version,
+                    f"job failed on every try ({DASK_RETRIES + 1}): {type(exc).__name__}: {exc}"[:500],
+                ),
+                {"reconstruct_s": 0.0, "evaluate_s": 0.0},
+            )
         collect(job, out)
 
 

@@ -63,12 +63,22 @@ TASK_FORMAT = 1
 STARTUP_LIMIT_S = 120.0
 #: Environment variables a worker inherits (BLAS kernels and threading keep results and speed as in
 #: the runner); everything else, every MOCAPBENCH_* included, is dropped.
-PASSED_ENV = ("LANG", "LC_ALL", "PYTHONPATH", "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS",
-              "OMP_NUM_THREADS", "MKL_NUM_THREADS", "DRJIT_LIBLLVM_PATH")
+PASSED_ENV = (
+    "LANG",
+    "LC_ALL",
+    "PYTHONPATH",
+    "OPENBLAS_CORETYPE",
+    "OPENBLAS_L2_SIZE",
+    "OPENBLAS_NUM_THREADS",
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "DRJIT_LIBLLVM_PATH",
+)
 SYSTEM_DIRS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/etc")
 
 
 # --------------------------------------------------------------------------- the task folder
+
 
 def write_task(task, folder: Path) -> Path:
     """Write `task` (a `bench.plugins.Task`) into `folder` in the documented format; returns it."""
@@ -79,31 +89,51 @@ def write_task(task, folder: Path) -> Path:
     obs = task.observations
     with atomic_path(folder / "observations.npz") as tmp, open(tmp, "wb") as fh:
         # `Observations.save_npz`'s keys, uncompressed: the folder is read once, right away
-        np.savez(fh, uv_px=obs.uv_px, d_px=obs.d_px, confidence=obs.confidence, occluded=obs.occluded,
-                 times_s=obs.times_s, camera_names=np.array(obs.camera_names), joint_names=np.array(obs.joint_names),
-                 noise_px=np.array(obs.noise_px))
+        np.savez(
+            fh,
+            uv_px=obs.uv_px,
+            d_px=obs.d_px,
+            confidence=obs.confidence,
+            occluded=obs.occluded,
+            times_s=obs.times_s,
+            camera_names=np.array(obs.camera_names),
+            joint_names=np.array(obs.joint_names),
+            noise_px=np.array(obs.noise_px),
+        )
     save_calibration_json(task.rig, folder / "calibration.json")
     if task.initial_pose_m is not None:
         with atomic_path(folder / "initial_pose.npz") as tmp, open(tmp, "wb") as fh:
             np.savez(fh, initial_pose_m=np.asarray(task.initial_pose_m, dtype=np.float64))
     sk = task.skeleton
-    atomic_write_text(folder / "task.json", json.dumps({
-        "format": TASK_FORMAT, "task_id": task.task_id, "fps": float(task.fps), "seed": int(task.seed),
-        "skeleton": {"joint_names": list(sk.joint_names), "parents": np.asarray(sk.parents).tolist(),
-                     "offsets_m": np.asarray(sk.offsets_m).tolist()},
-        "bone_lengths_m": np.asarray(task.bone_lengths_m, dtype=np.float64).tolist(),
-    }, indent=1) + "\n")
+    atomic_write_text(
+        folder / "task.json",
+        json.dumps(
+            {
+                "format": TASK_FORMAT,
+                "task_id": task.task_id,
+                "fps": float(task.fps),
+                "seed": int(task.seed),
+                "skeleton": {
+                    "joint_names": list(sk.joint_names),
+                    "parents": np.asarray(sk.parents).tolist(),
+                    "offsets_m": np.asarray(sk.offsets_m).tolist(),
+                },
+                "bone_lengths_m": np.asarray(task.bone_lengths_m, dtype=np.float64).tolist(),
+            },
+            indent=1,
+        )
+        + "\n",
+    )
     return folder
 
 
 def read_task(folder: Path):
     """The `Task` of a task folder written by `write_task`."""
     from .camera import load_calibration_json
+    from .errors import InputError, read_json_file
     from .motion.core import Skeleton
     from .observe import Observations
     from .plugins import Task
-
-    from .errors import InputError, read_json_file
 
     folder = Path(folder)
     path = folder / "task.json"
@@ -119,11 +149,16 @@ def read_task(folder: Path):
     if (folder / "initial_pose.npz").exists():
         with np.load(folder / "initial_pose.npz", allow_pickle=False) as z:
             initial = z["initial_pose_m"]
-    return Task(observations=Observations.load_npz(folder / "observations.npz"),
-                rig=load_calibration_json(folder / "calibration.json"),
-                skeleton=Skeleton(tuple(sk["joint_names"]), np.asarray(sk["parents"]), np.asarray(sk["offsets_m"])),
-                bone_lengths_m=np.asarray(doc["bone_lengths_m"], dtype=np.float64), fps=float(doc["fps"]),
-                seed=int(doc["seed"]), initial_pose_m=initial, task_id=str(doc.get("task_id", "")))
+    return Task(
+        observations=Observations.load_npz(folder / "observations.npz"),
+        rig=load_calibration_json(folder / "calibration.json"),
+        skeleton=Skeleton(tuple(sk["joint_names"]), np.asarray(sk["parents"]), np.asarray(sk["offsets_m"])),
+        bone_lengths_m=np.asarray(doc["bone_lengths_m"], dtype=np.float64),
+        fps=float(doc["fps"]),
+        seed=int(doc["seed"]),
+        initial_pose_m=initial,
+        task_id=str(doc.get("task_id", "")),
+    )
 
 
 def write_prediction(folder: Path, positions_m: np.ndarray) -> Path:
@@ -144,6 +179,7 @@ def read_prediction(path: Path) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the worker side
 
+
 def _worker_main() -> int:
     """``python -m bench.sealed``: serve one method's tasks. Reads the method spec, then one task
     folder name per line from stdin; answers one JSON line per request on its original stdout."""
@@ -156,7 +192,9 @@ def _worker_main() -> int:
 
         method = get_method(spec)
     except BaseException as exc:  # noqa: BLE001 - reported to the runner, which makes it the run's failure
-        reply.write(json.dumps({"status": "error", "reason": f"cannot load {spec}: {type(exc).__name__}: {exc}"}) + "\n")
+        reply.write(
+            json.dumps({"status": "error", "reason": f"cannot load {spec}: {type(exc).__name__}: {exc}"}) + "\n"
+        )
         return 1
     reply.write(json.dumps({"status": "ready"}) + "\n")
     for line in sys.stdin:
@@ -181,6 +219,7 @@ def _worker_main() -> int:
 
 
 # --------------------------------------------------------------------------- the runner side
+
 
 @dataclass(frozen=True)
 class Limits:
@@ -212,7 +251,7 @@ ROOT_PREFIX = "mocapbench-sealed-"
 def _sweep_stale_roots() -> None:
     """Remove the work folders of processes that no longer exist."""
     for folder in Path(tempfile.gettempdir()).glob(f"{ROOT_PREFIX}*-*"):
-        pid = folder.name[len(ROOT_PREFIX):].split("-", 1)[0]
+        pid = folder.name[len(ROOT_PREFIX) :].split("-", 1)[0]
         if not pid.isdigit():
             continue
         try:
@@ -228,8 +267,11 @@ def bwrap_path() -> str | None:
     path = shutil.which("bwrap")
     if path is None and "bwrap" not in _WARNED:
         _WARNED.add("bwrap")
-        warnings.warn("bubblewrap (bwrap) not found: methods run in their own process with a clean environment and "
-                      "limits, but the file system is not sealed (install Debian's bubblewrap)", stacklevel=2)
+        warnings.warn(
+            "bubblewrap (bwrap) not found: methods run in their own process with a clean environment and "
+            "limits, but the file system is not sealed (install Debian's bubblewrap)",
+            stacklevel=2,
+        )
     return path
 
 
@@ -265,8 +307,18 @@ def _package_dirs(spec: str) -> tuple[list[Path], list[Path]]:
 def _sandbox_command(root: Path, spec: str, hidden: list[Path], env: dict) -> list[str]:
     import site
 
-    args = [bwrap_path() or "bwrap", "--unshare-all", "--die-with-parent", "--new-session", "--dev", "/dev",
-            "--proc", "/proc", "--tmpfs", "/tmp"]
+    args = [
+        bwrap_path() or "bwrap",
+        "--unshare-all",
+        "--die-with-parent",
+        "--new-session",
+        "--dev",
+        "/dev",
+        "--proc",
+        "/proc",
+        "--tmpfs",
+        "/tmp",
+    ]
     binds = []
     for d in map(Path, SYSTEM_DIRS):  # merged-/usr systems: /bin, /lib, ... are symlinks into /usr
         if d.is_symlink():
@@ -293,8 +345,9 @@ class SealedMethod:
     hidden: folders the worker must not see (the cache, the run folder) where they lie inside
     a folder it is given (bwrap mode)."""
 
-    def __init__(self, spec: str, limits: Limits = Limits(), hidden: list[Path] | None = None,
-                 sandbox: bool | None = None):
+    def __init__(
+        self, spec: str, limits: Limits = Limits(), hidden: list[Path] | None = None, sandbox: bool | None = None
+    ):
         self.spec, self.limits = spec, limits
         self.hidden = [Path(h) for h in (hidden or [])]
         self.sandbox = (bwrap_path() is not None) if sandbox is None else sandbox
@@ -321,19 +374,31 @@ class SealedMethod:
 
         os.setsid()
         if self.limits.memory_gb is not None:
-            limit = int(self.limits.memory_gb * 2 ** 30)
+            limit = int(self.limits.memory_gb * 2**30)
             resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
     def _start(self) -> str:
         """Start the worker; '' when it is ready, else why it is not."""
         t0 = time.perf_counter()
         env = self._env()
-        cmd = (_sandbox_command(self.root, self.spec, self.hidden, env) if self.sandbox
-               else [sys.executable, "-m", "bench.sealed"])
+        cmd = (
+            _sandbox_command(self.root, self.spec, self.hidden, env)
+            if self.sandbox
+            else [sys.executable, "-m", "bench.sealed"]
+        )
         log = open(self.root / "worker.log", "ab")
         try:
-            self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log,
-                                          cwd=self.root, env=env, preexec_fn=self._limit, text=True, close_fds=True)
+            self._proc = subprocess.Popen(
+                cmd,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=log,
+                cwd=self.root,
+                env=env,
+                preexec_fn=self._limit,
+                text=True,
+                close_fds=True,
+            )
         finally:
             log.close()
         self._reply = self._proc.stdout
@@ -381,7 +446,7 @@ class SealedMethod:
         self._proc = None
 
     def _close_pipes(self) -> None:
-        for f in ((self._proc.stdin, self._proc.stdout) if self._proc else ()):
+        for f in (self._proc.stdin, self._proc.stdout) if self._proc else ():
             if f is not None:
                 try:
                     f.close()

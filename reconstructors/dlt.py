@@ -83,8 +83,10 @@ def normal_matrices(xy_norm: np.ndarray, P: np.ndarray, w2: np.ndarray) -> np.nd
     def outer(a, b):  # [C, 4, 4]
         return a[:, :, None] * b[:, None, :]
 
-    basis = np.stack([outer(P2, P2), outer(P2, P0) + outer(P0, P2), outer(P2, P1) + outer(P1, P2),
-                      outer(P0, P0) + outer(P1, P1)], axis=1)  # [C, 4 coefficients, 4, 4]
+    basis = np.stack(
+        [outer(P2, P2), outer(P2, P0) + outer(P0, P2), outer(P2, P1) + outer(P1, P2), outer(P0, P0) + outer(P1, P1)],
+        axis=1,
+    )  # [C, 4 coefficients, 4, 4]
     return basis.reshape(4 * C, 16).T @ coef.reshape(4 * C, F * J)
 
 
@@ -114,8 +116,7 @@ def _smallest_eigvec_points(M: np.ndarray, steps: int = 2) -> np.ndarray:
         i11, i12, i22 = (a * f - c * c) * inv_det, (b * c - a * e) * inv_det, (a * d - b * b) * inv_det
 
         def solve3(v0, v1, v2):
-            return (i00 * v0 + i01 * v1 + i02 * v2, i01 * v0 + i11 * v1 + i12 * v2,
-                    i02 * v0 + i12 * v1 + i22 * v2)
+            return (i00 * v0 + i01 * v1 + i02 * v2, i01 * v0 + i11 * v1 + i12 * v2, i02 * v0 + i12 * v1 + i22 * v2)
 
         z0, z1, z2 = solve3(m0, m1, m2)
         S = s - (m0 * z0 + m1 * z1 + m2 * z2)  # Schur complement of A in M + eps I
@@ -127,8 +128,9 @@ def _smallest_eigvec_points(M: np.ndarray, steps: int = 2) -> np.ndarray:
     return np.stack([X0, X1, X2])
 
 
-def triangulate(xy_norm: np.ndarray, P: np.ndarray, solver: str = "inverse",
-                weights: np.ndarray | None = None) -> np.ndarray:
+def triangulate(
+    xy_norm: np.ndarray, P: np.ndarray, solver: str = "inverse", weights: np.ndarray | None = None
+) -> np.ndarray:
     """Linear triangulation of every point from every view that sees it.
 
     xy_norm: float[F, C, J, 2] undistorted normalised coordinates, NaN = not seen.
@@ -167,11 +169,11 @@ def hold_nearest(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     X: float[F, J, 3] with NaN joints. Returns (filled X, bool[F, J] filled). A joint that is
     never finite stays NaN. Vectorised: index of the last / next finite frame per joint.
     """
-    ok = np.all(np.isfinite(X), axis=-1)                                 # [F, J]
+    ok = np.all(np.isfinite(X), axis=-1)  # [F, J]
     f = np.arange(X.shape[0])[:, None]
     last = np.maximum.accumulate(np.where(ok, f, -1), axis=0)
     nxt = np.minimum.accumulate(np.where(ok, f, X.shape[0])[::-1], axis=0)[::-1]
-    src = np.where(last >= 0, last, nxt)                                   # [F, J]
+    src = np.where(last >= 0, last, nxt)  # [F, J]
     has = src < X.shape[0]
     out = np.full_like(X, np.nan)
     j = np.broadcast_to(np.arange(X.shape[1]), src.shape)
@@ -206,8 +208,14 @@ class DLT(Reconstructor):
         X, held = hold_nearest(X)
         given_up = ~np.all(np.isfinite(X), axis=(1, 2))
         X[given_up] = np.nan
-        return Prediction(X, {"joints_triangulated": per_joint_ok.sum(axis=1), "joints_held": held.sum(axis=1),
-                              "frames_given_up": int(given_up.sum())})
+        return Prediction(
+            X,
+            {
+                "joints_triangulated": per_joint_ok.sum(axis=1),
+                "joints_held": held.sum(axis=1),
+                "frames_given_up": int(given_up.sum()),
+            },
+        )
 
 
 def check_joint_order(task: Task) -> None:
@@ -216,5 +224,7 @@ def check_joint_order(task: Task) -> None:
     wrong joints and return a confident but wrong pose."""
     obs_names = tuple(getattr(task.observations, "joint_names", ()) or ())
     if obs_names and obs_names != tuple(task.skeleton.joint_names):
-        raise ValueError(f"task {task.task_id!r}: observation joints {obs_names} are not the skeleton's "
-                         f"joints {tuple(task.skeleton.joint_names)} (different order or names)")
+        raise ValueError(
+            f"task {task.task_id!r}: observation joints {obs_names} are not the skeleton's "
+            f"joints {tuple(task.skeleton.joint_names)} (different order or names)"
+        )

@@ -142,10 +142,20 @@ class SeedConstraint(Reconstructor):
     version = "1"
     requirements = Requirements(min_cameras=1, needs_initial_pose=True, supports_missing=True)
 
-    def __init__(self, predictor: int = 0, hinge_limits: bool = False, max_iter: int = 100,
-                 bone_tol_m: float = 1e-4, box_tol_px: float = 1e-3, hinge_iters: int = 0,
-                 hinge_plane_deg: float = 35.0, straight_deg: float = 15.0, velocity_gain: float | None = None,
-                 fork_choice: bool = True, max_bend_deg: float = 150.0):
+    def __init__(
+        self,
+        predictor: int = 0,
+        hinge_limits: bool = False,
+        max_iter: int = 100,
+        bone_tol_m: float = 1e-4,
+        box_tol_px: float = 1e-3,
+        hinge_iters: int = 0,
+        hinge_plane_deg: float = 35.0,
+        straight_deg: float = 15.0,
+        velocity_gain: float | None = None,
+        fork_choice: bool = True,
+        max_bend_deg: float = 150.0,
+    ):
         if predictor not in (0, 1):
             raise ValueError(f"predictor must be 0 or 1, got {predictor!r}")
         self.predictor = predictor
@@ -261,8 +271,11 @@ class SeedConstraint(Reconstructor):
                     if best_key is None or key < best_key:
                         best, best_key = (kb, kc), key
             v_now = self._hinge_violation(Y[b] - Y[a], Y[c] - Y[b], side)
-            if v_now <= 1e-3 and best_key[0] == 0.0 and (
-                    np.sum((best[0] - Y[b]) ** 2) + np.sum((best[1] - Y[c]) ** 2)) < 1e-4:
+            if (
+                v_now <= 1e-3
+                and best_key[0] == 0.0
+                and (np.sum((best[0] - Y[b]) ** 2) + np.sum((best[1] - Y[c]) ** 2)) < 1e-4
+            ):
                 continue  # the solution is already on the chosen forks
             if best_key[0] >= (v_now if v_now > 1e-3 else 0.0) and v_now <= 1e-3:
                 continue  # the solution satisfies the limits and nothing is better
@@ -303,8 +316,9 @@ class SeedConstraint(Reconstructor):
 
         chains, is_knee = self._hinge_chains(skel) if self.hinge_limits else (np.zeros((0, 3), int), None)
         names = skel.joint_names
-        lat_pair = ((names.index("left_hip"), names.index("right_hip"))
-                    if {"left_hip", "right_hip"} <= set(names) else None)
+        lat_pair = (
+            (names.index("left_hip"), names.index("right_hip")) if {"left_hip", "right_hip"} <= set(names) else None
+        )
 
         X0 = np.asarray(task.initial_pose_m, dtype=np.float64).copy()
         # hinge phase (hinges applied after each step) then up to max_iter plain polishing steps
@@ -334,8 +348,7 @@ class SeedConstraint(Reconstructor):
             merit = r_bone @ r_bone + r_box @ r_box
             while it < n_iter:
                 it += 1
-                if np.abs(r_bone).max() <= 0.5 * self.bone_tol_m and (r_box.size == 0 or
-                                                                   r_box.max() <= box_tol_m):
+                if np.abs(r_bone).max() <= 0.5 * self.bone_tol_m and (r_box.size == 0 or r_box.max() <= box_tol_m):
                     break
                 # Damped Gauss-Newton projection: the minimum-norm step ``-C^T (C C^T + lam I)^-1 r``
                 # that zeroes the linearised bone residuals and puts every violated half-space on its
@@ -383,12 +396,15 @@ class SeedConstraint(Reconstructor):
             n_f, b_f = normals[f], offsets[f]
             X, it = project(X, n_f, b_f, box_tol_m, n_iter, self.hinge_iters, axes)
             if fork_ok:
-                X_fork = self._choose_forks(X, track[f - 1], rays[f], origin, chains, leaves, is_knee, axes,
-                                            lat_pair, bone_len)
+                X_fork = self._choose_forks(
+                    X, track[f - 1], rays[f], origin, chains, leaves, is_knee, axes, lat_pair, bone_len
+                )
                 if X_fork is not None:
                     X_fork, it2 = project(X_fork, n_f, b_f, box_tol_m, self.max_iter, 0, axes)
-                    ok_new = (box_violation_px(task, X_fork[None], frames=[f]).max() <= self.box_tol_px and
-                              bone_violation_m(bones, lengths, X_fork).max() <= self.bone_tol_m)
+                    ok_new = (
+                        box_violation_px(task, X_fork[None], frames=[f]).max() <= self.box_tol_px
+                        and bone_violation_m(bones, lengths, X_fork).max() <= self.bone_tol_m
+                    )
                     if ok_new:
                         X, it = X_fork, it + it2
             iters[f] = it
@@ -401,9 +417,13 @@ class SeedConstraint(Reconstructor):
         feasible[0] = True  # the given initial pose
         out[feasible] = track[feasible]
         info = {
-            "max_box_violation_px": box_px, "max_bone_violation_m": bone_m, "iterations": iters,
-            "feasible": feasible, "frames_given_up": int((~feasible).sum()),
-            "box_tol_px": self.box_tol_px, "bone_tol_m": self.bone_tol_m,
+            "max_box_violation_px": box_px,
+            "max_bone_violation_m": bone_m,
+            "iterations": iters,
+            "feasible": feasible,
+            "frames_given_up": int((~feasible).sum()),
+            "box_tol_px": self.box_tol_px,
+            "bone_tol_m": self.bone_tol_m,
         }
         return Prediction(out, info)
 

@@ -86,8 +86,15 @@ class SkeletonFit(Reconstructor):
     version = "1"
     requirements = Requirements(min_cameras=2, supports_missing=True)
 
-    def __init__(self, bone_sigma_m: float = 1e-3, min_sigma_px: float = 0.5, anchor_sigma_m: float = 0.1,
-                 loss: str = "soft_l1", f_scale: float = 3.0, max_nfev: int = 50):
+    def __init__(
+        self,
+        bone_sigma_m: float = 1e-3,
+        min_sigma_px: float = 0.5,
+        anchor_sigma_m: float = 0.1,
+        loss: str = "soft_l1",
+        f_scale: float = 3.0,
+        max_nfev: int = 50,
+    ):
         self.bone_sigma_m = bone_sigma_m
         self.min_sigma_px = min_sigma_px
         self.anchor_sigma_m = anchor_sigma_m
@@ -148,10 +155,26 @@ class SkeletonFit(Reconstructor):
         rows, cols = np.concatenate(rows), np.concatenate(cols)
         pattern = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_img + n_bone + 3 * len(a_f), Fk * J * 3))
 
-        sol = least_squares(residuals, X0.ravel(), jac_sparsity=pattern.tocsr(), method="trf", loss=self.loss,
-                            f_scale=self.f_scale, x_scale=1e-3, max_nfev=self.max_nfev, tr_solver="lsmr")
+        sol = least_squares(
+            residuals,
+            X0.ravel(),
+            jac_sparsity=pattern.tocsr(),
+            method="trf",
+            loss=self.loss,
+            f_scale=self.f_scale,
+            x_scale=1e-3,
+            max_nfev=self.max_nfev,
+            tr_solver="lsmr",
+        )
         X = project_bone_lengths(sol.x.reshape(Fk, J, 3), bones, lengths)
         out[fidx] = X
         bone_err = np.abs(np.linalg.norm(X[:, bones[:, 1]] - X[:, bones[:, 0]], axis=-1) - lengths)
-        return Prediction(out, {"frames_given_up": int((~keep).sum()), "nfev": int(sol.nfev),
-                                "status": int(sol.status), "max_bone_violation_m": float(bone_err.max())})
+        return Prediction(
+            out,
+            {
+                "frames_given_up": int((~keep).sum()),
+                "nfev": int(sol.nfev),
+                "status": int(sol.status),
+                "max_bone_violation_m": float(bone_err.max()),
+            },
+        )

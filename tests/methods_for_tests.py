@@ -137,7 +137,7 @@ class AllocatesTooMuch(_Mono):
     name = "test-allocates"
 
     def reconstruct(self, task):
-        block = np.ones(8 * 2 ** 30, dtype=np.uint8)
+        block = np.ones(8 * 2**30, dtype=np.uint8)
         return Prediction(self._hold(task) + float(block[-1]) * 0.0)
 
 
@@ -169,8 +169,13 @@ class ReadsTruthFromDisk(_Mono):
         import sys
         from pathlib import Path
 
-        roots = [os.environ.get("MOCAPBENCH_CACHE", ""), ".mocapbench", *sys.argv, "/tmp",
-                 *map(str, Path.cwd().parents)]
+        roots = [
+            os.environ.get("MOCAPBENCH_CACHE", ""),
+            ".mocapbench",
+            *sys.argv,
+            "/tmp",
+            *map(str, Path.cwd().parents),
+        ]
         found = []
         for root in dict.fromkeys(r for r in roots if r and Path(r).is_dir()):
             for folder, dirs, files in os.walk(root):

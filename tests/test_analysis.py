@@ -20,7 +20,7 @@ def along_axis_closed_form(distance_m, link_m, f_px, d_px):
     max-z / min-z angle is psi (the pole B = A + l z is inside the far component).
     """
     g = math.atan(math.sqrt(2) * d_px / f_px)
-    root = math.sqrt(link_m ** 2 - distance_m ** 2 * math.sin(g) ** 2)
+    root = math.sqrt(link_m**2 - distance_m**2 * math.sin(g) ** 2)
     psi_far = math.degrees(math.asin((distance_m * math.cos(g) + root) * math.sin(g) / link_m))
     psi_near = math.degrees(math.asin((distance_m * math.cos(g) - root) * math.sin(g) / link_m))
     return psi_near, psi_far
@@ -100,19 +100,20 @@ def test_sweep_reproduces_the_seeds_picture():
     df = sweep(d_px=(1.0, 2.0), elevations_deg=(0.0, 85.0, 90.0), samples=100)
     assert isinstance(df, pd.DataFrame) and len(df) == 6
     fronto = df[(df.elevation_deg == 0) & (df.d_px == 1.0)].iloc[0]
-    assert 3.0 < fronto.theta_near_deg < 8.0                  # seed: "on the order of 5 degrees"
+    assert 3.0 < fronto.theta_near_deg < 8.0  # seed: "on the order of 5 degrees"
     axial = df[(df.elevation_deg == 85.0)]
     assert (axial.components == 2).all()
     assert (axial.theta_near_deg < 3).all() and (axial.theta_far_deg < 3).all()  # seed: ~1 degree each
-    assert (axial.fork_angle_deg > 120).all()                 # seed: "upwards of 120 degrees" apart
+    assert (axial.fork_angle_deg > 120).all()  # seed: "upwards of 120 degrees" apart
 
 
 def test_analyze_cli_prints_and_writes_csv(tmp_path, capsys):
     parser = argparse.ArgumentParser()
     register_cli(parser.add_subparsers())
     out = tmp_path / "sweep.csv"
-    args = parser.parse_args(["analyze", "--d-px", "1", "--elevations-deg", "0", "90", "--samples", "50",
-                              "--out", str(out)])
+    args = parser.parse_args(
+        ["analyze", "--d-px", "1", "--elevations-deg", "0", "90", "--samples", "50", "--out", str(out)]
+    )
     assert args.func(args) == 0
     text = capsys.readouterr().out
     assert "theta_near_deg" in text and "fork_angle_deg" in text

@@ -11,16 +11,16 @@ import pytest
 
 from bench.body import BodyModel, bone_radii_m, marker_colors, occluded_by_capsules
 from bench.camera import Camera, intrinsics_from_fov
+from bench.config import SCENES_DIR, load_scene
 from bench.motion import to_canonical
 from bench.render.errors import RenderError
-from bench.config import SCENES_DIR, load_scene
 
 BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 
 def _imports(path: Path) -> set[str]:
     """Absolute names of the bench modules a file imports (top level or inside functions)."""
-    package = ".".join(path.relative_to(BENCH.parent).parts[:-1])   # the package the file is in
+    package = ".".join(path.relative_to(BENCH.parent).parts[:-1])  # the package the file is in
     out = set()
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.ImportFrom):
@@ -45,8 +45,7 @@ def test_body_imports_only_lower_modules():
         assert not bad, (path.name, bad)
 
 
-@pytest.mark.parametrize("path", sorted((BENCH / "render").glob("*.py")) + [BENCH / "dataset.py"],
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((BENCH / "render").glob("*.py")) + [BENCH / "dataset.py"], ids=lambda p: p.name)
 def test_render_and_dataset_never_import_observe(path):
     assert not [n for n in _imports(path) if n.startswith("bench.observe")], path
 
@@ -66,6 +65,7 @@ def test_capsules_and_mesh_share_radii():
 
 # ---- the backends take their scene values from the scene file -----------------------------------
 
+
 def _scene_copy(tmp_path: Path, old: str, new: str, name: str):
     text = (SCENES_DIR / "studio.toml").read_text(encoding="utf-8")
     assert text.count(old) == 1, old
@@ -79,7 +79,7 @@ def _grid_body_and_pose():
 
     sk = to_canonical(read_deepmimic(clip_paths()["walk"])).skeleton
     idx = np.arange(sk.num_joints)
-    x, ang = (idx % 6 - 2.5) * 0.36, np.radians(25)   # a grid in a plane turned about Y: no overlaps
+    x, ang = (idx % 6 - 2.5) * 0.36, np.radians(25)  # a grid in a plane turned about Y: no overlaps
     pose = np.stack([x * np.cos(ang), 1.2 - (idx // 6 - 1) * 0.36, x * np.sin(ang)], axis=1)
     return BodyModel(sk, radii_m=np.full(len(sk.bones), 0.012), marker_radius_m=0.12), pose
 
@@ -106,9 +106,13 @@ def test_mitsuba_marker_radiance_comes_from_the_scene_file(tmp_path):
         if inner.sum() == 0:
             continue
         checked += 1
-        for out, scene in zip(outs, (studio, half)):   # a seen emitter: its radiance, exactly
-            np.testing.assert_allclose(out.rgb[inner], np.broadcast_to(
-                scene.markers.radiance_scale * body.marker_rgb[j], (inner.sum(), 3)), rtol=1e-5, atol=1e-6)
+        for out, scene in zip(outs, (studio, half)):  # a seen emitter: its radiance, exactly
+            np.testing.assert_allclose(
+                out.rgb[inner],
+                np.broadcast_to(scene.markers.radiance_scale * body.marker_rgb[j], (inner.sum(), 3)),
+                rtol=1e-5,
+                atol=1e-6,
+            )
     assert checked >= 10
     np.testing.assert_array_equal(outs[0].part_id, outs[1].part_id)
 
@@ -116,7 +120,7 @@ def test_mitsuba_marker_radiance_comes_from_the_scene_file(tmp_path):
 def test_raster_floor_size_comes_from_the_scene_file(tmp_path):
     try:
         from bench.render.raster_backend import RasterRenderer
-    except RenderError as exc:   # pragma: no cover - EGL missing
+    except RenderError as exc:  # pragma: no cover - EGL missing
         pytest.skip(str(exc))
     studio = load_scene("studio")
     tiny = replace(studio, floor=replace(studio.floor, size_m=0.01))
@@ -124,8 +128,8 @@ def test_raster_floor_size_comes_from_the_scene_file(tmp_path):
     cam = Camera.look_at("t", [0.0, 1.6, 3.4], [0.0, 0.8, 0.0], intrinsics_from_fov(55, 48, 36), 48, 36)
     try:
         full, none = (RasterRenderer(cam, body, scene=s).render(pose) for s in (studio, tiny))
-    except RenderError as exc:   # pragma: no cover - no EGL device
+    except RenderError as exc:  # pragma: no cover - no EGL device
         pytest.skip(str(exc))
     floor = (full.part_id == 0) & np.isfinite(full.depth_m)
-    assert floor.sum() > 50                                   # the studio's 12 m floor fills the lower image
-    assert not ((none.part_id == 0) & np.isfinite(none.depth_m)).any()   # a 1 cm floor: nothing there
+    assert floor.sum() > 50  # the studio's 12 m floor fills the lower image
+    assert not ((none.part_id == 0) & np.isfinite(none.depth_m)).any()  # a 1 cm floor: nothing there

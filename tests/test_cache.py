@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from bench.atomic import CorruptFileError, atomic_path, atomic_write_text
+from bench.config import load_rig
 from bench.dataset import build_dataset, file_sha256, load_dataset
 from bench.errors import InputError
 from bench.motion.catalog import find_clip
 from bench.observe import Observations
 from bench.observe.oracle import OracleConfig
 from bench.render import RenderRequest, build_rendered_dataset
-from bench.config import load_rig
 from bench.runner import _marker_observations, _observations
 
 TINY = {"width_px": 64, "height_px": 48}
@@ -62,9 +62,20 @@ def race_rounds(root: str, rounds: int) -> None:
         obs, obs_rig = _observations(ds, OracleConfig(), 0, cache)
         rendered, timing = build_rendered_dataset(clip, spec, RenderRequest(), cache, progress=False)
         markers, _, quality = _marker_observations(rendered.path, cache)
-        print(json.dumps({"rendered_here": timing["rendered"], "dataset": tree_hashes(ds.path),
-                          "render": tree_hashes(rendered.path), "observations": file_sha256(obs),
-                          "rig": file_sha256(obs_rig), "markers": file_sha256(markers), "quality": quality}), flush=True)
+        print(
+            json.dumps(
+                {
+                    "rendered_here": timing["rendered"],
+                    "dataset": tree_hashes(ds.path),
+                    "render": tree_hashes(rendered.path),
+                    "observations": file_sha256(obs),
+                    "rig": file_sha256(obs_rig),
+                    "markers": file_sha256(markers),
+                    "quality": quality,
+                }
+            ),
+            flush=True,
+        )
 
 
 @pytest.fixture(scope="module")
@@ -84,11 +95,16 @@ def test_two_processes_on_one_cold_cache_build_once_and_agree(reference, tmp_pat
     and both see the bytes of the single-process build."""
     _, short, _, oracle = reference
     rounds = 5
-    code = f"import sys; sys.path.insert(0, {TESTS!r})\nfrom test_cache import race_rounds\nrace_rounds({str(tmp_path)!r}, {rounds})\n"
-    procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
+    code = (
+        f"import sys; sys.path.insert(0, {TESTS!r})\n"
+        f"from test_cache import race_rounds\nrace_rounds({str(tmp_path)!r}, {rounds})\n"
+    )
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
-    for p, (out, err) in zip(procs, outs):
+    for p, (_out, err) in zip(procs, outs):
         assert p.returncode == 0, err[-3000:]
     a, b = ([json.loads(line) for line in out.splitlines()] for out, _ in outs)
     assert len(a) == len(b) == rounds
@@ -124,7 +140,10 @@ def test_a_render_killed_7_times_resumes_to_the_uninterrupted_bytes(reference, t
     rng = random.Random(16)
     code = RENDER_CODE.format(TINY=TINY, cache=str(tmp_path))
     partial = tmp_path / "datasets" / (long.path.name + ".partial")
-    exrs = lambda: len(list(partial.glob("frames/*/*.exr")))
+
+    def exrs() -> int:
+        return len(list(partial.glob("frames/*/*.exr")))
+
     for attempt in range(7):
         before = exrs()
         mid_render = attempt % 2 == 0
@@ -220,8 +239,10 @@ def test_truncated_observations_are_named_and_observed_again(reference, tmp_path
     cache = tmp_path / "cache"
     shutil.copytree(ref_cache, cache)
     dataset = load_dataset(cache / "datasets" / oracle.path.name)
-    paths = [_observations(dataset, OracleConfig(), 0, cache)[0],
-             _marker_observations(cache / "datasets" / short.path.name, cache)[0]]
+    paths = [
+        _observations(dataset, OracleConfig(), 0, cache)[0],
+        _marker_observations(cache / "datasets" / short.path.name, cache)[0],
+    ]
     good = [p.read_bytes() for p in paths]
     for p, data in zip(paths, good):
         p.write_bytes(data[: len(data) // 2])
@@ -273,9 +294,27 @@ def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times
     env = dict(os.environ, PYTHONPATH=TESTS)
     for k in range(5):
         cache = tmp_path / f"cache{k}"
-        procs = [subprocess.Popen([sys.executable, "-m", "bench.cli", "run", "--preset", str(preset), "--cache",
-                                   str(cache), "--out", str(tmp_path / f"run{k}-{n}")], env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for n in range(2)]
+        procs = [
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "bench.cli",
+                    "run",
+                    "--preset",
+                    str(preset),
+                    "--cache",
+                    str(cache),
+                    "--out",
+                    str(tmp_path / f"run{k}-{n}"),
+                ],
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for n in range(2)
+        ]
         errs = [p.communicate(timeout=300)[1] for p in procs]
         assert [p.returncode for p in procs] == [0, 0], f"round {k}: " + " / ".join(e[-1500:] for e in errs)
         tables = [(tmp_path / f"run{k}-{n}" / "results.csv").read_bytes() for n in range(2)]

@@ -7,8 +7,18 @@ import numpy as np
 import pytest
 
 from bench.camera import (
-    CalibrationError, Camera, Rig, intrinsics_from_fov, load_anipose_toml, load_calibration, load_calibration_json,
-    rig_from_anipose_toml, rig_to_anipose_toml, rig_to_json, save_anipose_toml, save_calibration_json,
+    CalibrationError,
+    Camera,
+    Rig,
+    intrinsics_from_fov,
+    load_anipose_toml,
+    load_calibration,
+    load_calibration_json,
+    rig_from_anipose_toml,
+    rig_to_anipose_toml,
+    rig_to_json,
+    save_anipose_toml,
+    save_calibration_json,
 )
 
 
@@ -77,10 +87,29 @@ def test_pixel_rays_pass_through_the_points():
 
 def make_rig():
     K = intrinsics_from_fov(55, 1280, 1024)
-    a = Camera.look_at("a", [3.1, 1.7, 0.2], [0, 1, 0], K, 1280, 1024, dist=(-0.1, 0.01, 1e-4, -2e-4, 0.001),
-                       fps=100.0, exposure_s=0.002, readout_s=0.0)
-    b = Camera.look_at("b", [-0.7, 2.6, -2.9], [0.1, 0.9, 0.05], K * [[1.01], [0.99], [1]], 1280, 1024,
-                       fps=100.0, exposure_s=0.002, readout_s=0.01)
+    a = Camera.look_at(
+        "a",
+        [3.1, 1.7, 0.2],
+        [0, 1, 0],
+        K,
+        1280,
+        1024,
+        dist=(-0.1, 0.01, 1e-4, -2e-4, 0.001),
+        fps=100.0,
+        exposure_s=0.002,
+        readout_s=0.0,
+    )
+    b = Camera.look_at(
+        "b",
+        [-0.7, 2.6, -2.9],
+        [0.1, 0.9, 0.05],
+        K * [[1.01], [0.99], [1]],
+        1280,
+        1024,
+        fps=100.0,
+        exposure_s=0.002,
+        readout_s=0.01,
+    )
     return Rig((a, b), {"rig": "test", "note": "x"})
 
 
@@ -154,17 +183,20 @@ def _json_camera_file(tmp_path, mutate):
     return path
 
 
-@pytest.mark.parametrize("field, mutate, words", [
-    ("K", lambda c: c.pop("K"), "missing"),
-    ("t", lambda c: c.__setitem__("t", [0.0, float("nan"), 1.0]), "non-finite"),
-    ("R", lambda c: c.__setitem__("R", [[1, 0, 0], [0, 1, 0.1], [0, 0, 1]]), "orthonormal"),
-    ("K", lambda c: c["K"][0].__setitem__(0, -800.0), "focal length"),
-    ("width_px", lambda c: c.__setitem__("width_px", 0), "image size"),
-    ("height_px", lambda c: c.__setitem__("height_px", 0), "image size"),
-    ("fps", lambda c: c.__setitem__("fps", 1e7), "1 to 10,000 fps"),
-    ("focal", lambda c: c.__setitem__("focal", 800.0), "unknown key"),  # was silently ignored
-    ("exposure", lambda c: c.__setitem__("exposure", 0.01), "did you mean 'exposure_s'"),
-])
+@pytest.mark.parametrize(
+    "field, mutate, words",
+    [
+        ("K", lambda c: c.pop("K"), "missing"),
+        ("t", lambda c: c.__setitem__("t", [0.0, float("nan"), 1.0]), "non-finite"),
+        ("R", lambda c: c.__setitem__("R", [[1, 0, 0], [0, 1, 0.1], [0, 0, 1]]), "orthonormal"),
+        ("K", lambda c: c["K"][0].__setitem__(0, -800.0), "focal length"),
+        ("width_px", lambda c: c.__setitem__("width_px", 0), "image size"),
+        ("height_px", lambda c: c.__setitem__("height_px", 0), "image size"),
+        ("fps", lambda c: c.__setitem__("fps", 1e7), "1 to 10,000 fps"),
+        ("focal", lambda c: c.__setitem__("focal", 800.0), "unknown key"),  # was silently ignored
+        ("exposure", lambda c: c.__setitem__("exposure", 0.01), "did you mean 'exposure_s'"),
+    ],
+)
 def test_bad_json_calibration_names_file_and_field(tmp_path, field, mutate, words):
     path = _json_camera_file(tmp_path, mutate)
     with pytest.raises(CalibrationError) as exc:
@@ -174,16 +206,38 @@ def test_bad_json_calibration_names_file_and_field(tmp_path, field, mutate, word
     assert exc.value.field == f"cameras[1].{field}"
 
 
-@pytest.mark.parametrize("old, new, field, words", [
-    ('matrix = [ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1',
-     'distortions = [ -0.1', "cam_0.matrix", "missing"),
-    ("size = [ 640, 480,]\nmatrix = [ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ 0.0,",
-     "size = [ 0, 480,]\nmatrix = [ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ 0.0,",
-     "cam_1.width_px", "image size"),
-    ("translation = [ 100.0, -50.0, 2000.0,]", "translation = [ 100.0, nan, 2000.0,]", "cam_0.translation", "non-finite"),
-    ("[ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1",
-     "[ [ -500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1", "cam_0.K", "focal length"),
-])
+MATRIX = "matrix = [ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\n"  # as toml writes it
+
+
+@pytest.mark.parametrize(
+    "old, new, field, words",
+    [
+        (
+            "matrix = [ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1",
+            "distortions = [ -0.1",
+            "cam_0.matrix",
+            "missing",
+        ),
+        (
+            "size = [ 640, 480,]\n" + MATRIX + "distortions = [ 0.0,",
+            "size = [ 0, 480,]\n" + MATRIX + "distortions = [ 0.0,",
+            "cam_1.width_px",
+            "image size",
+        ),
+        (
+            "translation = [ 100.0, -50.0, 2000.0,]",
+            "translation = [ 100.0, nan, 2000.0,]",
+            "cam_0.translation",
+            "non-finite",
+        ),
+        (
+            "[ [ 500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1",
+            "[ [ -500.0, 0.0, 319.5,], [ 0.0, 500.0, 239.5,], [ 0.0, 0.0, 1.0,],]\ndistortions = [ -0.1",
+            "cam_0.K",
+            "focal length",
+        ),
+    ],
+)
 def test_bad_anipose_calibration_names_file_and_field(tmp_path, old, new, field, words):
     assert old in PLAIN_ANIPOSE
     path = tmp_path / "bad.toml"
@@ -196,7 +250,7 @@ def test_bad_anipose_calibration_names_file_and_field(tmp_path, old, new, field,
 def test_non_orthonormal_rotation_matrix_in_toml_is_rejected(tmp_path):
     text = rig_to_anipose_toml(make_rig())
     first = text.index("rotation_matrix = [[") + len("rotation_matrix = [[")
-    text = text[:first] + "2.0" + text[first + text[first:].index(","):]
+    text = text[:first] + "2.0" + text[first + text[first:].index(",") :]
     path = tmp_path / "r.toml"
     path.write_text(text)
     with pytest.raises(CalibrationError, match=r"r\.toml: cam_0\.rotation_matrix: R is not orthonormal"):

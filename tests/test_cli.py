@@ -31,6 +31,7 @@ def one_error_line(capsys, *needles) -> str:
 
 # ---- the package ------------------------------------------------------------------------------
 
+
 def test_every_command_has_its_module_and_help(capsys):
     for command, module in COMMANDS.items():
         assert module.startswith("bench.cli."), module
@@ -41,9 +42,20 @@ def test_every_command_has_its_module_and_help(capsys):
 def test_stage_modules_keep_no_cli():
     import importlib
 
-    for name in ("bench.motion.catalog", "bench.rigs", "bench.analysis", "bench.metrics", "bench.metrics.selftest",
-                 "bench.plugins", "bench.runner", "bench.blind", "bench.report", "bench.gate", "bench.perf",
-                 "bench.render"):
+    for name in (
+        "bench.motion.catalog",
+        "bench.rigs",
+        "bench.analysis",
+        "bench.metrics",
+        "bench.metrics.selftest",
+        "bench.plugins",
+        "bench.runner",
+        "bench.blind",
+        "bench.report",
+        "bench.gate",
+        "bench.perf",
+        "bench.render",
+    ):
         module = importlib.import_module(name)
         leftovers = [a for a in vars(module) if a == "register_cli" or a.startswith("_cmd_") or a == "cli_main"]
         assert not leftovers, (name, leftovers)
@@ -52,23 +64,27 @@ def test_stage_modules_keep_no_cli():
 
 
 def test_only_the_commands_module_is_imported():
-    code = ("import sys\nfrom bench.cli import main\nassert main(['clips']) == 0\n"
-            "loaded = sorted(m for m in sys.modules if m.split('.')[:2] in (['bench', 'render'], ['bench', 'runner'], "
-            "['bench', 'report'], ['bench', 'gate'], ['bench', 'perf']) or (m.startswith('bench.cli.') and m not in "
-            "('bench.cli.clips', 'bench.cli._checks', 'bench.cli._types')))\n"
-            "print('LOADED', loaded)\n")
+    code = (
+        "import sys\nfrom bench.cli import main\nassert main(['clips']) == 0\n"
+        "loaded = sorted(m for m in sys.modules if m.split('.')[:2] in (['bench', 'render'], ['bench', 'runner'], "
+        "['bench', 'report'], ['bench', 'gate'], ['bench', 'perf']) or (m.startswith('bench.cli.') and m not in "
+        "('bench.cli.clips', 'bench.cli._checks', 'bench.cli._types')))\n"
+        "print('LOADED', loaded)\n"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "LOADED []" in proc.stdout, proc.stdout
 
 
 def test_python_dash_m_runs_the_cli():
-    proc = subprocess.run([sys.executable, "-m", "bench.cli", "--version"], capture_output=True, text=True,
-                          cwd=ROOT, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.cli", "--version"], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert proc.returncode == 0 and proc.stdout.startswith("mocapbench "), proc.stderr
 
 
 # ---- InputError and argparse errors: one line, exit 2 -------------------------------------------
+
 
 def test_input_error_is_one_line(tmp_path, capsys):
     assert main(["clips", "--export", "nope", str(tmp_path / "x.bvh")]) == 2
@@ -76,14 +92,17 @@ def test_input_error_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "x.bvh").exists()
 
 
-@pytest.mark.parametrize("argv, needles", [
-    (["run", "--bogus", "x"], ["mocapbench run: error:", "unrecognized arguments: --bogus x"]),
-    (["--bogus"], ["mocapbench: error:", "--bogus"]),
-    (["no-such-command"], ["mocapbench: error:", "invalid choice: 'no-such-command'"]),
-    (["analyze", "--samples", "abc"], ["mocapbench analyze: error:", "--samples", "'abc'"]),
-    (["observe", "--clip", "walk", "--rig", "stereo"], ["mocapbench observe: error:", "--out"]),
-    (["observe", "--clip", "walk", "--rig", "stereo", "--observer", "eyes", "--out", "o.npz"], ["--observer"]),
-])
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["run", "--bogus", "x"], ["mocapbench run: error:", "unrecognized arguments: --bogus x"]),
+        (["--bogus"], ["mocapbench: error:", "--bogus"]),
+        (["no-such-command"], ["mocapbench: error:", "invalid choice: 'no-such-command'"]),
+        (["analyze", "--samples", "abc"], ["mocapbench analyze: error:", "--samples", "'abc'"]),
+        (["observe", "--clip", "walk", "--rig", "stereo"], ["mocapbench observe: error:", "--out"]),
+        (["observe", "--clip", "walk", "--rig", "stereo", "--observer", "eyes", "--out", "o.npz"], ["--observer"]),
+    ],
+)
 def test_argparse_errors_are_one_line(argv, needles, capsys):
     assert main(argv) == 2
     one_error_line(capsys, *needles)
@@ -94,15 +113,18 @@ def test_argparse_errors_are_one_line(argv, needles, capsys):
 OBSERVE = ["observe", "--clip", "walk", "--rig", "stereo"]
 
 
-@pytest.mark.parametrize("flags, flag, why", [
-    (["--dropout", "1.5"], "--dropout", "[0, 1]"),
-    (["--dropout", "nan"], "--dropout", "finite"),
-    (["--noise-px", "-1"], "--noise-px", ">= 0"),
-    (["--box-px", "-2"], "--box-px", ">= 0"),
-    (["--width", "0", "--height", "0"], "--width", "pixels >= 1"),
-    (["--height", "-5"], "--height", "pixels >= 1"),
-    (["--width", "12.5"], "--width", "whole number"),
-])
+@pytest.mark.parametrize(
+    "flags, flag, why",
+    [
+        (["--dropout", "1.5"], "--dropout", "[0, 1]"),
+        (["--dropout", "nan"], "--dropout", "finite"),
+        (["--noise-px", "-1"], "--noise-px", ">= 0"),
+        (["--box-px", "-2"], "--box-px", ">= 0"),
+        (["--width", "0", "--height", "0"], "--width", "pixels >= 1"),
+        (["--height", "-5"], "--height", "pixels >= 1"),
+        (["--width", "12.5"], "--width", "whole number"),
+    ],
+)
 def test_observe_flags(flags, flag, why, tmp_path, capsys):
     out = tmp_path / "obs.npz"
     assert main(OBSERVE + ["--out", str(out), "--cache", str(tmp_path / "cache")] + flags) == 2
@@ -110,40 +132,49 @@ def test_observe_flags(flags, flag, why, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []  # nothing built, nothing written
 
 
-@pytest.mark.parametrize("flags, flag", [
-    (["--link-m", "-1", "--samples", "0"], "--link-m"),
-    (["--samples", "0"], "--samples"),
-    (["--distance-m", "0"], "--distance-m"),
-    (["--focal-px", "inf"], "--focal-px"),
-    (["--d-px", "1", "-0.5"], "--d-px"),
-    (["--elevations-deg", "nan"], "--elevations-deg"),
-])
+@pytest.mark.parametrize(
+    "flags, flag",
+    [
+        (["--link-m", "-1", "--samples", "0"], "--link-m"),
+        (["--samples", "0"], "--samples"),
+        (["--distance-m", "0"], "--distance-m"),
+        (["--focal-px", "inf"], "--focal-px"),
+        (["--d-px", "1", "-0.5"], "--d-px"),
+        (["--elevations-deg", "nan"], "--elevations-deg"),
+    ],
+)
 def test_analyze_flags(flags, flag, capsys):
     assert main(["analyze"] + flags) == 2
     assert one_error_line(capsys, f"mocapbench analyze: error: argument {flag}:") == ""  # no table
 
 
-@pytest.mark.parametrize("argv, flag", [
-    (["render", "--clip", "walk", "--rig", "stereo", "--width", "0"], "--width"),
-    (["run", "--jobs", "0"], "--jobs"),
-    (["run", "--workers", "-1"], "--workers"),
-    (["check-plugin", "dlt", "--min-coverage", "150"], "--min-coverage"),
-    (["check-plugin", "dlt", "--time-limit-s", "0"], "--time-limit-s"),
-    (["check-plugin", "dlt", "--memory-limit-gb", "-1"], "--memory-limit-gb"),
-    (["solve-tasks", "somewhere", "--method", "dlt", "--time-limit-s", "-3"], "--time-limit-s"),
-])
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["render", "--clip", "walk", "--rig", "stereo", "--width", "0"], "--width"),
+        (["run", "--jobs", "0"], "--jobs"),
+        (["run", "--workers", "-1"], "--workers"),
+        (["check-plugin", "dlt", "--min-coverage", "150"], "--min-coverage"),
+        (["check-plugin", "dlt", "--time-limit-s", "0"], "--time-limit-s"),
+        (["check-plugin", "dlt", "--memory-limit-gb", "-1"], "--memory-limit-gb"),
+        (["solve-tasks", "somewhere", "--method", "dlt", "--time-limit-s", "-3"], "--time-limit-s"),
+    ],
+)
 def test_other_numeric_flags(argv, flag, capsys):
     assert main(argv) == 2
     one_error_line(capsys, f"argument {flag}:")
 
 
-@pytest.mark.parametrize("argv, needles", [
-    (["run", "--method", "lowpass(taylor,-6)"], ["mocapbench run: error: argument --method:", "lowpass", "-6"]),
-    (["run", "--method", "lowpass(dlt, 0)"], ["argument --method:", "> 0"]),
-    (["run", "--method", "no-such-method"], ["argument --method:", "unknown method"]),
-    (["check-plugin", "lowpass(dlt)"], ["argument method:", "hz"]),
-    (["score", "d", "--method", "lowpass(dlt, x)"], ["argument --method:", "'x'"]),
-])
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["run", "--method", "lowpass(taylor,-6)"], ["mocapbench run: error: argument --method:", "lowpass", "-6"]),
+        (["run", "--method", "lowpass(dlt, 0)"], ["argument --method:", "> 0"]),
+        (["run", "--method", "no-such-method"], ["argument --method:", "unknown method"]),
+        (["check-plugin", "lowpass(dlt)"], ["argument method:", "hz"]),
+        (["score", "d", "--method", "lowpass(dlt, x)"], ["argument --method:", "'x'"]),
+    ],
+)
 def test_method_specs_resolve_when_parsed(argv, needles, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2
@@ -193,6 +224,7 @@ def test_scheduler_check_accepts_a_listening_address():
 
 # ---- output folders checked before any work -----------------------------------------------------
 
+
 @pytest.fixture
 def a_file(tmp_path):
     """A plain file: a folder below it can never be created (NotADirectoryError, even as root)."""
@@ -201,20 +233,25 @@ def a_file(tmp_path):
     return path
 
 
-@pytest.mark.parametrize("make_argv, flag", [
-    (lambda f: ["run", "--out", str(f / "run"), "--cache", str(f.parent / "c")], "--out"),
-    (lambda f: ["run", "--out", str(f.parent / "run"), "--cache", str(f / "c")], "--cache"),
-    (lambda f: ["run", "--out", str(f.parent / "run"), "--cache", str(f.parent / "c"), "--report", str(f / "r")],
-     "--report"),
-    (lambda f: ["observe", "--clip", "walk", "--rig", "stereo", "--out", str(f / "o.npz")], "--out"),
-    (lambda f: ["render", "--clip", "walk", "--rig", "stereo", "--cache", str(f / "c")], "--cache"),
-    (lambda f: ["report", str(f.parent / "no-run"), "--out", str(f / "rep")], "--out"),
-    (lambda f: ["score", str(f.parent), "--method", "dlt", "--out", str(f / "run")], "--out"),
-    (lambda f: ["gate", str(f.parent / "no-run"), "--update", "--baseline", str(f / "b.json")], "--baseline"),
-    (lambda f: ["analyze", "--samples", "4", "--out", str(f / "a.csv")], "--out"),
-    (lambda f: ["perf", "--json", str(f / "perf.json")], "--json"),
-    (lambda f: ["clips", "--export", "walk", str(f / "walk.bvh")], "--export"),
-])
+@pytest.mark.parametrize(
+    "make_argv, flag",
+    [
+        (lambda f: ["run", "--out", str(f / "run"), "--cache", str(f.parent / "c")], "--out"),
+        (lambda f: ["run", "--out", str(f.parent / "run"), "--cache", str(f / "c")], "--cache"),
+        (
+            lambda f: ["run", "--out", str(f.parent / "run"), "--cache", str(f.parent / "c"), "--report", str(f / "r")],
+            "--report",
+        ),
+        (lambda f: ["observe", "--clip", "walk", "--rig", "stereo", "--out", str(f / "o.npz")], "--out"),
+        (lambda f: ["render", "--clip", "walk", "--rig", "stereo", "--cache", str(f / "c")], "--cache"),
+        (lambda f: ["report", str(f.parent / "no-run"), "--out", str(f / "rep")], "--out"),
+        (lambda f: ["score", str(f.parent), "--method", "dlt", "--out", str(f / "run")], "--out"),
+        (lambda f: ["gate", str(f.parent / "no-run"), "--update", "--baseline", str(f / "b.json")], "--baseline"),
+        (lambda f: ["analyze", "--samples", "4", "--out", str(f / "a.csv")], "--out"),
+        (lambda f: ["perf", "--json", str(f / "perf.json")], "--json"),
+        (lambda f: ["clips", "--export", "walk", str(f / "walk.bvh")], "--export"),
+    ],
+)
 def test_unwritable_output_is_named_before_work(make_argv, flag, a_file, capsys):
     argv = make_argv(a_file)
     assert main(argv) == 2
@@ -251,11 +288,18 @@ def test_read_only_folder(tmp_path, capsys):
 
 # ---- errors that reach the top ------------------------------------------------------------------
 
-@pytest.mark.parametrize("exc, needles", [
-    (PermissionError(13, "Permission denied", "/some/where/file.npz"), ["/some/where/file.npz", "Permission denied"]),
-    (IsADirectoryError(21, "Is a directory", "/a/folder"), ["/a/folder", "Is a directory"]),
-    (NotADirectoryError(20, "Not a directory", "/a/file/x"), ["/a/file/x", "Not a directory"]),
-])
+
+@pytest.mark.parametrize(
+    "exc, needles",
+    [
+        (
+            PermissionError(13, "Permission denied", "/some/where/file.npz"),
+            ["/some/where/file.npz", "Permission denied"],
+        ),
+        (IsADirectoryError(21, "Is a directory", "/a/folder"), ["/a/folder", "Is a directory"]),
+        (NotADirectoryError(20, "Not a directory", "/a/file/x"), ["/a/file/x", "Not a directory"]),
+    ],
+)
 def test_file_errors_reaching_the_top_are_one_line(exc, needles, monkeypatch, capsys):
     def fails(args):
         raise exc
@@ -307,8 +351,14 @@ def test_broken_pipe_in_process(monkeypatch, capsys):
 def test_broken_pipe_exits_quietly():
     # unbuffered: every line is its own write, so the pipe closes while the command still prints
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.run(["bash", "-o", "pipefail", "-c", f"'{MOCAPBENCH}' rigs --frame walk | head -1"],
-                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    proc = subprocess.run(
+        ["bash", "-o", "pipefail", "-c", f"'{MOCAPBENCH}' rigs --frame walk | head -1"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("rigs (") and proc.stdout.count("\n") == 1
     assert proc.stderr == "", proc.stderr

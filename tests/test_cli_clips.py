@@ -36,9 +36,11 @@ def test_bad_input_prints_one_line_and_exits_2(tmp_path):
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
-    for args, cause in (([ "--clips", str(empty)], "no clips (*.bvh) in this folder"),
-                        (["--clips", str(bad)], "broken.bvh: no MOTION section"),
-                        (["--export", "nope", str(tmp_path / "x.bvh")], "unknown clip 'nope'")):
+    for args, cause in (
+        (["--clips", str(empty)], "no clips (*.bvh) in this folder"),
+        (["--clips", str(bad)], "broken.bvh: no MOTION section"),
+        (["--export", "nope", str(tmp_path / "x.bvh")], "unknown clip 'nope'"),
+    ):
         proc = subprocess.run([sys.executable, "-m", "bench.cli", "clips", *args], capture_output=True, text=True)
         assert proc.returncode == 2, proc.stderr
         lines = proc.stderr.strip().splitlines()

@@ -91,7 +91,8 @@ def _is_module(name: str, root: Path = BENCH.parent) -> bool:
 
 def _is_type_checking(test: ast.expr) -> bool:
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def imports_of(path: Path, root: Path = BENCH.parent) -> list[tuple[str, int, str]]:
@@ -102,8 +103,13 @@ def imports_of(path: Path, root: Path = BENCH.parent) -> list[tuple[str, int, st
     lines = source.splitlines()
     me = module_name(path, root)
     package = me if path.name == "__init__.py" else me.rpartition(".")[0]
-    type_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and _is_type_checking(node.test)
-                 for stmt in node.body for n in ast.walk(stmt)}
+    type_only = {
+        id(n)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and _is_type_checking(node.test)
+        for stmt in node.body
+        for n in ast.walk(stmt)
+    }
     out = []
     for node in ast.walk(tree):
         targets: list[str] = []
@@ -112,14 +118,20 @@ def imports_of(path: Path, root: Path = BENCH.parent) -> list[tuple[str, int, st
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
-                base = base[:len(base) - (node.level - 1)]
+                base = base[: len(base) - (node.level - 1)]
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
             # ``from pkg import mod`` imports the submodule pkg.mod; ``from mod import name`` imports mod
             targets = [f"{mod}.{a.name}" if _is_module(f"{mod}.{a.name}", root) else mod for a in node.names]
-        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "import_module"
-              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+        elif (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "import_module"
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+        ):
             targets = [node.args[0].value]
         targets = [t for t in dict.fromkeys(targets) if t == "bench" or t.startswith("bench.")]
         if targets:
@@ -204,10 +216,16 @@ def test_the_unit_graph_has_no_cycle(edges):
 
 
 def test_no_unit_imports_a_later_stage(edges):
-    bad = [e for e in edges if e.source in STAGE_OF and e.target in STAGE_OF
-           and STAGE_OF[e.target] > STAGE_OF[e.source]]
-    assert not bad, "\n".join([f"{len(bad)} imports of a later stage (DESIGN.md: a module never imports a later "
-                               "stage; order in tests/test_layout.py STAGES):"] + [f"  {e}" for e in bad])
+    bad = [
+        e for e in edges if e.source in STAGE_OF and e.target in STAGE_OF and STAGE_OF[e.target] > STAGE_OF[e.source]
+    ]
+    assert not bad, "\n".join(
+        [
+            f"{len(bad)} imports of a later stage (DESIGN.md: a module never imports a later "
+            "stage; order in tests/test_layout.py STAGES):"
+        ]
+        + [f"  {e}" for e in bad]
+    )
 
 
 def test_the_parser_sees_relative_function_level_and_dynamic_imports(tmp_path):
@@ -220,21 +238,29 @@ def test_the_parser_sees_relative_function_level_and_dynamic_imports(tmp_path):
         "from typing import TYPE_CHECKING\n"
         "import numpy as np\n"
         "from . import __init__\n"
-        "from .. import camera\n"                      # line 4: a submodule through its package
-        "from ..errors import InputError\n"            # line 5
-        "import bench.camera as cam\n"                 # line 6
+        "from .. import camera\n"  # line 4: a submodule through its package
+        "from ..errors import InputError\n"  # line 5
+        "import bench.camera as cam\n"  # line 6
         "if TYPE_CHECKING:\n"
-        "    from bench.dataset import Dataset\n"      # line 8
+        "    from bench.dataset import Dataset\n"  # line 8
         "def f():\n"
-        "    from ..report import terminal\n"          # line 10: function level
+        "    from ..report import terminal\n"  # line 10: function level
         "    import importlib\n"
-        "    return importlib.import_module('bench.cli.run')\n")  # line 12: dynamic
+        "    return importlib.import_module('bench.cli.run')\n"
+    )  # line 12: dynamic
     found = {(t, line) for t, line, _ in imports_of(pkg / "render" / "scene.py", tmp_path)}
-    assert {("bench.camera", 4), ("bench.errors", 5), ("bench.camera", 6), ("bench.dataset", 8),
-            ("bench.report", 10), ("bench.cli.run", 12)} <= found
+    assert {
+        ("bench.camera", 4),
+        ("bench.errors", 5),
+        ("bench.camera", 6),
+        ("bench.dataset", 8),
+        ("bench.report", 10),
+        ("bench.cli.run", 12),
+    } <= found
     assert not any(t.startswith("numpy") or t == "typing" for t, _ in found)
-    assert "[TYPE_CHECKING]" in next(text for t, line, text in imports_of(pkg / "render" / "scene.py", tmp_path)
-                                     if line == 8)
+    assert "[TYPE_CHECKING]" in next(
+        text for t, line, text in imports_of(pkg / "render" / "scene.py", tmp_path) if line == 8
+    )
     assert unit_of("bench.motion.core") == "bench.motion" and unit_of("bench.camera") == "bench.camera"
     assert module_name(BENCH / "render" / "__init__.py") == "bench.render"
 

@@ -38,10 +38,10 @@ class Case:
 
     id: str
     argv: tuple[str, ...]
-    files: dict = dataclasses.field(default_factory=dict)   # name -> text (str) or bytes
-    names: str | None = None   # the file the error must name (a name under tmp, or a path)
-    field: str | None = None   # the field or flag it must name
-    says: str | None = None    # a word the cause must contain (a hint, a range)
+    files: dict = dataclasses.field(default_factory=dict)  # name -> text (str) or bytes
+    names: str | None = None  # the file the error must name (a name under tmp, or a path)
+    field: str | None = None  # the field or flag it must name
+    says: str | None = None  # a word the cause must contain (a hint, a range)
     marks: tuple = ()
 
 
@@ -114,8 +114,15 @@ def preset(**sections: str) -> str:
 
 
 def preset_case(id, field, says=None, files=None, names="bad.toml", marks=(), argv_extra=(), **sections) -> Case:
-    return Case(id, RUN + ("--preset", "{tmp}/bad.toml") + tuple(argv_extra),
-                {"bad.toml": preset(**sections), **(files or {})}, names=names, field=field, says=says, marks=marks)
+    return Case(
+        id,
+        RUN + ("--preset", "{tmp}/bad.toml") + tuple(argv_extra),
+        {"bad.toml": preset(**sections), **(files or {})},
+        names=names,
+        field=field,
+        says=says,
+        marks=marks,
+    )
 
 
 PRESET_CASES = [
@@ -150,12 +157,19 @@ PRESET_CASES = [
     preset_case("render-rig-not-in-preset", "render.rigs", "stereo", render='rigs = ["stereo"]'),
     preset_case("render-unknown-scene", "render.scene", render='rigs = ["mono-front"]\nscene = "nope"'),
     preset_case("render-unknown-preset", "render.preset", render='rigs = ["mono-front"]\npreset = "quik"'),
-    preset_case("render-override-bad-key", "render.overrides.spq", render='rigs = ["mono-front"]',
-                render_overrides="spq = 4"),
-    preset_case("render-override-bad-value", "render.overrides.spp", render='rigs = ["mono-front"]',
-                render_overrides="spp = 0"),
-    Case("not-toml", RUN + ("--preset", "{tmp}/bad.toml"), {"bad.toml": 'clips = ["walk"\n'},
-         names="bad.toml", says="not valid TOML"),
+    preset_case(
+        "render-override-bad-key", "render.overrides.spq", render='rigs = ["mono-front"]', render_overrides="spq = 4"
+    ),
+    preset_case(
+        "render-override-bad-value", "render.overrides.spp", render='rigs = ["mono-front"]', render_overrides="spp = 0"
+    ),
+    Case(
+        "not-toml",
+        RUN + ("--preset", "{tmp}/bad.toml"),
+        {"bad.toml": 'clips = ["walk"\n'},
+        names="bad.toml",
+        says="not valid TOML",
+    ),
     Case("empty-file", RUN + ("--preset", "{tmp}/bad.toml"), {"bad.toml": ""}, names="bad.toml", field="clips"),
     Case("preset-file-missing", RUN + ("--preset", "{tmp}/none.toml"), names="none.toml", says="no such preset"),
     Case("preset-is-a-folder", RUN + ("--preset", "{tmp}/dir.toml"), {"dir.toml/x": ""}, names="dir.toml"),
@@ -190,8 +204,17 @@ def rig_case(id, field, says=None, via="preset", text=None, **parts) -> Case:
         files["p.toml"] = preset(top='clips = ["walk"]\nrigs = ["{tmp}/bad-rig.toml"]')
         argv = RUN + ("--preset", "{tmp}/p.toml")
     elif via == "observe":
-        argv = ("observe", "--clip", "walk", "--rig", "{tmp}/bad-rig.toml", "--out", "{tmp}/out/o.npz",
-                "--cache", "{tmp}/cache")
+        argv = (
+            "observe",
+            "--clip",
+            "walk",
+            "--rig",
+            "{tmp}/bad-rig.toml",
+            "--out",
+            "{tmp}/out/o.npz",
+            "--cache",
+            "{tmp}/cache",
+        )
     else:
         argv = ("render", "--clip", "walk", "--rig", "{tmp}/bad-rig.toml", "--cache", "{tmp}/cache")
     return Case(f"{id}-via-{via}", argv, files, names="bad-rig.toml", field=field, says=says)
@@ -222,6 +245,7 @@ def test_rig_files(case, tmp_path, capsys, monkeypatch):
 
 # ---- 3. scene files ------------------------------------------------------------------------------
 
+
 def scene_case(id, field, old, new, says=None, via="preset") -> Case:
     assert old in STUDIO, old
     files = {"bad-scene.toml": STUDIO.replace(old, new, 1)}
@@ -229,8 +253,17 @@ def scene_case(id, field, old, new, says=None, via="preset") -> Case:
         files["p.toml"] = preset(render='rigs = ["mono-front"]\nscene = "{tmp}/bad-scene.toml"')
         argv = RUN + ("--preset", "{tmp}/p.toml")
     else:
-        argv = ("render", "--clip", "walk", "--rig", "mono-front", "--scene", "{tmp}/bad-scene.toml",
-                "--cache", "{tmp}/cache")
+        argv = (
+            "render",
+            "--clip",
+            "walk",
+            "--rig",
+            "mono-front",
+            "--scene",
+            "{tmp}/bad-scene.toml",
+            "--cache",
+            "{tmp}/cache",
+        )
     return Case(f"{id}-via-{via}", argv, files, names="bad-scene.toml", field=field, says=says)
 
 
@@ -239,8 +272,9 @@ SCENE_CASES = [
     scene_case("negative-size", "floor.size_m", "size_m = 12.0", "size_m = -12.0"),
     scene_case("negative-size", "floor.size_m", "size_m = 12.0", "size_m = -12.0", via="render"),
     scene_case("nan-roughness", "floor.roughness", "roughness = 0.6", "roughness = nan"),
-    scene_case("light-target-is-centre", "lights[0].target_m", "target_m = [0.0, 1.0, 0.0]",
-               "target_m = [3.0, 4.0, 3.0]"),
+    scene_case(
+        "light-target-is-centre", "lights[0].target_m", "target_m = [0.0, 1.0, 0.0]", "target_m = [3.0, 4.0, 3.0]"
+    ),
     scene_case("render-preset-unknown-key", "render.quick.sppp", "spp = 4\n", "sppp = 4\n"),
     scene_case("subframes-above-spp", "subframes", "subframes = 2\n", "subframes = 8\n"),
     scene_case("subframes-above-spp", "subframes", "subframes = 2\n", "subframes = 8\n", via="render"),
@@ -275,8 +309,11 @@ Frames: {frames}
 Frame Time: {frame_time}
 {motion}
 """
-GOOD_ROWS = ["0.0 90.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0", "1.0 90.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0",
-             "2.0 90.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0"]
+GOOD_ROWS = [
+    "0.0 90.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0",
+    "1.0 90.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0",
+    "2.0 90.0 0.0 0.0 0.0 0.0 0.0 0.0 0.0",
+]
 
 
 def bvh(offset="10.0", frames=3, frame_time="0.0333333", rows=GOOD_ROWS) -> str:
@@ -289,8 +326,17 @@ def clip_case(id, text, says=None, via="clips") -> Case:
         argv = ("clips", "--export", "{tmp}/bad.bvh", "{tmp}/out/clip.bvh")
         files["out/.keep"] = ""
     else:
-        argv = ("observe", "--clip", "{tmp}/bad.bvh", "--rig", "mono-front", "--out", "{tmp}/out/o.npz",
-                "--cache", "{tmp}/cache")
+        argv = (
+            "observe",
+            "--clip",
+            "{tmp}/bad.bvh",
+            "--rig",
+            "mono-front",
+            "--out",
+            "{tmp}/out/o.npz",
+            "--cache",
+            "{tmp}/cache",
+        )
     # A clip file has no keys: the line number is the field.
     return Case(f"{id}-via-{via}", argv, files, names="bad.bvh:", says=says)
 
@@ -303,8 +349,7 @@ CLIP_CASES = [
     clip_case("frame-time-1e7", bvh(frame_time="1e7"), "Frame Time"),
     clip_case("offset-1e300", bvh(offset="1e300")),
     clip_case("nan-in-motion", bvh(rows=GOOD_ROWS[:2] + ["2.0 nan 0.0 0.0 0.0 0.0 0.0 0.0 0.0"])),
-    clip_case("non-numeric-value", bvh(rows=GOOD_ROWS[:2] + ["2.0 ninety 0.0 0.0 0.0 0.0 0.0 0.0 0.0"]),
-              "non-numeric"),
+    clip_case("non-numeric-value", bvh(rows=GOOD_ROWS[:2] + ["2.0 ninety 0.0 0.0 0.0 0.0 0.0 0.0 0.0"]), "non-numeric"),
     clip_case("short-motion-row", bvh(rows=GOOD_ROWS[:2] + ["2.0 90.0"]), "expected 9 values"),
     clip_case("no-motion-section", bvh()[: bvh().index("MOTION")].replace("\nMOTION", "")),
     clip_case("nan-in-motion", bvh(rows=GOOD_ROWS[:2] + ["2.0 nan 0.0 0.0 0.0 0.0 0.0 0.0 0.0"]), via="observe"),
@@ -327,11 +372,18 @@ INDEX = json.dumps({"format": 1, "tasks": [{"task_id": "t"}]})
 SOLVE = ("solve-tasks", "{tmp}/tasks-dir", "--method", "dlt")
 
 CALIBRATION_CASES = [
-    Case("solve-tasks-task-json-not-json", SOLVE,
-         {"tasks-dir/index.json": INDEX, "tasks-dir/tasks/t/task.json": "{not json"}, names="task.json"),
-    Case("solve-tasks-calibration-not-json", SOLVE,
-         {"tasks-dir/index.json": INDEX, "tasks-dir/tasks/t/task.json": "{}",
-          "tasks-dir/tasks/t/calibration.json": "{"}, names="tasks/t/"),
+    Case(
+        "solve-tasks-task-json-not-json",
+        SOLVE,
+        {"tasks-dir/index.json": INDEX, "tasks-dir/tasks/t/task.json": "{not json"},
+        names="task.json",
+    ),
+    Case(
+        "solve-tasks-calibration-not-json",
+        SOLVE,
+        {"tasks-dir/index.json": INDEX, "tasks-dir/tasks/t/task.json": "{}", "tasks-dir/tasks/t/calibration.json": "{"},
+        names="tasks/t/",
+    ),
 ]
 
 
@@ -357,14 +409,19 @@ FLAG_CASES = [
     Case("observe-noise-nan", OBSERVE + ("--noise-px", "nan"), field="--noise-px"),
     Case("observe-width-height-zero", OBSERVE + ("--width", "0", "--height", "0"), field="--width"),
     Case("observe-unknown-observer", OBSERVE + ("--observer", "eyes"), field="--observer"),
-    Case("observe-unknown-clip", ("observe", "--clip", "nope", "--rig", "mono-front", "--out", "{tmp}/out/o.npz",
-                                  "--cache", "{tmp}/cache"), says="nope"),
-    Case("observe-unknown-rig", ("observe", "--clip", "walk", "--rig", "nope", "--out", "{tmp}/out/o.npz",
-                                 "--cache", "{tmp}/cache"), says="nope"),
+    Case(
+        "observe-unknown-clip",
+        ("observe", "--clip", "nope", "--rig", "mono-front", "--out", "{tmp}/out/o.npz", "--cache", "{tmp}/cache"),
+        says="nope",
+    ),
+    Case(
+        "observe-unknown-rig",
+        ("observe", "--clip", "walk", "--rig", "nope", "--out", "{tmp}/out/o.npz", "--cache", "{tmp}/cache"),
+        says="nope",
+    ),
     Case("run-method-bad-argument", RUN + ("--method", "lowpass(taylor,-6)"), field="--method"),
     Case("run-method-unknown", RUN + ("--method", "nope"), field="--method", says="nope"),
-    Case("run-scheduler-closed-port", RUN + ("--scheduler", f"tcp://127.0.0.1:{_closed_port()}"),
-         field="--scheduler"),
+    Case("run-scheduler-closed-port", RUN + ("--scheduler", f"tcp://127.0.0.1:{_closed_port()}"), field="--scheduler"),
     Case("run-scheduler-bad-port", RUN + ("--scheduler", "tcp://127.0.0.1:port"), field="--scheduler"),
     Case("run-jobs-zero", RUN + ("--jobs", "0"), field="--jobs"),
     Case("run-unknown-preset", RUN + ("--preset", "nope"), names="nope.toml"),
@@ -372,10 +429,16 @@ FLAG_CASES = [
     Case("analyze-samples-zero", ("analyze", "--samples", "0"), field="--samples"),
     Case("analyze-focal-not-a-number", ("analyze", "--focal-px", "wide"), field="--focal-px"),
     Case("analyze-elevation-inf", ("analyze", "--elevations-deg", "inf"), field="--elevations-deg"),
-    Case("render-set-no-equals", ("render", "--clip", "walk", "--rig", "mono-front", "--set", "spp",
-                                  "--cache", "{tmp}/cache"), field="spp"),
-    Case("render-set-bad-key", ("render", "--clip", "walk", "--rig", "mono-front", "--set", "spq=4",
-                                "--cache", "{tmp}/cache"), field="spq"),
+    Case(
+        "render-set-no-equals",
+        ("render", "--clip", "walk", "--rig", "mono-front", "--set", "spp", "--cache", "{tmp}/cache"),
+        field="spp",
+    ),
+    Case(
+        "render-set-bad-key",
+        ("render", "--clip", "walk", "--rig", "mono-front", "--set", "spq=4", "--cache", "{tmp}/cache"),
+        field="spq",
+    ),
     Case("unknown-flag", RUN + ("--fast",), says="--fast"),
     Case("check-plugin-coverage-200", ("check-plugin", "dlt", "--min-coverage", "200"), field="--min-coverage"),
 ]
@@ -408,33 +471,74 @@ GATE = ("gate", "{tmp}/run", "--baseline", "{tmp}/base.json")
 
 FOLDER_CASES = [
     Case("report-no-run-json", REPORT, {"run/results.csv": EMPTY_TABLE}, names="run.json", says="no run.json"),
-    Case("report-run-json-not-json", REPORT, {"run/run.json": "{not json", "run/results.csv": EMPTY_TABLE},
-         names="run.json", says="not valid JSON"),
-    Case("report-run-json-a-list", REPORT, {"run/run.json": "[]", "run/results.csv": EMPTY_TABLE},
-         names="run.json"),
-    Case("report-truncated-parquet", REPORT, {"run/run.json": RUN_JSON, "run/results.parquet": b"PAR1\x00\x01garbage"},
-         names="results.parquet", says="unreadable"),
-    Case("report-table-missing-column", REPORT,
-         {"run/run.json": RUN_JSON, "run/results.csv": EMPTY_TABLE.replace(RESULT_COLUMNS[0] + ",", "", 1)},
-         names="results.csv", field=RESULT_COLUMNS[0]),
+    Case(
+        "report-run-json-not-json",
+        REPORT,
+        {"run/run.json": "{not json", "run/results.csv": EMPTY_TABLE},
+        names="run.json",
+        says="not valid JSON",
+    ),
+    Case("report-run-json-a-list", REPORT, {"run/run.json": "[]", "run/results.csv": EMPTY_TABLE}, names="run.json"),
+    Case(
+        "report-truncated-parquet",
+        REPORT,
+        {"run/run.json": RUN_JSON, "run/results.parquet": b"PAR1\x00\x01garbage"},
+        names="results.parquet",
+        says="unreadable",
+    ),
+    Case(
+        "report-table-missing-column",
+        REPORT,
+        {"run/run.json": RUN_JSON, "run/results.csv": EMPTY_TABLE.replace(RESULT_COLUMNS[0] + ",", "", 1)},
+        names="results.csv",
+        field=RESULT_COLUMNS[0],
+    ),
     Case("report-empty-folder", REPORT, {"run/.keep": ""}, names="results.parquet"),
     Case("report-run-folder-missing", ("report", "{tmp}/none", "--out", "{tmp}/rep"), names="none"),
-    Case("gate-baseline-not-json", GATE, {"base.json": "{", "run/run.json": RUN_JSON}, names="base.json",
-         says="JSON"),
-    Case("gate-baseline-empty-values", GATE, {"base.json": baseline(values={}), "run/run.json": RUN_JSON},
-         names="base.json", field="values"),
-    Case("gate-baseline-alpha-a-word", GATE,
-         {"base.json": baseline(tolerances={**BASELINE["tolerances"], "alpha": "low"}), "run/run.json": RUN_JSON},
-         names="base.json", field="tolerances.alpha"),
-    Case("gate-baseline-values-a-list", GATE, {"base.json": baseline(values=[]), "run/run.json": RUN_JSON},
-         names="base.json", field="values"),
-    Case("gate-baseline-value-a-word", GATE,
-         {"base.json": baseline(values={k: {**v, "value": "big"} for k, v in BASELINE["values"].items()}),
-          "run/run.json": RUN_JSON}, names="base.json", field="value"),
-    Case("gate-baseline-missing", ("gate", "{tmp}/run", "--baseline", "{tmp}/none.json"),
-         {"run/run.json": RUN_JSON}, names="none.json"),
-    Case("gate-run-json-not-json", ("gate", "{tmp}/run", "--baseline", str(REPO / "reports" / "baseline.json")),
-         {"run/run.json": "{not json", "run/results.csv": EMPTY_TABLE}, names="run.json"),
+    Case("gate-baseline-not-json", GATE, {"base.json": "{", "run/run.json": RUN_JSON}, names="base.json", says="JSON"),
+    Case(
+        "gate-baseline-empty-values",
+        GATE,
+        {"base.json": baseline(values={}), "run/run.json": RUN_JSON},
+        names="base.json",
+        field="values",
+    ),
+    Case(
+        "gate-baseline-alpha-a-word",
+        GATE,
+        {"base.json": baseline(tolerances={**BASELINE["tolerances"], "alpha": "low"}), "run/run.json": RUN_JSON},
+        names="base.json",
+        field="tolerances.alpha",
+    ),
+    Case(
+        "gate-baseline-values-a-list",
+        GATE,
+        {"base.json": baseline(values=[]), "run/run.json": RUN_JSON},
+        names="base.json",
+        field="values",
+    ),
+    Case(
+        "gate-baseline-value-a-word",
+        GATE,
+        {
+            "base.json": baseline(values={k: {**v, "value": "big"} for k, v in BASELINE["values"].items()}),
+            "run/run.json": RUN_JSON,
+        },
+        names="base.json",
+        field="value",
+    ),
+    Case(
+        "gate-baseline-missing",
+        ("gate", "{tmp}/run", "--baseline", "{tmp}/none.json"),
+        {"run/run.json": RUN_JSON},
+        names="none.json",
+    ),
+    Case(
+        "gate-run-json-not-json",
+        ("gate", "{tmp}/run", "--baseline", str(REPO / "reports" / "baseline.json")),
+        {"run/run.json": "{not json", "run/results.csv": EMPTY_TABLE},
+        names="run.json",
+    ),
 ]
 
 
@@ -448,24 +552,57 @@ def test_run_folders_and_baselines(case, tmp_path, capsys, monkeypatch):
 FILE = {"plain": "a regular file: nothing can be created below it\n"}
 
 OUTPUT_CASES = [
-    Case("run-out-under-a-file", ("run", "--out", "{tmp}/plain/out", "--cache", "{tmp}/cache"), FILE,
-         names="plain", field="--out"),
-    Case("run-cache-under-a-file", ("run", "--out", "{tmp}/out", "--cache", "{tmp}/plain/cache"), FILE,
-         names="plain", field="--cache"),
+    Case(
+        "run-out-under-a-file",
+        ("run", "--out", "{tmp}/plain/out", "--cache", "{tmp}/cache"),
+        FILE,
+        names="plain",
+        field="--out",
+    ),
+    Case(
+        "run-cache-under-a-file",
+        ("run", "--out", "{tmp}/out", "--cache", "{tmp}/plain/cache"),
+        FILE,
+        names="plain",
+        field="--cache",
+    ),
     Case("run-report-under-a-file", RUN + ("--report", "{tmp}/plain/rep"), FILE, names="plain", field="--report"),
-    Case("observe-out-under-a-file", ("observe", "--clip", "walk", "--rig", "mono-front", "--out",
-                                      "{tmp}/plain/o.npz", "--cache", "{tmp}/cache"), FILE,
-         names="plain", field="--out"),
-    Case("observe-out-is-a-folder", ("observe", "--clip", "walk", "--rig", "mono-front", "--out", "{tmp}/dir",
-                                     "--cache", "{tmp}/cache"), {"dir/x": ""}, names="dir", field="--out"),
-    Case("report-out-under-a-file", ("report", "{tmp}/run", "--out", "{tmp}/plain/rep"),
-         {**FILE, "run/run.json": RUN_JSON}, names="plain", field="--out"),
-    Case("analyze-out-under-a-file", ("analyze", "--out", "{tmp}/plain/table.csv"), FILE,
-         names="plain", field="--out"),
-    Case("clips-export-under-a-file", ("clips", "--export", "walk", "{tmp}/plain/walk.bvh"), FILE,
-         names="plain", field="--export"),
-    Case("gate-update-under-a-file", ("gate", "{tmp}/run", "--update", "--baseline", "{tmp}/plain/b.json"),
-         {**FILE, "run/run.json": RUN_JSON}, names="plain", field="--baseline"),
+    Case(
+        "observe-out-under-a-file",
+        ("observe", "--clip", "walk", "--rig", "mono-front", "--out", "{tmp}/plain/o.npz", "--cache", "{tmp}/cache"),
+        FILE,
+        names="plain",
+        field="--out",
+    ),
+    Case(
+        "observe-out-is-a-folder",
+        ("observe", "--clip", "walk", "--rig", "mono-front", "--out", "{tmp}/dir", "--cache", "{tmp}/cache"),
+        {"dir/x": ""},
+        names="dir",
+        field="--out",
+    ),
+    Case(
+        "report-out-under-a-file",
+        ("report", "{tmp}/run", "--out", "{tmp}/plain/rep"),
+        {**FILE, "run/run.json": RUN_JSON},
+        names="plain",
+        field="--out",
+    ),
+    Case("analyze-out-under-a-file", ("analyze", "--out", "{tmp}/plain/table.csv"), FILE, names="plain", field="--out"),
+    Case(
+        "clips-export-under-a-file",
+        ("clips", "--export", "walk", "{tmp}/plain/walk.bvh"),
+        FILE,
+        names="plain",
+        field="--export",
+    ),
+    Case(
+        "gate-update-under-a-file",
+        ("gate", "{tmp}/run", "--update", "--baseline", "{tmp}/plain/b.json"),
+        {**FILE, "run/run.json": RUN_JSON},
+        names="plain",
+        field="--baseline",
+    ),
 ]
 
 

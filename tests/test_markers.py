@@ -3,11 +3,17 @@
 import numpy as np
 import pytest
 
-from bench.observe.markers import (
-    MarkerDetectorSettings, assign_blobs, detect_blobs, detect_dataset, hue_distance_deg, marker_hues_from_colors,
-    marker_quality, rgb_to_hue_chroma,
-)
 from bench.body import MARKER_HUES_DEG, marker_colors
+from bench.observe.markers import (
+    MarkerDetectorSettings,
+    assign_blobs,
+    detect_blobs,
+    detect_dataset,
+    hue_distance_deg,
+    marker_hues_from_colors,
+    marker_quality,
+    rgb_to_hue_chroma,
+)
 
 HUES = marker_hues_from_colors(marker_colors(18))
 
@@ -18,7 +24,7 @@ def _disc_image(centres_px, radius_px=2.5, blur_px=(0.0, 0.0), size=(48, 64), su
     h, w = size
     markers = range(len(centres_px)) if markers is None else markers
     s = supersample
-    v, u = (np.mgrid[0:h * s, 0:w * s] + 0.5) / s - 0.5
+    v, u = (np.mgrid[0 : h * s, 0 : w * s] + 0.5) / s - 0.5
     img = np.full((h * s, w * s, 3), 0.1)
     colours = 0.9 * marker_colors(18)
     times = np.linspace(-0.5, 0.5, 9)
@@ -26,7 +32,7 @@ def _disc_image(centres_px, radius_px=2.5, blur_px=(0.0, 0.0), size=(48, 64), su
         cover = np.zeros((h * s, w * s))
         for t in times:  # position at time t: c + b t + b t^2 (not symmetric: blur shifts the centroid)
             cu, cv = centres_px[j] + np.asarray(blur_px) * (t + t * t - 1 / 12)
-            cover += ((u - cu) ** 2 + (v - cv) ** 2 <= radius_px ** 2) / len(times)
+            cover += ((u - cu) ** 2 + (v - cv) ** 2 <= radius_px**2) / len(times)
         img = img * (1 - cover[..., None]) + cover[..., None] * colours[j]
     return img.reshape(h, s, w, s, 3).mean(axis=(1, 3))
 
@@ -86,14 +92,17 @@ def test_blur_error_grows_along_the_motion():
 @pytest.fixture(scope="module")
 def stereo_render(tmp_path_factory):
     pytest.importorskip("mitsuba")
+    from bench.config import load_rig
     from bench.motion.catalog import find_clip
     from bench.render import RenderRequest, build_rendered_dataset
-    from bench.config import load_rig
 
     ds, _ = build_rendered_dataset(
-        find_clip("walk"), load_rig("stereo", overrides={"width_px": 160, "height_px": 120}),
+        find_clip("walk"),
+        load_rig("stereo", overrides={"width_px": 160, "height_px": 120}),
         RenderRequest(preset="quick", overrides={"motion_blur": False, "rolling_shutter": False, "sensor": False}),
-        tmp_path_factory.mktemp("markers"), progress=False)
+        tmp_path_factory.mktemp("markers"),
+        progress=False,
+    )
     return ds
 
 
@@ -130,23 +139,27 @@ def _cover(img, mask, grey=0.3):
 def test_partly_covered_marker_located_by_its_free_arc():
     rng = np.random.default_rng(1)
     centres = np.stack([8 + 12 * np.arange(6), np.full(6, 16.0)], axis=1) + rng.uniform(-0.5, 0.5, (6, 2))
-    centres[5] = centres[4] + [4.5, 1.0]   # marker 5 in front of marker 4, hiding a third of it
+    centres[5] = centres[4] + [4.5, 1.0]  # marker 5 in front of marker 4, hiding a third of it
     h, w, s = 32, 80, 8
     img = _disc_image(centres, radius_px=4.0, size=(h, w), supersample=s)
-    v, u = (np.mgrid[0:h * s, 0:w * s] + 0.5) / s - 0.5
+    v, u = (np.mgrid[0 : h * s, 0 : w * s] + 0.5) / s - 0.5
     bar = ((u < centres[0, 0] - 1.5) & (u > 0)) | ((v > centres[1, 1] + 1.2) & (np.abs(u - centres[1, 0]) < 6))
     img = _cover(img, bar.reshape(h, s, w, s).mean(axis=(1, 3)))  # grey body in front of markers 0 and 1
     which, _ = assign_blobs(fit := detect_blobs(img, HUES), HUES, np.full((18, 2), np.nan), np.ones(18))
-    cen, _ = assign_blobs(plain := detect_blobs(img, HUES, MarkerDetectorSettings(circle_fit=False)), HUES,
-                          np.full((18, 2), np.nan), np.ones(18))
+    cen, _ = assign_blobs(
+        plain := detect_blobs(img, HUES, MarkerDetectorSettings(circle_fit=False)),
+        HUES,
+        np.full((18, 2), np.nan),
+        np.ones(18),
+    )
     assert np.all(which[:6] >= 0) and np.all(cen[:6] >= 0)
     err_fit = np.linalg.norm(fit.uv_px[which[:6]] - centres, axis=1)
     err_cen = np.linalg.norm(plain.uv_px[cen[:6]] - centres, axis=1)
     covered = [0, 1, 4]
-    assert np.all(err_cen[covered] > 0.8)            # a crescent's centroid is biased ...
+    assert np.all(err_cen[covered] > 0.8)  # a crescent's centroid is biased ...
     assert np.all(err_fit <= 0.5) and np.all(err_fit[covered] < 0.6 * err_cen[covered])  # ... the free arc less so
-    assert np.all(err_fit[[2, 3, 5]] <= 0.05)      # whole discs (and the one in front) exact
-    assert fit.d_px[which[covered]].min() > fit.d_px[which[[2, 3]]].max()   # and its box is wider
+    assert np.all(err_fit[[2, 3, 5]] <= 0.05)  # whole discs (and the one in front) exact
+    assert fit.d_px[which[covered]].min() > fit.d_px[which[[2, 3]]].max()  # and its box is wider
 
 
 def test_seam_between_two_markers_is_not_a_third_marker():
@@ -156,7 +169,7 @@ def test_seam_between_two_markers_is_not_a_third_marker():
     centres[a], centres[b] = [20.3, 24.2], [27.9, 24.7]
     img = _disc_image(centres, radius_px=3.8, markers=[a, b])
     hue, chroma = rgb_to_hue_chroma(img)
-    assert np.any((hue_distance_deg(hue, HUES[mid]) < 10) & (chroma > 0.2))   # the seam looks like `mid`
+    assert np.any((hue_distance_deg(hue, HUES[mid]) < 10) & (chroma > 0.2))  # the seam looks like `mid`
     blobs = detect_blobs(img, HUES)
     which, _ = assign_blobs(blobs, HUES, np.full((18, 2), np.nan), np.ones(18))
     assert which[a] >= 0 and which[b] >= 0 and which[mid] == -1

@@ -57,6 +57,7 @@ class Obs:
 
 # --- position -------------------------------------------------------------------------------
 
+
 def test_mpjpe_world_and_groups():
     gt = still_pose()
     pred = gt.copy()
@@ -131,6 +132,7 @@ def test_pck_and_auc_hand_computed():
 
 # --- skeleton and ambiguity ------------------------------------------------------------------
 
+
 def test_bone_length_error_and_spread():
     gt = np.zeros((4, 2, 3))
     gt[:, 1, 1] = 0.5  # one 0.5 m bone
@@ -149,7 +151,8 @@ def test_canonical_bones_belong_to_their_child_group():
     assert value(scores, "bone_length_error", "arms") == pytest.approx(0.0)
     assert value(scores, "bone_length_error", "legs") > 0
     assert value(scores, "bone_length_error", "all") == pytest.approx(
-        value(scores, "bone_length_error", "legs") * 8 / (J - 1))
+        value(scores, "bone_length_error", "legs") * 8 / (J - 1)
+    )
 
 
 def _direction(deg_towards_z):
@@ -170,8 +173,9 @@ def test_wrong_fork_rate():
     bones = [[0, 1], [1, 2]]
     ctx = MetricContext(joint_names=("a", "b", "c"), bones=bones, cameras=[cam])
     assert score("wrong_fork_rate", gt, pred, ctx) == pytest.approx(25.0)  # 1 of 2 frames x 2 bones
-    strict = MetricContext(joint_names=("a", "b", "c"), bones=bones, cameras=[cam],
-                           settings=MetricSettings(fork_angle_deg=20.0))
+    strict = MetricContext(
+        joint_names=("a", "b", "c"), bones=bones, cameras=[cam], settings=MetricSettings(fork_angle_deg=20.0)
+    )
     assert score("wrong_fork_rate", gt, pred, strict) == pytest.approx(50.0)
     side = Pinhole(np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]), np.array([0.0, 0.0, 5.0]))
     both = MetricContext(joint_names=("a", "b", "c"), bones=bones, cameras=[cam, side])
@@ -267,6 +271,7 @@ def test_a_held_failed_frame_then_a_jump_is_a_pop():
 
 # --- acceleration and jerk ---------------------------------------------------------------------
 
+
 def test_accel_error_units():
     fps = 50.0
     gt = still_pose(8)
@@ -276,7 +281,7 @@ def test_accel_error_units():
     windows = (8 - 2) * J
     per_frame = (10 + 20 + 10) / windows
     assert score("accel_error_per_frame", gt, pred, ctx) == pytest.approx(per_frame)
-    assert score("accel_error", gt, pred, ctx) == pytest.approx(per_frame / 1000 * fps ** 2)
+    assert score("accel_error", gt, pred, ctx) == pytest.approx(per_frame / 1000 * fps**2)
 
 
 def test_jerk_of_a_cubic_is_six_c():
@@ -293,12 +298,16 @@ def test_jerk_of_a_cubic_is_six_c():
 
 # --- bands -------------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("n", [1, 2, 3, 5, 17, 40, 300, 2000])
 def test_band_identity_on_random_signals(n):
     rng = np.random.default_rng(n)
     # white, random-walk (drift-heavy) and mixed signals
-    signals = [rng.normal(size=(n, 4, 3)), np.cumsum(rng.normal(size=(n, 4, 3)), axis=0),
-               rng.normal(size=(n, 4, 3)) + np.sin(np.arange(n) / 60 * 2 * np.pi * 1.0)[:, None, None]]
+    signals = [
+        rng.normal(size=(n, 4, 3)),
+        np.cumsum(rng.normal(size=(n, 4, 3)), axis=0),
+        rng.normal(size=(n, 4, 3)) + np.sin(np.arange(n) / 60 * 2 * np.pi * 1.0)[:, None, None],
+    ]
     for sig in signals:
         p = band_powers(sig, 60.0)
         assert np.allclose(p[:3].sum(axis=0), p[3], rtol=1e-9, atol=1e-12)
@@ -315,7 +324,7 @@ def test_band_identity_through_evaluate_on_random_error():
     scores = evaluate(gt, pred, MetricContext(fps=60.0), names)
     for group in JOINT_GROUPS:
         d, w, j, e = (value(scores, m, group) for m in names)
-        assert d ** 2 + w ** 2 + j ** 2 == pytest.approx(e ** 2, rel=0.03)
+        assert d**2 + w**2 + j**2 == pytest.approx(e**2, rel=0.03)
         assert min(d, w, j) > 0
 
 
@@ -359,6 +368,7 @@ def test_cutoff_above_nyquist_leaves_band_empty():
 
 
 # --- pops ---------------------------------------------------------------------------------------
+
 
 def _pop_clip(fps, pop_frame_time_s=1.0, smooth_speed_m_s=1.0):
     """2 s of a still pose; error = a smooth 2 Hz sway of the given peak speed on every joint
@@ -408,6 +418,7 @@ def test_pop_max_jump_value_and_step_frame():
 
 # --- foot-slide ---------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("fps", [30.0, 60.0])
 def test_foot_slide_units(fps):
     n = int(2 * fps)
@@ -446,6 +457,7 @@ def test_foot_slide_relative_to_a_moving_truth():
 
 # --- registry and evaluate ----------------------------------------------------------------------
 
+
 def test_registry_declarations():
     units = {m.unit for m in REGISTRY.values()}
     assert units <= {"mm", "mm/frame²", "m/s²", "m/s³", "mm/s", "mm/frame", "degrees", "px", "%", "1/min"}
@@ -474,8 +486,7 @@ def test_perfect_prediction_scores_zero_error():
     for s in evaluate(gt, gt, ctx):
         if s.metric in ("pck3d_150", "auc_pck3d", "coverage"):
             assert s.value == pytest.approx(100.0)
-        elif s.metric in ("jerk", "foot_slide_abs", "foot_slide_per_frame", "bone_length_spread",
-                          "reprojection_error"):
+        elif s.metric in ("jerk", "foot_slide_abs", "foot_slide_per_frame", "bone_length_spread", "reprojection_error"):
             assert s.value >= 0  # properties of the truth itself / of observation noise
         elif s.metric == "pop_max_jump":
             assert s.value == pytest.approx(0.0, abs=1e-6)
@@ -484,6 +495,7 @@ def test_perfect_prediction_scores_zero_error():
 
 
 # --- selftest and CLI ---------------------------------------------------------------------------
+
 
 def test_selftest_passes_on_the_default_clip():
     from bench.metrics.selftest import DOMINANCE, OWN_METRIC, run_selftest, selftest_result
@@ -527,8 +539,9 @@ def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
     from bench.metrics.base import REGISTRY as registry
     from bench.metrics.selftest import selftest_result
 
-    blind = registry["pops_per_min"].__class__(**{**registry["pops_per_min"].__dict__,
-                                                  "compute": lambda ws, joints: 0.0})
+    blind = registry["pops_per_min"].__class__(
+        **{**registry["pops_per_min"].__dict__, "compute": lambda ws, joints: 0.0}
+    )
     monkeypatch.setitem(registry, "pops_per_min", blind)
     assert not selftest_result().passed
     assert temporal.pops_per_min  # the real function is untouched
@@ -577,7 +590,7 @@ def test_band_identity_on_a_real_clip(cmu_dir):
     ctx = MetricContext.for_motion(gt)
     scores = evaluate(gt.positions_m, pred, ctx)
     d, w, j, e = (value(scores, m) for m in ("drift_rms", "wobble_error_rms", "jitter_error_rms", "error_rms"))
-    assert d ** 2 + w ** 2 + j ** 2 == pytest.approx(e ** 2, rel=0.03)
+    assert d**2 + w**2 + j**2 == pytest.approx(e**2, rel=0.03)
 
 
 def test_lowpass_runs_matches_per_run_lowpass():
@@ -606,14 +619,18 @@ def test_horn_procrustes_matches_svd_including_reflections():
     mirror = np.arange(n) % 3 == 0  # a noisy mirror image: the best orthogonal map is a reflection
     target[mirror] = source[mirror] * [-1.0, 1.0, 1.0] * 1.3 + rng.normal(scale=0.05, size=(mirror.sum(), j, 3))
     similar = np.arange(n) % 3 == 1  # a noisy similarity transform
-    target[similar] = 0.7 * source[similar] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T \
-        + 2.0 + rng.normal(scale=0.01, size=(similar.sum(), j, 3))
+    target[similar] = (
+        0.7 * source[similar] @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).T
+        + 2.0
+        + rng.normal(scale=0.01, size=(similar.sum(), j, 3))
+    )
     source[-5:] = np.linspace(0, 1, j)[None, :, None] * [1.0, 2.0, 3.0]  # collinear: degenerate rotation
     reference = np.linalg.norm(similarity_procrustes(source, target) - target, axis=-1)
     np.testing.assert_allclose(procrustes_errors(source, target), reference, rtol=1e-9, atol=1e-12)
 
 
 # --- the batched, time-last fast paths against their per-run references ------------------------
+
 
 def _runs_with_gaps(lengths):
     """(start, stop) runs of the given lengths, one failed frame between neighbours."""
@@ -636,8 +653,8 @@ def test_run_lowpasses_match_per_run_band_signals(fps):
     low, below = run_lowpasses(x, _runs_with_gaps(lengths), fps, 1.0, 6.0, 6)
     off = 0
     for m in lengths:
-        ref = band_signals(x[:, off:off + m].T, fps, 1.0, 6.0, 6)  # [m, C] each
-        got = (low[:, off:off + m], (below - low)[:, off:off + m], (x - below)[:, off:off + m])
+        ref = band_signals(x[:, off : off + m].T, fps, 1.0, 6.0, 6)  # [m, C] each
+        got = (low[:, off : off + m], (below - low)[:, off : off + m], (x - below)[:, off : off + m])
         for r, g in zip(ref, got):
             np.testing.assert_allclose(g.T, r, rtol=1e-12, atol=1e-14 * np.abs(x).max())
         off += m
@@ -663,8 +680,15 @@ def test_count_below_equals_searchsorted():
     rng = np.random.default_rng(2)
     for steps, top in ((31, 150.0), (2, 1.0), (7, 0.3), (101, 149.99)):
         thr = np.linspace(0.0, top, steps)
-        v = np.concatenate([rng.uniform(-10.0, 1.5 * top, 10000), thr, np.nextafter(thr, np.inf),
-                            np.nextafter(thr, -np.inf), [-1e300, 1e300, 0.0, -0.0]])
+        v = np.concatenate(
+            [
+                rng.uniform(-10.0, 1.5 * top, 10000),
+                thr,
+                np.nextafter(thr, np.inf),
+                np.nextafter(thr, -np.inf),
+                [-1e300, 1e300, 0.0, -0.0],
+            ]
+        )
         np.testing.assert_array_equal(_count_below(thr, v), np.searchsorted(thr, v, side="left"))
 
 
@@ -681,14 +705,13 @@ def test_valid_windows_are_the_valid_frame_windows():
     frames = ws.valid_frames()
     for width in (2, 3, 4):
         full = ws.window_valid(width)  # [F - width + 1], window start frames
-        np.testing.assert_array_equal(frames[:len(frames) - width + 1][ws.valid_windows(width)],
-                                      np.flatnonzero(full))
+        np.testing.assert_array_equal(frames[: len(frames) - width + 1][ws.valid_windows(width)], np.flatnonzero(full))
     np.testing.assert_array_equal(ws.valid, np.isfinite(gt).all(axis=(1, 2)))  # failed frames are scored
     held = pred.copy()
     for f in range(1, 400):  # the hold policy, frame by frame
         if np.isnan(held[f]).any():
             held[f] = held[f - 1]
-    held[:np.flatnonzero(~np.isnan(pred).any(axis=(1, 2)))[0]] = pred[~np.isnan(pred).any(axis=(1, 2))][0]
+    held[: np.flatnonzero(~np.isnan(pred).any(axis=(1, 2)))[0]] = pred[~np.isnan(pred).any(axis=(1, 2))][0]
     np.testing.assert_array_equal(ws.pred, held)
     jumps = np.linalg.norm(np.diff(held - gt, axis=0), axis=-1)  # the error jumps, by their definition
     jumps[~ws.window_valid(2)] = 0.0

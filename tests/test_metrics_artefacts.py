@@ -10,7 +10,6 @@ from scipy.signal import butter, filtfilt
 from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_signals, evaluate
 from bench.metrics.base import Workspace, hold_failed_frames
 from bench.metrics.temporal import follow_split
-
 from test_metrics import IX, J, score, value  # noqa: F401 - shared helpers
 
 
@@ -48,6 +47,7 @@ BANDS = ["jitter_rms", "wobble_rms", "damping", "damping_mid", "jitter_error_rms
 
 # --- added vs removed -------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("gain", [0.0, 0.25, 0.6, 1.0])
 def test_a_uniform_loss_of_the_high_band_is_damping_not_jitter(gain):
     """pred keeps a share G of the truth's 15 Hz shake: damping = 100 (1 - G) %, nothing added."""
@@ -70,7 +70,7 @@ def test_amplifying_the_truths_high_band_is_added_motion():
     scores = evaluate(gt, pred, MetricContext(fps=60.0), BANDS)
     assert value(scores, "damping") == 0.0
     g_high = band_signals(gt - still, 60.0)[2]  # the truth's own band signal (edges included)
-    expected = 0.5 * 1000 * np.sqrt((g_high ** 2).sum() / (gt.shape[0] * J))
+    expected = 0.5 * 1000 * np.sqrt((g_high**2).sum() / (gt.shape[0] * J))
     assert value(scores, "jitter_rms") == pytest.approx(expected, rel=1e-6)
     assert expected == pytest.approx(0.5 * 20 / np.sqrt(2) / np.sqrt(J), rel=0.01)
 
@@ -83,8 +83,8 @@ def test_noise_on_a_still_truth_is_all_added():
     pred = gt + rng.normal(0.0, 0.004, gt.shape)
     scores = evaluate(gt, pred, MetricContext(fps=60.0), BANDS + ["wobble_error_rms"])
     _, mid, high = band_signals(pred - gt, 60.0)
-    assert value(scores, "jitter_rms") == pytest.approx(1000 * np.sqrt((high ** 2).sum() / (600 * J)), rel=1e-9)
-    assert value(scores, "wobble_rms") == pytest.approx(1000 * np.sqrt((mid ** 2).sum() / (600 * J)), rel=1e-9)
+    assert value(scores, "jitter_rms") == pytest.approx(1000 * np.sqrt((high**2).sum() / (600 * J)), rel=1e-9)
+    assert value(scores, "wobble_rms") == pytest.approx(1000 * np.sqrt((mid**2).sum() / (600 * J)), rel=1e-9)
     assert value(scores, "damping") == 0.0 and value(scores, "damping_mid") == 0.0
     # and inside the bands, the added RMS is the error-band RMS (band energy ≈ band power)
     assert value(scores, "jitter_rms") == pytest.approx(value(scores, "jitter_error_rms"), rel=0.03)
@@ -110,7 +110,7 @@ def test_single_gain_model_by_hand():
     assert (alpha < 1).all() and (alpha > 0).all()
     scores = evaluate(gt, pred, ctx, BANDS)
     assert value(scores, "jitter_rms") == pytest.approx(1000 * np.sqrt(added.sum() / (n * J)), rel=1e-6)
-    assert value(scores, "damping") == pytest.approx(100 * np.sqrt(removed.sum() / (gnorm ** 2).sum()), rel=1e-6)
+    assert value(scores, "damping") == pytest.approx(100 * np.sqrt(removed.sum() / (gnorm**2).sum()), rel=1e-6)
 
 
 def _explicit_split(g, e, taps, spacing):
@@ -118,22 +118,33 @@ def _explicit_split(g, e, taps, spacing):
     u_k[t] = ĝ[t - k spacing] + ĝ[t + k spacing] (ĝ: g odd-reflected past both ends), per joint."""
     m = g.shape[-1]
     pad = taps * spacing
-    ext = np.concatenate([2 * g[..., :1] - g[..., pad:0:-1], g, 2 * g[..., -1:] - g[..., -2:-pad - 2:-1]], axis=-1) \
-        if pad else g
+    ext = (
+        np.concatenate([2 * g[..., :1] - g[..., pad:0:-1], g, 2 * g[..., -1:] - g[..., -2 : -pad - 2 : -1]], axis=-1)
+        if pad
+        else g
+    )
     out = []
     for j in range(g.shape[1]):
         cols = [g[:, j]]
         for k in range(1, taps + 1):
             d = k * spacing
-            cols.append(ext[:, j, pad - d:pad - d + m] + ext[:, j, pad + d:pad + d + m])
+            cols.append(ext[:, j, pad - d : pad - d + m] + ext[:, j, pad + d : pad + d + m])
         u = np.stack([c.ravel() for c in cols], axis=1)  # [3 m, K + 1]
         p = (g[:, j] + e[:, j]).ravel()  # the prediction's band signal
         alpha, *_ = np.linalg.lstsq(u, p, rcond=None)
         q = u @ alpha
         r = p - q
         gn, qn = np.linalg.norm(g[:, j]), np.linalg.norm(q)
-        out.append([gn ** 2, np.sum(e[:, j] ** 2), r @ r, np.sum((q - g[:, j].ravel()) ** 2),
-                    r @ r + max(qn - gn, 0.0) ** 2, max(gn - qn, 0.0) ** 2])
+        out.append(
+            [
+                gn**2,
+                np.sum(e[:, j] ** 2),
+                r @ r,
+                np.sum((q - g[:, j].ravel()) ** 2),
+                r @ r + max(qn - gn, 0.0) ** 2,
+                max(gn - qn, 0.0) ** 2,
+            ]
+        )
     return np.array(out).T  # [6, J]
 
 
@@ -161,7 +172,7 @@ def test_band_split_sums_over_runs():
     got = follow_split(g, e, lengths, 4, 2)
     expected, off = np.zeros((6, 2)), 0
     for m in lengths:  # runs too short for the kernel (under 4 K Δ frames) use fewer taps
-        expected += _explicit_split(g[..., off:off + m], e[..., off:off + m], min(4, m // 8), 2)
+        expected += _explicit_split(g[..., off : off + m], e[..., off : off + m], min(4, m // 8), 2)
         off += m
     np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-15)
 
@@ -185,13 +196,19 @@ def test_over_filtering_is_damping_and_noise_is_jitter_on_the_kick():
     motion = kick()
     gt, fps = motion.positions_m, motion.fps
     ctx = MetricContext.for_motion(motion)
-    noise = {s.metric: s.value for s in evaluate(gt, gt + np.random.default_rng(0).normal(0, 0.005, gt.shape),
-                                                   ctx, BANDS + ["pops_per_min"]) if s.group == "all"}
+    noise = {
+        s.metric: s.value
+        for s in evaluate(gt, gt + np.random.default_rng(0).normal(0, 0.005, gt.shape), ctx, BANDS + ["pops_per_min"])
+        if s.group == "all"
+    }
     assert noise["damping"] < 5.0 and noise["jitter_rms"] > 5.0
     damping = []
     for cutoff in (10.0, 6.0, 3.0):
-        got = {s.metric: s.value for s in evaluate(gt, lowpass(gt, cutoff, fps), ctx, BANDS + ["pops_per_min"])
-               if s.group == "all"}
+        got = {
+            s.metric: s.value
+            for s in evaluate(gt, lowpass(gt, cutoff, fps), ctx, BANDS + ["pops_per_min"])
+            if s.group == "all"
+        }
         assert got["pops_per_min"] == 0.0
         assert got["jitter_rms"] <= 0.1 * noise["jitter_rms"], (cutoff, got)
         damping.append(got["damping"])
@@ -199,6 +216,7 @@ def test_over_filtering_is_damping_and_noise_is_jitter_on_the_kick():
 
 
 # --- pops -------------------------------------------------------------------------------------
+
 
 def fast_truth(fps=30.0, seconds=3.0, speed_m_s=4.0):
     """A still pose whose left ankle swings along x at up to `speed_m_s` (faster than the 2 m/s threshold)."""
@@ -283,6 +301,7 @@ def test_no_pop_means_a_zero_largest_pop():
 
 # --- failures count -----------------------------------------------------------------------------
 
+
 def test_hold_failed_frames():
     pred = np.arange(6, dtype=float)[:, None, None] * np.ones((6, 2, 3))
     answered = np.array([False, True, False, False, True, False])
@@ -332,9 +351,14 @@ def test_workspace_scores_held_frames_and_keeps_the_raw_prediction():
 
 
 def test_new_metrics_are_declared_with_units():
-    expected = {"damping": ("%", False), "damping_mid": ("%", False), "coverage": ("%", True),
-                "mpjpe_answered": ("mm", False), "wobble_error_rms": ("mm", False),
-                "jitter_error_rms": ("mm", False)}
+    expected = {
+        "damping": ("%", False),
+        "damping_mid": ("%", False),
+        "coverage": ("%", True),
+        "mpjpe_answered": ("mm", False),
+        "wobble_error_rms": ("mm", False),
+        "jitter_error_rms": ("mm", False),
+    }
     for name, (unit, higher) in expected.items():
         assert REGISTRY[name].unit == unit and REGISTRY[name].higher_is_better == higher, name
 

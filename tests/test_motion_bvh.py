@@ -66,12 +66,31 @@ def test_cmu_walk_contacts_alternate(cmu_dir):
 def test_channel_order_is_per_joint(tmp_path):
     """Z then X intrinsic vs X then Z give different, hand-computable knee-end positions."""
     rows = "0 100 0 0 0 0 90 90 0\n" * 2  # root: no rotation; knee: first channel 90, second 90, third 0
-    zx = read_bvh(write(tmp_path, TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                                                   knee_channels="3 Zrotation Xrotation Yrotation", n=2, rows=rows)),
-                  unit_scale=0.01)
-    xz = read_bvh(write(tmp_path, TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                                                   knee_channels="3 Xrotation Zrotation Yrotation", n=2, rows=rows),
-                        "b.bvh"), unit_scale=0.01)
+    zx = read_bvh(
+        write(
+            tmp_path,
+            TWO_BONES.format(
+                root_order="Zrotation Yrotation Xrotation",
+                knee_channels="3 Zrotation Xrotation Yrotation",
+                n=2,
+                rows=rows,
+            ),
+        ),
+        unit_scale=0.01,
+    )
+    xz = read_bvh(
+        write(
+            tmp_path,
+            TWO_BONES.format(
+                root_order="Zrotation Yrotation Xrotation",
+                knee_channels="3 Xrotation Zrotation Yrotation",
+                n=2,
+                rows=rows,
+            ),
+            "b.bvh",
+        ),
+        unit_scale=0.01,
+    )
     # R = Rz(90) Rx(90) applied to (0, -0.4, 0): Rx(90) -> (0, 0, -0.4); Rz(90) keeps z -> (0, 0, -0.4)
     np.testing.assert_allclose(zx.joint("Knee_End")[0], [0, 0.6, -0.4], atol=1e-12)
     # R = Rx(90) Rz(90): Rz(90) -> (0.4, 0, 0); Rx keeps x -> (0.4, 0, 0)
@@ -79,9 +98,12 @@ def test_channel_order_is_per_joint(tmp_path):
 
 
 def test_position_channels_on_a_child_joint_replace_its_offset(tmp_path):
-    text = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                            knee_channels="6 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
-                            n=2, rows="0 100 0 0 0 0 0 -40 0 0 0 0\n0 100 0 0 0 0 5 -30 0 0 0 0")
+    text = TWO_BONES.format(
+        root_order="Zrotation Yrotation Xrotation",
+        knee_channels="6 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
+        n=2,
+        rows="0 100 0 0 0 0 0 -40 0 0 0 0\n0 100 0 0 0 0 5 -30 0 0 0 0",
+    )
     motion = read_bvh(write(tmp_path, text), unit_scale="cm")
     np.testing.assert_allclose(motion.joint("Knee"), [[0, 0.6, 0], [0.05, 0.7, 0]], atol=1e-12)
     np.testing.assert_allclose(motion.joint("Knee_End")[1], [0.05, 0.3, 0], atol=1e-12)
@@ -91,9 +113,12 @@ def test_position_channels_on_a_child_joint_replace_its_offset(tmp_path):
 
 
 def test_unit_detection(tmp_path):
-    text = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation",
-                            knee_channels="3 Zrotation Yrotation Xrotation", n=2,
-                            rows="0 170 0 0 0 0 0 0 0\n0 170 0 0 0 0 0 0 0")
+    text = TWO_BONES.format(
+        root_order="Zrotation Yrotation Xrotation",
+        knee_channels="3 Zrotation Yrotation Xrotation",
+        n=2,
+        rows="0 170 0 0 0 0 0 0 0\n0 170 0 0 0 0 0 0 0",
+    )
     # a 170-unit figure: centimetres make it 1.7 m (inches 4.3 m, CMU units 9.6 m, metres 170 m)
     cm = read_bvh(write(tmp_path, text.replace("OFFSET 0 -40 0", "OFFSET 0 -85 0")))
     assert cm.source["unit"] == "cm"
@@ -114,12 +139,26 @@ def test_round_trip_cmu_and_deepmimic(tmp_path, cmu_dir):
 def cgspeed_copy(cmu_dir, tmp_path) -> tuple:
     """131_01 renamed to the cgspeed/MotionBuilder names, with a T-pose frame in front."""
     text = (cmu_dir / "131_01.bvh").read_text()
-    for old, new in (("LeftHip", "LeftUpLeg"), ("RightHip", "RightUpLeg"), ("LeftKnee", "LeftLeg"),
-                     ("RightKnee", "RightLeg"), ("LeftAnkle", "LeftFoot"), ("RightAnkle", "RightFoot"),
-                     ("LeftToe", "LeftToeBase"), ("RightToe", "RightToeBase"), ("LeftShoulder", "LeftArm"),
-                     ("RightShoulder", "RightArm"), ("LeftCollar", "LeftShoulder"), ("RightCollar", "RightShoulder"),
-                     ("LeftElbow", "LeftForeArm"), ("RightElbow", "RightForeArm"), ("LeftWrist", "LeftHand"),
-                     ("RightWrist", "RightHand"), ("Chest2", "Spine1"), ("Chest", "Spine")):
+    for old, new in (
+        ("LeftHip", "LeftUpLeg"),
+        ("RightHip", "RightUpLeg"),
+        ("LeftKnee", "LeftLeg"),
+        ("RightKnee", "RightLeg"),
+        ("LeftAnkle", "LeftFoot"),
+        ("RightAnkle", "RightFoot"),
+        ("LeftToe", "LeftToeBase"),
+        ("RightToe", "RightToeBase"),
+        ("LeftShoulder", "LeftArm"),
+        ("RightShoulder", "RightArm"),
+        ("LeftCollar", "LeftShoulder"),
+        ("RightCollar", "RightShoulder"),
+        ("LeftElbow", "LeftForeArm"),
+        ("RightElbow", "RightForeArm"),
+        ("LeftWrist", "LeftHand"),
+        ("RightWrist", "RightHand"),
+        ("Chest2", "Spine1"),
+        ("Chest", "Spine"),
+    ):
         text = text.replace(f" {old}\n", f" {new}\n")
     head, motion = text.split("MOTION\n")
     lines = motion.splitlines()
@@ -150,8 +189,12 @@ BAD = {
 def test_bad_motion_sections(tmp_path, case):
     rows, cause = BAD[case]
     good = "\n".join(["0 100 0 0 0 0 0 0 0"] * 3)
-    text = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation", knee_channels="3 Zrotation Yrotation Xrotation",
-                            n=3, rows=good if rows == "cut" else rows)
+    text = TWO_BONES.format(
+        root_order="Zrotation Yrotation Xrotation",
+        knee_channels="3 Zrotation Yrotation Xrotation",
+        n=3,
+        rows=good if rows == "cut" else rows,
+    )
     if rows == "cut":
         text = text.rstrip().rsplit("\n", 1)[0] + "\n"
     path = write(tmp_path, text)
@@ -165,8 +208,12 @@ def test_bad_motion_sections(tmp_path, case):
 
 
 def test_missing_motion_zero_frames_and_truncated_hierarchy(tmp_path):
-    base = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation", knee_channels="3 Zrotation Yrotation Xrotation",
-                            n=2, rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0")
+    base = TWO_BONES.format(
+        root_order="Zrotation Yrotation Xrotation",
+        knee_channels="3 Zrotation Yrotation Xrotation",
+        n=2,
+        rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0",
+    )
     cases = {
         "no MOTION section": base.split("MOTION")[0],
         "zero frames": base.replace("Frames: 2", "Frames: 0"),
@@ -183,26 +230,47 @@ def test_missing_motion_zero_frames_and_truncated_hierarchy(tmp_path):
 
 # ---- physical ranges: absurd clips fail when read, naming the file (and line) ---------------------------
 
+
 def two_bones(n=3, rows=None, frame_time="0.04", knee="0 -40 0"):
     """TWO_BONES in cm (a 0.8 m figure), n frames of `rows` (default: standing still)."""
-    text = TWO_BONES.format(root_order="Zrotation Yrotation Xrotation", knee_channels="3 Zrotation Yrotation Xrotation",
-                            n=n, rows=rows or "\n".join(["0 100 0 0 0 0 0 0 0"] * n))
+    text = TWO_BONES.format(
+        root_order="Zrotation Yrotation Xrotation",
+        knee_channels="3 Zrotation Yrotation Xrotation",
+        n=n,
+        rows=rows or "\n".join(["0 100 0 0 0 0 0 0 0"] * n),
+    )
     return text.replace("Frame Time: 0.04", f"Frame Time: {frame_time}").replace("OFFSET 0 -40 0", f"OFFSET {knee}", 1)
 
 
 PHYSICAL = {
     # case: (text, read_bvh options, cause, line)
     "one frame": (two_bones(n=1), {}, "the clip has 1 frame; at least 2 are needed", 17),
-    "frame time too short": (two_bones(frame_time="1e-9"), {},
-                             "Frame Time 1e-09 s is outside 0.0001 .. 1 s (1 to 10,000 fps)", 18),
+    "frame time too short": (
+        two_bones(frame_time="1e-9"),
+        {},
+        "Frame Time 1e-09 s is outside 0.0001 .. 1 s (1 to 10,000 fps)",
+        18,
+    ),
     "frame time too long": (two_bones(frame_time="1e7"), {}, "Frame Time 1e+07 s is outside 0.0001 .. 1 s", 18),
     "huge offset": (two_bones(knee="1e300 0 0"), {}, "OFFSET 1e300 is beyond ±1e+07 file units", 8),
-    "huge channel value": (two_bones(rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 1e300 0"), {},
-                           "value 1e+300 in channel 7 (Knee Yrotation) is beyond ±1e+07", 21),
-    "huge root position": (two_bones(rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0\n0 100 5e6 0 0 0 0 0 0"),
-                           {"unit_scale": "cm"}, "a local translation of 5e+04 m is beyond ±10000 m", None),
-    "giant (given scale)": (two_bones(), {"unit_scale": 1.0},
-                            "the performer is 80 m tall (vertical extent of the rest pose), outside 0.3 .. 3 m", None),
+    "huge channel value": (
+        two_bones(rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 1e300 0"),
+        {},
+        "value 1e+300 in channel 7 (Knee Yrotation) is beyond ±1e+07",
+        21,
+    ),
+    "huge root position": (
+        two_bones(rows="0 100 0 0 0 0 0 0 0\n0 100 0 0 0 0 0 0 0\n0 100 5e6 0 0 0 0 0 0"),
+        {"unit_scale": "cm"},
+        "a local translation of 5e+04 m is beyond ±10000 m",
+        None,
+    ),
+    "giant (given scale)": (
+        two_bones(),
+        {"unit_scale": 1.0},
+        "the performer is 80 m tall (vertical extent of the rest pose), outside 0.3 .. 3 m",
+        None,
+    ),
     "dwarf (given unit)": (two_bones(), {"unit_scale": "mm"}, "the performer is 0.08 m tall", None),
     "giant (detected unit)": (two_bones(knee="0 -1e6 0"), {}, "the performer is 1e+03 m tall", None),
     "bad unit scale": (two_bones(), {"unit_scale": -1.0}, "unit_scale must be a positive number", None),

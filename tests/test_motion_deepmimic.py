@@ -104,10 +104,12 @@ def test_bad_deepmimic_files_raise_clip_error_naming_file_and_line(tmp_path, mut
 
 # ---- physical ranges: absurd clips fail when read, naming the file (and the row's line) -----------------
 
+
 def _set_all_dt(value):
     def mutate(d):
         for row in d["Frames"]:
             row[0] = value
+
     return mutate
 
 

@@ -9,14 +9,13 @@ from scipy.spatial.transform import Rotation
 
 from bench.body import bone_radii_m, occluded_by_capsules, segment_segment_distance
 from bench.camera import Camera, Rig, intrinsics_from_fov
+from bench.config import load_rig
 from bench.motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, to_canonical
 from bench.motion.deepmimic import clip_paths, read_deepmimic
 from bench.observe import Observations, OracleConfig, observe_oracle, observe_positions
 from bench.observe.oracle import grid_offsets_px
-from bench.config import load_rig
 from bench.rigs import frame_rig
 from bench.seeding import derive_seed
-
 
 
 @pytest.fixture(scope="module")
@@ -32,11 +31,27 @@ def walk_front(walk):
 def test_derive_seed_is_stable_across_processes_and_keyed():
     here = derive_seed(7, "walk", "cam_0", "noise")
     code = "from bench.seeding import derive_seed; print(derive_seed(7, 'walk', 'cam_0', 'noise'))"
-    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                           env={"PYTHONHASHSEED": "123", "PATH": ""}, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    other = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={"PYTHONHASHSEED": "123", "PATH": ""},
+        cwd=str(__import__("pathlib").Path(__file__).parents[1]),
+    )
     assert int(other.stdout) == here
-    assert len({here, derive_seed(8, "walk", "cam_0", "noise"), derive_seed(7, "walk", "cam_1", "noise"),
-                derive_seed(7, "walk", "cam_0", "dropout"), derive_seed(7, "wal", "kcam_0", "noise")}) == 5
+    assert (
+        len(
+            {
+                here,
+                derive_seed(8, "walk", "cam_0", "noise"),
+                derive_seed(7, "walk", "cam_1", "noise"),
+                derive_seed(7, "walk", "cam_0", "dropout"),
+                derive_seed(7, "wal", "kcam_0", "noise"),
+            }
+        )
+        == 5
+    )
 
 
 def test_zero_box_without_noise_reproduces_the_projections_exactly(walk, walk_front):
@@ -108,12 +123,24 @@ def test_out_of_image_joints_are_not_seen(walk):
 def standing_pose():
     """A hand-made upright pose facing +z (left side at +x), metres."""
     p = {
-        "pelvis": (0, 1.0, 0), "spine": (0, 1.25, 0), "neck": (0, 1.5, 0), "head": (0, 1.75, 0),
-        "left_hip": (0.1, 0.95, 0), "left_knee": (0.1, 0.5, 0), "left_ankle": (0.1, 0.08, 0), "left_toe": (0.1, 0.0, 0.15),
-        "right_hip": (-0.1, 0.95, 0), "right_knee": (-0.1, 0.5, 0), "right_ankle": (-0.1, 0.08, 0),
+        "pelvis": (0, 1.0, 0),
+        "spine": (0, 1.25, 0),
+        "neck": (0, 1.5, 0),
+        "head": (0, 1.75, 0),
+        "left_hip": (0.1, 0.95, 0),
+        "left_knee": (0.1, 0.5, 0),
+        "left_ankle": (0.1, 0.08, 0),
+        "left_toe": (0.1, 0.0, 0.15),
+        "right_hip": (-0.1, 0.95, 0),
+        "right_knee": (-0.1, 0.5, 0),
+        "right_ankle": (-0.1, 0.08, 0),
         "right_toe": (-0.1, 0.0, 0.15),
-        "left_shoulder": (0.2, 1.45, 0), "left_elbow": (0.25, 1.15, 0), "left_wrist": (0.27, 0.9, 0),
-        "right_shoulder": (-0.2, 1.45, 0), "right_elbow": (-0.25, 1.15, 0), "right_wrist": (-0.27, 0.9, 0),
+        "left_shoulder": (0.2, 1.45, 0),
+        "left_elbow": (0.25, 1.15, 0),
+        "left_wrist": (0.27, 0.9, 0),
+        "right_shoulder": (-0.2, 1.45, 0),
+        "right_elbow": (-0.25, 1.15, 0),
+        "right_wrist": (-0.27, 0.9, 0),
     }
     pos = np.array([p[n] for n in CANONICAL_JOINTS], float)
     offsets = pos - np.where(CANONICAL_PARENTS[:, None] >= 0, pos[np.maximum(CANONICAL_PARENTS, 0)], 0)
@@ -129,10 +156,10 @@ def test_joint_behind_the_torso_is_occluded_in_a_side_view_and_visible_in_a_fron
     res = observe_positions(pos[None], np.zeros(1), rig, skel, OracleConfig(occlusion="missing"))
     obs = res.observations
     j = skel.index("right_shoulder")
-    assert obs.visible[0, 0, j] and not obs.occluded[0, 0, j]      # front: visible
-    assert obs.occluded[0, 1, j] and not obs.visible[0, 1, j]      # left side: behind the torso
-    assert not obs.occluded[0, 1, skel.index("left_shoulder")]     # the near shoulder is not
-    assert not obs.occluded[0, 0].any()                             # nothing hides anything from the front
+    assert obs.visible[0, 0, j] and not obs.occluded[0, 0, j]  # front: visible
+    assert obs.occluded[0, 1, j] and not obs.visible[0, 1, j]  # left side: behind the torso
+    assert not obs.occluded[0, 1, skel.index("left_shoulder")]  # the near shoulder is not
+    assert not obs.occluded[0, 0].any()  # nothing hides anything from the front
     flagged = observe_positions(pos[None], np.zeros(1), rig, skel, OracleConfig(occlusion="flag")).observations
     assert flagged.visible[0, 1, j] and flagged.occluded[0, 1, j] and flagged.confidence[0, 1, j] == 0.5
     off = observe_positions(pos[None], np.zeros(1), rig, skel, OracleConfig(occlusion="off")).observations
@@ -141,7 +168,9 @@ def test_joint_behind_the_torso_is_occluded_in_a_side_view_and_visible_in_a_fron
 
 def test_real_clip_far_shoulder_hidden_from_the_side_only(walk):
     obs_side = observe_oracle(walk, frame_rig(load_rig("mono-side"), walk), OracleConfig(occlusion="flag")).observations
-    obs_front = observe_oracle(walk, frame_rig(load_rig("mono-front"), walk), OracleConfig(occlusion="flag")).observations
+    obs_front = observe_oracle(
+        walk, frame_rig(load_rig("mono-front"), walk), OracleConfig(occlusion="flag")
+    ).observations
     j = walk.skeleton.index("right_shoulder")  # mono-side stands at the performer's left
     assert obs_side.occluded[:, 0, j].mean() > 0.9
     assert not obs_front.occluded[:, 0, j].any()
@@ -199,8 +228,9 @@ def test_observations_contract_and_npz_round_trip(tmp_path, walk, walk_front):
         assert np.array_equal(getattr(back, k), getattr(obs, k), equal_nan=(k != "occluded"))
     assert back.camera_names == obs.camera_names and back.joint_names == obs.joint_names
     with pytest.raises(ValueError):
-        Observations(obs.uv_px, obs.d_px[:, :1], obs.confidence, obs.occluded, obs.times_s,
-                     obs.camera_names, obs.joint_names)
+        Observations(
+            obs.uv_px, obs.d_px[:, :1], obs.confidence, obs.occluded, obs.times_s, obs.camera_names, obs.joint_names
+        )
 
 
 def test_bad_config_is_rejected():
@@ -209,4 +239,3 @@ def test_bad_config_is_rejected():
             OracleConfig(**bad)
     with pytest.raises(ValueError, match="observer.nosie_px: unknown key; did you mean .noise_px"):
         OracleConfig.from_dict({"nosie_px": 1.0})
-

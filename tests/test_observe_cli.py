@@ -7,8 +7,23 @@ from bench.observe.oracle import OracleConfig, grid_offsets_px
 
 def test_observe_cli_writes_oracle_observations(tmp_path, capsys):
     out = tmp_path / "obs.npz"
-    args = ["observe", "--clip", "walk", "--rig", "stereo", "--width", "160", "--height", "120", "--out", str(out),
-            "--box-px", "2", "--cache", str(tmp_path / "cache")]
+    args = [
+        "observe",
+        "--clip",
+        "walk",
+        "--rig",
+        "stereo",
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--out",
+        str(out),
+        "--box-px",
+        "2",
+        "--cache",
+        str(tmp_path / "cache"),
+    ]
     assert main(args) == 0
     obs = Observations.load_npz(out)
     assert obs.uv_px.shape[1:] == (2, 18, 2) and obs.camera_names == ("left", "right")

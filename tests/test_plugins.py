@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.errors import InputError
 from bench.conformance import check_plugin, conformance_task
+from bench.errors import InputError
 from bench.plugins import Prediction, Reconstructor, Requirements, available_methods, get_method
 
 PLUGIN_SRC = Path(__file__).parent / "plugins" / "example_plugin"
@@ -17,8 +17,21 @@ PLUGIN_SRC = Path(__file__).parent / "plugins" / "example_plugin"
 def external_plugin(tmp_path_factory):
     """Install the example package the way a user would (pip), into a folder put on sys.path."""
     target = tmp_path_factory.mktemp("site")
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                    "--target", str(target), str(PLUGIN_SRC)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--target",
+            str(target),
+            str(PLUGIN_SRC),
+        ],
+        check=True,
+    )
     sys.path.insert(0, str(target))
     importlib.invalidate_caches()
     yield target
@@ -62,7 +75,9 @@ class Noisy(_Base):
     name = "nondeterministic"
 
     def reconstruct(self, task):
-        return Prediction(self._hold(task) + np.random.default_rng().normal(0, 0.01, (task.num_frames, task.num_joints, 3)))
+        return Prediction(
+            self._hold(task) + np.random.default_rng().normal(0, 0.01, (task.num_frames, task.num_joints, 3))
+        )
 
 
 class PartlyNaN(_Base):
@@ -130,16 +145,24 @@ class GivesUpOn(_Base):
 
     def reconstruct(self, task):
         pos = self._hold(task)
-        pos[task.num_frames - self.count:] = np.nan
+        pos[task.num_frames - self.count :] = np.nan
         return Prediction(pos)
 
 
-@pytest.mark.parametrize("method, failing", [
-    (WrongShape(), {"shape"}), (Noisy(), {"deterministic"}), (PartlyNaN(), {"values", "missing observations"}),
-    (Infinite(), {"values", "missing observations"}), (CrashesOnMissing(), {"missing observations"}),
-    (Slow(), {"time per frame"}), (AllNaN(), {"coverage"}), (FirstFrameOnly(), {"coverage"}),
-    (GivesUpOn(6), {"coverage"}),
-])
+@pytest.mark.parametrize(
+    "method, failing",
+    [
+        (WrongShape(), {"shape"}),
+        (Noisy(), {"deterministic"}),
+        (PartlyNaN(), {"values", "missing observations"}),
+        (Infinite(), {"values", "missing observations"}),
+        (CrashesOnMissing(), {"missing observations"}),
+        (Slow(), {"time per frame"}),
+        (AllNaN(), {"coverage"}),
+        (FirstFrameOnly(), {"coverage"}),
+        (GivesUpOn(6), {"coverage"}),
+    ],
+)
 def test_conformance_kit_fails_broken_methods(method, failing):
     verdicts = {r.check: r.verdict for r in check_plugin(method, max_ms_per_frame=10)}
     assert {c for c, v in verdicts.items() if v == "fail"} == failing, verdicts

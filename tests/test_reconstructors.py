@@ -35,8 +35,12 @@ def make_rig(gt, views=("side", "front", "diag"), dist=(0.0, 0.0, 0.0, 0.0, 0.0)
     face = np.cross(lat, [0.0, 1.0, 0.0])
     axes = {"side": lat, "front": face, "diag": (lat - face + np.array([0, 0.5, 0])) / 1.5}
     K = intrinsics_from_fov(50.0, 640, 480)
-    return Rig(tuple(Camera.look_at(v, centre + 4.0 * axes[v], centre, K, 640, 480,
-                                    dist=dist if i == 0 else (0.0,) * 5) for i, v in enumerate(views)))
+    return Rig(
+        tuple(
+            Camera.look_at(v, centre + 4.0 * axes[v], centre, K, 640, 480, dist=dist if i == 0 else (0.0,) * 5)
+            for i, v in enumerate(views)
+        )
+    )
 
 
 def observe(rig, X, d_px=0.0, noise_px=0.0, quantise=False, seed=0) -> Obs:
@@ -50,8 +54,16 @@ def observe(rig, X, d_px=0.0, noise_px=0.0, quantise=False, seed=0) -> Obs:
 
 def make_task(gt, rig, obs, frames=slice(None), initial=True) -> Task:
     P = gt.positions_m[frames]
-    return Task(observations=obs, rig=rig, skeleton=gt.skeleton, bone_lengths_m=gt.bone_lengths_m()[0],
-                fps=gt.fps, seed=0, initial_pose_m=P[0].copy() if initial else None, task_id="test")
+    return Task(
+        observations=obs,
+        rig=rig,
+        skeleton=gt.skeleton,
+        bone_lengths_m=gt.bone_lengths_m()[0],
+        fps=gt.fps,
+        seed=0,
+        initial_pose_m=P[0].copy() if initial else None,
+        task_id="test",
+    )
 
 
 def mpjpe(X, Y):
@@ -59,6 +71,7 @@ def mpjpe(X, Y):
 
 
 # ------------------------------------------------------------------------------------- dlt
+
 
 @pytest.mark.parametrize("solver", ["inverse", "svd"])
 def test_dlt_exact_with_distortion(kick, solver):
@@ -72,7 +85,6 @@ def test_dlt_exact_with_distortion(kick, solver):
 
 
 def test_dlt_missing_views(kick):
-    from reconstructors.dlt import DLT
 
     rig = make_rig(kick)
     P = kick.positions_m[:10]
@@ -96,6 +108,7 @@ def test_dlt_missing_views(kick):
 
 # ------------------------------------------------------------------------------------- skeleton-fit
 
+
 def test_skeleton_fit_bones_and_beats_dlt(kick):
     rig = make_rig(kick)
     P = kick.positions_m[:20]
@@ -109,6 +122,7 @@ def test_skeleton_fit_bones_and_beats_dlt(kick):
 
 
 # ------------------------------------------------------------------------------------- seed-constraint
+
 
 def _check_feasible(task, X, box_tol_px=1e-3, bone_tol_m=1e-4):
     """Every returned frame: each observed joint inside its box in every camera, every bone length."""
@@ -176,16 +190,18 @@ def test_seed_constraint_limits_fewer_wrong_forks(kick_monocular, view):
     from bench.metrics import MetricContext, evaluate
 
     task, gt = kick_monocular[view]
-    ctx = MetricContext(fps=task.fps, bones=task.skeleton.bones, cameras=list(task.rig),
-                        observations=task.observations)
+    ctx = MetricContext(fps=task.fps, bones=task.skeleton.bones, cameras=list(task.rig), observations=task.observations)
     score = {}
     for name in ("seed-constraint-p0", "seed-constraint-p1", "seed-constraint-limits"):
         X = get_method(name).reconstruct(task).positions_m
         if name == "seed-constraint-limits":
             ok = _check_feasible(task, X)
             assert ok.mean() >= 0.9
-        s = {x.metric: x.value for x in evaluate(gt, X, ctx, metrics=["wrong_fork_rate", "mpjpe", "failure_rate"])
-             if x.group == "all"}
+        s = {
+            x.metric: x.value
+            for x in evaluate(gt, X, ctx, metrics=["wrong_fork_rate", "mpjpe", "failure_rate"])
+            if x.group == "all"
+        }
         score[name] = s
     lim = score["seed-constraint-limits"]
     for base in ("seed-constraint-p0", "seed-constraint-p1"):
@@ -228,6 +244,7 @@ def test_seed_constraint_fork_choice_respects_knee_limit(kick_monocular):
 
 # ------------------------------------------------------------------------------------- lowpass
 
+
 class _Signal(Reconstructor):
     """Returns a fixed trajectory (ignores the task): a test double for the wrapper."""
 
@@ -268,6 +285,7 @@ def test_lowpass_spec_wraps_registry_method():
 
 # ------------------------------------------------------------------------------------- taylor
 
+
 def _planar_task(kick, tilt_m=0.0):
     """A pose flattened onto the plane z_cam = 5 m of a camera looking along -z (world),
     optionally with the right-leg chain pushed tilt_m towards the camera."""
@@ -282,8 +300,15 @@ def _planar_task(kick, tilt_m=0.0):
     X[2] = X[0] + [0.04, 0.0, 0.0]
     rig = Rig((cam,))
     obs = observe(rig, X)
-    task = Task(observations=obs, rig=rig, skeleton=kick.skeleton, bone_lengths_m=lengths, fps=30.0, seed=0,
-                initial_pose_m=X[0].copy())
+    task = Task(
+        observations=obs,
+        rig=rig,
+        skeleton=kick.skeleton,
+        bone_lengths_m=lengths,
+        fps=30.0,
+        seed=0,
+        initial_pose_m=X[0].copy(),
+    )
     return task, X
 
 
@@ -310,6 +335,7 @@ def test_taylor_depth_sign_from_initial_pose(kick):
 
 # ---------------------------------------------------------------- the conformance problem, in canonical order
 
+
 def _walk_task(num_cameras=2, source_order=False):
     """The conformance kit's walk problem (2 cameras 4 m away, 1-px oracle boxes, initial pose);
     ``source_order``: the observations' joints permuted (a task whose joint axis is not the skeleton's)."""
@@ -323,9 +349,14 @@ def _walk_task(num_cameras=2, source_order=False):
     if source_order:
         perm = np.roll(np.arange(task.num_joints), 3)
         obs = task.observations
-        obs = replace(obs, uv_px=obs.uv_px[:, :, perm], d_px=obs.d_px[:, :, perm],
-                      confidence=obs.confidence[:, :, perm], occluded=obs.occluded[:, :, perm],
-                      joint_names=tuple(obs.joint_names[i] for i in perm))
+        obs = replace(
+            obs,
+            uv_px=obs.uv_px[:, :, perm],
+            d_px=obs.d_px[:, :, perm],
+            confidence=obs.confidence[:, :, perm],
+            occluded=obs.occluded[:, :, perm],
+            joint_names=tuple(obs.joint_names[i] for i in perm),
+        )
         task = replace(task, observations=obs)
     return task, result.gt_positions_m
 
@@ -335,9 +366,17 @@ def walk2():
     return _walk_task(2)
 
 
-@pytest.mark.parametrize("method,max_failed,bound_mm", [
-    ("seed-constraint-p0", 2, 40.0), ("seed-constraint-p1", 3, 40.0), ("seed-constraint-limits", 3, 40.0),
-    ("skeleton-fit", 0, 30.0), ("dlt", 0, 30.0), ("taylor", 0, 400.0)])
+@pytest.mark.parametrize(
+    "method,max_failed,bound_mm",
+    [
+        ("seed-constraint-p0", 2, 40.0),
+        ("seed-constraint-p1", 3, 40.0),
+        ("seed-constraint-limits", 3, 40.0),
+        ("skeleton-fit", 0, 30.0),
+        ("dlt", 0, 30.0),
+        ("taylor", 0, 400.0),
+    ],
+)
 def test_walk_two_views(walk2, method, max_failed, bound_mm):
     """On 2 views with 1-px boxes the truth is feasible: the constraint solver must converge
     (the undamped Gauss-Newton step diverged: 37 of 38 frames failed), and every method must be

@@ -10,13 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from bench.config import ConfigError
-
+from bench.config import ConfigError, load_rig
 from bench.motion.catalog import ClipRef, find_clip
 from bench.render import RenderRequest, build_rendered_dataset, build_rendered_datasets
 from bench.render.errors import RenderError
 from bench.render.exr import read_exr
-from bench.config import load_rig
 
 TINY = {"width_px": 64, "height_px": 48}
 
@@ -40,7 +38,7 @@ def test_every_camera_frame_is_an_exr_with_its_metadata(rendered):
     _, ds, timing = rendered
     manifest = json.loads((ds.path / "manifest.json").read_text())
     assert timing["rendered"] == ds.num_frames * len(ds.rig)
-    for c, cam in enumerate(ds.rig):
+    for cam in ds.rig:
         files = sorted((ds.path / "frames" / cam.name).glob("*.exr"))
         assert len(files) == ds.num_frames
         frame = read_exr(files[5])
@@ -92,9 +90,8 @@ def test_a_second_call_uses_the_cache(rendered):
 @pytest.mark.slow
 def test_kill_and_resume_gives_the_uninterrupted_hashes(rendered, tmp_path):
     _, ds, _ = rendered
-    code = ("import sys; sys.path.insert(0, %r)\n"
-            "from test_render import render\n"
-            "render(%r)\n") % (os.path.dirname(__file__), str(tmp_path))
+    here = os.path.dirname(__file__)
+    code = f"import sys; sys.path.insert(0, {here!r})\nfrom test_render import render\nrender({str(tmp_path)!r})\n"
     proc = subprocess.Popen([sys.executable, "-c", code])
     deadline = time.time() + 120
     partial = None
@@ -140,15 +137,29 @@ def test_a_clip_with_nan_frames_is_refused(tmp_path):
     from bench.motion import ClipError
 
     with pytest.raises((RenderError, ClipError), match="NaN"):
-        build_rendered_dataset(ClipRef("nan", "deepmimic", path), tiny_rig("mono-front"), RenderRequest(), tmp_path,
-                               progress=False)
+        build_rendered_dataset(
+            ClipRef("nan", "deepmimic", path), tiny_rig("mono-front"), RenderRequest(), tmp_path, progress=False
+        )
 
 
 def test_render_cli_renders_resumes_and_reports_bad_settings(tmp_path, capsys):
     from bench.cli import main
 
-    args = ["render", "--clip", "walk", "--rig", "mono-front", "--width", "64", "--height", "48",
-            "--backend", "raster", "--cache", str(tmp_path)]
+    args = [
+        "render",
+        "--clip",
+        "walk",
+        "--rig",
+        "mono-front",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--backend",
+        "raster",
+        "--cache",
+        str(tmp_path),
+    ]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "rendered 38" in out and "camera-frames/s" in out

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.camera import Camera, intrinsics_from_fov
-from bench.motion import to_canonical
 from bench.body import BodyModel, marker_colors
-from bench.render.errors import RenderError
+from bench.camera import Camera, intrinsics_from_fov
 from bench.config import load_scene
+from bench.motion import to_canonical
+from bench.render.errors import RenderError
 
 #: The studio scene file: every backend takes its scene values from it.
 STUDIO = load_scene("studio")
@@ -23,8 +23,13 @@ def dark_scene():
     """The studio without lights, environment or floor, body black: only the markers emit."""
     from dataclasses import replace
 
-    return replace(STUDIO, lights=(), environment_radiance_rgb=(0.0, 0.0, 0.0), body_diffuse_rgb=(0.0, 0.0, 0.0),
-                   floor=replace(STUDIO.floor, size_m=0.01))
+    return replace(
+        STUDIO,
+        lights=(),
+        environment_radiance_rgb=(0.0, 0.0, 0.0),
+        body_diffuse_rgb=(0.0, 0.0, 0.0),
+        floor=replace(STUDIO.floor, size_m=0.01),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +51,7 @@ def grid_pose(num_joints=18, spacing_m=0.36, centre=(0.0, 1.2, 0.0)):
 
 def make_camera(W=128, H=96):
     K = intrinsics_from_fov(55, W, H)
-    K[0, 2] += 6.0   # an off-centre principal point exercises Mitsuba's principal_point_offset
+    K[0, 2] += 6.0  # an off-centre principal point exercises Mitsuba's principal_point_offset
     K[1, 2] -= 4.0
     return Camera.look_at("t", [0.6, 1.7, 3.4], [0.1, 1.15, 0.0], K, W, H)
 
@@ -84,6 +89,7 @@ def thin_body(walk_canonical):
 
 # ---- body ------------------------------------------------------------------------------------
 
+
 def test_body_parts_and_pose(walk_canonical):
     import trimesh
 
@@ -97,7 +103,7 @@ def test_body_parts_and_pose(walk_canonical):
     for part, (v, n) in zip(body.parts, posed):
         assert v.dtype == np.float32 and v.shape == n.shape
         assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
-        assert trimesh.Trimesh(v, part.faces, process=False).volume > 0   # outward winding
+        assert trimesh.Trimesh(v, part.faces, process=False).volume > 0  # outward winding
     # fixed topology, marker spheres centred on the joints and larger than the limb there
     posed2 = body.pose(walk_canonical.positions_m[20])
     assert all(a[0].shape == b[0].shape for a, b in zip(posed, posed2))
@@ -119,6 +125,7 @@ def test_body_rejects_bad_pose(walk_canonical):
 
 # ---- mitsuba ---------------------------------------------------------------------------------
 
+
 def test_select_variant_unknown_and_fallback(monkeypatch):
     import mitsuba as mi
 
@@ -136,7 +143,7 @@ def test_select_variant_unknown_and_fallback(monkeypatch):
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert mb.select_variant("llvm_ad_rgb") == "scalar_rgb"   # warned once only
+        assert mb.select_variant("llvm_ad_rgb") == "scalar_rgb"  # warned once only
     assert all(v == "scalar_rgb" for v in chosen)
 
 
@@ -190,7 +197,7 @@ def test_depth_is_camera_z(grid_render, thin_body):
         b = ray @ cj
         t = b - np.sqrt(b * b - (cj @ cj - thin_body.marker_radii_m[j] ** 2))
         assert out.part_id[vj, uj] == thin_body.marker_part_ids[j]
-        assert abs(out.depth_m[vj, uj] - t * ray[2]) < 0.02 * thin_body.marker_radii_m[j] + 1e-4   # icosphere facets
+        assert abs(out.depth_m[vj, uj] - t * ray[2]) < 0.02 * thin_body.marker_radii_m[j] + 1e-4  # icosphere facets
     assert np.isinf(out.depth_m[out.part_id == 0]).sum() + floor.sum() == (out.part_id == 0).sum()
 
 
@@ -219,12 +226,12 @@ def _streak_moments(out, body, cam, sub, j):
     h, w = out.part_id.shape
     vv, uu = np.mgrid[0:h, 0:w]
     pix = np.stack([uu, vv], axis=-1).astype(float)
-    uv = np.stack([cam.project(s) for s in sub])               # [K, J, 2]
+    uv = np.stack([cam.project(s) for s in sub])  # [K, J, 2]
     a, b = uv[0], uv[-1]
     # distance from each pixel to each marker's streak segment; keep pixels nearest to j
     ab = b - a
     tt = np.clip(np.einsum("hwjc,jc->hwj", pix[:, :, None] - a, ab) / np.maximum((ab * ab).sum(-1), 1e-12), 0, 1)
-    dist = np.linalg.norm(pix[:, :, None] - (a + tt[..., None] * ab), axis=-1)   # [H, W, J]
+    dist = np.linalg.norm(pix[:, :, None] - (a + tt[..., None] * ab), axis=-1)  # [H, W, J]
     own = (dist.argmin(axis=-1) == j) & (dist[..., j] < 8)
     wgt = out.rgb.sum(-1) * own
     m = np.array([(wgt * uu).sum(), (wgt * vv).sum()]) / wgt.sum()
@@ -261,33 +268,50 @@ def test_rolling_shutter_and_defocus(thin_body):
     r = MitsubaRenderer(cam, thin_body, scene=STUDIO, spp=8, positions_m=grid_pose())
     rs = r.render_rolling_shutter(static, np.linspace(0, 0.03, 4), 0.0, 0.01, 0.02)
     ref = r.render(grid_pose())
-    np.testing.assert_array_equal(rs.part_id, ref.part_id)     # nothing moves: same ids
+    np.testing.assert_array_equal(rs.part_id, ref.part_id)  # nothing moves: same ids
     # thin lens focused on the grid: markers stay where they project; out of focus they spread
     # (in the dark scene: only the markers' own light, not the lit floor behind them)
     focus = float(cam.world_to_camera(grid_pose())[:, 2].mean())
-    sharp = MitsubaRenderer(cam, thin_body, scene=dark_scene(), spp=16, aperture_radius_m=0.02, focus_distance_m=focus,
-                            positions_m=grid_pose()).render(grid_pose())
+    sharp = MitsubaRenderer(
+        cam,
+        thin_body,
+        scene=dark_scene(),
+        spp=16,
+        aperture_radius_m=0.02,
+        focus_distance_m=focus,
+        positions_m=grid_pose(),
+    ).render(grid_pose())
     uv = cam.project(grid_pose())
     err = np.linalg.norm(marker_centroids(sharp, thin_body) - uv, axis=1)
     assert np.nanmax(err) < 0.5
-    blurry = MitsubaRenderer(cam, thin_body, scene=dark_scene(), spp=16, aperture_radius_m=0.15,
-                             focus_distance_m=focus * 0.4,
-                             positions_m=grid_pose()).render(grid_pose())
-    def peak(out):   # brightest pixel near marker 7's projection
+    blurry = MitsubaRenderer(
+        cam,
+        thin_body,
+        scene=dark_scene(),
+        spp=16,
+        aperture_radius_m=0.15,
+        focus_distance_m=focus * 0.4,
+        positions_m=grid_pose(),
+    ).render(grid_pose())
+
+    def peak(out):  # brightest pixel near marker 7's projection
         h, w = out.part_id.shape
         vv, uu = np.mgrid[0:h, 0:w]
         return (out.rgb.sum(-1) * (((uu - uv[7, 0]) ** 2 + (vv - uv[7, 1]) ** 2) < 25)).max()
+
     assert peak(blurry) < 0.7 * peak(sharp)
 
 
 # ---- pyrender --------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def raster_cls():
     try:
         from bench.render.raster_backend import RasterRenderer
+
         return RasterRenderer
-    except RenderError as exc:   # pragma: no cover - EGL missing
+    except RenderError as exc:  # pragma: no cover - EGL missing
         pytest.skip(str(exc))
 
 
@@ -298,7 +322,7 @@ def test_raster_projection_and_depth(raster_cls, thin_body):
     uv = cam.project(grid_pose())
     got = marker_centroids(out, thin_body, weights=np.ones(out.part_id.shape), dilate=False)
     err = np.linalg.norm(got - uv, axis=1)
-    assert err.max() < 0.35, np.round(err, 3)   # a binary centre-sampled mask: lattice error
+    assert err.max() < 0.35, np.round(err, 3)  # a binary centre-sampled mask: lattice error
     floor = (out.part_id == 0) & np.isfinite(out.depth_m)
     v, u = np.nonzero(floor)
     d_w = (np.stack([u, v, np.ones_like(u)], axis=1) @ np.linalg.inv(cam.K).T) @ cam.R

@@ -2,19 +2,17 @@
 
 import json
 import math
-import shutil
 
 import numpy as np
 import pytest
 
 from bench.camera import Camera, intrinsics_from_fov
-from bench.config import ConfigError, SensorSettings, load_rig
+from bench.config import SCENES_DIR, ConfigError, SensorSettings, load_rig, load_scene, render_settings
+from bench.errors import InputError
 from bench.render.distortion import canvas_coordinates, distort_image, pinhole_canvas
 from bench.render.errors import RenderError
 from bench.render.exr import read_exr, write_exr
-from bench.config import SCENES_DIR, load_scene, render_settings
 from bench.render.sensor import SensorModel
-from bench.errors import InputError
 
 STUDIO = SCENES_DIR / "studio.toml"
 
@@ -25,6 +23,7 @@ def _camera(dist=(0.0, 0.0, 0.0, 0.0, 0.0), width=96, height=72, hfov=70.0):
 
 
 # ---- scene and render settings ----------------------------------------------------------------
+
 
 def test_studio_scene_loads_with_presets_and_json_dicts():
     scene = load_scene("studio")
@@ -48,17 +47,20 @@ def _edit_scene(tmp_path, old, new):
     return path
 
 
-@pytest.mark.parametrize("old,new,field", [
-    ("roughness = 0.6", "roughness = 0.6\nshininess = 2.0", "floor.shininess"),
-    ("checker_square_m = 0.5", "checker_square_m = -0.5", "floor.checker_square_m"),
-    ("size_m = [1.5, 1.5]", "size_m = [1.5, nan]", "lights[0].size_m[1]"),
-    ("radius_factor = 1.3", "radius_factor = inf", "markers.radius_factor"),
-    ("spp = 64", "spp = 0", "render.spp"),
-    ("backend = \"mitsuba\"", "backend = \"vulkan\"", "render.backend"),
-    ("motion_blur = true", "motion_blur = 1", "render.motion_blur"),
-    ("[render.quick]", "[render.quick]\nspf = 3", "render.quick.spf"),
-    ("diffuse_rgb = [0.45, 0.42, 0.40]", "diffuse_rgb = [0.45, 0.42]", "body.diffuse_rgb"),
-])
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("roughness = 0.6", "roughness = 0.6\nshininess = 2.0", "floor.shininess"),
+        ("checker_square_m = 0.5", "checker_square_m = -0.5", "floor.checker_square_m"),
+        ("size_m = [1.5, 1.5]", "size_m = [1.5, nan]", "lights[0].size_m[1]"),
+        ("radius_factor = 1.3", "radius_factor = inf", "markers.radius_factor"),
+        ("spp = 64", "spp = 0", "render.spp"),
+        ('backend = "mitsuba"', 'backend = "vulkan"', "render.backend"),
+        ("motion_blur = true", "motion_blur = 1", "render.motion_blur"),
+        ("[render.quick]", "[render.quick]\nspf = 3", "render.quick.spf"),
+        ("diffuse_rgb = [0.45, 0.42, 0.40]", "diffuse_rgb = [0.45, 0.42]", "body.diffuse_rgb"),
+    ],
+)
 def test_bad_scene_files_name_the_file_and_field(tmp_path, old, new, field):
     path = _edit_scene(tmp_path, old, new)
     with pytest.raises(ConfigError) as info:
@@ -70,9 +72,13 @@ def test_bad_scene_files_name_the_file_and_field(tmp_path, old, new, field):
 
 def test_bad_render_overrides_and_presets():
     scene = load_scene()
-    for kwargs, field in [({"spp": -4}, "spp"), ({"aperture_radius_m": float("nan")}, "aperture_radius_m"),
-                          ({"spp": 2, "subframes": 3}, "subframes"), ({"backend": "opengl"}, "backend"),
-                          ({"defocus": True, "aperture_radius_m": 0.0}, "aperture_radius_m")]:
+    for kwargs, field in [
+        ({"spp": -4}, "spp"),
+        ({"aperture_radius_m": float("nan")}, "aperture_radius_m"),
+        ({"spp": 2, "subframes": 3}, "subframes"),
+        ({"backend": "opengl"}, "backend"),
+        ({"defocus": True, "aperture_radius_m": 0.0}, "aperture_radius_m"),
+    ]:
         with pytest.raises(ConfigError, match=field) as info:
             render_settings(scene, "quick", **kwargs)
         assert info.value.path == str(STUDIO)
@@ -86,6 +92,7 @@ def test_bad_render_overrides_and_presets():
 
 # ---- the rig's [sensor] table ------------------------------------------------------------------
 
+
 def test_rig_sensor_table_defaults_and_validation(tmp_path):
     assert load_rig("stereo").sensor == SensorSettings()
     src = (load_rig("stereo").path).read_text()
@@ -95,9 +102,15 @@ def test_rig_sensor_table_defaults_and_validation(tmp_path):
     assert spec.sensor.read_noise_e == 7.5 and spec.sensor.bits == 10 and spec.sensor.vignetting
     model = SensorModel.from_rig(spec)
     assert (model.read_noise_e, model.bits, model.levels) == (7.5, 10, 1023)
-    for extra, field in [("gain = 2.0", "sensor.gain"), ("bits = 0", "sensor.bits"), ("bits = 17", "sensor.bits"),
-                         ("full_well_e = 0.0", "sensor.full_well_e"), ("read_noise_e = nan", "sensor.read_noise_e"),
-                         ("shot_noise = 1", "sensor.shot_noise"), ("vignetting_strength = 1.5", "sensor.vignetting_strength")]:
+    for extra, field in [
+        ("gain = 2.0", "sensor.gain"),
+        ("bits = 0", "sensor.bits"),
+        ("bits = 17", "sensor.bits"),
+        ("full_well_e = 0.0", "sensor.full_well_e"),
+        ("read_noise_e = nan", "sensor.read_noise_e"),
+        ("shot_noise = 1", "sensor.shot_noise"),
+        ("vignetting_strength = 1.5", "sensor.vignetting_strength"),
+    ]:
         bad = tmp_path / "bad_sensor.toml"
         bad.write_text(src + f"\n[sensor]\n{extra}\n")
         with pytest.raises(ConfigError) as info:
@@ -108,6 +121,7 @@ def test_rig_sensor_table_defaults_and_validation(tmp_path):
 
 
 # ---- sensor model ------------------------------------------------------------------------------
+
 
 def _flat(value, size=128):
     return np.full((size, size, 3), value, dtype=np.float32)
@@ -166,10 +180,10 @@ def test_quantisation_levels(bits):
     ramp = np.linspace(-0.2, 1.2, 3 * 4096, dtype=np.float32).reshape(64, 64, 3)
     out = model.apply(ramp, np.random.default_rng(0))
     levels = np.unique(out)
-    assert len(levels) == 2 ** bits
-    np.testing.assert_allclose(levels, np.arange(2 ** bits) / (2 ** bits - 1), atol=1e-7)
+    assert len(levels) == 2**bits
+    np.testing.assert_allclose(levels, np.arange(2**bits) / (2**bits - 1), atol=1e-7)
     assert out.min() == 0.0 and out.max() == 1.0
-    assert np.abs(out - np.clip(ramp, 0, 1)).max() <= 0.5 / (2 ** bits - 1) + 1e-6
+    assert np.abs(out - np.clip(ramp, 0, 1)).max() <= 0.5 / (2**bits - 1) + 1e-6
 
 
 def test_vignetting_falloff_is_cos4_of_the_off_axis_angle():
@@ -191,6 +205,7 @@ def test_vignetting_falloff_is_cos4_of_the_off_axis_angle():
 
 # ---- EXR ---------------------------------------------------------------------------------------
 
+
 def _frame_data(h=12, w=16, seed=0):
     rng = np.random.default_rng(seed)
     rgb = rng.random((h, w, 3)) * 8.0
@@ -199,7 +214,7 @@ def _frame_data(h=12, w=16, seed=0):
     rgb = rgb.astype(np.float16).astype(np.float32)  # the values half can represent
     depth = rng.uniform(0.5, 20.0, (h, w)).astype(np.float32)
     depth[1, 1] = np.inf
-    ids = rng.integers(0, 2 ** 32, (h, w), dtype=np.uint64).astype(np.uint32)
+    ids = rng.integers(0, 2**32, (h, w), dtype=np.uint64).astype(np.uint32)
     ids[2, 2] = 0
     return rgb, depth, ids
 
@@ -207,8 +222,9 @@ def _frame_data(h=12, w=16, seed=0):
 def test_exr_round_trip_is_exact(tmp_path):
     rgb, depth, ids = _frame_data()
     K = np.array([[123.456789012345, 0.1, 7.5], [0.0, 124.5, 5.25], [0.0, 0.0, 1.0]])
-    path = write_exr(tmp_path / "frames" / "cam_0" / "000003.exr", rgb, depth, ids,
-                     K=K, frame=3, time_s=0.1 + 1e-12, camera="cam_0")
+    path = write_exr(
+        tmp_path / "frames" / "cam_0" / "000003.exr", rgb, depth, ids, K=K, frame=3, time_s=0.1 + 1e-12, camera="cam_0"
+    )
     assert [p.name for p in path.parent.iterdir()] == ["000003.exr"]  # no temporary left behind
     frame = read_exr(path)
     assert frame.rgb.dtype == np.float32 and frame.depth_m.dtype == np.float32 and frame.part_id.dtype == np.uint32
@@ -223,8 +239,12 @@ def test_truncated_or_corrupt_exr_raises_render_error(tmp_path):
     rgb, depth, ids = _frame_data()
     good = write_exr(tmp_path / "good.exr", rgb, depth, ids, K=np.eye(3), frame=0, time_s=0.0, camera="c")
     data = good.read_bytes()
-    for name, blob in [("truncated.exr", data[: len(data) // 2]), ("tail.exr", data[:-16]),
-                       ("garbage.exr", b"not an exr at all"), ("empty.exr", b"")]:
+    for name, blob in [
+        ("truncated.exr", data[: len(data) // 2]),
+        ("tail.exr", data[:-16]),
+        ("garbage.exr", b"not an exr at all"),
+        ("empty.exr", b""),
+    ]:
         bad = tmp_path / name
         bad.write_bytes(blob)
         with pytest.raises(RenderError) as info:
@@ -250,11 +270,11 @@ def _dot_centroid(camera, K_pin, w_pin, h_pin, point, sigma=1.0):
     p = camera.world_to_camera(point)
     uv_pin = (K_pin @ (p / p[2]))[:2]
     v, u = np.mgrid[0:h_pin, 0:w_pin]
-    canvas = np.exp(-((u - uv_pin[0]) ** 2 + (v - uv_pin[1]) ** 2) / (2 * sigma ** 2))
+    canvas = np.exp(-((u - uv_pin[0]) ** 2 + (v - uv_pin[1]) ** 2) / (2 * sigma**2))
     out = distort_image(canvas[..., None].repeat(3, axis=-1).astype(np.float32), camera, K_pin)
     assert out.shape == (camera.height_px, camera.width_px, 3)
     weight = out[..., 1].astype(np.float64)
-    v, u = np.mgrid[0:camera.height_px, 0:camera.width_px]
+    v, u = np.mgrid[0 : camera.height_px, 0 : camera.width_px]
     return np.array([(weight * u).sum(), (weight * v).sum()]) / weight.sum()
 
 

@@ -13,12 +13,18 @@ from bench.motion import CANONICAL_JOINTS
 from bench.report import build_report, worst_moments
 from bench.results import leaderboard, summarize
 from bench.runner import expand_preset, run
-
 from test_runner import write_preset
 
 BASELINE = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +45,7 @@ def test_markdown_has_a_ranked_table_per_track_with_units(report):
     mono = leaderboard(summary, "monocular")
     # ranked by mean MPJPE: rows appear in ascending MPJPE order, ranks as the intervals allow
     order = mono.methods
-    assert order == sorted(order, key=lambda m: (np.nan_to_num(mono.mean.loc[m, "mpjpe"], nan=np.inf)))
+    assert order == sorted(order, key=lambda m: np.nan_to_num(mono.mean.loc[m, "mpjpe"], nan=np.inf))
     first = mono.rank_label(order[0])
     rows = [line for line in md.splitlines() if line.startswith(f"| {first} | {order[0]} |")]
     assert rows and "**" in rows[0]  # the best value is marked
@@ -72,14 +78,19 @@ def test_html_renders_in_headless_chromium(report, tmp_path):
     _, df, (_, html_path) = report
     flags = CHROMIUM_FLAGS + [f"--user-data-dir={tmp_path / 'profile'}"]
     shot = tmp_path / "shot.png"
-    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1400,1800", html_path.as_uri()],
-                   check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [browser, *flags, f"--screenshot={shot}", "--window-size=1400,1800", html_path.as_uri()],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     from PIL import Image
 
     pixels = np.asarray(Image.open(shot).convert("L"), dtype=float)
     assert pixels.std() > 10 and (pixels < 128).mean() > 0.005  # text, tables and plots, not a blank page
-    dom = subprocess.run([browser, *flags, "--dump-dom", html_path.as_uri()], check=True, capture_output=True,
-                         text=True, timeout=120).stdout
+    dom = subprocess.run(
+        [browser, *flags, "--dump-dom", html_path.as_uri()], check=True, capture_output=True, text=True, timeout=120
+    ).stdout
     for track in ("monocular", "multi-view"):
         table = re.search(rf'<table class="leaderboard" data-track="{track}">(.*?)</table>', dom, re.S).group(1)
         rows = re.findall(r'<tr class="method-row" data-method="([^"]+)"', table)
@@ -105,17 +116,41 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
 
     out, reports, cache = tmp_path / "run", tmp_path / "reports", tmp_path / "cache"
     env = dict(os.environ, OPENBLAS_CORETYPE=_another_blas_kernel())
-    proc = subprocess.run([sys.executable, "-m", "bench.cli", "run", "--preset", "quick", "--jobs", "2", "--out",
-                           str(out), "--cache", str(cache), "--report", str(reports)],
-                          env=env, capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bench.cli",
+            "run",
+            "--preset",
+            "quick",
+            "--jobs",
+            "2",
+            "--out",
+            str(out),
+            "--cache",
+            str(cache),
+            "--report",
+            str(reports),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     printed = proc.stdout
     assert "monocular track" in printed and "multi-view track" in printed and "stability" in printed
     for method in ("seed-constraint-p0", "seed-constraint-limits", "taylor", "dlt", "skeleton-fit"):
         assert method in printed
     assert (reports / "leaderboard.md").exists() and (reports / "leaderboard.html").exists()
-    gate = subprocess.run([sys.executable, "-m", "bench.cli", "gate", str(out), "--baseline", str(BASELINE)],
-                          env=env, capture_output=True, text=True, timeout=300)
+    gate = subprocess.run(
+        [sys.executable, "-m", "bench.cli", "gate", str(out), "--baseline", str(BASELINE)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert gate.returncode == 0 and "gate PASS" in gate.stdout, gate.stdout[-3000:] + gate.stderr[-2000:]
 
     # dlt's code made 3 cm noisier: its jobs re-run as methods_for_tests:NoisyDLT, rows kept as dlt's
@@ -124,8 +159,13 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     df, info = load_run(worse)
     redo = [Job(**j.model_dump()) for j in info.jobs if j.method == "dlt"]
     assert redo
-    rows = [dict(r, method="dlt") for job in redo for r in run_job(replace(
-        job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / "p" / f"{job.job_id}.npz")))[0]]
+    rows = [
+        dict(r, method="dlt")
+        for job in redo
+        for r in run_job(
+            replace(job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / "p" / f"{job.job_id}.npz"))
+        )[0]
+    ]
     kept = df[df["method"] != "dlt"]
     write_results(results_frame(kept.to_dict("records") + rows), worse)
     baseline = json.loads(BASELINE.read_text())

@@ -54,12 +54,27 @@ def _rows(method, values_by_cell, metric="mpjpe", track="monocular", status="ok"
     rows = []
     for clip, values in values_by_cell.items():
         for seed, v in enumerate(values):
-            rows.append({"track": track, "clip": clip, "rig": "mono-front", "cameras": "front", "observer": "oracle",
-                         "level": "box 1px, noise 0px", "method": method, "version": "1", "seed": seed,
-                         "metric": metric if status == "ok" else "failure_rate", "group": "all",
-                         "value": v if status == "ok" else 100.0, "unit": "mm" if status == "ok" else "%",
-                         "higher_is_better": False, "status": status, "reason": "" if status == "ok" else "boom",
-                         "detail": ""})
+            rows.append(
+                {
+                    "track": track,
+                    "clip": clip,
+                    "rig": "mono-front",
+                    "cameras": "front",
+                    "observer": "oracle",
+                    "level": "box 1px, noise 0px",
+                    "method": method,
+                    "version": "1",
+                    "seed": seed,
+                    "metric": metric if status == "ok" else "failure_rate",
+                    "group": "all",
+                    "value": v if status == "ok" else 100.0,
+                    "unit": "mm" if status == "ok" else "%",
+                    "higher_is_better": False,
+                    "status": status,
+                    "reason": "" if status == "ok" else "boom",
+                    "detail": "",
+                }
+            )
     return rows
 
 
@@ -73,7 +88,7 @@ def test_summary_mean_interval_and_replicate_spread_by_hand():
     assert row["value"] == pytest.approx(15.0)
     assert row["n_runs"] == 6 and row["n_cells"] == 2 and row["replicates"] == 3
     assert row["within_sd"] == pytest.approx(np.sqrt((1.0 + 9.0) / 2))  # pooled replicate variance
-    assert row["replicate_sd"] == pytest.approx(2.0)                      # median of the cells' SDs 1 and 3
+    assert row["replicate_sd"] == pytest.approx(2.0)  # median of the cells' SDs 1 and 3
     assert row["ci_low"] < 15.0 < row["ci_high"]
     assert s.loc[("m", "runs_failed"), "value"] == 0.0
     assert s.loc[("bad", "runs_failed"), "value"] == 100.0
@@ -82,7 +97,7 @@ def test_summary_mean_interval_and_replicate_spread_by_hand():
 def test_board_ranks_by_interval_and_shows_stability():
     rng = np.random.default_rng(0)
     noisy = {c: list(100 + rng.normal(0, 30, 3)) for c in ("walk", "kick", "run")}
-    close = {c: list(np.array(v) + 1.0) for c, v in noisy.items()}   # within the noise of "noisy"
+    close = {c: list(np.array(v) + 1.0) for c, v in noisy.items()}  # within the noise of "noisy"
     far = {c: [10.0, 10.1, 9.9] for c in ("walk", "kick", "run")}
     df = results_frame(_rows("noisy", noisy) + _rows("close", close) + _rows("far", far))
     board = leaderboard(summarize(df), "monocular")
@@ -103,25 +118,29 @@ def test_format_interval():
 
 def test_welch_p_value_reads_the_replicate_spread():
     base = {"sd": 10.0, "n_runs": 24, "n_cells": 8, "replicates": 3}
-    assert worse_p_value(1.0, base, base) > 0.3        # a tenth of a replicate SD: noise
-    assert worse_p_value(30.0, base, base) < 1e-9      # three SDs on the mean of 24 runs: not noise
+    assert worse_p_value(1.0, base, base) > 0.3  # a tenth of a replicate SD: noise
+    assert worse_p_value(30.0, base, base) < 1e-9  # three SDs on the mean of 24 runs: not noise
     still = {"sd": 0.0, "n_runs": 24, "n_cells": 8, "replicates": 3}
-    assert worse_p_value(0.5, still, still) == 0.0     # deterministic values: any change counts (past the floor)
+    assert worse_p_value(0.5, still, still) == 0.0  # deterministic values: any change counts (past the floor)
     assert worse_p_value(0.0, still, still) == 1.0
     one = {"sd": None, "n_runs": 8, "n_cells": 8, "replicates": 1}
     assert worse_p_value(0.5, one, base) == pytest.approx(
-        worse_p_value(0.5, {"sd": 0.0, "n_runs": 8, "n_cells": 8, "replicates": 1}, base))
+        worse_p_value(0.5, {"sd": 0.0, "n_runs": 8, "n_cells": 8, "replicates": 1}, base)
+    )
 
 
 def test_a_summary_of_a_table_with_observer_rows_leaves_them_out():
-    df = results_frame(_rows("m", {"walk": [1.0, 2.0]}) + _rows("markers", {"walk": [0.2]}, metric="detection_p95_error",
-                                                                track="observer"))
+    df = results_frame(
+        _rows("m", {"walk": [1.0, 2.0]})
+        + _rows("markers", {"walk": [0.2]}, metric="detection_p95_error", track="observer")
+    )
     s = summarize(df)
     assert set(s["method"]) == {"m"}
     assert isinstance(s, pd.DataFrame)
 
 
 # --------------------------------------------------------------------------- the table on disk is schema-checked
+
 
 def _table(tmp_path):
     from bench.results import write_results
@@ -144,16 +163,19 @@ def test_the_results_table_reads_back_the_same_from_parquet_and_csv(tmp_path):
     assert (ok["reason"] == "").all() and np.isnan(ok["value"]).sum() == 1
 
 
-@pytest.mark.parametrize("damage, field, words", [
-    (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), None, "unreadable results table"),
-    (lambda p: p.write_bytes(b"\xff\xfe not a table"), None, "unreadable results table"),
-    (lambda p: pd.read_parquet(p).drop(columns=["unit"]).to_parquet(p), "unit", "missing column"),
-    (lambda p: pd.read_parquet(p).assign(value="12 mm").to_parquet(p), "value", "expected numbers"),
-    (lambda p: pd.read_parquet(p).assign(seed=0.5).to_parquet(p), "seed", "expected whole numbers"),
-    (lambda p: pd.read_parquet(p).assign(status="maybe").to_parquet(p), "status", "unknown value 'maybe'"),
-    (lambda p: pd.read_parquet(p).assign(track="3d").to_parquet(p), "track", "unknown value '3d'"),
-    (lambda p: pd.read_parquet(p).assign(method=None).to_parquet(p), "method", "expected text"),
-])
+@pytest.mark.parametrize(
+    "damage, field, words",
+    [
+        (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), None, "unreadable results table"),
+        (lambda p: p.write_bytes(b"\xff\xfe not a table"), None, "unreadable results table"),
+        (lambda p: pd.read_parquet(p).drop(columns=["unit"]).to_parquet(p), "unit", "missing column"),
+        (lambda p: pd.read_parquet(p).assign(value="12 mm").to_parquet(p), "value", "expected numbers"),
+        (lambda p: pd.read_parquet(p).assign(seed=0.5).to_parquet(p), "seed", "expected whole numbers"),
+        (lambda p: pd.read_parquet(p).assign(status="maybe").to_parquet(p), "status", "unknown value 'maybe'"),
+        (lambda p: pd.read_parquet(p).assign(track="3d").to_parquet(p), "track", "unknown value '3d'"),
+        (lambda p: pd.read_parquet(p).assign(method=None).to_parquet(p), "method", "expected text"),
+    ],
+)
 def test_a_damaged_parquet_table_names_the_file_and_the_column(tmp_path, damage, field, words):
     from bench.errors import InputError
     from bench.results import read_results
@@ -166,12 +188,19 @@ def test_a_damaged_parquet_table_names_the_file_and_the_column(tmp_path, damage,
     assert words in err.value.cause and "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize("edit, field, line", [
-    (lambda text: text.replace(",1.0,mm,", ",one,mm,", 1), "value", 3),
-    (lambda text: text.replace(",False,ok,", ",no,ok,", 1), "higher_is_better", 3),
-    (lambda text: text.replace(",failed,boom", ",crashed,boom", 1), "status", 2),
-    (lambda text: text.split("\n", 1)[0].replace("detail", "details") + "\n" + text.split("\n", 1)[1], "detail", None),
-])
+@pytest.mark.parametrize(
+    "edit, field, line",
+    [
+        (lambda text: text.replace(",1.0,mm,", ",one,mm,", 1), "value", 3),
+        (lambda text: text.replace(",False,ok,", ",no,ok,", 1), "higher_is_better", 3),
+        (lambda text: text.replace(",failed,boom", ",crashed,boom", 1), "status", 2),
+        (
+            lambda text: text.split("\n", 1)[0].replace("detail", "details") + "\n" + text.split("\n", 1)[1],
+            "detail",
+            None,
+        ),
+    ],
+)
 def test_a_damaged_csv_table_names_the_file_the_column_and_the_line(tmp_path, edit, field, line):
     from bench.errors import InputError
     from bench.results import read_results

@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
+from bench.config import ConfigError as RigError
+from bench.config import list_presets, list_rigs, load_preset, load_rig
 from bench.motion import to_canonical
 from bench.motion.core import ClipError
 from bench.motion.deepmimic import clip_paths, read_deepmimic
-from bench.config import ConfigError as RigError, list_presets, list_rigs, load_preset, load_rig
 from bench.rigs import FramingError, clip_extent, clip_facing, frame_rig
 
 
@@ -37,7 +38,9 @@ def test_auto_framing_keeps_every_joint_in_every_image(rig_name, walk, kick):
             assert cam.in_image(uv).all()
             assert (cam.world_to_camera(motion.positions_m)[..., 2] > 0).all()
             # looks at the clip centre, and is not absurdly far: the sphere fills a good part of the image
-            np.testing.assert_allclose(cam.project(centre), [(cam.width_px - 1) / 2, (cam.height_px - 1) / 2], atol=1e-6)
+            np.testing.assert_allclose(
+                cam.project(centre), [(cam.width_px - 1) / 2, (cam.height_px - 1) / 2], atol=1e-6
+            )
             assert np.linalg.norm(cam.center_m - centre) < 6 * radius
         assert rig.metadata["clip"] == motion.name and rig.metadata["rig"] == rig_name
 
@@ -76,13 +79,16 @@ def test_rig_that_cannot_frame_the_clip_is_reported(tmp_path, walk):
     assert "too-close.toml" in msg and "'walk'" in msg and "'near'" in msg and "frame" in msg
 
 
-@pytest.mark.parametrize("text, field", [
-    ('[[cameras]]\nname = "a"\n', "cameras[0].azimuth_deg"),
-    ('[[cameras]]\nname = "a"\nazimuth_deg = 0.0\nhfvo_deg = 50.0\n', "cameras[0].hfvo_deg"),
-    ('[camera]\nwidth_px = 0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "camera.width_px"),
-    ('[camera]\nhfov_deg = 200.0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "camera.hfov_deg"),
-    ('description = "no cameras"\n', "cameras"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ('[[cameras]]\nname = "a"\n', "cameras[0].azimuth_deg"),
+        ('[[cameras]]\nname = "a"\nazimuth_deg = 0.0\nhfvo_deg = 50.0\n', "cameras[0].hfvo_deg"),
+        ('[camera]\nwidth_px = 0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "camera.width_px"),
+        ('[camera]\nhfov_deg = 200.0\n[[cameras]]\nname = "a"\nazimuth_deg = 0.0\n', "camera.hfov_deg"),
+        ('description = "no cameras"\n', "cameras"),
+    ],
+)
 def test_bad_rig_file_names_file_and_field(tmp_path, text, field):
     path = tmp_path / "bad-rig.toml"
     path.write_text(text)
@@ -101,24 +107,28 @@ def test_quick_preset_is_tiny_and_standard_is_the_full_set():
     known = set(clip_paths())
     assert set(quick.clips) <= known and set(standard.clips) <= known
     configs = quick.observer.configs()
-    assert [(c.box_px, c.noise_px) for c in configs] == [(b, n) for b in quick.observer.box_px
-                                                          for n in quick.observer.noise_px]
+    assert [(c.box_px, c.noise_px) for c in configs] == [
+        (b, n) for b in quick.observer.box_px for n in quick.observer.noise_px
+    ]
     assert len(configs) >= 2
 
 
 PRESET_HEAD = 'clips = ["walk", "kick"]\nrigs = ["mono-front"]\n'
 
 
-@pytest.mark.parametrize("text, field", [
-    ("[run]\nreplicates = 3\nseeds = [0, 1]\n", "run.replicates"),
-    ("[run]\nreplicates = 0\n", "run.replicates"),
-    ("[run]\nreplicates = 2.5\n", "run.replicates"),
-    ("[run]\nseeds = [1, 1]\n", "run.seeds"),
-    ("[run]\nseeds = [-1]\n", "run.seeds"),
-    ("[clip_windows]\nrun = [0.0, 1.0]\n", "clip_windows.run"),
-    ("[clip_windows]\nwalk = [1.0, 0.5]\n", "clip_windows.walk"),
-    ("[clip_windows]\nwalk = [0.0]\n", "clip_windows.walk"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("[run]\nreplicates = 3\nseeds = [0, 1]\n", "run.replicates"),
+        ("[run]\nreplicates = 0\n", "run.replicates"),
+        ("[run]\nreplicates = 2.5\n", "run.replicates"),
+        ("[run]\nseeds = [1, 1]\n", "run.seeds"),
+        ("[run]\nseeds = [-1]\n", "run.seeds"),
+        ("[clip_windows]\nrun = [0.0, 1.0]\n", "clip_windows.run"),
+        ("[clip_windows]\nwalk = [1.0, 0.5]\n", "clip_windows.walk"),
+        ("[clip_windows]\nwalk = [0.0]\n", "clip_windows.walk"),
+    ],
+)
 def test_bad_replicates_and_clip_windows_name_the_field(tmp_path, text, field):
     path = tmp_path / "p.toml"
     path.write_text(PRESET_HEAD + text)
@@ -140,7 +150,7 @@ def test_a_clip_window_keeps_its_frames_and_rotations(kick):
     part = kick.window(0.3, 1.1)
     k0 = int(round(0.3 * kick.fps))
     assert part.num_frames == int(round(0.8 * kick.fps)) + 1
-    np.testing.assert_array_equal(part.positions_m, kick.positions_m[k0:k0 + part.num_frames])
+    np.testing.assert_array_equal(part.positions_m, kick.positions_m[k0 : k0 + part.num_frames])
     np.testing.assert_allclose(part.positions_from_local(part.local), part.positions_m, atol=1e-12)
     with pytest.raises(ClipError, match="at least 2"):
         kick.window(0.30, 0.31)

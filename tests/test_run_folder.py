@@ -12,14 +12,17 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_runner import PRESET
 
 from bench.cli import main
 from bench.errors import InputError
 from bench.results import load_run
+from test_runner import PRESET
 
-TINY = (PRESET.format(mono='["taylor"]').replace('rigs = ["mono-front", "stereo"]', 'rigs = ["stereo"]')
-        .replace("box_px = [1.0, 4.0]", "box_px = [1.0]"))
+TINY = (
+    PRESET.format(mono='["taylor"]')
+    .replace('rigs = ["mono-front", "stereo"]', 'rigs = ["stereo"]')
+    .replace("box_px = [1.0, 4.0]", "box_px = [1.0]")
+)
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +56,7 @@ def _fails_with_one_line(argv, capsys) -> str:
 
 
 # --------------------------------------------------------------------------- relocatable
+
 
 def test_run_json_names_the_files_in_the_run_folder_relative_to_it(tiny_run):
     doc = json.loads((tiny_run / "run.json").read_text())
@@ -97,6 +101,7 @@ def test_an_old_run_folder_with_cwd_relative_or_stale_absolute_paths_still_reads
     def edit(doc):
         for j in doc["jobs"]:
             j["predictions_path"] = {**cwd_relative, **stale}[j["job_id"]]
+
     _edit_run_json(old, edit)
     _, info = load_run("runs/old")
     for job in info.jobs:
@@ -105,18 +110,27 @@ def test_an_old_run_folder_with_cwd_relative_or_stale_absolute_paths_still_reads
 
 
 def test_the_report_and_the_gate_never_import_the_runner(tiny_run, tmp_path):
-    code = (f"import sys; from bench.report import build_report; from bench.gate import baseline_from_run, compare; "
-            f"build_report({str(tiny_run)!r}, {str(tmp_path)!r}); "
-            f"code, _, reason = compare({str(tiny_run)!r}, baseline_from_run({str(tiny_run)!r})); "
-            f"assert code == 0, reason; "
-            f"loaded = sorted(m for m in sys.modules if m.startswith('bench.runner') or m == 'bench.blind'); "
-            f"assert not loaded, loaded")
-    proc = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=300,
-                          cwd=Path(__file__).resolve().parents[1])
+    code = (
+        f"import sys; from bench.report import build_report; from bench.gate import baseline_from_run, compare; "
+        f"build_report({str(tiny_run)!r}, {str(tmp_path)!r}); "
+        f"code, _, reason = compare({str(tiny_run)!r}, baseline_from_run({str(tiny_run)!r})); "
+        f"assert code == 0, reason; "
+        f"loaded = sorted(m for m in sys.modules if m.startswith('bench.runner') or m == 'bench.blind'); "
+        f"assert not loaded, loaded"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 # --------------------------------------------------------------------------- run.json is schema-checked
+
 
 def test_a_folder_without_run_json_is_an_error_for_report_and_gate(tiny_run, tmp_path, capsys):
     folder = _copy(tiny_run, tmp_path / "r")
@@ -128,14 +142,17 @@ def test_a_folder_without_run_json_is_an_error_for_report_and_gate(tiny_run, tmp
     assert "run.json" in err or "no baseline" in err
 
 
-@pytest.mark.parametrize("edit, field, words", [
-    (lambda d: d["jobs"][1].__setitem__("seed", "one"), "jobs[1].seed", "expected an integer"),
-    (lambda d: d["config"].pop("clips"), "config.clips", "missing"),
-    (lambda d: d.pop("preset"), "preset", "missing"),
-    (lambda d: d["jobs"][0].__setitem__("cameras", "0"), "jobs[0].cameras", "expected a list"),
-    (lambda d: d.__setitem__("surprise", 1), "surprise", "unknown key"),
-    (lambda d: d["versions"].__setitem__("numpy", 2), "versions.numpy", "expected a string"),
-])
+@pytest.mark.parametrize(
+    "edit, field, words",
+    [
+        (lambda d: d["jobs"][1].__setitem__("seed", "one"), "jobs[1].seed", "expected an integer"),
+        (lambda d: d["config"].pop("clips"), "config.clips", "missing"),
+        (lambda d: d.pop("preset"), "preset", "missing"),
+        (lambda d: d["jobs"][0].__setitem__("cameras", "0"), "jobs[0].cameras", "expected a list"),
+        (lambda d: d.__setitem__("surprise", 1), "surprise", "unknown key"),
+        (lambda d: d["versions"].__setitem__("numpy", 2), "versions.numpy", "expected a string"),
+    ],
+)
 def test_a_mistyped_run_json_names_its_field(tiny_run, tmp_path, capsys, edit, field, words):
     folder = _copy(tiny_run, tmp_path / "r")
     path = _edit_run_json(folder, edit)
@@ -184,21 +201,30 @@ def test_update_writes_format_3_with_the_runs_config_and_a_rerun_passes(tiny_run
     assert "gate PASS" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("edit, field, words", [
-    (lambda d: d.__setitem__("values", {}), "values", "no values"),
-    (lambda d: d.pop("values"), "values", "no values"),
-    (lambda d: d.__setitem__("format", 1), "format", "reads formats 2, 3"),
-    (lambda d: d["values"][KEY].__setitem__("sd", "wide"), f"values['{KEY}'].sd", "expected a number"),
-    (lambda d: d["values"][KEY].pop("n_cells"), f"values['{KEY}'].n_cells", "missing"),
-    (lambda d: d["values"][KEY].__setitem__("replicates", 0), f"values['{KEY}'].replicates", "greater than"),
-    (lambda d: d["values"][KEY].__setitem__("higher_is_better", "no"), f"values['{KEY}'].higher_is_better",
-     "expected true or false"),
-    (lambda d: d["values"].__setitem__("dlt mpjpe", d["values"][KEY]), "values['dlt mpjpe'] (key)", "track |"),
-    (lambda d: d["tolerances"].__setitem__("alpha", 2), "tolerances.alpha", "less than 1"),
-    (lambda d: d["tolerances"]["per_metric"].__setitem__("mpjpe", {"absolut": 2}),
-     "tolerances.per_metric.mpjpe.absolut", "unknown key"),
-    (lambda d: d.pop("config"), None, "format 3 stores the run's config"),
-])
+@pytest.mark.parametrize(
+    "edit, field, words",
+    [
+        (lambda d: d.__setitem__("values", {}), "values", "no values"),
+        (lambda d: d.pop("values"), "values", "no values"),
+        (lambda d: d.__setitem__("format", 1), "format", "reads formats 2, 3"),
+        (lambda d: d["values"][KEY].__setitem__("sd", "wide"), f"values['{KEY}'].sd", "expected a number"),
+        (lambda d: d["values"][KEY].pop("n_cells"), f"values['{KEY}'].n_cells", "missing"),
+        (lambda d: d["values"][KEY].__setitem__("replicates", 0), f"values['{KEY}'].replicates", "greater than"),
+        (
+            lambda d: d["values"][KEY].__setitem__("higher_is_better", "no"),
+            f"values['{KEY}'].higher_is_better",
+            "expected true or false",
+        ),
+        (lambda d: d["values"].__setitem__("dlt mpjpe", d["values"][KEY]), "values['dlt mpjpe'] (key)", "track |"),
+        (lambda d: d["tolerances"].__setitem__("alpha", 2), "tolerances.alpha", "less than 1"),
+        (
+            lambda d: d["tolerances"]["per_metric"].__setitem__("mpjpe", {"absolut": 2}),
+            "tolerances.per_metric.mpjpe.absolut",
+            "unknown key",
+        ),
+        (lambda d: d.pop("config"), None, "format 3 stores the run's config"),
+    ],
+)
 def test_a_damaged_baseline_is_exit_2_naming_the_file_and_field(tiny_run, baseline, capsys, edit, field, words):
     _edit(baseline, edit)
     err = _fails_with_one_line(["gate", str(tiny_run), "--baseline", str(baseline)], capsys)
@@ -212,6 +238,7 @@ def test_another_config_is_exit_2_naming_the_settings_that_differ(tiny_run, base
         doc["config_key"] = "0123456789abcdef"
         doc["config"]["monocular"] = ["seed-constraint-p0"]
         doc["config"]["observers"][0]["box_px"] = 4.0
+
     _edit(baseline, other)
     assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 2
     out = capsys.readouterr().out
@@ -223,6 +250,7 @@ def test_a_format_2_baseline_still_gates_and_says_only_the_keys_differ(tiny_run,
     def format_2(doc):
         doc["format"] = 2
         doc.pop("config")
+
     _edit(baseline, format_2)
     assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 0
     capsys.readouterr()

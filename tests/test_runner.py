@@ -1,6 +1,5 @@
 import json
 
-import numpy as np
 import pandas as pd
 import pytest
 
@@ -50,8 +49,10 @@ def test_matrix_runs_methods_where_they_fit(small_run):
     runs = df.drop_duplicates(["track", "rig", "cameras", "level", "method"])
     # seed-constraint-p0 (monocular) on the first camera of both rigs, dlt only on the stereo rig; 2 box sizes
     assert sorted(zip(runs.track, runs.rig, runs.method)) == sorted(
-        [("monocular", "mono-front", "seed-constraint-p0")] * 2 + [("monocular", "stereo", "seed-constraint-p0")] * 2
-        + [("multi-view", "stereo", "dlt")] * 2)
+        [("monocular", "mono-front", "seed-constraint-p0")] * 2
+        + [("monocular", "stereo", "seed-constraint-p0")] * 2
+        + [("multi-view", "stereo", "dlt")] * 2
+    )
     assert set(df.level) == {"box 1px, noise 0px", "box 4px, noise 0px"}
     assert (df.status == "ok").all()
     mpjpe = df[(df.metric == "mpjpe") & (df.group == "all")]
@@ -78,8 +79,12 @@ def test_process_pool_gives_the_same_table(small_run, tmp_path):
 
 def test_broken_methods_cost_only_their_own_rows(small_run, tmp_path):
     tmp, _, good, _ = small_run
-    broken = ["methods_for_tests:Raises", "methods_for_tests:WrongShape", "methods_for_tests:Garbage",
-              "methods_for_tests:Sleeps"]
+    broken = [
+        "methods_for_tests:Raises",
+        "methods_for_tests:WrongShape",
+        "methods_for_tests:Garbage",
+        "methods_for_tests:Sleeps",
+    ]
     config = expand_preset(str(write_preset(tmp_path, ["seed-constraint-p0", *broken])))
     df, info = run(config, tmp_path / "out", tmp / "cache", jobs=2)
     failed = df[df.status == "failed"]
@@ -110,8 +115,9 @@ def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run)
     from bench.results import leaderboard
 
     tmp = small_run[0]
-    config = expand_preset(str(write_preset(tmp_path, ["seed-constraint-p0", "taylor",
-                                                       "methods_for_tests:FrameZeroOnly"])))
+    config = expand_preset(
+        str(write_preset(tmp_path, ["seed-constraint-p0", "taylor", "methods_for_tests:FrameZeroOnly"]))
+    )
     df, _ = run(config, tmp_path / "out", tmp / "cache")
     board = leaderboard(summarize(df), "monocular")
     assert board.methods[-1] == "methods_for_tests:FrameZeroOnly"
@@ -120,7 +126,9 @@ def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run)
     assert s.loc[("methods_for_tests:FrameZeroOnly", "mpjpe_answered"), "value"] == pytest.approx(0.0, abs=1e-9)
     assert s.loc[("methods_for_tests:FrameZeroOnly", "coverage"), "value"] < 5.0
     # the held pose is scored: far from the 0 mm of its one answered frame, worse than seed-constraint-p0
-    assert s.loc[("methods_for_tests:FrameZeroOnly", "mpjpe"), "value"] > s.loc[("seed-constraint-p0", "mpjpe"), "value"]
+    assert (
+        s.loc[("methods_for_tests:FrameZeroOnly", "mpjpe"), "value"] > s.loc[("seed-constraint-p0", "mpjpe"), "value"]
+    )
 
 
 def test_bad_presets_are_user_errors(tmp_path):
@@ -150,8 +158,13 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     worse.mkdir()
     (worse / "run.json").write_text((tmp / "out" / "run.json").read_text())
     redo = [Job(**j.model_dump()) for j in info.jobs if j.method == "dlt"]
-    rows = [dict(r, method="dlt") for job in redo for r in run_job(replace(
-        job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / f"{job.job_id}.npz")))[0]]
+    rows = [
+        dict(r, method="dlt")
+        for job in redo
+        for r in run_job(
+            replace(job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / f"{job.job_id}.npz"))
+        )[0]
+    ]
     write_results(results_frame(df[df["method"] != "dlt"].to_dict("records") + rows), worse)
     code, rows, _ = compare(tmp_path / "worse", baseline)
     assert code == 1
@@ -167,7 +180,8 @@ def test_gate_cannot_compare_another_preset(small_run, tmp_path):
     assert compare(tmp / "out", baseline)[0] == 2
     baseline = baseline_from_run(tmp / "out")
     baseline["values"]["multi-view | oracle | dlt | no_such_metric | all"] = dict(
-        baseline["values"]["multi-view | oracle | dlt | mpjpe | all"])
+        baseline["values"]["multi-view | oracle | dlt | mpjpe | all"]
+    )
     code, _, reason = compare(tmp / "out", baseline)
     assert code == 2 and "missing" in reason
 
@@ -197,8 +211,12 @@ def test_ctrl_c_leaves_no_half_written_file(tmp_path):
     preset.write_text(preset.read_text().replace("time_limit_s = 2.0", "time_limit_s = 60.0"))
     env = dict(os.environ, PYTHONPATH=str(os.path.dirname(__file__)))
     out, cache = tmp_path / "out", tmp_path / "cache"
-    proc = subprocess.Popen([sys.executable, "-m", "bench.cli", "run", "--preset", str(preset), "--out", str(out),
-                             "--cache", str(cache)], env=env, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.cli", "run", "--preset", str(preset), "--out", str(out), "--cache", str(cache)],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 60
     while not list(cache.glob("observations/*.npz")) and time.time() < deadline:
         time.sleep(0.2)

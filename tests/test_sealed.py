@@ -11,11 +11,11 @@ from bench.plugins import get_method
 from bench.results import summarize
 from bench.runner import expand_preset, run
 from bench.sealed import Limits, SealedMethod, read_task, write_task
-
 from test_runner import write_preset
 
-needs_bwrap = pytest.mark.skipif(shutil.which("bwrap") is None,
-                                 reason="bubblewrap (bwrap) is not installed (make installs it as root)")
+needs_bwrap = pytest.mark.skipif(
+    shutil.which("bwrap") is None, reason="bubblewrap (bwrap) is not installed (make installs it as root)"
+)
 
 
 def test_a_task_folder_round_trips(tmp_path):
@@ -57,12 +57,21 @@ def misbehaving_run(tmp_path_factory):
     """One in-process run (the default executor) of an honest method beside methods that exit their
     process, cancel their timer and cheat."""
     tmp = tmp_path_factory.mktemp("sealed")
-    specs = ["seed-constraint-p0", "methods_for_tests:Hold", "methods_for_tests:ExitsProcess",
-             "methods_for_tests:CancelsItsTimer", "methods_for_tests:ReadsTruthFromDisk",
-             "methods_for_tests:ReadsTruthFromMemory"]
+    specs = [
+        "seed-constraint-p0",
+        "methods_for_tests:Hold",
+        "methods_for_tests:ExitsProcess",
+        "methods_for_tests:CancelsItsTimer",
+        "methods_for_tests:ReadsTruthFromDisk",
+        "methods_for_tests:ReadsTruthFromMemory",
+    ]
     preset = write_preset(tmp, specs)
-    preset.write_text(preset.read_text().replace('rigs = ["mono-front", "stereo"]', 'rigs = ["mono-front"]')
-                      .replace("box_px = [1.0, 4.0]", "box_px = 1.0").replace("time_limit_s = 2.0", "time_limit_s = 4.0"))
+    preset.write_text(
+        preset.read_text()
+        .replace('rigs = ["mono-front", "stereo"]', 'rigs = ["mono-front"]')
+        .replace("box_px = [1.0, 4.0]", "box_px = 1.0")
+        .replace("time_limit_s = 2.0", "time_limit_s = 4.0")
+    )
     df, info = run(expand_preset(str(preset)), tmp / "out", tmp / "cache")
     return tmp, df, info
 
@@ -86,20 +95,28 @@ def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbeh
         assert s[(cheat, "mpjpe")] == pytest.approx(hold, rel=1e-9), cheat  # found nothing: held the first pose
     assert hold > 100.0
     # ... while in the runner's own process both cheats would have won: the truth is there to find
+    from bench.camera import load_calibration_json
     from bench.dataset import load_dataset
     from bench.observe import Observations
-    from bench.camera import load_calibration_json
     from bench.plugins import make_task
 
     job = next(j for j in info["jobs"] if j["method"] == "methods_for_tests:ReadsTruthFromDisk")
     dataset = load_dataset(job["dataset_dir"])
-    task = make_task(Observations.load_npz(job["observations_path"]), load_calibration_json(job["task_rig_path"]),
-                     dataset.skeleton, dataset.bone_lengths_m, dataset.fps, job["seed"], dataset.positions_m[0],
-                     list(job["cameras"]))
+    task = make_task(
+        Observations.load_npz(job["observations_path"]),
+        load_calibration_json(job["task_rig_path"]),
+        dataset.skeleton,
+        dataset.bone_lengths_m,
+        dataset.fps,
+        job["seed"],
+        dataset.positions_m[0],
+        list(job["cameras"]),
+    )
     for cheat in ("methods_for_tests:ReadsTruthFromDisk", "methods_for_tests:ReadsTruthFromMemory"):
         # (another test's cache in /tmp may hold the same clip computed with other rounding: to 1e-6 m)
-        np.testing.assert_allclose(get_method(cheat).reconstruct(task).positions_m, dataset.positions_m, atol=1e-6,
-                                   err_msg=cheat)
+        np.testing.assert_allclose(
+            get_method(cheat).reconstruct(task).positions_m, dataset.positions_m, atol=1e-6, err_msg=cheat
+        )
 
 
 def test_check_plugin_runs_the_method_sealed_under_the_same_limits(capsys):
@@ -125,8 +142,12 @@ def test_export_tasks_then_score_gives_the_run_table(tmp_path, method):
     preset = write_preset(tmp_path, ["seed-constraint-p0"])
     preset.write_text(preset.read_text().replace("box_px = [1.0, 4.0]", "box_px = 1.0"))
     cache = tmp_path / "cache"
-    assert main(["run", "--preset", str(preset), "--method", method, "--out", str(tmp_path / "run"),
-                 "--cache", str(cache)]) == 0
+    assert (
+        main(
+            ["run", "--preset", str(preset), "--method", method, "--out", str(tmp_path / "run"), "--cache", str(cache)]
+        )
+        == 0
+    )
     tasks = tmp_path / "tasks"
     assert main(["export-tasks", str(tasks), "--preset", str(preset), "--cache", str(cache)]) == 0
     index = json.loads((tasks / "index.json").read_text())
@@ -134,15 +155,45 @@ def test_export_tasks_then_score_gives_the_run_table(tmp_path, method):
     assert not list(tasks.rglob("gt.npz"))  # no truth leaves with the tasks
     assert main(["solve-tasks", str(tasks), "--method", method]) == 0
     # one submitted task is missing: that run's rows are failures, the others score
-    assert main(["score", str(tasks), "--preset", str(preset), "--method", method, "--out", str(tmp_path / "scored"),
-                 "--cache", str(cache)]) == 0
+    assert (
+        main(
+            [
+                "score",
+                str(tasks),
+                "--preset",
+                str(preset),
+                "--method",
+                method,
+                "--out",
+                str(tmp_path / "scored"),
+                "--cache",
+                str(cache),
+            ]
+        )
+        == 0
+    )
     ran = pd.read_parquet(tmp_path / "run" / "results.parquet")
     scored = pd.read_parquet(tmp_path / "scored" / "results.parquet")
     pd.testing.assert_frame_equal(ran, scored)
     first = sorted((tasks / "predictions").glob("*.npz"))[0]
     first.unlink()
-    assert main(["score", str(tasks), "--preset", str(preset), "--method", method, "--out", str(tmp_path / "short"),
-                 "--cache", str(cache)]) == 0
+    assert (
+        main(
+            [
+                "score",
+                str(tasks),
+                "--preset",
+                str(preset),
+                "--method",
+                method,
+                "--out",
+                str(tmp_path / "short"),
+                "--cache",
+                str(cache),
+            ]
+        )
+        == 0
+    )
     short = pd.read_parquet(tmp_path / "short" / "results.parquet")
     failed = short[short.status == "failed"]
     assert len(failed) == 1 and failed.reason.iloc[0].startswith(f"no prediction submitted ({first.name})")

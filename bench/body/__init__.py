@@ -17,6 +17,13 @@ from .markers import MARKER_HUES_DEG, marker_colors, marker_hues_deg
 from .model import BodyModel, Part
 
 __all__ = [
-    "BodyModel", "DEFAULT_CAPSULE_RADII_M", "MARKER_HUES_DEG", "Part", "bone_radii_m", "marker_colors",
-    "marker_hues_deg", "occluded_by_capsules", "segment_segment_distance",
+    "BodyModel",
+    "DEFAULT_CAPSULE_RADII_M",
+    "MARKER_HUES_DEG",
+    "Part",
+    "bone_radii_m",
+    "marker_colors",
+    "marker_hues_deg",
+    "occluded_by_capsules",
+    "segment_segment_distance",
 ]

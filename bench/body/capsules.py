@@ -24,16 +24,16 @@ from ..motion.core import Skeleton
 #: skeleton (with the left_/right_ prefix removed). Rough adult values: the torso is a
 #: 26 cm thick cylinder, thighs 14 cm, forearms 7 cm across.
 DEFAULT_CAPSULE_RADII_M: dict[str, float] = {
-    "spine": 0.13,     # pelvis -> chest: lower torso
-    "neck": 0.12,      # chest -> neck: upper torso
-    "head": 0.09,      # neck -> head top
-    "hip": 0.08,       # pelvis -> hip: the pelvis block
-    "knee": 0.07,      # thigh
-    "ankle": 0.05,     # shin
-    "toe": 0.04,       # foot
+    "spine": 0.13,  # pelvis -> chest: lower torso
+    "neck": 0.12,  # chest -> neck: upper torso
+    "head": 0.09,  # neck -> head top
+    "hip": 0.08,  # pelvis -> hip: the pelvis block
+    "knee": 0.07,  # thigh
+    "ankle": 0.05,  # shin
+    "toe": 0.04,  # foot
     "shoulder": 0.05,  # neck -> shoulder: clavicle / trapezius
-    "elbow": 0.045,    # upper arm
-    "wrist": 0.035,    # forearm
+    "elbow": 0.045,  # upper arm
+    "wrist": 0.035,  # forearm
 }
 
 
@@ -57,7 +57,9 @@ def segment_segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2:
     a_safe, e_safe = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
     denom = a * e - b * b
     # general case: s from the unclamped minimum (0 for parallel segments), then t, then re-clamp s
-    s = np.where(denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    s = np.where(
+        denom > eps * np.maximum(a * e, eps), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0
+    )
     t = (b * s + f) / e_safe
     s = np.where(t < 0, np.clip(-c / a_safe, 0, 1), np.where(t > 1, np.clip((b - c) / a_safe, 0, 1), s))
     t = np.clip(t, 0, 1)
@@ -83,8 +85,13 @@ def bone_radii_m(skeleton: Skeleton, overrides: dict | None = None) -> np.ndarra
     return np.array(out, dtype=np.float64)
 
 
-def occluded_by_capsules(centres_m: np.ndarray, positions_m: np.ndarray, skeleton: Skeleton,
-                         radii_m: np.ndarray, max_elements: int = 20_000_000) -> np.ndarray:
+def occluded_by_capsules(
+    centres_m: np.ndarray,
+    positions_m: np.ndarray,
+    skeleton: Skeleton,
+    radii_m: np.ndarray,
+    max_elements: int = 20_000_000,
+) -> np.ndarray:
     """bool[F, C, J]: joint hidden from camera centre c by a capsule of the body.
 
     centres_m: float[C, 3] camera centres; positions_m: float[F, J, 3] joints (m);
@@ -99,14 +106,14 @@ def occluded_by_capsules(centres_m: np.ndarray, positions_m: np.ndarray, skeleto
     out = np.zeros((f_n, c_n, j_n), dtype=bool)
     chunk = max(1, int(max_elements // max(1, c_n * j_n * b_n * 3)))
     for start in range(0, f_n, chunk):  # chunks of frames, not one frame at a time
-        pos = positions_m[start:start + chunk]                     # [f, J, 3]
-        a_end = pos[:, bones[:, 0]][:, None, None]                  # [f, 1, 1, B, 3]
+        pos = positions_m[start : start + chunk]  # [f, J, 3]
+        a_end = pos[:, bones[:, 0]][:, None, None]  # [f, 1, 1, B, 3]
         b_end = pos[:, bones[:, 1]][:, None, None]
-        eye = centres_m[None, :, None, None, :]                     # [1, C, 1, 1, 3]
-        joint = pos[:, None, :, None, :]                            # [f, 1, J, 1, 3]
+        eye = centres_m[None, :, None, None, :]  # [1, C, 1, 1, 3]
+        joint = pos[:, None, :, None, :]  # [f, 1, J, 1, 3]
         sight = segment_segment_distance(eye, joint, a_end, b_end)  # [f, C, J, B]
         # does capsule b contain joint j? (then j lies on that body part's surface)
         inside = segment_segment_distance(joint, joint, a_end, b_end)  # [f, 1, J, B]
         hit = (sight < radii_m) & ~(inside < radii_m) & ~own[None, None]
-        out[start:start + chunk] = hit.any(axis=-1)
+        out[start : start + chunk] = hit.any(axis=-1)
     return out

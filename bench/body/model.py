@@ -23,7 +23,8 @@ which includes the floor):
   touch their end markers, so a limb never covers its own joint's marker (bones too short
   for that, such as pelvis -> hip, keep their full length).
 
-Marker colours: `bench.body.markers` (``marker_colors``). Triangles are wound counter-clockwise seen from outside (outward geometric normals, as
+Marker colours: `bench.body.markers` (``marker_colors``). Triangles are wound counter-clockwise seen
+from outside (outward geometric normals, as
 Mitsuba's one-sided BSDFs and emitters need).
 """
 
@@ -68,6 +69,7 @@ class Part:
 
 # ---- templates -------------------------------------------------------------------------------
 
+
 def _orient_outward(verts: np.ndarray, faces: np.ndarray, outward: np.ndarray) -> np.ndarray:
     """Flip triangles whose geometric normal points against ``outward`` (per-vertex direction)."""
     a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
@@ -85,12 +87,18 @@ def _capsule_template(segments: int = CAPSULE_SEGMENTS, rings: int = CAPSULE_RIN
     hemisphere around the end (+z) has rings at polar angles k/rings * 90 deg, the start
     hemisphere mirrors it; the two equators form the cylinder.
     """
-    theta = np.concatenate([np.linspace(0, np.pi / 2, rings + 1)[1:],          # end cap, pole excluded
-                            np.linspace(np.pi / 2, np.pi, rings + 1)[:-1]])     # start cap, pole excluded
+    theta = np.concatenate(
+        [
+            np.linspace(0, np.pi / 2, rings + 1)[1:],  # end cap, pole excluded
+            np.linspace(np.pi / 2, np.pi, rings + 1)[:-1],
+        ]
+    )  # start cap, pole excluded
     ends = np.concatenate([np.ones(rings, int), np.zeros(rings, int)])
     phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
     st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
-    ring = np.stack([st * np.cos(phi), st * np.sin(phi), np.broadcast_to(ct, (len(theta), segments))], axis=-1)  # [R, S, 3]
+    ring = np.stack(
+        [st * np.cos(phi), st * np.sin(phi), np.broadcast_to(ct, (len(theta), segments))], axis=-1
+    )  # [R, S, 3]
     s = np.concatenate([[[0.0, 0.0, 1.0]], ring.reshape(-1, 3), [[0.0, 0.0, -1.0]]])
     end = np.concatenate([[1], np.repeat(ends, segments), [0]])
     n_rings = len(theta)
@@ -159,6 +167,7 @@ def _frames(direction: np.ndarray, up_hint=(0.0, 1.0, 0.0)) -> np.ndarray:
 
 # ---- the model -------------------------------------------------------------------------------
 
+
 class BodyModel:
     """Triangle-mesh body for a skeleton (module docstring).
 
@@ -170,8 +179,7 @@ class BodyModel:
     marker_radius_m: optional float or float[J] marker radii, m, overriding the factor.
     """
 
-    def __init__(self, skeleton: Skeleton, radii_m=None, marker_radius_factor: float = 1.25,
-                 marker_radius_m=None):
+    def __init__(self, skeleton: Skeleton, radii_m=None, marker_radius_factor: float = 1.25, marker_radius_m=None):
         self.skeleton = skeleton
         bones = np.asarray(skeleton.bones, dtype=np.int64)
         self.bones = bones
@@ -210,8 +218,16 @@ class BodyModel:
         parts: list[Part] = []
 
         def add(name, kind, joint, rgb, faces):
-            parts.append(Part(name=name, part_id=len(parts) + 1, kind=kind, joint=int(joint),
-                              rgb=tuple(float(c) for c in rgb), faces=faces))
+            parts.append(
+                Part(
+                    name=name,
+                    part_id=len(parts) + 1,
+                    kind=kind,
+                    joint=int(joint),
+                    rgb=tuple(float(c) for c in rgb),
+                    faces=faces,
+                )
+            )
 
         for b in self._capsule_bones:
             add(f"bone:{names[bones[b, 1]]}", "bone", bones[b, 1], BODY_RGB, cap_faces)
@@ -224,7 +240,7 @@ class BodyModel:
             add(f"marker:{names[j]}", "marker", j, self.marker_rgb[j], sph_faces)
         self.parts: list[Part] = parts
         #: uint32[J]: part id of each joint's marker.
-        self.marker_part_ids = np.array([p.part_id for p in parts[self.first_marker_index:]], dtype=np.uint32)
+        self.marker_part_ids = np.array([p.part_id for p in parts[self.first_marker_index :]], dtype=np.uint32)
 
     @property
     def num_parts(self) -> int:
@@ -276,8 +292,8 @@ class BodyModel:
             head_r = radii[hb]
             head_centre = p[bones[hb, 1]] - head_r * u
             b[np.flatnonzero(cb == hb)] = head_centre
-        rot = _frames(b - a)                                                  # [Bc, 3, 3]
-        normals = np.einsum("bij,vj->bvi", rot, self._cap_s)                  # [Bc, V, 3]
+        rot = _frames(b - a)  # [Bc, 3, 3]
+        normals = np.einsum("bij,vj->bvi", rot, self._cap_s)  # [Bc, V, 3]
         ends = np.where(self._cap_end[None, :, None] == 1, b[:, None], a[:, None])
         verts = ends + r[:, None, None] * normals
         out += [(verts[i].astype(np.float32), normals[i].astype(np.float32)) for i in range(len(cb))]
@@ -289,7 +305,7 @@ class BodyModel:
         fb = self._foot_bones
         if len(fb):
             a, b = p[bones[fb, 0]], p[bones[fb, 1]]
-            rot = _frames(b - a)          # z along the foot, y up-ish
+            rot = _frames(b - a)  # z along the foot, y up-ish
             half = np.stack([radii[fb], radii[fb], 0.5 * np.linalg.norm(b - a, axis=1)], axis=1)  # [F, 3]
             centre = 0.5 * (a + b)
             verts = centre[:, None] + np.einsum("fij,fvj->fvi", rot, self._box_c[None] * half[:, None])
@@ -297,7 +313,7 @@ class BodyModel:
             out += [(verts[i].astype(np.float32), normals[i].astype(np.float32)) for i in range(len(fb))]
 
         s = self._sph_s
-        mverts = p[:, None] + self.marker_radii_m[:, None, None] * s[None]   # [J, V, 3]
+        mverts = p[:, None] + self.marker_radii_m[:, None, None] * s[None]  # [J, V, 3]
         s32 = s.astype(np.float32)
         out += [(mverts[j].astype(np.float32), s32) for j in range(len(p))]
         return out

@@ -27,8 +27,13 @@ def writable_dir(folder: str | Path, flag: str | None, target: Path | None = Non
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise InputError(existing, flag, "is a file, expected a folder" if existing == folder and target is None
-                         else f"is a file, so {target or folder} cannot be created")
+        raise InputError(
+            existing,
+            flag,
+            "is a file, expected a folder"
+            if existing == folder and target is None
+            else f"is a file, so {target or folder} cannot be created",
+        )
     if existing == folder:
         try:
             fd, probe = tempfile.mkstemp(prefix=".write-test.", suffix=TEMP_SUFFIX, dir=folder)
@@ -69,5 +74,7 @@ def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> Non
     except TimeoutError:
         raise InputError(None, "--scheduler", f"cannot reach {address}: no answer within {timeout_s:g} s") from None
     except OSError as exc:
-        reason = (exc.strerror or str(exc)).lower() if not isinstance(exc, socket.gaierror) else f"unknown host {host!r}"
+        reason = (
+            (exc.strerror or str(exc)).lower() if not isinstance(exc, socket.gaierror) else f"unknown host {host!r}"
+        )
         raise InputError(None, "--scheduler", f"cannot reach {address}: {reason}") from None

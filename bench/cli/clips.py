@@ -22,8 +22,10 @@ def _cmd_clips(args: argparse.Namespace) -> int:
     rows = [summarize(ref, ref.load()) for ref in _progress(refs, "reading clips")]
     _print_table(rows)
     if any(ref.source == "bvh" and "cmu" in (part.lower() for part in ref.path.parts) for ref in refs):
-        print("CMU clips: data obtained from mocap.cs.cmu.edu; the database was created with funding from "
-              "NSF EIA-0196217.")
+        print(
+            "CMU clips: data obtained from mocap.cs.cmu.edu; the database was created with funding from "
+            "NSF EIA-0196217."
+        )
     return 0
 
 
@@ -38,13 +40,28 @@ def _print_table(rows: list[dict]) -> None:
     from rich.table import Table
 
     table = Table(title=f"{len(rows)} clips")
-    for col, justify in (("name", "left"), ("source", "left"), ("fps", "right"), ("frames", "right"),
-                         ("duration (s)", "right"), ("height (m)", "right"), ("contact L (%)", "right"),
-                         ("contact R (%)", "right")):
+    for col, justify in (
+        ("name", "left"),
+        ("source", "left"),
+        ("fps", "right"),
+        ("frames", "right"),
+        ("duration (s)", "right"),
+        ("height (m)", "right"),
+        ("contact L (%)", "right"),
+        ("contact R (%)", "right"),
+    ):
         table.add_column(col, justify=justify, no_wrap=True)
     for r in rows:
-        table.add_row(r["name"], r["source"], f"{r['fps']:g}", str(r["frames"]), f"{r['duration_s']:.2f}",
-                      f"{r['height_m']:.2f}", f"{100 * r['contact_left']:.0f}", f"{100 * r['contact_right']:.0f}")
+        table.add_row(
+            r["name"],
+            r["source"],
+            f"{r['fps']:g}",
+            str(r["frames"]),
+            f"{r['duration_s']:.2f}",
+            f"{r['height_m']:.2f}",
+            f"{100 * r['contact_left']:.0f}",
+            f"{100 * r['contact_right']:.0f}",
+        )
     Console(width=max(110, Console().width)).print(table)
 
 
@@ -57,6 +74,10 @@ def register_cli(subparsers) -> None:
         "(s), performer height (m, rest pose) and the share of frames each foot is on the ground (%).",
     )
     p.add_argument("--clips", action="append", metavar="DIR", help="folder with .bvh clips (repeatable)")
-    p.add_argument("--export", nargs=2, metavar=("NAME", "OUT.bvh"),
-                   help="write clip NAME as a BVH file in metres (Z Y X rotation channels)")
+    p.add_argument(
+        "--export",
+        nargs=2,
+        metavar=("NAME", "OUT.bvh"),
+        help="write clip NAME as a BVH file in metres (Z Y X rotation channels)",
+    )
     p.set_defaults(func=_cmd_clips)

@@ -39,22 +39,30 @@ def _cmd_gate(args) -> int:
             table.add_row(r["change"], r["key"], _interval(r["baseline"]), _interval(r["run"]), r["unit"], r["why"])
         Console(width=max(160, Console().width)).print(table)
     verdict = {0: "PASS: no regression", 1: "FAIL: regression", 2: f"CANNOT COMPARE: {reason}"}[code]
-    print(f"gate {verdict} ({len(baseline['values'])} baseline values, "
-          f"{sum(r['change'] == 'regressed' for r in rows)} regressed, {sum(r['change'] == 'improved' for r in rows)} improved)")
+    print(
+        f"gate {verdict} ({len(baseline['values'])} baseline values, "
+        f"{sum(r['change'] == 'regressed' for r in rows)} regressed, "
+        f"{sum(r['change'] == 'improved' for r in rows)} improved)"
+    )
     return code
 
 
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
-        "gate", help="compare a run with a baseline; exit 1 on a regression (for CI)",
+        "gate",
+        help="compare a run with a baseline; exit 1 on a regression (for CI)",
         description="Compare RUN (from `mocapbench run`) with a baseline, per (track, observer, method, metric, joint "
         "group): a change regresses when the replicate spread does not explain it (one-sided Welch t-test on the "
         "pooled replicate variances, family-wise level alpha Bonferroni-split over the keys) and it exceeds the floor "
         "(max of absolute-by-unit and relative; both editable in the baseline file). Prints the baseline's and the "
         "run's mean and 95 %% interval for each flagged key. Exit 0 pass, 1 regression, 2 cannot compare (another "
-        "preset or configuration, metrics missing). --update writes the baseline from RUN, which needs replicates.")
+        "preset or configuration, metrics missing). --update writes the baseline from RUN, which needs replicates.",
+    )
     p.add_argument("run", help="run folder")
     p.add_argument("--baseline", default="reports/baseline.json", help="baseline file (default reports/baseline.json)")
-    p.add_argument("--update", action="store_true",
-                   help="write the baseline from this run (one with replicates) instead of comparing")
+    p.add_argument(
+        "--update",
+        action="store_true",
+        help="write the baseline from this run (one with replicates) instead of comparing",
+    )
     p.set_defaults(func=_cmd_gate)

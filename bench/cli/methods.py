@@ -18,8 +18,12 @@ def _cmd_methods(args) -> int:
         target = method_target(name)
         req = getattr(target, "requirements", None)
         version = getattr(target, "version", "")
-        table.add_row(name, str(version), req.describe() if isinstance(req, Requirements) else "(factory: takes arguments)",
-                      origin)
+        table.add_row(
+            name,
+            str(version),
+            req.describe() if isinstance(req, Requirements) else "(factory: takes arguments)",
+            origin,
+        )
     Console(width=max(100, Console().width)).print(table)
     return 0
 
@@ -28,8 +32,12 @@ def _cmd_check_plugin(args) -> int:
     from ..sealed import Limits
 
     method = get_method(args.method)
-    results = check_plugin(args.method, max_ms_per_frame=args.max_ms_per_frame, min_coverage_pct=args.min_coverage,
-                           limits=Limits(args.time_limit_s, args.memory_limit_gb))
+    results = check_plugin(
+        args.method,
+        max_ms_per_frame=args.max_ms_per_frame,
+        min_coverage_pct=args.min_coverage,
+        limits=Limits(args.time_limit_s, args.memory_limit_gb),
+    )
     width = max(len(r.check) for r in results)
     print(f"conformance of {method.label} v{method.version}:")
     for r in results:
@@ -40,24 +48,49 @@ def _cmd_check_plugin(args) -> int:
 
 
 def register_cli(subparsers) -> None:
-    p = subparsers.add_parser("methods", help="list the reconstruction methods and their requirements",
-                              description="List every registered reconstruction method: the shipped baselines and "
-                              f"those installed packages expose in the entry-point group '{ENTRY_POINT_GROUP}'.")
+    p = subparsers.add_parser(
+        "methods",
+        help="list the reconstruction methods and their requirements",
+        description="List every registered reconstruction method: the shipped baselines and "
+        f"those installed packages expose in the entry-point group '{ENTRY_POINT_GROUP}'.",
+    )
     p.set_defaults(func=_cmd_methods)
     p = subparsers.add_parser(
-        "check-plugin", help="run the conformance kit on a method",
+        "check-plugin",
+        help="run the conformance kit on a method",
         description="Run a method on small synthetic tasks (the DeepMimic walk, 1-px oracle boxes) and check the "
         "Prediction contract: it runs, shape [F, J, 3], finite values or whole NaN rows, answers at least "
         f"{MIN_COVERAGE_PCT:g} % of the frames, determinism for a fixed seed, missing observations, time per frame. "
         "The method runs as in a benchmark run: in its own sandboxed process, under the same wall-time and memory "
-        "limits. Exit code 0 when every check passes, 1 otherwise.")
+        "limits. Exit code 0 when every check passes, 1 otherwise.",
+    )
     p.add_argument("method", type=method_spec, help="method spec, e.g. dlt or 'lowpass(dlt, 6)'")
-    p.add_argument("--max-ms-per-frame", type=positive_float, default=200.0, metavar="MS",
-                   help="time-per-frame limit, milliseconds (default 200)")
-    p.add_argument("--min-coverage", type=percent, default=MIN_COVERAGE_PCT, metavar="PCT",
-                   help=f"least share of the frames the method must answer, %% (default {MIN_COVERAGE_PCT:g})")
-    p.add_argument("--time-limit-s", type=positive_float, default=60.0, metavar="S",
-                   help="wall-time limit per task, enforced from outside the method's process (default 60)")
-    p.add_argument("--memory-limit-gb", type=positive_float, default=8.0, metavar="GB",
-                   help="address-space limit of the method's process, GB (default 8, as a preset's run.memory_limit_gb)")
+    p.add_argument(
+        "--max-ms-per-frame",
+        type=positive_float,
+        default=200.0,
+        metavar="MS",
+        help="time-per-frame limit, milliseconds (default 200)",
+    )
+    p.add_argument(
+        "--min-coverage",
+        type=percent,
+        default=MIN_COVERAGE_PCT,
+        metavar="PCT",
+        help=f"least share of the frames the method must answer, %% (default {MIN_COVERAGE_PCT:g})",
+    )
+    p.add_argument(
+        "--time-limit-s",
+        type=positive_float,
+        default=60.0,
+        metavar="S",
+        help="wall-time limit per task, enforced from outside the method's process (default 60)",
+    )
+    p.add_argument(
+        "--memory-limit-gb",
+        type=positive_float,
+        default=8.0,
+        metavar="GB",
+        help="address-space limit of the method's process, GB (default 8, as a preset's run.memory_limit_gb)",
+    )
     p.set_defaults(func=_cmd_check_plugin)

@@ -14,8 +14,14 @@ def _list_metrics(console) -> None:
     for col in ("metric", "unit", "better", "needs", "groups", "description"):
         table.add_column(col)
     for m in REGISTRY.values():
-        table.add_row(m.name, m.unit, "higher" if m.higher_is_better else "lower", ", ".join(sorted(m.needs)) or "-",
-                      ", ".join(m.groups), m.description)
+        table.add_row(
+            m.name,
+            m.unit,
+            "higher" if m.higher_is_better else "lower",
+            ", ".join(sorted(m.needs)) or "-",
+            ", ".join(m.groups),
+            m.description,
+        )
     console.print(table)
 
 
@@ -31,14 +37,21 @@ def _print_smoothing(console, bvh_paths: list[str]) -> None:
         warnings.simplefilter("ignore")
         table = smoothing_table(motions)
     units = {m.name: m.unit for m in REGISTRY.values()}
-    out = Table(title="over-filtering vs noise: the truth low-passed (2nd-order Butterworth, zero phase) and "
-                      f"with {1000 * SMOOTHING_NOISE_M:g} mm white noise per axis")
+    out = Table(
+        title="over-filtering vs noise: the truth low-passed (2nd-order Butterworth, zero phase) and "
+        f"with {1000 * SMOOTHING_NOISE_M:g} mm white noise per axis"
+    )
     for col in ("clip", "fps", "prediction", *SMOOTHING_METRICS, "jitter_vs_noise_pct"):
         unit = units.get(col, "%" if col == "jitter_vs_noise_pct" else "")
         out.add_column(f"{col} {unit}".strip(), justify="left" if col in ("clip", "prediction") else "right")
     for r in table.itertuples(index=False):
-        out.add_row(r.clip, f"{r.fps:g}", r.prediction, *[f"{getattr(r, m):.3g}" for m in SMOOTHING_METRICS],
-                    f"{r.jitter_vs_noise_pct:.3g}")
+        out.add_row(
+            r.clip,
+            f"{r.fps:g}",
+            r.prediction,
+            *[f"{getattr(r, m):.3g}" for m in SMOOTHING_METRICS],
+            f"{r.jitter_vs_noise_pct:.3g}",
+        )
     console.print(out)
 
 
@@ -63,10 +76,18 @@ def register_cli(subparsers) -> None:
     """Add ``metrics`` (``--list``, ``--selftest``) to an argparse subparsers object; sets ``func=cli_main``."""
     parser = subparsers.add_parser("metrics", help="list the metrics or prove them by injection")
     parser.add_argument("--list", action="store_true", help="list registered metrics with units")
-    parser.add_argument("--selftest", action="store_true",
-                        help="inject pops, jitter, wobble, foot-slide, an offset and a 3 Hz low-pass into a "
-                             "shipped clip and check that each moves its own metric 5x more than any other does")
-    parser.add_argument("--smoothing", nargs="*", metavar="BVH", default=None,
-                        help="score the truth low-passed at 10, 6 and 3 Hz and with 5 mm noise on the kick, "
-                             "spinkick and walk (and these BVH files): pops, jitter, wobble, damping, foot-slide")
+    parser.add_argument(
+        "--selftest",
+        action="store_true",
+        help="inject pops, jitter, wobble, foot-slide, an offset and a 3 Hz low-pass into a "
+        "shipped clip and check that each moves its own metric 5x more than any other does",
+    )
+    parser.add_argument(
+        "--smoothing",
+        nargs="*",
+        metavar="BVH",
+        default=None,
+        help="score the truth low-passed at 10, 6 and 3 Hz and with 5 mm noise on the kick, "
+        "spinkick and walk (and these BVH files): pops, jitter, wobble, damping, foot-slide",
+    )
     parser.set_defaults(func=cli_main)

@@ -15,10 +15,10 @@ from ._types import non_negative_float, pixels, probability
 
 
 def _cmd_observe(args) -> int:
+    from ..config import load_rig
     from ..dataset import build_dataset
     from ..motion.catalog import find_clip
     from ..observe.oracle import OracleConfig, level_label, observe_positions
-    from ..config import load_rig
 
     writable_file(args.out, "--out")
     writable_dir(cache_dir(args.cache), "--cache")
@@ -28,48 +28,65 @@ def _cmd_observe(args) -> int:
     clip.load()  # a bad clip file fails now, before anything is written to the cache
     if args.observer == "oracle":
         dataset = build_dataset(clip, rig_spec, args.cache)
-        config = OracleConfig(box_px=args.box_px, noise_px=args.noise_px, dropout=args.dropout,
-                              occlusion=args.occlusion)
-        obs = observe_positions(dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, config,
-                                args.seed, dataset.clip).observations
+        config = OracleConfig(
+            box_px=args.box_px, noise_px=args.noise_px, dropout=args.dropout, occlusion=args.occlusion
+        )
+        obs = observe_positions(
+            dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, config, args.seed, dataset.clip
+        ).observations
         label = f"oracle ({level_label(config)})"
     else:
         from ..observe import detect_dataset, marker_quality
         from ..render import RenderRequest, build_rendered_dataset
 
-        dataset, _ = build_rendered_dataset(clip, rig_spec, RenderRequest(preset=args.render_preset, seed=args.seed),
-                                            args.cache)
+        dataset, _ = build_rendered_dataset(
+            clip, rig_spec, RenderRequest(preset=args.render_preset, seed=args.seed), args.cache
+        )
         obs = detect_dataset(dataset.path)
         label = "marker detector"
         quality = marker_quality(obs, dataset)
-        print("detector vs ground-truth projections: " + json.dumps(
-            {k: round(v, 3) for k, v in quality.items() if isinstance(v, float)}))
+        print(
+            "detector vs ground-truth projections: "
+            + json.dumps({k: round(v, 3) for k, v in quality.items() if isinstance(v, float)})
+        )
     obs.save_npz(args.out)
     seen = 100.0 * obs.visible.mean()
-    print(f"{label}: {obs.num_frames} frames x {len(obs.camera_names)} camera(s) x {len(obs.joint_names)} joints, "
-          f"{seen:.1f} % reported; wrote {args.out}")
+    print(
+        f"{label}: {obs.num_frames} frames x {len(obs.camera_names)} camera(s) x {len(obs.joint_names)} joints, "
+        f"{seen:.1f} % reported; wrote {args.out}"
+    )
     return 0
 
 
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
-        "observe", help="observe a clip through a rig (oracle boxes or the marker detector) into an .npz",
+        "observe",
+        help="observe a clip through a rig (oracle boxes or the marker detector) into an .npz",
         description="Build (or reuse) the dataset of CLIP filmed by RIG and observe it: the oracle reports the "
         "centre of the pixel box containing each joint's projection (seed eq. 1), with optional Gaussian noise "
         "(px), dropout and self-occlusion; the marker detector renders the frames and finds the markers in "
-        "them. Writes the Observations (uv px, box half-width d px, confidence) as .npz.")
+        "them. Writes the Observations (uv px, box half-width d px, confidence) as .npz.",
+    )
     p.add_argument("--clip", required=True, help="clip name or file")
     p.add_argument("--rig", required=True, help="rig name or TOML file")
     p.add_argument("--observer", choices=("oracle", "markers"), default="oracle")
     p.add_argument("--out", required=True, help="output .npz")
     p.add_argument("--width", type=pixels, help="image width override, px")
     p.add_argument("--height", type=pixels, help="image height override, px")
-    p.add_argument("--box-px", type=non_negative_float, default=1.0,
-                   help="oracle box side, px (default 1, as in the seed; 0: exact projections)")
+    p.add_argument(
+        "--box-px",
+        type=non_negative_float,
+        default=1.0,
+        help="oracle box side, px (default 1, as in the seed; 0: exact projections)",
+    )
     p.add_argument("--noise-px", type=non_negative_float, default=0.0, help="oracle Gaussian noise sigma, px")
     p.add_argument("--dropout", type=probability, default=0.0, help="oracle probability a joint is not reported")
-    p.add_argument("--occlusion", choices=("missing", "flag", "off"), default="missing",
-                   help="oracle self-occlusion handling (default missing)")
+    p.add_argument(
+        "--occlusion",
+        choices=("missing", "flag", "off"),
+        default="missing",
+        help="oracle self-occlusion handling (default missing)",
+    )
     p.add_argument("--render-preset", default="quick", help="render preset for the detector (default quick)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")

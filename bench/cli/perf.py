@@ -31,15 +31,20 @@ def _cmd_perf(args) -> int:
 
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
-        "perf", help="time every stage and print throughput (the performance report)",
+        "perf",
+        help="time every stage and print throughput (the performance report)",
         description="Run the preset cold (fresh cache) and time each stage: datasets and observations "
         "(camera-frames/s), each method's reconstruction and the scoring (frames/s); then method speed on a "
         "460-frame clip (frames/s; dlt also in points/s) and the metric suite on 10,000 frames (joint-frames/s) "
-        "on one thread and on the default thread count.")
+        "on one thread and on the default thread count.",
+    )
     p.add_argument("--preset", default="quick", help="preset to time (default quick)")
     p.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
-    p.add_argument("--dask-scaling", action="store_true",
-                   help="also time the render stage (kick, stereo, 160x120, quick render preset) on started local "
-                   "Dask clusters of 1 and 2 workers and in-process, 3 interleaved rounds: best time and speed-ups "
-                   "(adds about 2 minutes)")
+    p.add_argument(
+        "--dask-scaling",
+        action="store_true",
+        help="also time the render stage (kick, stereo, 160x120, quick render preset) on started local "
+        "Dask clusters of 1 and 2 workers and in-process, 3 interleaved rounds: best time and speed-ups "
+        "(adds about 2 minutes)",
+    )
     p.set_defaults(func=_cmd_perf)

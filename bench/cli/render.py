@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import time
 
+from ..config import BACKENDS
 from ..dataset import cache_dir
 from ..render import RenderError, RenderRequest, build_rendered_dataset
-from ..config import BACKENDS
 from ._checks import writable_dir
 from ._types import pixels
 
@@ -28,8 +28,8 @@ def _parse_overrides(items: list[str] | None) -> dict:
 
 
 def _cmd_render(args) -> int:
-    from ..motion.catalog import find_clip
     from ..config import load_rig
+    from ..motion.catalog import find_clip
 
     settings = _parse_overrides(args.set)
     writable_dir(cache_dir(args.cache), "--cache")
@@ -44,21 +44,27 @@ def _cmd_render(args) -> int:
     n = timing["rendered"]
     rate = f"{n / timing['render_s']:.2f} camera-frames/s" if n else "nothing to render (cached)"
     print(f"dataset {dataset.path}")
-    print(f"  {dataset.num_frames} frames x {len(dataset.rig)} camera(s) ({', '.join(dataset.rig.names)}), "
-          f"{dataset.rig[0].width_px}x{dataset.rig[0].height_px} px; rendered {n}, resumed past {timing['skipped']}; "
-          f"{rate}; {wall:.1f} s in all")
-    print(f"  frames: {dataset.path / 'frames'}/<camera>/<frame>.exr   previews: {dataset.path / 'previews'}/<camera>.gif")
+    print(
+        f"  {dataset.num_frames} frames x {len(dataset.rig)} camera(s) ({', '.join(dataset.rig.names)}), "
+        f"{dataset.rig[0].width_px}x{dataset.rig[0].height_px} px; rendered {n}, resumed past {timing['skipped']}; "
+        f"{rate}; {wall:.1f} s in all"
+    )
+    print(
+        f"  frames: {dataset.path / 'frames'}/<camera>/<frame>.exr   previews: {dataset.path / 'previews'}/<camera>.gif"
+    )
     return 0
 
 
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
-        "render", help="render a clip through a rig into an EXR dataset (Mitsuba path tracing or raster)",
+        "render",
+        help="render a clip through a rig into an EXR dataset (Mitsuba path tracing or raster)",
         description="Render CLIP filmed by RIG (auto-framed) into a dataset under the cache: one EXR per "
         "camera-frame (RGB half linear, camera-z depth in m, part ids), PNG previews and a GIF per camera, "
         "calibration.json, gt.npz and a manifest with SHA-256 hashes. Settings come from the scene file's "
         "[render] table and preset (scenes/studio.toml); --set overrides any key. A killed render resumes "
-        "where it stopped; the same seed gives the same bytes.")
+        "where it stopped; the same seed gives the same bytes.",
+    )
     p.add_argument("--clip", required=True, help="clip name (mocapbench clips) or a BVH/DeepMimic file")
     p.add_argument("--rig", required=True, help="rig name (mocapbench rigs) or a rig TOML file")
     p.add_argument("--width", type=pixels, help="image width override, px")
@@ -66,8 +72,12 @@ def register_cli(subparsers) -> None:
     p.add_argument("--scene", default="studio", help="scene file in scenes/ (default studio)")
     p.add_argument("--preset", default="quick", help="render preset of the scene file (default quick)")
     p.add_argument("--backend", choices=BACKENDS, help="mitsuba (path traced) or raster (pyrender)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a render setting, e.g. --set spp=16 --set motion_blur=false (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a render setting, e.g. --set spp=16 --set motion_blur=false (repeatable)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the path tracer and sensor noise (default 0)")
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
     p.set_defaults(func=_cmd_render)

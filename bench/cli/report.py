@@ -18,11 +18,13 @@ def _cmd_report(args) -> int:
 
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
-        "report", help="write the leaderboard (Markdown + self-contained HTML + plots) for a run",
+        "report",
+        help="write the leaderboard (Markdown + self-contained HTML + plots) for a run",
         description="Read RUN/results.parquet and RUN/run.json (from `mocapbench run`) and write OUT/leaderboard.md "
         "(figures in OUT/figures/) and OUT/leaderboard.html (one file, images embedded): a table per track ranked "
         "by MPJPE (mm) with every column's unit and the best value marked, a per-clip breakdown, trajectory and "
-        "error-spectrum plots, artefact bar charts and the worst moments (largest pops).")
+        "error-spectrum plots, artefact bar charts and the worst moments (largest pops).",
+    )
     p.add_argument("run", help="run folder written by `mocapbench run`")
     p.add_argument("--out", default="reports", help="output folder (default: reports)")
     p.set_defaults(func=_cmd_report)

@@ -10,27 +10,37 @@ from ..rigs import frame_rig
 
 def _rigs_command(args) -> int:
     print(f"rigs ({RIGS_DIR})")
-    header = f"  {'name':<12} {'cams':>4}  {'resolution':>11}  {'fps':>5}  {'hfov':>5}  {'exposure':>9}  {'readout':>8}  description"
+    header = (
+        f"  {'name':<12} {'cams':>4}  {'resolution':>11}  {'fps':>5}  {'hfov':>5}  {'exposure':>9}  {'readout':>8}"
+        "  description"
+    )
     print(header)
     for name in list_rigs():
         spec = load_rig(name)
         c = spec.cameras[0]
-        uniform = all((x.width_px, x.height_px, x.fps, x.hfov_deg) == (c.width_px, c.height_px, c.fps, c.hfov_deg)
-                      for x in spec.cameras)
+        uniform = all(
+            (x.width_px, x.height_px, x.fps, x.hfov_deg) == (c.width_px, c.height_px, c.fps, c.hfov_deg)
+            for x in spec.cameras
+        )
         res = f"{c.width_px}x{c.height_px}" + ("" if uniform else "*")
-        print(f"  {name:<12} {len(spec.cameras):>4}  {res:>11}  {c.fps:>5g}  {c.hfov_deg:>4g}°  "
-              f"{c.exposure_s * 1000:>7g}ms  {c.readout_s * 1000:>6g}ms  {spec.description}")
+        print(
+            f"  {name:<12} {len(spec.cameras):>4}  {res:>11}  {c.fps:>5g}  {c.hfov_deg:>4g}°  "
+            f"{c.exposure_s * 1000:>7g}ms  {c.readout_s * 1000:>6g}ms  {spec.description}"
+        )
     print(f"\npresets ({PRESETS_DIR})")
     for name in list_presets():
         p = load_preset(name)
         res = ""
         if "width_px" in p.camera_overrides or "height_px" in p.camera_overrides:
             res = f"  images {p.camera_overrides.get('width_px', '-')}x{p.camera_overrides.get('height_px', '-')} px;"
-        print(f"  {name:<10} {len(p.clips)} clips ({', '.join(p.clips)}); rigs {', '.join(p.rigs)};{res} "
-              f"seeds {list(p.seeds)}  {p.description}")
+        print(
+            f"  {name:<10} {len(p.clips)} clips ({', '.join(p.clips)}); rigs {', '.join(p.rigs)};{res} "
+            f"seeds {list(p.seeds)}  {p.description}"
+        )
     if args.frame:
         from ..motion.canonical import to_canonical
         from ..motion.deepmimic import clip_paths, read_deepmimic
+
         paths = clip_paths()
         if args.frame not in paths:
             print(f"no embedded clip {args.frame!r} (have: {', '.join(paths)})")
@@ -41,18 +51,26 @@ def _rigs_command(args) -> int:
             rig = frame_rig(load_rig(name), motion)
             for cam in rig:
                 c = cam.center_m
-                print(f"  {name:<12} {cam.name:<10} centre ({c[0]:+.2f}, {c[1]:+.2f}, {c[2]:+.2f}) m  "
-                      f"distance {np.linalg.norm(c - rig.metadata['clip_centre_m']):.2f} m")
+                print(
+                    f"  {name:<12} {cam.name:<10} centre ({c[0]:+.2f}, {c[1]:+.2f}, {c[2]:+.2f}) m  "
+                    f"distance {np.linalg.norm(c - rig.metadata['clip_centre_m']):.2f} m"
+                )
     return 0
 
 
 def register_cli(subparsers) -> None:
     """Add ``rigs`` to an argparse sub-parser group (``func`` is set; it returns an exit code)."""
     p = subparsers.add_parser(
-        "rigs", help="list camera rigs and presets",
+        "rigs",
+        help="list camera rigs and presets",
         description="List the camera rigs in scenes/rigs/ (cameras, resolution in px, fps, horizontal "
-                    "field of view in degrees, exposure and rolling-shutter readout in ms) and the presets "
-                    "in scenes/presets/. Rigs are placed around each clip by auto-framing.")
-    p.add_argument("--frame", metavar="CLIP", default=None,
-                   help="also auto-frame every rig on this embedded clip (e.g. walk) and print camera centres (m)")
+        "field of view in degrees, exposure and rolling-shutter readout in ms) and the presets "
+        "in scenes/presets/. Rigs are placed around each clip by auto-framing.",
+    )
+    p.add_argument(
+        "--frame",
+        metavar="CLIP",
+        default=None,
+        help="also auto-frame every rig on this embedded clip (e.g. walk) and print camera centres (m)",
+    )
     p.set_defaults(func=_rigs_command)

@@ -18,13 +18,16 @@ def _cmd_run(args) -> int:
     config = expand_preset(args.preset, args.method)
     from ..report.terminal import print_leaderboard
 
-    df, info = run(config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers,
-                   verify=args.verify)
+    df, info = run(
+        config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, verify=args.verify
+    )
     print_leaderboard(df)
     wall = info["wall_s"]
-    print(f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
-          f"(datasets {wall['dataset_s']:.1f} s, observations {wall['observe_s']:.1f} s, "
-          f"methods+metrics {wall['methods_s']:.1f} s); results in {args.out}/results.parquet")
+    print(
+        f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
+        f"(datasets {wall['dataset_s']:.1f} s, observations {wall['observe_s']:.1f} s, "
+        f"methods+metrics {wall['methods_s']:.1f} s); results in {args.out}/results.parquet"
+    )
     if args.report:
         from ..report import build_report
 
@@ -35,27 +38,51 @@ def _cmd_run(args) -> int:
 
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
-        "run", help="run the benchmark matrix of a preset and write the results table",
+        "run",
+        help="run the benchmark matrix of a preset and write the results table",
         description="Expand a preset (scenes/presets/NAME.toml: clips x rigs x observers x seeds x methods) and "
         "run it: datasets and observations are cached by content in $MOCAPBENCH_CACHE (default .mocapbench/), "
         "every method run is isolated (a crash, bad output or time-out becomes failure rows). Writes "
         "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units), OUT/run.json "
-        "and prints the leaderboard.")
+        "and prints the leaderboard.",
+    )
     p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
     p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
-    p.add_argument("--jobs", type=positive_int, default=1,
-                   help="worker processes for method runs (default 1: in-process)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run method jobs on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (cache and --out "
-                   "must be on storage every worker sees)")
-    p.add_argument("--workers", type=non_negative_int, default=0, metavar="N",
-                   help="run method jobs on a local Dask cluster of N worker processes")
-    p.add_argument("--method", action="append", type=method_spec, metavar="SPEC",
-                   help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'")
-    p.add_argument("--verify", action="store_true",
-                   help="check every cached file against its manifest's SHA-256 (by default: sizes and that the "
-                   "ground truth reads whole and finite); a corrupt entry is rebuilt")
-    p.add_argument("--report", metavar="DIR", default=None,
-                   help="also write the leaderboard report (Markdown + HTML) into DIR, e.g. reports")
+    p.add_argument(
+        "--jobs", type=positive_int, default=1, help="worker processes for method runs (default 1: in-process)"
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run method jobs on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 (cache and --out "
+        "must be on storage every worker sees)",
+    )
+    p.add_argument(
+        "--workers",
+        type=non_negative_int,
+        default=0,
+        metavar="N",
+        help="run method jobs on a local Dask cluster of N worker processes",
+    )
+    p.add_argument(
+        "--method",
+        action="append",
+        type=method_spec,
+        metavar="SPEC",
+        help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'",
+    )
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="check every cached file against its manifest's SHA-256 (by default: sizes and that the "
+        "ground truth reads whole and finite); a corrupt entry is rebuilt",
+    )
+    p.add_argument(
+        "--report",
+        metavar="DIR",
+        default=None,
+        help="also write the leaderboard report (Markdown + HTML) into DIR, e.g. reports",
+    )
     p.set_defaults(func=_cmd_run)

@@ -11,13 +11,34 @@ registers all metrics.
 # Import order is registry (and report) order: position, temporal (and bands), contact, then skeleton/ambiguity.
 from . import position, temporal, contact, ambiguity  # noqa: F401, I001 - registration side effects
 from .bands import band_powers, band_signals, zero_phase_lowpass
-from .base import (REGISTRY, Metric, MetricContext, MetricSettings, Score, Workspace, evaluate, register,
-                   resolve_metrics, scores_table)
+from .base import (
+    REGISTRY,
+    Metric,
+    MetricContext,
+    MetricSettings,
+    Score,
+    Workspace,
+    evaluate,
+    register,
+    resolve_metrics,
+    scores_table,
+)
 
 __all__ = [
-    "REGISTRY", "Metric", "MetricContext", "MetricSettings", "Score", "Workspace", "band_powers",
-    "band_signals", "evaluate", "register", "resolve_metrics", "run_selftest",
-    "scores_table", "zero_phase_lowpass",
+    "REGISTRY",
+    "Metric",
+    "MetricContext",
+    "MetricSettings",
+    "Score",
+    "Workspace",
+    "band_powers",
+    "band_signals",
+    "evaluate",
+    "register",
+    "resolve_metrics",
+    "run_selftest",
+    "scores_table",
+    "zero_phase_lowpass",
 ]
 
 

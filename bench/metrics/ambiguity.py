@@ -18,6 +18,7 @@ MM = 1000.0
 
 def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) float[3, B, n]: child - parent per bone on valid frames, component layout, m."""
+
     def fn():
         gt, pred = ws.valid_components()  # [3, J, n]
         out = np.empty((2, 3, len(ws.ctx.bones), gt.shape[2]))
@@ -25,41 +26,56 @@ def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
             np.subtract(gt[:, child], gt[:, parent], out=out[0, :, b])
             np.subtract(pred[:, child], pred[:, parent], out=out[1, :, b])
         return out[0], out[1]
+
     return ws.memo("bone_vectors", fn)
 
 
 def bone_lengths(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) float[n, B] bone lengths on valid frames, m (views of [B, n] arrays)."""
+
     def fn():
         gt, pred = bone_vectors_components(ws)
         return _norm3(gt).T, _norm3(pred).T
+
     return ws.memo("bone_lengths", fn)
 
 
-@register("bone_length_error", "mm", family="skeleton",
-          description="mean |l_pred - l_gt| over bones and valid frames, mm")
+@register(
+    "bone_length_error", "mm", family="skeleton", description="mean |l_pred - l_gt| over bones and valid frames, mm"
+)
 def bone_length_error(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
         gt, pred = bone_lengths(ws)
         return np.abs(pred - gt).sum(axis=0), gt.shape[0]
+
     sums, n = ws.memo("bone_length_error", fn)
     return MM * group_mean(sums, n, ws.bones_in(joints))
 
 
-@register("bone_length_spread", "mm", family="skeleton",
-          description="standard deviation over time of each predicted bone length, mean over bones, mm")
+@register(
+    "bone_length_spread",
+    "mm",
+    family="skeleton",
+    description="standard deviation over time of each predicted bone length, mean over bones, mm",
+)
 def bone_length_spread(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
         _, pred = bone_lengths(ws)
         return pred.std(axis=0) if pred.shape[0] else np.full(pred.shape[1], np.nan)
+
     spread = ws.memo("bone_length_spread", fn)
     bones = ws.bones_in(joints)
     return MM * float(spread[bones].mean()) if bones.size else float("nan")
 
 
-@register("wrong_fork_rate", "%", family="ambiguity", needs={"cameras"},
-          description="share of (frame, bone, camera) whose depth direction is flipped against the truth "
-                      "and whose direction is off by more than 30 degrees, %")
+@register(
+    "wrong_fork_rate",
+    "%",
+    family="ambiguity",
+    needs={"cameras"},
+    description="share of (frame, bone, camera) whose depth direction is flipped against the truth "
+    "and whose direction is off by more than 30 degrees, %",
+)
 def wrong_fork_rate(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
         gt, pred = bone_vectors_components(ws)  # [3, B, n]
@@ -74,12 +90,18 @@ def wrong_fork_rate(ws: Workspace, joints: np.ndarray) -> float:
             depth_pred = _dot3(pred, z, "a...,a->...")
             wrong += np.count_nonzero((depth_gt * depth_pred < 0) & far, axis=1)
         return wrong, gt.shape[2] * len(ws.ctx.cameras)
+
     sums, n = ws.memo("wrong_forks", fn)
     return 100.0 * group_mean(sums, n, ws.bones_in(joints))
 
 
-@register("reprojection_error", "px", family="ambiguity", needs={"cameras", "observations"},
-          description="mean image distance between the projected prediction and the observed 2D joints, px")
+@register(
+    "reprojection_error",
+    "px",
+    family="ambiguity",
+    needs={"cameras", "observations"},
+    description="mean image distance between the projected prediction and the observed 2D joints, px",
+)
 def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
     def fn():
         obs = np.asarray(ws.ctx.observations.uv_px, dtype=np.float64)
@@ -101,12 +123,18 @@ def reprojection_error(ws: Workspace, joints: np.ndarray) -> float:
             sums += dist.sum(axis=0)
             counts += np.count_nonzero(ok, axis=0)
         return sums, counts
+
     sums, counts = ws.memo("reprojection", fn)
     return group_mean(sums, counts, joints)
 
 
-@register("failure_rate", "%", family="ambiguity", groups=("all",),
-          description="share of frames the method gave up on (NaN; scored holding the last answered pose), %")
+@register(
+    "failure_rate",
+    "%",
+    family="ambiguity",
+    groups=("all",),
+    description="share of frames the method gave up on (NaN; scored holding the last answered pose), %",
+)
 def failure_rate(ws: Workspace, joints: np.ndarray) -> float:
     gt_ok = ws.gt_finite
     if not gt_ok.any():
@@ -114,8 +142,14 @@ def failure_rate(ws: Workspace, joints: np.ndarray) -> float:
     return 100.0 * float(np.mean(~ws.answered[gt_ok]))
 
 
-@register("coverage", "%", family="ambiguity", higher_is_better=True, groups=("all",),
-          description="share of frames the method answered (every joint finite), of those with a finite truth, %")
+@register(
+    "coverage",
+    "%",
+    family="ambiguity",
+    higher_is_better=True,
+    groups=("all",),
+    description="share of frames the method answered (every joint finite), of those with a finite truth, %",
+)
 def coverage(ws: Workspace, joints: np.ndarray) -> float:
     gt_ok = ws.gt_finite
     if not gt_ok.any():

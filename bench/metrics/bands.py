@@ -25,7 +25,8 @@ cannot resolve that cut-off; filtering it anyway lets edge transients dominate, 
 powers go negative (a 17-frame random walk put -33 % of its power in drift and 129 % in
 wobble). Such a run's low-pass is its mean instead (an orthogonal projection, so powers
 stay non-negative; on random walks, white noise and tones of 1-2000 frames the most
-negative band share left is -0.8 %, inside the identity's 3 % tolerance): at 60 fps a run under 180 frames has drift = its mean error, the rest
+negative band share left is -0.8 %, inside the identity's 3 % tolerance): at 60 fps a run under 180 frames has
+drift = its mean error, the rest
 split at 6 Hz when it has at least 30 frames, otherwise all jitter above its mean. A
 cut-off at or above Nyquist leaves the bands above it empty.
 
@@ -74,7 +75,7 @@ def _filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, padlen: int) -> np
     the cost for clips split into many valid runs. Same algorithm, same result (tested)."""
     if padlen > 0:  # odd extension about both end points
         head = 2 * x[:1] - x[padlen:0:-1]
-        tail = 2 * x[-1:] - x[-2:-padlen - 2:-1]
+        tail = 2 * x[-1:] - x[-2 : -padlen - 2 : -1]
         ext = np.concatenate([head, x, tail], axis=0)
     else:
         ext = x
@@ -83,7 +84,7 @@ def _filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, padlen: int) -> np
     y, _ = sosfilt(sos, ext, axis=0, zi=zi * ext[:1])
     y, _ = sosfilt(sos, y[::-1], axis=0, zi=zi * y[-1:])
     y = y[::-1]
-    return y[padlen: y.shape[0] - padlen] if padlen > 0 else y
+    return y[padlen : y.shape[0] - padlen] if padlen > 0 else y
 
 
 def _default_padlen(sos: np.ndarray) -> int:
@@ -91,8 +92,9 @@ def _default_padlen(sos: np.ndarray) -> int:
     return 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
 
 
-def zero_phase_lowpass(signal: np.ndarray, cutoff_hz: float, fps: float, order: int,
-                       short_runs: str = "mean") -> np.ndarray:
+def zero_phase_lowpass(
+    signal: np.ndarray, cutoff_hz: float, fps: float, order: int, short_runs: str = "mean"
+) -> np.ndarray:
     """Zero-phase Butterworth low-pass along axis 0 (``sosfiltfilt``'s algorithm: odd edge padding,
     steady-state initial conditions, forward then backward).
 
@@ -118,8 +120,9 @@ def zero_phase_lowpass(signal: np.ndarray, cutoff_hz: float, fps: float, order: 
     return _filtfilt(sos, _steady_state(*key), signal, _default_padlen(sos))
 
 
-def band_signals(error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, jitter_cutoff_hz: float = 6.0,
-                 order: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def band_signals(
+    error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, jitter_cutoff_hz: float = 6.0, order: int = 6
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(low, mid, high) float[n, ...] band signals of error[n, ...] (one run of consecutive
     frames at ``fps``); ``low + mid + high == error``."""
     low = zero_phase_lowpass(error, drift_cutoff_hz, fps, order)
@@ -127,8 +130,9 @@ def band_signals(error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, ji
     return low, below_jitter - low, error - below_jitter
 
 
-def band_powers(error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, jitter_cutoff_hz: float = 6.0,
-                order: int = 6) -> np.ndarray:
+def band_powers(
+    error: np.ndarray, fps: float, drift_cutoff_hz: float = 1.0, jitter_cutoff_hz: float = 6.0, order: int = 6
+) -> np.ndarray:
     """float[4, ...]: (drift, wobble, jitter, total) power of error[n, ..., 3], summed over
     frames and the last (xyz) axis, m² for an error in m; rows 0-2 add up to row 3 exactly."""
     low, mid, high = band_signals(error, fps, drift_cutoff_hz, jitter_cutoff_hz, order)
@@ -160,25 +164,26 @@ def _filtfilt_batched(sos: np.ndarray, zi: np.ndarray, segments: list[np.ndarray
         for i in group:
             x = segments[i]
             if padlen > 0:
-                exts.append(np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2:-padlen - 2:-1]]))
+                exts.append(np.concatenate([2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2 : -padlen - 2 : -1]]))
             else:
                 exts.append(x)
         length = max(e.shape[0] for e in exts)
         buf = np.zeros((length, len(group)) + exts[0].shape[1:])
         for g, e in enumerate(exts):
-            buf[:e.shape[0], g] = e
+            buf[: e.shape[0], g] = e
         y, _ = sosfilt(sos, buf, axis=0, zi=zi * buf[:1])
         for g, e in enumerate(exts):  # reverse each column within its own length
-            buf[:e.shape[0], g] = y[e.shape[0] - 1::-1, g]
+            buf[: e.shape[0], g] = y[e.shape[0] - 1 :: -1, g]
         y, _ = sosfilt(sos, buf, axis=0, zi=zi * buf[:1])
         for g, (i, e) in enumerate(zip(group, exts)):
             n = e.shape[0]
-            out[i] = y[n - 1 - padlen: padlen - 1 if padlen > 0 else None: -1, g] if padlen > 0 else y[n - 1::-1, g]
+            out[i] = y[n - 1 - padlen : padlen - 1 if padlen > 0 else None : -1, g] if padlen > 0 else y[n - 1 :: -1, g]
     return out
 
 
-def lowpass_runs(signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: float, fps: float, order: int,
-                 short_runs: str = "mean") -> list[np.ndarray]:
+def lowpass_runs(
+    signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: float, fps: float, order: int, short_runs: str = "mean"
+) -> list[np.ndarray]:
     """`zero_phase_lowpass` of ``signal[start:stop]`` for every (start, stop) in ``runs``, the runs
     that need filtering batched (`_filtfilt_batched`). signal: float[F, ...]. Returns one
     float[stop - start, ...] per run (same values as calling `zero_phase_lowpass` on each)."""
@@ -212,6 +217,7 @@ def lowpass_runs(signal: np.ndarray, runs: list[tuple[int, int]], cutoff_hz: flo
 
 # --- many runs at once, time last (the metric suite's paths) ----------------------------------
 
+
 def _buckets(lengths: np.ndarray, order: np.ndarray, ratio: float, pad: int | np.ndarray) -> list[np.ndarray]:
     """Split ``order`` (run indices sorted by padded length ``lengths + 2 pad``, pad a scalar or
     per run) into consecutive groups whose longest padded length is at most ``ratio`` x the
@@ -237,7 +243,7 @@ def _filtfilt_reversed(sos: np.ndarray, zi: np.ndarray, ext: np.ndarray, n_ext: 
         zi = zi[:, None, None, :]  # [S, 1, 1, 2]
         y, _ = sosfilt(sos, ext, axis=-1, zi=zi * ext[None, :, :, :1])
         for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length
-            y[:, g, :n] = y[:, g, n - 1::-1].copy()
+            y[:, g, :n] = y[:, g, n - 1 :: -1].copy()
         y, _ = sosfilt(sos, y, axis=-1, zi=zi * y[None, :, :, :1])
         return y
     # the same kernel sosfilt calls, on the same values (zi products identical), without its copies
@@ -245,7 +251,7 @@ def _filtfilt_reversed(sos: np.ndarray, zi: np.ndarray, ext: np.ndarray, n_ext: 
     _filter_inplace(sos, zi, y)
     out = np.empty_like(y)
     for g, n in enumerate(n_ext.tolist()):  # a loop over runs: reverse each within its own length
-        out[:, g, :n] = y[:, g, n - 1::-1]
+        out[:, g, :n] = y[:, g, n - 1 :: -1]
         out[:, g, n:] = y[:, g, n:]  # finite filler, carried only to later samples
     _filter_inplace(sos, zi, out)
     return out
@@ -284,10 +290,10 @@ def smooth_runs(x: np.ndarray, lengths: np.ndarray, cutoff_hz: float, fps: float
         ext = np.zeros((c, len(group), int(n_ext.max())))
         runs = list(zip(offsets[group].tolist(), m.tolist(), p.tolist()))
         for g, (off, mg, pg) in enumerate(runs):  # a loop over runs
-            _odd_extend(x[:, off:off + mg], pg, ext[:, g])
+            _odd_extend(x[:, off : off + mg], pg, ext[:, g])
         y = _filtfilt_reversed(sos, zi, ext, n_ext)
         for g, (off, mg, pg) in enumerate(runs):  # back to forward time, without the padding
-            out[:, off:off + mg] = y[:, g, pg:pg + mg][:, ::-1]
+            out[:, off : off + mg] = y[:, g, pg : pg + mg][:, ::-1]
     return out
 
 
@@ -295,16 +301,24 @@ def _odd_extend(x: np.ndarray, pad: int, out: np.ndarray) -> None:
     """Write the odd extension of x[C, m] about both end points (``pad`` samples each side, as
     `_filtfilt`) into out[C, >= m + 2 pad]."""
     m = x.shape[1]
-    out[:, pad:pad + m] = x
+    out[:, pad : pad + m] = x
     if pad > 0:
         out[:, :pad] = 2 * x[:, :1] - x[:, pad:0:-1]
-        out[:, pad + m:pad + m + pad] = 2 * x[:, -1:] - x[:, -2:-pad - 2:-1]
+        out[:, pad + m : pad + m + pad] = 2 * x[:, -1:] - x[:, -2 : -pad - 2 : -1]
 
 
 # --- band signals of many runs at once, forward time (the artefact decomposition's path) ---------
 
-def run_lowpasses(x: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_cutoff_hz: float,
-                  jitter_cutoff_hz: float, order: int, ratio: float = 1.15) -> tuple[np.ndarray, np.ndarray]:
+
+def run_lowpasses(
+    x: np.ndarray,
+    runs: list[tuple[int, int]],
+    fps: float,
+    drift_cutoff_hz: float,
+    jitter_cutoff_hz: float,
+    order: int,
+    ratio: float = 1.15,
+) -> tuple[np.ndarray, np.ndarray]:
     """(low, below) float[C, n]: `zero_phase_lowpass` (``short_runs="mean"``) of every run of x at the
     drift and at the jitter cut-off, in forward time.
 
@@ -324,9 +338,9 @@ def run_lowpasses(x: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_
     offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64) if len(runs) else np.zeros(0, np.int64)
     if sos_lo is None or sos_hi is None:  # a cut-off at or above Nyquist (very low fps): per run
         for off, m in zip(offsets.tolist(), lengths.tolist()):
-            seg = np.ascontiguousarray(x[:, off:off + m].T)
-            low[:, off:off + m] = zero_phase_lowpass(seg, drift_cutoff_hz, fps, order).T
-            below[:, off:off + m] = zero_phase_lowpass(seg, jitter_cutoff_hz, fps, order).T
+            seg = np.ascontiguousarray(x[:, off : off + m].T)
+            low[:, off : off + m] = zero_phase_lowpass(seg, drift_cutoff_hz, fps, order).T
+            below[:, off : off + m] = zero_phase_lowpass(seg, jitter_cutoff_hz, fps, order).T
         return low, below
     pad = _default_padlen(sos_lo)
     assert pad == _default_padlen(sos_hi)  # same order: same padding for both cut-offs
@@ -334,26 +348,30 @@ def run_lowpasses(x: np.ndarray, runs: list[tuple[int, int]], fps: float, drift_
     filt_hi = (lengths > pad) & (lengths >= MIN_PERIODS * fps / jitter_cutoff_hz)
     for r in np.flatnonzero(~filt_lo).tolist():  # the mean where a run is too short for a cut-off
         off, m = int(offsets[r]), int(lengths[r])
-        mean = np.ascontiguousarray(x[:, off:off + m].T).mean(axis=0)  # as zero_phase_lowpass computes it
-        low[:, off:off + m] = mean[:, None]
+        mean = np.ascontiguousarray(x[:, off : off + m].T).mean(axis=0)  # as zero_phase_lowpass computes it
+        low[:, off : off + m] = mean[:, None]
         if not filt_hi[r]:
-            below[:, off:off + m] = mean[:, None]
+            below[:, off : off + m] = mean[:, None]
     zi_lo = _steady_state(float(drift_cutoff_hz), float(fps), int(order))
     zi_hi = _steady_state(float(jitter_cutoff_hz), float(fps), int(order))
     todo = np.flatnonzero(filt_hi)
     todo = todo[np.argsort(lengths[todo], kind="stable")]
-    groups = [g for part in (todo[~filt_lo[todo]], todo[filt_lo[todo]]) for g in _buckets(lengths, part, ratio, pad)
-              if len(part)]
+    groups = [
+        g
+        for part in (todo[~filt_lo[todo]], todo[filt_lo[todo]])
+        for g in _buckets(lengths, part, ratio, pad)
+        if len(part)
+    ]
     for group in groups:
         m = lengths[group]
         n_ext = m + 2 * pad
         ext = np.zeros((c, len(group), int(n_ext.max())))
         spans = list(zip(offsets[group].tolist(), m.tolist()))
         for g, (off, mg) in enumerate(spans):  # a loop over runs
-            _odd_extend(x[:, off:off + mg], pad, ext[:, g])
+            _odd_extend(x[:, off : off + mg], pad, ext[:, g])
         targets = [(sos_hi, zi_hi, below)] + ([(sos_lo, zi_lo, low)] if filt_lo[group[0]] else [])
         for sos, zi, out in targets:
             y = _filtfilt_reversed(sos, zi, ext, n_ext)
             for g, (off, mg) in enumerate(spans):  # back to forward time, without the padding
-                out[:, off:off + mg] = y[:, g, pad:pad + mg][:, ::-1]
+                out[:, off : off + mg] = y[:, g, pad : pad + mg][:, ::-1]
     return low, below

@@ -101,8 +101,9 @@ class MetricSettings:
 
     def __post_init__(self):
         if not 0 < self.drift_cutoff_hz < self.jitter_cutoff_hz:
-            raise ValueError(f"need 0 < drift_cutoff_hz < jitter_cutoff_hz, got {self.drift_cutoff_hz}, "
-                             f"{self.jitter_cutoff_hz}")
+            raise ValueError(
+                f"need 0 < drift_cutoff_hz < jitter_cutoff_hz, got {self.drift_cutoff_hz}, {self.jitter_cutoff_hz}"
+            )
         if self.filter_order < 1 or self.pop_threshold_m_s <= 0 or self.auc_steps < 2:
             raise ValueError("filter_order >= 1, pop_threshold_m_s > 0 and auc_steps >= 2 are required")
         if self.follow_taps < 0 or not self.follow_wobble_tap_hz > 0:
@@ -145,8 +146,11 @@ class MetricContext:
         if self.fps is not None and not (np.isfinite(self.fps) and self.fps > 0):
             raise ValueError(f"fps must be positive, got {self.fps}")
         if self.bones is None:
-            bones = (np.stack([CANONICAL_PARENTS[1:], np.arange(1, len(names))], axis=1)
-                     if names == CANONICAL_JOINTS else np.zeros((0, 2), dtype=np.int64))
+            bones = (
+                np.stack([CANONICAL_PARENTS[1:], np.arange(1, len(names))], axis=1)
+                if names == CANONICAL_JOINTS
+                else np.zeros((0, 2), dtype=np.int64)
+            )
         else:
             bones = np.asarray(self.bones, dtype=np.int64).reshape(-1, 2)
         object.__setattr__(self, "bones", bones)
@@ -160,17 +164,24 @@ class MetricContext:
             object.__setattr__(self, "contacts", np.asarray(contact, dtype=bool))
 
     @classmethod
-    def for_motion(cls, gt_motion, cameras=None, observations=None, settings: MetricSettings | None = None,
-                   contacts=None) -> "MetricContext":
+    def for_motion(
+        cls, gt_motion, cameras=None, observations=None, settings: MetricSettings | None = None, contacts=None
+    ) -> MetricContext:
         """Context for a ground-truth `Motion` on the canonical skeleton: its fps, bones and
         foot contacts (``bench.motion.contacts.foot_contacts`` unless ``contacts`` is given)."""
         from bench.motion.contacts import foot_contacts
 
         if contacts is None and gt_motion.skeleton.joint_names == CANONICAL_JOINTS:
             contacts = foot_contacts(gt_motion).contact
-        return cls(fps=float(gt_motion.fps), joint_names=gt_motion.skeleton.joint_names,
-                   bones=gt_motion.skeleton.bones, contacts=contacts, cameras=cameras,
-                   observations=observations, settings=settings or MetricSettings())
+        return cls(
+            fps=float(gt_motion.fps),
+            joint_names=gt_motion.skeleton.joint_names,
+            bones=gt_motion.skeleton.bones,
+            contacts=contacts,
+            cameras=cameras,
+            observations=observations,
+            settings=settings or MetricSettings(),
+        )
 
     def available(self) -> frozenset[str]:
         """The declared needs this context can satisfy."""
@@ -212,7 +223,7 @@ class Metric:
     groups: tuple[str, ...]
     family: str
     description: str
-    compute: Callable[["Workspace", np.ndarray], Any]
+    compute: Callable[[Workspace, np.ndarray], Any]
 
     def __call__(self, gt: np.ndarray, pred: np.ndarray, context: MetricContext, group: str = "all") -> Score:
         """Score this one metric on one group (a fresh workspace; `evaluate` shares one)."""
@@ -222,8 +233,16 @@ class Metric:
 REGISTRY: dict[str, Metric] = {}
 
 
-def register(name: str, unit: str, *, family: str, higher_is_better: bool = False, needs: Iterable[str] = (),
-             groups: tuple[str, ...] = ALL_GROUPS, description: str = ""):
+def register(
+    name: str,
+    unit: str,
+    *,
+    family: str,
+    higher_is_better: bool = False,
+    needs: Iterable[str] = (),
+    groups: tuple[str, ...] = ALL_GROUPS,
+    description: str = "",
+):
     """Decorator registering ``compute(ws, joints)`` as metric ``name``."""
     needs = frozenset(needs)
     if not needs <= NEEDS:
@@ -232,8 +251,16 @@ def register(name: str, unit: str, *, family: str, higher_is_better: bool = Fals
     def wrap(fn):
         if name in REGISTRY:
             raise ValueError(f"metric {name!r} registered twice")
-        REGISTRY[name] = Metric(name, unit, higher_is_better, needs, groups, family,
-                                description or (fn.__doc__ or "").strip().split("\n")[0], fn)
+        REGISTRY[name] = Metric(
+            name,
+            unit,
+            higher_is_better,
+            needs,
+            groups,
+            family,
+            description or (fn.__doc__ or "").strip().split("\n")[0],
+            fn,
+        )
         return fn
 
     return wrap
@@ -261,8 +288,10 @@ class Workspace:
         if gt.shape[1] != len(context.joint_names):
             raise ValueError(f"{gt.shape[1]} joints but the context names {len(context.joint_names)}")
         if context.contacts is not None and context.contacts.shape != (gt.shape[0], len(context.foot_joints)):
-            raise ValueError(f"contacts {context.contacts.shape} do not match [{gt.shape[0]}, "
-                             f"{len(context.foot_joints)}] (frames, foot joints)")
+            raise ValueError(
+                f"contacts {context.contacts.shape} do not match [{gt.shape[0]}, "
+                f"{len(context.foot_joints)}] (frames, foot joints)"
+            )
         self.answered = np.isfinite(pred).all(axis=(1, 2))  # bool[F]
         self.gt, self.raw_pred, self.ctx = gt, pred, context
         self.pred = hold_failed_frames(pred, self.answered)
@@ -300,21 +329,25 @@ class Workspace:
 
     def window_valid(self, width: int) -> np.ndarray:
         """bool[F - width + 1]: windows of ``width`` consecutive frames that are all valid."""
+
         def fn():
             f = self.num_frames
             if f < width:
                 return np.zeros(0, dtype=bool)
             ok = self.valid[: f - width + 1].copy()
             for k in range(1, width):  # width <= 4: a loop over window offsets, not frames
-                ok &= self.valid[k: f - width + 1 + k]
+                ok &= self.valid[k : f - width + 1 + k]
             return ok
+
         return self.memo(f"window{width}", fn)
 
     def runs(self) -> list[tuple[int, int]]:
         """Maximal runs of consecutive valid frames as (start, stop) half-open ranges."""
+
         def fn():
             edges = np.diff(np.concatenate([[0], self.valid.astype(np.int8), [0]]))
             return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+
         return self.memo("runs", fn)
 
     def errors(self) -> np.ndarray:
@@ -327,15 +360,17 @@ class Workspace:
         Per-(frame, joint) arithmetic on the [J, n] component planes runs on long contiguous
         loops over frames; the same on [n, J, 3] broadcasts over a length-3 inner axis is several
         times slower. ``x.transpose(2, 1, 0)`` is the [n, J, 3] view."""
+
         def fn():  # transposing copies of the valid runs straight into the output (no intermediate)
             j, n = self.gt.shape[1], int(self.valid.sum())
             out = np.empty((2, 3, j, n))
             at = 0
             for start, stop in self.runs():  # a loop over valid runs
-                out[0, :, :, at:at + stop - start] = self.gt[start:stop].transpose(2, 1, 0)
-                out[1, :, :, at:at + stop - start] = self.pred[start:stop].transpose(2, 1, 0)
+                out[0, :, :, at : at + stop - start] = self.gt[start:stop].transpose(2, 1, 0)
+                out[1, :, :, at : at + stop - start] = self.pred[start:stop].transpose(2, 1, 0)
                 at += stop - start
             return out[0], out[1]
+
         return self.memo("valid_components", fn)
 
     def valid_frames(self) -> np.ndarray:
@@ -345,18 +380,22 @@ class Workspace:
     def valid_windows(self, width: int) -> np.ndarray:
         """bool[n - width + 1]: windows of ``width`` consecutive *valid* frames that are consecutive
         frames, i.e. `window_valid` in the valid frames' numbering (the same windows, in order)."""
+
         def fn():
             frames = self.valid_frames()
             if len(frames) < width:
                 return np.zeros(0, dtype=bool)
-            return frames[width - 1:] - frames[:len(frames) - width + 1] == width - 1
+            return frames[width - 1 :] - frames[: len(frames) - width + 1] == width - 1
+
         return self.memo(f"valid_windows{width}", fn)
 
     def valid_error_components(self) -> np.ndarray:
         """float[3, J, n]: e = pred - gt on valid frames only, component layout (time last), C-contiguous, m."""
+
         def fn():
             gt, pred = self.valid_components()
             return pred - gt
+
         return self.memo("valid_error_components", fn)
 
     def bones_in(self, joints: np.ndarray) -> np.ndarray:
@@ -402,8 +441,9 @@ def resolve_metrics(names: Iterable[str] | None, context: MetricContext) -> list
             raise ValueError(f"unknown metric {name!r}; registered: {', '.join(REGISTRY)}")
         metric = REGISTRY[name]
         if not metric.needs <= have:
-            raise ValueError(f"metric {name!r} needs {', '.join(sorted(metric.needs - have))}, "
-                             "which the context does not provide")
+            raise ValueError(
+                f"metric {name!r} needs {', '.join(sorted(metric.needs - have))}, which the context does not provide"
+            )
         chosen.append(metric)
     return chosen
 
@@ -438,8 +478,13 @@ def default_threads() -> int:
 FAMILY_COST = {"bands": 4.0, "position": 2.0, "ambiguity": 2.0, "temporal": 1.5, "contact": 1.0, "skeleton": 1.0}
 
 
-def evaluate(gt: np.ndarray, pred: np.ndarray, context: MetricContext,
-             metrics: Iterable[str] | None = None, threads: int | None = None) -> list[Score]:
+def evaluate(
+    gt: np.ndarray,
+    pred: np.ndarray,
+    context: MetricContext,
+    metrics: Iterable[str] | None = None,
+    threads: int | None = None,
+) -> list[Score]:
     """Score a prediction against ground truth.
 
     gt, pred: float[F, J, 3] world positions, metres (pred NaN rows = failed frames).

@@ -50,6 +50,7 @@ def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
     runs' frames of [2 (relative, absolute), 2 (x, z), K] channels, time last, are smoothed in
     one batched low-pass (`smooth_runs`), then differentiated as ``np.gradient`` does per run
     (central differences, one-sided at each run's ends) in one vectorised pass."""
+
     def fn():
         feet = foot_indices(ws)
         s = ws.settings
@@ -82,28 +83,47 @@ def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
         totals = np.where(contact, speed, 0.0).sum(axis=(1, 2))
         count = int(contact.sum())
         return {True: (float(totals[0]), count), False: (float(totals[1]), count)}
+
     return ws.memo("slide_speeds", fn)[relative]
 
 
-@register("foot_slide", "mm/s", family="contact", needs={"fps", "contacts"}, groups=("all",),
-          description="horizontal speed of the predicted ankles and toes relative to the ground truth's "
-                      "on ground-truth contact frames (low-passed at 2 Hz), mm/s")
+@register(
+    "foot_slide",
+    "mm/s",
+    family="contact",
+    needs={"fps", "contacts"},
+    groups=("all",),
+    description="horizontal speed of the predicted ankles and toes relative to the ground truth's "
+    "on ground-truth contact frames (low-passed at 2 Hz), mm/s",
+)
 def foot_slide(ws: Workspace, joints: np.ndarray) -> float:
     total, count = _slide_speeds(ws, relative=True)
     return MM * total / count if count else float("nan")
 
 
-@register("foot_slide_abs", "mm/s", family="contact", needs={"fps", "contacts"}, groups=("all",),
-          description="absolute horizontal speed of the predicted ankles and toes on ground-truth contact "
-                      "frames (low-passed at 2 Hz), mm/s")
+@register(
+    "foot_slide_abs",
+    "mm/s",
+    family="contact",
+    needs={"fps", "contacts"},
+    groups=("all",),
+    description="absolute horizontal speed of the predicted ankles and toes on ground-truth contact "
+    "frames (low-passed at 2 Hz), mm/s",
+)
 def foot_slide_abs(ws: Workspace, joints: np.ndarray) -> float:
     total, count = _slide_speeds(ws, relative=False)
     return MM * total / count if count else float("nan")
 
 
-@register("foot_slide_per_frame", "mm/frame", family="contact", needs={"contacts"}, groups=("all",),
-          description="mean horizontal displacement of the predicted ankles and toes between consecutive "
-                      "ground-truth contact frames, mm/frame")
+@register(
+    "foot_slide_per_frame",
+    "mm/frame",
+    family="contact",
+    needs={"contacts"},
+    groups=("all",),
+    description="mean horizontal displacement of the predicted ankles and toes between consecutive "
+    "ground-truth contact frames, mm/frame",
+)
 def foot_slide_per_frame(ws: Workspace, joints: np.ndarray) -> float:
     feet = foot_indices(ws)
     contact = ws.ctx.contacts

@@ -69,8 +69,10 @@ def workload(frames: int = 10000, seed: int = 0):
 
     contacts = foot_contacts(Motion(gt, walk.fps, walk.skeleton)).contact
     centre = gt[:, 0].mean(axis=0)
-    cameras = [_look_at(centre + np.array([0.0, 1.0, 6.0]), centre),
-               _look_at(centre + np.array([6.0, 1.5, 0.0]), centre)]
+    cameras = [
+        _look_at(centre + np.array([0.0, 1.0, 6.0]), centre),
+        _look_at(centre + np.array([6.0, 1.5, 0.0]), centre),
+    ]
     uv = np.stack([c.project(gt) for c in cameras], axis=1) + rng.normal(0.0, 1.0, (frames, 2, gt.shape[1], 2))
     uv[rng.random(uv.shape[:3]) < 0.05] = np.nan
 
@@ -81,8 +83,9 @@ def workload(frames: int = 10000, seed: int = 0):
         confidence: np.ndarray
 
     obs = Observations(uv, np.full(uv.shape[:3], 0.5), np.ones(uv.shape[:3]))
-    context = MetricContext(fps=walk.fps, bones=walk.skeleton.bones, contacts=contacts, cameras=cameras,
-                            observations=obs)
+    context = MetricContext(
+        fps=walk.fps, bones=walk.skeleton.bones, contacts=contacts, cameras=cameras, observations=obs
+    )
     return gt, pred, context
 
 
@@ -103,9 +106,17 @@ def measure_throughput(frames: int = 10000, repeats: int = 5, threads: int | Non
         times.append(time.perf_counter() - start)
     best = min(times)
     joint_frames = gt.shape[0] * gt.shape[1]
-    return {"frames": gt.shape[0], "joints": gt.shape[1], "metrics": len({s.metric for s in scores}),
-            "registered": len(REGISTRY), "scores": len(scores), "threads": threads, "best_s": best,
-            "median_s": float(np.median(times)), "joint_frames_per_s": joint_frames / best}
+    return {
+        "frames": gt.shape[0],
+        "joints": gt.shape[1],
+        "metrics": len({s.metric for s in scores}),
+        "registered": len(REGISTRY),
+        "scores": len(scores),
+        "threads": threads,
+        "best_s": best,
+        "median_s": float(np.median(times)),
+        "joint_frames_per_s": joint_frames / best,
+    }
 
 
 if __name__ == "__main__":

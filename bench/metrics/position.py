@@ -28,12 +28,14 @@ def root_positions(ws: Workspace, positions: np.ndarray) -> np.ndarray:
 
 def root_aligned_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     """(gt, pred) float[3, J, n] on valid frames, each relative to its own root, component layout (m)."""
+
     def fn():
         hips = [ws.joint_index("left_hip"), ws.joint_index("right_hip")]
         idx = hips if None not in hips else [0]
         gt, pred = ws.valid_components()
         # the root as root_positions computes it: the mean over the root joints
         return gt - gt[:, idx].mean(axis=1, keepdims=True), pred - pred[:, idx].mean(axis=1, keepdims=True)
+
     return ws.memo("root_aligned", fn)
 
 
@@ -62,8 +64,7 @@ def _dot3(x: np.ndarray, y: np.ndarray, spec: str = "a...,a...->...") -> np.ndar
     for C-contiguous operands (checked bitwise against x[0] y[0] + x[1] y[1] + x[2] y[2]), the
     explicit sum otherwise. spec: the einsum of the contraction (y may be a [3] weight vector,
     "a...,a->...", or per-frame weights [3, n] against [3, J, n], "an,ajn->jn")."""
-    if (x.flags.c_contiguous and y.flags.c_contiguous and x.dtype == y.dtype == np.float64
-            and x[0].size >= _EINSUM_MIN):
+    if x.flags.c_contiguous and y.flags.c_contiguous and x.dtype == y.dtype == np.float64 and x[0].size >= _EINSUM_MIN:
         return np.einsum(spec, y, x) if spec == "an,ajn->jn" else np.einsum(spec, x, y)
     if spec == "a...,a->...":
         return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
@@ -199,7 +200,7 @@ def _rotation_horn(cov):
     # conditioning: p'(λ) = Π_{others}(λ - λ_i); relative gap to the second root
     dp = np.abs((4.0 * lam * lam + 2.0 * c2) * lam + c1)
     scale = np.maximum(np.sqrt(fro2), 1e-300)
-    ok = (dp > 1e-6 * scale ** 3) & (qn > 0) & np.isfinite(qn)
+    ok = (dp > 1e-6 * scale**3) & (qn > 0) & np.isfinite(qn)
     q = q / np.where(qn > 0, qn, 1.0)
     w, x, y, z = q
     # the quaternion of N(cov) rotates target onto source; R (source onto target) is its transpose
@@ -262,9 +263,11 @@ def _adj4_columns(a):
 
 def _per_joint(ws: Workspace, key: str, errors_fn):
     """Memoised per-joint sums of a per-(frame, joint) error [n, J] and the frame count n."""
+
     def fn():
         err = errors_fn()
         return err.sum(axis=0), err.shape[0]
+
     return ws.memo(key, fn)
 
 
@@ -273,17 +276,21 @@ def _mean_mm(ws: Workspace, key: str, errors_fn, joints: np.ndarray) -> float:
     return MM * group_mean(sums, n, joints)
 
 
-@register("mpjpe", "mm", family="position",
-          description="mean per-joint position error in world coordinates, mm")
+@register("mpjpe", "mm", family="position", description="mean per-joint position error in world coordinates, mm")
 def mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         return _norm3(ws.valid_error_components()).T  # [n, J]
+
     return _mean_mm(ws, "mpjpe", err, joints)
 
 
-@register("mpjpe_answered", "mm", family="position",
-          description="MPJPE over the answered frames only (failed frames left out: the raw number, "
-                      "shown beside coverage), mm")
+@register(
+    "mpjpe_answered",
+    "mm",
+    family="position",
+    description="MPJPE over the answered frames only (failed frames left out: the raw number, "
+    "shown beside coverage), mm",
+)
 def mpjpe_answered(ws: Workspace, joints: np.ndarray) -> float:
     keep = ws.answered & ws.gt_finite
     if np.array_equal(keep, ws.valid):  # nothing held: the frames MPJPE scores
@@ -291,34 +298,45 @@ def mpjpe_answered(ws: Workspace, joints: np.ndarray) -> float:
 
     def err():
         return _norm(ws.raw_pred[keep] - ws.gt[keep])  # [n, J]
+
     return _mean_mm(ws, "mpjpe_answered", err, joints)
 
 
 def root_errors(ws: Workspace) -> np.ndarray:
     """float[n, J]: root-aligned per-joint error on valid frames, metres (a view of a [J, n] array)."""
+
     def fn():
         gt, pred = root_aligned_components(ws)
         return _norm3(pred - gt).T
+
     return ws.memo("root_errors", fn)
 
 
-@register("mpjpe_root", "mm", family="position",
-          description="MPJPE after aligning the roots (mid-hips) per frame, mm")
+@register("mpjpe_root", "mm", family="position", description="MPJPE after aligning the roots (mid-hips) per frame, mm")
 def mpjpe_root(ws: Workspace, joints: np.ndarray) -> float:
     return _mean_mm(ws, "mpjpe_root_sums", lambda: root_errors(ws), joints)
 
 
-@register("pa_mpjpe", "mm", family="position",
-          description="MPJPE after per-frame similarity Procrustes (rotation, scale, translation; no mirror), mm")
+@register(
+    "pa_mpjpe",
+    "mm",
+    family="position",
+    description="MPJPE after per-frame similarity Procrustes (rotation, scale, translation; no mirror), mm",
+)
 def pa_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         gt, pred = ws.valid_components()
         return procrustes_errors_components(pred, gt).T
+
     return _mean_mm(ws, "pa_mpjpe", err, joints)
 
 
-@register("n_mpjpe", "mm", family="position",
-          description="MPJPE after root alignment and the per-frame least-squares scale, mm")
+@register(
+    "n_mpjpe",
+    "mm",
+    family="position",
+    description="MPJPE after root alignment and the per-frame least-squares scale, mm",
+)
 def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         gt, pred = root_aligned_components(ws)
@@ -326,6 +344,7 @@ def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
         den = np.einsum("ajn,ajn->n", pred, pred)
         scale = np.divide(num, den, out=np.ones_like(num), where=den > 0)
         return _norm3(scale * pred - gt).T
+
     return _mean_mm(ws, "n_mpjpe", err, joints)
 
 
@@ -346,18 +365,29 @@ def _count_below(thresholds: np.ndarray, values: np.ndarray) -> np.ndarray:
     return k
 
 
-@register("pck3d_150", "%", family="position", higher_is_better=True,
-          description="share of root-aligned joints within the PCK threshold (150 mm), %")
+@register(
+    "pck3d_150",
+    "%",
+    family="position",
+    higher_is_better=True,
+    description="share of root-aligned joints within the PCK threshold (150 mm), %",
+)
 def pck3d(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         # tolerance: an exact match computed as pred - root - (gt - root) is ~1e-16 m, not 0
         return (root_errors(ws) * MM <= ws.settings.pck_threshold_mm + TOL_MM).astype(np.float64)
+
     sums, n = _per_joint(ws, "pck3d", err)
     return 100.0 * group_mean(sums, n, joints)
 
 
-@register("auc_pck3d", "%", family="position", higher_is_better=True,
-          description="area under the PCK3D curve over 0-150 mm (31 thresholds), %")
+@register(
+    "auc_pck3d",
+    "%",
+    family="position",
+    higher_is_better=True,
+    description="area under the PCK3D curve over 0-150 mm (31 thresholds), %",
+)
 def auc_pck3d(ws: Workspace, joints: np.ndarray) -> float:
     def err():
         s = ws.settings
@@ -365,5 +395,6 @@ def auc_pck3d(ws: Workspace, joints: np.ndarray) -> float:
         # mean over thresholds of [err <= thr] = share of thresholds at or above the error
         above = s.auc_steps - _count_below(thresholds, root_errors(ws) * MM - TOL_MM)
         return above / s.auc_steps
+
     sums, n = _per_joint(ws, "auc_pck3d", err)
     return 100.0 * group_mean(sums, n, joints)

@@ -49,21 +49,42 @@ from .bands import MIN_PERIODS
 from .base import MetricContext, evaluate
 
 DOMINANCE = 5.0
-OWN_METRIC = {"pop": "pops_per_min", "jitter": "jitter_rms", "wobble": "wobble_rms",
-              "foot_slide": "foot_slide", "offset": "drift_rms", "lowpass": "damping"}
+OWN_METRIC = {
+    "pop": "pops_per_min",
+    "jitter": "jitter_rms",
+    "wobble": "wobble_rms",
+    "foot_slide": "foot_slide",
+    "offset": "drift_rms",
+    "lowpass": "damping",
+}
 #: (artefact, metric) pairs where the seed says the artefact *causes* the metric's artefact: reported and
 #: required to show (the metric must see it), not held to the dominance bound.
-CAUSES = {("lowpass", "foot_slide"): "over-filtering causes foot-slide, as the seed says (\"Over-filtering also "
-                                    "causes other problems, such as destroying the relationships between the "
-                                    "character and its environment (the all-too-well-known foot-slide problem)\")"}
+CAUSES = {
+    ("lowpass", "foot_slide"): 'over-filtering causes foot-slide, as the seed says ("Over-filtering also '
+    "causes other problems, such as destroying the relationships between the "
+    'character and its environment (the all-too-well-known foot-slide problem)")'
+}
 #: The selftest's clip: an embedded (shipped) clip, and the rate it is re-sampled to.
 SELFTEST_CLIP = "spin"
 SELFTEST_FPS = 120.0
 #: Metrics a constant offset must leave at zero (to this fraction of the offset in mm: the
 #: band filters' DC gain is 1 only to rounding, and a band RMS is a square root of it).
-OFFSET_BLIND = ("mpjpe_root", "pa_mpjpe", "n_mpjpe", "accel_error", "jerk_excess", "wobble_rms",
-                "jitter_rms", "damping", "damping_mid", "wobble_error_rms", "jitter_error_rms", "pops_per_min",
-                "foot_slide", "bone_length_error")
+OFFSET_BLIND = (
+    "mpjpe_root",
+    "pa_mpjpe",
+    "n_mpjpe",
+    "accel_error",
+    "jerk_excess",
+    "wobble_rms",
+    "jitter_rms",
+    "damping",
+    "damping_mid",
+    "wobble_error_rms",
+    "jitter_error_rms",
+    "pops_per_min",
+    "foot_slide",
+    "bone_length_error",
+)
 OFFSET_TOLERANCE = 1e-4
 
 
@@ -106,8 +127,9 @@ def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
-def slide_displacement(contact: np.ndarray, fps: float, speed_m_s: float, duration_s: float,
-                       min_gap_s: float) -> np.ndarray:
+def slide_displacement(
+    contact: np.ndarray, fps: float, speed_m_s: float, duration_s: float, min_gap_s: float
+) -> np.ndarray:
     """float[N]: a foot-slide displacement along one axis, metres.
 
     Within each contact (gaps under ``min_gap_s`` bridged) the foot moves at ``speed_m_s``
@@ -132,7 +154,7 @@ def slide_displacement(contact: np.ndarray, fps: float, speed_m_s: float, durati
     d = np.interp(t, key_t, key_d)
     # Ease the returns (between contacts and at the ends) with a half-cosine instead of a ramp.
     seg = np.clip(np.searchsorted(key_t, t, side="right") - 1, 0, key_t.size - 2)
-    in_return = (seg % 4 == 0)  # intervals [0 → first start], [stop_k → start_k+1], [last stop → end]
+    in_return = seg % 4 == 0  # intervals [0 → first start], [stop_k → start_k+1], [last stop → end]
     span = np.maximum(key_t[seg + 1] - key_t[seg], 1e-12)
     u = (t - key_t[seg]) / span
     eased = key_d[seg] + (key_d[seg + 1] - key_d[seg]) * 0.5 * (1 - np.cos(np.pi * u))
@@ -146,8 +168,9 @@ def pop_displacement_m(settings: Injection, fps: float, pop_threshold_m_s: float
     return direction / np.linalg.norm(direction) * settings.pop_jump_factor * pop_threshold_m_s / fps
 
 
-def inject(gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection(),
-           pop_threshold_m_s: float = 2.0) -> dict[str, np.ndarray]:
+def inject(
+    gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection(), pop_threshold_m_s: float = 2.0
+) -> dict[str, np.ndarray]:
     """One corrupted copy of gt.positions_m (float[N, J, 3], m) per artefact.
 
     contact_feet: bool[N, 2] ground-truth (left, right) foot contacts."""
@@ -174,8 +197,9 @@ def inject(gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection
 
     side = 0 if settings.slide_joints[0].startswith("left") else 1
     slide = g.copy()
-    d = slide_displacement(contact_feet[:, side], gt.fps, settings.slide_speed_m_s, settings.slide_duration_s,
-                           settings.slide_min_gap_s)
+    d = slide_displacement(
+        contact_feet[:, side], gt.fps, settings.slide_speed_m_s, settings.slide_duration_s, settings.slide_min_gap_s
+    )
     slide[:, [ix(j) for j in settings.slide_joints], 0] += d[:, None]
     out["foot_slide"] = slide
 
@@ -212,8 +236,10 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
     context = MetricContext.for_motion(gt, contacts=foot_contacts(gt).contact)
     shortest = MIN_PERIODS / context.settings.drift_cutoff_hz
     if gt.duration_s < shortest:
-        raise ValueError(f"selftest clip {gt.name} spans {gt.duration_s:.2f} s; the band metrics need at least "
-                         f"{shortest:g} s (three periods of the {context.settings.drift_cutoff_hz:g} Hz drift cut-off)")
+        raise ValueError(
+            f"selftest clip {gt.name} spans {gt.duration_s:.2f} s; the band metrics need at least "
+            f"{shortest:g} s (three periods of the {context.settings.drift_cutoff_hz:g} Hz drift cut-off)"
+        )
     contacts = foot_contacts(gt)
     g = gt.positions_m
     baseline = {s.metric: s for s in evaluate(g, g, context) if s.group == "all"}
@@ -238,32 +264,51 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
         others = normalised.loc[bounded, metric].abs().fillna(np.inf)  # 0/0: blind
         worst = others.idxmax()
         exempt = [a for a in normalised.index if (a, metric) in CAUSES]
-        checks.append((f"{metric}: {artefact} moves it >= {dominance:g}x more than any other artefact "
-                       f"(next: {worst}, {others.max():.3f} of it"
-                       + (f"; {', '.join(exempt)} exempt, below)" if exempt else ")"),
-                       bool(others.max() <= 1.0 / dominance)))
+        checks.append(
+            (
+                f"{metric}: {artefact} moves it >= {dominance:g}x more than any other artefact "
+                f"(next: {worst}, {others.max():.3f} of it"
+                + (f"; {', '.join(exempt)} exempt, below)" if exempt else ")"),
+                bool(others.max() <= 1.0 / dominance),
+            )
+        )
     for (artefact, metric), why in CAUSES.items():
         share = normalised.loc[artefact, metric]
-        checks.append((f"{artefact} moves {metric} too ({response.loc[artefact, metric]:.3g} {units[metric]}, "
-                       f"{share:.3f} of {metric}'s own artefact): {why}", bool(share > 0)))
+        checks.append(
+            (
+                f"{artefact} moves {metric} too ({response.loc[artefact, metric]:.3g} {units[metric]}, "
+                f"{share:.3f} of {metric}'s own artefact): {why}",
+                bool(share > 0),
+            )
+        )
     tolerance = OFFSET_TOLERANCE * settings.offset_m * 1000
     moved = [m for m in OFFSET_BLIND if abs(response.loc["offset", m]) > tolerance]
-    checks.append((f"offset leaves {', '.join(OFFSET_BLIND)} at zero" + (f" (moved: {moved})" if moved else ""),
-                   not moved))
+    checks.append(
+        (f"offset leaves {', '.join(OFFSET_BLIND)} at zero" + (f" (moved: {moved})" if moved else ""), not moved)
+    )
     lowpass_pops = response.loc["lowpass", "pops_per_min"]
     checks.append((f"lowpass leaves pops at zero ({lowpass_pops:g} /min)", bool(lowpass_pops == 0.0)))
     drift = response.loc["offset", "drift_rms"]
-    checks.append((f"offset drift_rms = injected offset ({drift:.3f} mm vs {settings.offset_m * 1000:g} mm)",
-                   bool(abs(drift - settings.offset_m * 1000) < 1e-6)))
+    checks.append(
+        (
+            f"offset drift_rms = injected offset ({drift:.3f} mm vs {settings.offset_m * 1000:g} mm)",
+            bool(abs(drift - settings.offset_m * 1000) < 1e-6),
+        )
+    )
     expected_frame = g.shape[0] // 2
     found = (pop_detail.get("frame"), pop_detail.get("joint"))
-    checks.append((f"largest pop found at frame {found[0]}, joint {found[1]} "
-                   f"(injected: frame {expected_frame}, {settings.pop_joint})",
-                   found == (expected_frame, settings.pop_joint)))
+    checks.append(
+        (
+            f"largest pop found at frame {found[0]}, joint {found[1]} "
+            f"(injected: frame {expected_frame}, {settings.pop_joint})",
+            found == (expected_frame, settings.pop_joint),
+        )
+    )
     jump = response.loc["pop", "pop_max_jump"]
     size = float(np.linalg.norm(pop_displacement_m(settings, gt.fps, context.settings.pop_threshold_m_s))) * 1000
-    checks.append((f"largest pop jump = injected displacement ({jump:.3f} mm vs {size:.3f} mm)",
-                   bool(abs(jump - size) < 1e-6)))
+    checks.append(
+        (f"largest pop jump = injected displacement ({jump:.3f} mm vs {size:.3f} mm)", bool(abs(jump - size) < 1e-6))
+    )
     clip = f"{gt.name} ({gt.num_frames} frames at {gt.fps:g} fps, {gt.duration_s:.1f} s)"
     return SelftestResult(response, normalised, checks, units, clip, dominance)
 
@@ -285,8 +330,9 @@ def format_result(result: SelftestResult, console=None) -> None:
         name = f"[bold]{metric}[/bold]" if metric in own else metric
         table.add_row(name, result.units[metric], *(f"{v:.3f}" for v in result.response[metric]))
     console.print(table)
-    norm = Table(title="normalised (column / its own artefact's response); off-diagonal must be "
-                       f"<= {1 / result.dominance:g}")
+    norm = Table(
+        title=f"normalised (column / its own artefact's response); off-diagonal must be <= {1 / result.dominance:g}"
+    )
     norm.add_column("artefact")
     for metric in result.normalised.columns:
         norm.add_column(metric, justify="right")
@@ -298,8 +344,9 @@ def format_result(result: SelftestResult, console=None) -> None:
     console.print("[green]selftest passed[/green]" if result.passed else "[red]selftest FAILED[/red]")
 
 
-def run_selftest(gt: Motion | None = None, settings: Injection = Injection(), console=None,
-                 verbose: bool = False) -> tuple[pd.DataFrame, bool]:
+def run_selftest(
+    gt: Motion | None = None, settings: Injection = Injection(), console=None, verbose: bool = False
+) -> tuple[pd.DataFrame, bool]:
     """The injection selftest: (response matrix artefact x metric, passed). Prints when verbose
     or a rich console is given."""
     result = selftest_result(gt, settings)
@@ -331,12 +378,21 @@ def smoothing_table(motions: list[Motion]) -> pd.DataFrame:
             b, a = butter(2, cutoff, btype="low", fs=motion.fps)
             preds[f"low-pass {cutoff:g} Hz"] = filtfilt(b, a, gt, axis=0)
         preds[f"noise {1000 * SMOOTHING_NOISE_M:g} mm"] = gt + np.random.default_rng(0).normal(
-            0.0, SMOOTHING_NOISE_M, gt.shape)
-        scores = {label: {s.metric: s.value for s in evaluate(gt, pred, ctx, list(SMOOTHING_METRICS))
-                          if s.group == "all"} for label, pred in preds.items()}
+            0.0, SMOOTHING_NOISE_M, gt.shape
+        )
+        scores = {
+            label: {s.metric: s.value for s in evaluate(gt, pred, ctx, list(SMOOTHING_METRICS)) if s.group == "all"}
+            for label, pred in preds.items()
+        }
         noise_jitter = scores[list(preds)[-1]]["jitter_rms"]
         for label, sc in scores.items():
-            rows.append({"clip": motion.name, "fps": motion.fps, "prediction": label,
-                         **{m: sc[m] for m in SMOOTHING_METRICS},
-                         "jitter_vs_noise_pct": 100.0 * sc["jitter_rms"] / noise_jitter})
+            rows.append(
+                {
+                    "clip": motion.name,
+                    "fps": motion.fps,
+                    "prediction": label,
+                    **{m: sc[m] for m in SMOOTHING_METRICS},
+                    "jitter_vs_noise_pct": 100.0 * sc["jitter_rms"] / noise_jitter,
+                }
+            )
     return pd.DataFrame(rows)

@@ -97,42 +97,59 @@ def _windowed_norms(ws: Workspace, key: str, order: int, use_error: bool) -> tup
 
     x is the error e (use_error) or pred; pred's and gt's differences are also cached for
     metrics that compare them."""
+
     def fn():
         if use_error:  # Δ^order e = Δ^(order-1) of the cached first difference (np.diff is iterated)
             return _windowed_norm_sums(ws, _error_steps(ws), order, diffed=1)
         return _windowed_norm_sums(ws, ws.valid_components()[1], order)
+
     return ws.memo(key, fn)
 
 
-@register("accel_error_per_frame", "mm/frame²", family="temporal", needs={"fps"},
-          description="mean ‖Δ²pred - Δ²gt‖ (x[t-1] - 2x[t] + x[t+1]) at the evaluation frame rate, mm/frame²")
+@register(
+    "accel_error_per_frame",
+    "mm/frame²",
+    family="temporal",
+    needs={"fps"},
+    description="mean ‖Δ²pred - Δ²gt‖ (x[t-1] - 2x[t] + x[t+1]) at the evaluation frame rate, mm/frame²",
+)
 def accel_error_per_frame(ws: Workspace, joints: np.ndarray) -> float:
     sums, n = _windowed_norms(ws, "accel_error", 2, use_error=True)
     return MM * group_mean(sums, n, joints)
 
 
-@register("accel_error", "m/s²", family="temporal", needs={"fps"},
-          description="mean ‖Δ²pred - Δ²gt‖ · fps², m/s²")
+@register("accel_error", "m/s²", family="temporal", needs={"fps"}, description="mean ‖Δ²pred - Δ²gt‖ · fps², m/s²")
 def accel_error(ws: Workspace, joints: np.ndarray) -> float:
     sums, n = _windowed_norms(ws, "accel_error", 2, use_error=True)
-    return ws.fps ** 2 * group_mean(sums, n, joints)
+    return ws.fps**2 * group_mean(sums, n, joints)
 
 
-@register("jerk", "m/s³", family="temporal", needs={"fps"},
-          description="jerk-based jitter of the prediction: mean ‖x[t+3] - 3x[t+2] + 3x[t+1] - x[t]‖ · fps³, m/s³")
+@register(
+    "jerk",
+    "m/s³",
+    family="temporal",
+    needs={"fps"},
+    description="jerk-based jitter of the prediction: mean ‖x[t+3] - 3x[t+2] + 3x[t+1] - x[t]‖ · fps³, m/s³",
+)
 def jerk(ws: Workspace, joints: np.ndarray) -> float:
     sums, n = _windowed_norms(ws, "jerk_pred", 3, use_error=False)
-    return ws.fps ** 3 * group_mean(sums, n, joints)
+    return ws.fps**3 * group_mean(sums, n, joints)
 
 
-@register("jerk_excess", "m/s³", family="temporal", needs={"fps"},
-          description="jerk of the prediction minus the ground truth's jerk on the same windows, m/s³")
+@register(
+    "jerk_excess",
+    "m/s³",
+    family="temporal",
+    needs={"fps"},
+    description="jerk of the prediction minus the ground truth's jerk on the same windows, m/s³",
+)
 def jerk_excess(ws: Workspace, joints: np.ndarray) -> float:
     def gt_jerk():
         return _windowed_norm_sums(ws, ws.valid_components()[0], 3)
+
     pred_sums, n = _windowed_norms(ws, "jerk_pred", 3, use_error=False)
     gt_sums, _ = ws.memo("jerk_gt", gt_jerk)
-    return ws.fps ** 3 * (group_mean(pred_sums, n, joints) - group_mean(gt_sums, n, joints))
+    return ws.fps**3 * (group_mean(pred_sums, n, joints) - group_mean(gt_sums, n, joints))
 
 
 # --- spectral bands --------------------------------------------------------------------------
@@ -157,6 +174,7 @@ def band_decomposition(ws: Workspace) -> dict:
 
     The truth and the error are filtered together: [2 (error, truth) x 3 x J, n] time-last
     channels through `run_lowpasses` (both cut-offs), then the band signals per run."""
+
     def fn():
         s = ws.settings
         runs = ws.runs()
@@ -181,6 +199,7 @@ def band_decomposition(ws: Workspace) -> dict:
         for band, signal in (("mid", mid), ("high", high)):
             out[band] = follow_split(signal[1], signal[0], lengths, s.follow_taps, _spacing(ws, band))
         return out
+
     return ws.memo("band_decomposition", fn)
 
 
@@ -205,7 +224,7 @@ def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, s
     for off, m in zip(offsets.tolist(), np.asarray(lengths).tolist()):  # a loop over runs
         k_run = min(int(taps), m // (4 * spacing))
         pad = k_run * spacing
-        gs = g[:, :, off:off + m]
+        gs = g[:, :, off : off + m]
         if pad:
             ext = np.empty((3 * j, m + 2 * pad))
             _odd_extend(gs.reshape(3 * j, m), pad, ext)
@@ -215,13 +234,16 @@ def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, s
         z = np.empty((j, width, 3, min(m, _BLOCK)))  # [joint, regressors then e, axis, frame]
         for t0 in range(0, m, _BLOCK):  # a loop over blocks of frames
             t1 = min(m, t0 + _BLOCK)
-            zb = z[..., :t1 - t0]
+            zb = z[..., : t1 - t0]
             np.copyto(zb[:, 0].transpose(1, 0, 2), gs[:, :, t0:t1])
             for k in range(1, k_run + 1):  # a loop over taps
                 d = k * spacing
-                np.add(ext[:, :, pad - d + t0:pad - d + t1], ext[:, :, pad + d + t0:pad + d + t1],
-                       out=zb[:, k].transpose(1, 0, 2))
-            np.copyto(zb[:, -1].transpose(1, 0, 2), e[:, :, off + t0:off + t1])
+                np.add(
+                    ext[:, :, pad - d + t0 : pad - d + t1],
+                    ext[:, :, pad + d + t0 : pad + d + t1],
+                    out=zb[:, k].transpose(1, 0, 2),
+                )
+            np.copyto(zb[:, -1].transpose(1, 0, 2), e[:, :, off + t0 : off + t1])
             flat = (zb if t1 - t0 == z.shape[-1] else np.ascontiguousarray(zb)).reshape(j, width, -1)
             # einsum's own loops, not BLAS: the sums must not depend on the BLAS kernel or its thread
             # count (a Dask worker runs BLAS on one thread; scores are the same bytes everywhere)
@@ -242,8 +264,7 @@ def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, s
         truth = mat[:, 0, 0]
         kept = np.sqrt(np.maximum(truth + 2.0 * m_beta[:, 0] + shape, 0.0))  # ‖q‖ = ‖g + Uβ‖
         gain = kept - np.sqrt(truth)
-        out += np.stack([truth, energy, resid, shape, resid + np.maximum(gain, 0.0) ** 2,
-                         np.maximum(-gain, 0.0) ** 2])
+        out += np.stack([truth, energy, resid, shape, resid + np.maximum(gain, 0.0) ** 2, np.maximum(-gain, 0.0) ** 2])
     return out
 
 
@@ -261,7 +282,8 @@ def band_mean_squares(ws: Workspace, joints: np.ndarray) -> np.ndarray:
     ms[:3] = np.maximum(ms[:3], 0.0)
     mismatch = abs(ms[:3].sum() - ms[3])
     assert mismatch <= ws.settings.band_identity_tolerance * ms[3] + 1e-18, (
-        f"band identity broken: drift²+wobble²+jitter² = {ms[:3].sum():.6g} m² vs MSE {ms[3]:.6g} m²")
+        f"band identity broken: drift²+wobble²+jitter² = {ms[:3].sum():.6g} m² vs MSE {ms[3]:.6g} m²"
+    )
     return ms
 
 
@@ -278,58 +300,94 @@ def _damping(ws: Workspace, joints: np.ndarray, band: str) -> float:
     split = band_split(ws, joints, band)
     if not np.isfinite(split[0]):
         return float("nan")
-    if split[0] <= NO_MOTION_M ** 2:
+    if split[0] <= NO_MOTION_M**2:
         return 0.0  # the truth has no motion in this band: nothing to lose
     return 100.0 * float(np.sqrt(split[5] / split[0]))
 
 
-@register("drift_rms", "mm", family="bands", needs={"fps"},
-          description="RMS of the error below the drift cut-off (1 Hz), mm")
+@register(
+    "drift_rms", "mm", family="bands", needs={"fps"}, description="RMS of the error below the drift cut-off (1 Hz), mm"
+)
 def drift_rms(ws: Workspace, joints: np.ndarray) -> float:
     return MM * float(np.sqrt(band_mean_squares(ws, joints)[0]))
 
 
-@register("wobble_rms", "mm", family="bands", needs={"fps"},
-          description="RMS of the motion the prediction adds in the wobble band (1-6 Hz): the part of its "
-                      "band signal no smooth zero-phase filter of the truth's explains, mm")
+@register(
+    "wobble_rms",
+    "mm",
+    family="bands",
+    needs={"fps"},
+    description="RMS of the motion the prediction adds in the wobble band (1-6 Hz): the part of its "
+    "band signal no smooth zero-phase filter of the truth's explains, mm",
+)
 def wobble_rms(ws: Workspace, joints: np.ndarray) -> float:
     return MM * float(np.sqrt(band_split(ws, joints, "mid")[4]))
 
 
-@register("jitter_rms", "mm", family="bands", needs={"fps"},
-          description="RMS of the motion the prediction adds above the jitter cut-off (6 Hz): the part of its "
-                      "band signal no smooth zero-phase filter of the truth's explains, mm")
+@register(
+    "jitter_rms",
+    "mm",
+    family="bands",
+    needs={"fps"},
+    description="RMS of the motion the prediction adds above the jitter cut-off (6 Hz): the part of its "
+    "band signal no smooth zero-phase filter of the truth's explains, mm",
+)
 def jitter_rms(ws: Workspace, joints: np.ndarray) -> float:
     return MM * float(np.sqrt(band_split(ws, joints, "high")[4]))
 
 
-@register("damping", "%", family="bands", needs={"fps"},
-          description="over-filtering: RMS share of the truth's motion above 6 Hz that the prediction lost, %")
+@register(
+    "damping",
+    "%",
+    family="bands",
+    needs={"fps"},
+    description="over-filtering: RMS share of the truth's motion above 6 Hz that the prediction lost, %",
+)
 def damping(ws: Workspace, joints: np.ndarray) -> float:
     return _damping(ws, joints, "high")
 
 
-@register("damping_mid", "%", family="bands", needs={"fps"},
-          description="RMS share of the truth's wobble-band (1-6 Hz) motion that the prediction lost, %")
+@register(
+    "damping_mid",
+    "%",
+    family="bands",
+    needs={"fps"},
+    description="RMS share of the truth's wobble-band (1-6 Hz) motion that the prediction lost, %",
+)
 def damping_mid(ws: Workspace, joints: np.ndarray) -> float:
     return _damping(ws, joints, "mid")
 
 
-@register("wobble_error_rms", "mm", family="bands", needs={"fps"},
-          description="RMS of the error in the wobble band (1-6 Hz), mm (drift² + wobble_error² + "
-                      "jitter_error² = error_rms²)")
+@register(
+    "wobble_error_rms",
+    "mm",
+    family="bands",
+    needs={"fps"},
+    description="RMS of the error in the wobble band (1-6 Hz), mm (drift² + wobble_error² + "
+    "jitter_error² = error_rms²)",
+)
 def wobble_error_rms(ws: Workspace, joints: np.ndarray) -> float:
     return MM * float(np.sqrt(band_mean_squares(ws, joints)[1]))
 
 
-@register("jitter_error_rms", "mm", family="bands", needs={"fps"},
-          description="RMS of the error above the jitter cut-off (6 Hz), zero-phase Butterworth, mm")
+@register(
+    "jitter_error_rms",
+    "mm",
+    family="bands",
+    needs={"fps"},
+    description="RMS of the error above the jitter cut-off (6 Hz), zero-phase Butterworth, mm",
+)
 def jitter_error_rms(ws: Workspace, joints: np.ndarray) -> float:
     return MM * float(np.sqrt(band_mean_squares(ws, joints)[2]))
 
 
-@register("error_rms", "mm", family="bands", needs={"fps"},
-          description="RMS error over the valid runs (error_rms² = drift² + wobble_error² + jitter_error²), mm")
+@register(
+    "error_rms",
+    "mm",
+    family="bands",
+    needs={"fps"},
+    description="RMS error over the valid runs (error_rms² = drift² + wobble_error² + jitter_error²), mm",
+)
 def error_rms(ws: Workspace, joints: np.ndarray) -> float:
     return MM * float(np.sqrt(band_mean_squares(ws, joints)[3]))
 
@@ -388,6 +446,7 @@ def pop_steps(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
     excess = ‖Δpred‖ - max(largest ‖Δgt‖ nearby, local median ‖Δpred‖) (a pop where > pop_threshold_m_s
     / fps; "nearby" and "local" are the same five steps),
     -inf where the step is not between two valid frames; jumps = the error jump ‖Δe‖ (0 there)."""
+
     def fn():
         f, j = ws.num_frames, ws.gt.shape[1]
         excess = np.full((max(f - 1, 0), j), -np.inf)
@@ -404,16 +463,19 @@ def pop_steps(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
             at = ws.valid_frames()[:-1][ok]
             excess[at] = (moved - np.maximum(body, local))[:, ok].T
         return excess, error_jumps(ws)
+
     return ws.memo("pop_steps", fn)
 
 
 def error_jumps(ws: Workspace) -> np.ndarray:
     """float[F - 1, J]: ‖e[t+1] - e[t]‖ per consecutive valid frame pair (0 where a frame is invalid), m."""
+
     def fn():
         ok = ws.valid_windows(2)  # steps between valid frames that are consecutive frames
         jumps = np.zeros((max(ws.num_frames - 1, 0), ws.gt.shape[1]))
         jumps[ws.valid_frames()[:-1][ok]] = _norm3(_error_steps(ws)[:, :, ok]).T
         return jumps
+
     return ws.memo("error_jumps", fn)
 
 
@@ -422,10 +484,15 @@ def popping(ws: Workspace) -> np.ndarray:
     return ws.memo("popping", lambda: pop_steps(ws)[0] > ws.settings.pop_threshold_m_s / ws.fps)
 
 
-@register("pops_per_min", "1/min", family="temporal", needs={"fps"},
-          description="pop events per minute: a joint moving further in one frame than the truth does around "
-                      "then and than its own motion around it, by 2 m/s × frame time; consecutive popping frames "
-                      "count once")
+@register(
+    "pops_per_min",
+    "1/min",
+    family="temporal",
+    needs={"fps"},
+    description="pop events per minute: a joint moving further in one frame than the truth does around "
+    "then and than its own motion around it, by 2 m/s × frame time; consecutive popping frames "
+    "count once",
+)
 def pops_per_min(ws: Workspace, joints: np.ndarray) -> float:
     pairs = int(ws.window_valid(2).sum())
     if pairs == 0:
@@ -441,16 +508,23 @@ def _popped_frame(ws: Workspace, pair: int, joint: int) -> int:
     whose error stands out more from its valid neighbours (a one-frame spike is found at the
     spike, not at the frame after it); the later frame on a tie (a step)."""
     err = lambda t: ws.pred[t, joint] - ws.gt[t, joint]  # noqa: E731 - two scalar look-ups
+
     def deviation(t):
         nbrs = [err(k) for k in (t - 1, t + 1) if 0 <= k < ws.num_frames and ws.valid[k]]
         return float(np.linalg.norm(err(t) - np.mean(nbrs, axis=0))) if nbrs else 0.0
+
     before, after = deviation(pair), deviation(pair + 1)
     return pair if before > after * (1 + 1e-6) else pair + 1
 
 
-@register("pop_max_jump", "mm", family="temporal", needs={"fps"},
-          description="largest pop: the error jump ‖Δe‖ of the largest popping frame step, mm (0 without a pop; "
-                      "detail: frame and joint)")
+@register(
+    "pop_max_jump",
+    "mm",
+    family="temporal",
+    needs={"fps"},
+    description="largest pop: the error jump ‖Δe‖ of the largest popping frame step, mm (0 without a pop; "
+    "detail: frame and joint)",
+)
 def pop_max_jump(ws: Workspace, joints: np.ndarray):
     if not ws.window_valid(2).any():
         return float("nan"), {}
@@ -461,5 +535,9 @@ def pop_max_jump(ws: Workspace, joints: np.ndarray):
     pair, col = np.unravel_index(int(np.argmax(sub)), sub.shape)
     joint = int(joints[col])
     frame = _popped_frame(ws, int(pair), joint)
-    return MM * float(sub[pair, col]), {"frame": frame, "joint": ws.ctx.joint_names[joint],
-                                        "time_s": frame / ws.fps, "between_frames": (int(pair), int(pair) + 1)}
+    return MM * float(sub[pair, col]), {
+        "frame": frame,
+        "joint": ws.ctx.joint_names[joint],
+        "time_s": frame / ws.fps,
+        "between_frames": (int(pair), int(pair) + 1),
+    }

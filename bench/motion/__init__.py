@@ -5,6 +5,17 @@ from .core import ClipError, LocalPose, Motion, Skeleton, forward_kinematics
 from .resample import frame_times_s, positions_at, resample
 
 __all__ = [
-    "CANONICAL_JOINTS", "CANONICAL_PARENTS", "FOOT_JOINTS", "JOINT_GROUPS", "ClipError", "LocalPose",
-    "Motion", "Skeleton", "forward_kinematics", "frame_times_s", "positions_at", "resample", "to_canonical",
+    "CANONICAL_JOINTS",
+    "CANONICAL_PARENTS",
+    "FOOT_JOINTS",
+    "JOINT_GROUPS",
+    "ClipError",
+    "LocalPose",
+    "Motion",
+    "Skeleton",
+    "forward_kinematics",
+    "frame_times_s",
+    "positions_at",
+    "resample",
+    "to_canonical",
 ]

@@ -150,20 +150,29 @@ def _parse_motion(path: Path, lines: list[str], start: int, channels: list[str])
     if n_frames <= 0:
         raise ClipError(path, None, "the clip has zero frames", line=header[0][0] + 1)
     if n_frames < MIN_FRAMES:
-        raise ClipError(path, None, f"the clip has {n_frames} frame; at least {MIN_FRAMES} are needed",
-                        line=header[0][0] + 1)
+        raise ClipError(
+            path, None, f"the clip has {n_frames} frame; at least {MIN_FRAMES} are needed", line=header[0][0] + 1
+        )
     lo, hi = FRAME_TIME_RANGE_S
     if not (np.isfinite(frame_time) and lo * (1 - 1e-9) <= frame_time <= hi * (1 + 1e-9)):
-        raise ClipError(path, None, f"Frame Time {frame_time:g} s is outside {lo:g} .. {hi:g} s "
-                                    f"({1 / hi:g} to {1 / lo:,.0f} fps)", line=header[1][0] + 1)
+        raise ClipError(
+            path,
+            None,
+            f"Frame Time {frame_time:g} s is outside {lo:g} .. {hi:g} s ({1 / hi:g} to {1 / lo:,.0f} fps)",
+            line=header[1][0] + 1,
+        )
     first = start + 3
     body = [(i + 1, ln.split()) for i, ln in enumerate(lines[first:], start=first) if ln.strip()]
     if len(body) < n_frames:
         last = body[-1][0] if body else first
         raise ClipError(path, None, f"truncated: header says {n_frames} frames, file has {len(body)}", line=last)
     if len(body) > n_frames:
-        raise ClipError(path, None, f"{len(body) - n_frames} more motion lines than the {n_frames} frames declared",
-                        line=body[n_frames][0])
+        raise ClipError(
+            path,
+            None,
+            f"{len(body) - n_frames} more motion lines than the {n_frames} frames declared",
+            line=body[n_frames][0],
+        )
     for lineno, values in body:
         if len(values) != num_channels:
             raise ClipError(path, None, f"expected {num_channels} values, got {len(values)}", line=lineno)
@@ -183,8 +192,12 @@ def _parse_motion(path: Path, lines: list[str], start: int, channels: list[str])
     bad = np.argwhere(np.abs(data) > MAX_FILE_VALUE)
     if bad.size:
         row, col = int(bad[0, 0]), int(bad[0, 1])
-        raise ClipError(path, None, f"value {data[row, col]:g} in channel {col} ({channels[col]}) is beyond "
-                                    f"±{MAX_FILE_VALUE:g}", line=body[row][0])
+        raise ClipError(
+            path,
+            None,
+            f"value {data[row, col]:g} in channel {col} ({channels[col]}) is beyond ±{MAX_FILE_VALUE:g}",
+            line=body[row][0],
+        )
     return data, frame_time
 
 
@@ -231,8 +244,9 @@ def _tpose_first_frame(positions: np.ndarray) -> bool:
     return bool(steps[0] > max(0.05, 5.0 * np.percentile(steps[1:], 99)))
 
 
-def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose: bool = False,
-             name: str | None = None) -> Motion:
+def read_bvh(
+    path: str | Path, unit_scale: float | str | None = None, keep_tpose: bool = False, name: str | None = None
+) -> Motion:
     """Read a BVH file into a Motion (metres, Y up, frames at i / fps).
 
     unit_scale: metres per file unit, a unit name from UNIT_SCALES, or None to detect.
@@ -253,8 +267,9 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
     joints = _parse_hierarchy(_Tokens(path, lines[:motion_at]))
     data, frame_time = _parse_motion(path, lines, motion_at, [f"{j.name} {ch}" for j in joints for ch in j.channels])
 
-    raw = Skeleton(tuple(j.name for j in joints), np.array([j.parent for j in joints]),
-                   np.array([j.offset for j in joints]))
+    raw = Skeleton(
+        tuple(j.name for j in joints), np.array([j.parent for j in joints]), np.array([j.offset for j in joints])
+    )
     if unit_scale is None:
         unit, scale = detect_unit_scale(raw.rest_positions_m())
     elif isinstance(unit_scale, str):
@@ -264,15 +279,22 @@ def read_bvh(path: str | Path, unit_scale: float | str | None = None, keep_tpose
     else:
         unit, scale = "given", float(unit_scale)
         if not (np.isfinite(scale) and scale > 0):
-            raise ClipError(path, None, f"unit_scale must be a positive number of metres per file unit, "
-                                        f"got {unit_scale}")
+            raise ClipError(
+                path, None, f"unit_scale must be a positive number of metres per file unit, got {unit_scale}"
+            )
     skeleton = Skeleton(raw.joint_names, raw.parents, raw.offsets_m * scale)
     fps = 1.0 / frame_time
     if abs(fps - round(fps)) < 1e-3 * fps:  # "Frame Time: .0083333" is 120 fps
         fps = float(round(fps))
     local = _local_pose(joints, data, scale)
-    source = {"name": name or path.stem, "format": "bvh", "path": str(path), "unit": unit, "unit_scale": scale,
-              "tpose_dropped": False}
+    source = {
+        "name": name or path.stem,
+        "format": "bvh",
+        "path": str(path),
+        "unit": unit,
+        "unit_scale": scale,
+        "tpose_dropped": False,
+    }
     motion = motion_from_local(skeleton, local, fps, source)
     if not keep_tpose and _tpose_first_frame(motion.positions_m):
         source["tpose_dropped"] = True
@@ -294,14 +316,18 @@ def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path
     joint whose local translation varies, also gets position channels.
     """
     if motion.local is None or motion.joint_weights is not None:
-        raise ValueError(f"{motion.name}: BVH needs the source tree with local rotations "
-                         "(write the clip as read, not a positions-only or canonical motion)")
+        raise ValueError(
+            f"{motion.name}: BVH needs the source tree with local rotations "
+            "(write the clip as read, not a positions-only or canonical motion)"
+        )
     sk, local = motion.skeleton, motion.local
     children = [[] for _ in range(sk.num_joints)]
     for j in range(1, sk.num_joints):
         children[sk.parents[j]].append(j)
-    end_site = [not children[j] and j > 0 and sk.joint_names[j] == f"{sk.joint_names[sk.parents[j]]}_End"
-                for j in range(sk.num_joints)]
+    end_site = [
+        not children[j] and j > 0 and sk.joint_names[j] == f"{sk.joint_names[sk.parents[j]]}_End"
+        for j in range(sk.num_joints)
+    ]
     moving = np.ptp(local.translations_m, axis=0).max(axis=1) > 1e-12
     has_pos = [j == 0 or bool(moving[j]) for j in range(sk.num_joints)]
     out: list[str] = ["HIERARCHY"]

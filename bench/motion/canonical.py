@@ -38,11 +38,24 @@ import numpy as np
 from .core import ClipError, Motion, Skeleton
 
 CANONICAL_JOINTS: tuple[str, ...] = (
-    "pelvis", "spine", "neck", "head",
-    "left_hip", "left_knee", "left_ankle", "left_toe",
-    "right_hip", "right_knee", "right_ankle", "right_toe",
-    "left_shoulder", "left_elbow", "left_wrist",
-    "right_shoulder", "right_elbow", "right_wrist",
+    "pelvis",
+    "spine",
+    "neck",
+    "head",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "left_toe",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "right_toe",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
 )
 CANONICAL_PARENTS = np.array([-1, 0, 1, 2, 0, 4, 5, 6, 0, 8, 9, 10, 2, 12, 13, 2, 15, 16])
 
@@ -121,7 +134,12 @@ def to_canonical(motion: Motion) -> Motion:
     skeleton = Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, offsets)
     names = motion.skeleton.joint_names
     source = dict(motion.source, canonical_from=["mid-hips"] + [names[int(np.argmax(w))] for w in weights[1:]])
-    return Motion(positions_m=np.einsum("jk,nkc->njc", weights, motion.positions_m), fps=motion.fps,
-                  skeleton=skeleton, local=motion.local, source=source,
-                  kinematic_skeleton=motion.kinematic_skeleton or motion.skeleton,
-                  joint_weights=weights if motion.joint_weights is None else weights @ motion.joint_weights)
+    return Motion(
+        positions_m=np.einsum("jk,nkc->njc", weights, motion.positions_m),
+        fps=motion.fps,
+        skeleton=skeleton,
+        local=motion.local,
+        source=source,
+        kinematic_skeleton=motion.kinematic_skeleton or motion.skeleton,
+        joint_weights=weights if motion.joint_weights is None else weights @ motion.joint_weights,
+    )

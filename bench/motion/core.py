@@ -38,8 +38,13 @@ def check_fps(fps: float, path=None, line: int | None = None) -> float:
     """``fps`` when it lies in FPS_RANGE (to 1e-9 relative), else ClipError naming ``path``."""
     lo, hi = FPS_RANGE
     if not (np.isfinite(fps) and lo * (1 - 1e-9) <= fps <= hi * (1 + 1e-9)):
-        raise ClipError(path, None, f"frame rate {fps:g} fps is outside {lo:g} .. {hi:,.0f} fps "
-                                    f"(frame time {FRAME_TIME_RANGE_S[0]:g} .. {FRAME_TIME_RANGE_S[1]:g} s)", line=line)
+        raise ClipError(
+            path,
+            None,
+            f"frame rate {fps:g} fps is outside {lo:g} .. {hi:,.0f} fps "
+            f"(frame time {FRAME_TIME_RANGE_S[0]:g} .. {FRAME_TIME_RANGE_S[1]:g} s)",
+            line=line,
+        )
     return float(fps)
 
 
@@ -56,7 +61,6 @@ def performer_height_m(skeleton: Skeleton, local: LocalPose | None = None) -> fl
     rot = np.tile([0.0, 0.0, 0.0, 1.0], (1, skeleton.num_joints, 1))
     rest = forward_kinematics(skeleton, rot, trans)[0]
     return float(np.ptp(rest[:, 1]))
-
 
 
 @dataclass(frozen=True)
@@ -217,17 +221,26 @@ class Motion:
         times = self.times_s
         keep = np.flatnonzero((times >= start_s - 1e-9) & (times <= end_s + 1e-9))
         if len(keep) < 2:
-            raise ClipError(self.source.get("path"), None,
-                            f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) of {self.num_frames} "
-                            f"at {self.fps:g} fps; at least {MIN_FRAMES} are needed")
+            raise ClipError(
+                self.source.get("path"),
+                None,
+                f"window [{start_s:g}, {end_s:g}] s holds {len(keep)} frame(s) of {self.num_frames} "
+                f"at {self.fps:g} fps; at least {MIN_FRAMES} are needed",
+            )
         sl = slice(int(keep[0]), int(keep[-1]) + 1)
         local = None
         if self.local is not None:
             trans = self.local.translations_m
-            local = LocalPose(rotations=self.local.rotations[sl],
-                              translations_m=trans[sl] if trans.shape[0] == self.num_frames else trans)
-        return replace(self, positions_m=self.positions_m[sl], local=local,
-                       source={**self.source, "window_s": [float(start_s), float(end_s)]})
+            local = LocalPose(
+                rotations=self.local.rotations[sl],
+                translations_m=trans[sl] if trans.shape[0] == self.num_frames else trans,
+            )
+        return replace(
+            self,
+            positions_m=self.positions_m[sl],
+            local=local,
+            source={**self.source, "window_s": [float(start_s), float(end_s)]},
+        )
 
     def joint(self, name: str) -> np.ndarray:
         """float[N, 3]: one joint's trajectory, metres."""
@@ -264,10 +277,16 @@ def motion_from_local(skeleton: Skeleton, local: LocalPose, fps: float, source: 
     if not lo <= height <= hi:
         unit = ""
         if "unit" in source:
-            unit = (f"; read in unit '{source['unit']}' = {source.get('unit_scale', 1.0):g} m, "
-                    "pass another unit_scale if that is wrong")
-        raise ClipError(path, None, f"the performer is {height:.3g} m tall (vertical extent of the rest pose), "
-                                    f"outside {lo:g} .. {hi:g} m{unit}")
+            unit = (
+                f"; read in unit '{source['unit']}' = {source.get('unit_scale', 1.0):g} m, "
+                "pass another unit_scale if that is wrong"
+            )
+        raise ClipError(
+            path,
+            None,
+            f"the performer is {height:.3g} m tall (vertical extent of the rest pose), "
+            f"outside {lo:g} .. {hi:g} m{unit}",
+        )
     positions = forward_kinematics(skeleton, local.rotations, local.translations_m)
     big = float(np.max(np.abs(positions)))
     if not big <= MAX_COORDINATE_M:

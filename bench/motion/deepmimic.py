@@ -36,9 +36,19 @@ URDF_SCALE = 0.25
 
 #: Row layout after dt and the root position: (joint, number of values).
 _ROW_JOINTS = (
-    ("root", 4), ("chest", 4), ("neck", 4),
-    ("right_hip", 4), ("right_knee", 1), ("right_ankle", 4), ("right_shoulder", 4), ("right_elbow", 1),
-    ("left_hip", 4), ("left_knee", 1), ("left_ankle", 4), ("left_shoulder", 4), ("left_elbow", 1),
+    ("root", 4),
+    ("chest", 4),
+    ("neck", 4),
+    ("right_hip", 4),
+    ("right_knee", 1),
+    ("right_ankle", 4),
+    ("right_shoulder", 4),
+    ("right_elbow", 1),
+    ("left_hip", 4),
+    ("left_knee", 1),
+    ("left_ankle", 4),
+    ("left_shoulder", 4),
+    ("left_elbow", 1),
 )
 ROW_LENGTH = 1 + 3 + sum(n for _, n in _ROW_JOINTS)  # 44
 #: Largest magnitude of any value in a row (m, rad, quaternion components).
@@ -181,7 +191,7 @@ def read_deepmimic(path: str | Path, name: str | None = None) -> Motion:
     for joint, width in _ROW_JOINTS:
         k = skeleton.index(joint)
         if width == 4:
-            wxyz = rows[:, col:col + 4]
+            wxyz = rows[:, col : col + 4]
             norm = np.linalg.norm(wxyz, axis=1)
             if np.any(norm < 1e-6):
                 raise ClipError(path, None, f"frame {int(np.argmax(norm < 1e-6))}: zero quaternion for {joint}")

@@ -88,9 +88,12 @@ def frame_times_s(motion: Motion, fps: float, exposure_s: float) -> np.ndarray:
     if n < 1:  # a user error: the clip (or its window) is too short for the rig, named by its file
         window = motion.source.get("window_s")
         span = f"window [{window[0]:g}, {window[1]:g}] s" if window else "clip"
-        raise ClipError(motion.source.get("path"), None,
-                        f"clip {motion.name!r}: {span} lasts {motion.duration_s:.4g} s ({motion.num_frames} frames "
-                        f"at {motion.fps:g} fps), shorter than one {exposure_s:g} s exposure of the rig's cameras")
+        raise ClipError(
+            motion.source.get("path"),
+            None,
+            f"clip {motion.name!r}: {span} lasts {motion.duration_s:.4g} s ({motion.num_frames} frames "
+            f"at {motion.fps:g} fps), shorter than one {exposure_s:g} s exposure of the rig's cameras",
+        )
     return np.arange(n) / fps + exposure_s / 2
 
 

@@ -1,11 +1,20 @@
 """Observers: what a perfect (or imperfect) tracker reports for each joint in each camera."""
 
 from .oracle import (
-    Observations, ObserverResult, OracleConfig, observe_oracle, observe_positions, perturb_rig,
+    Observations,
+    ObserverResult,
+    OracleConfig,
+    observe_oracle,
+    observe_positions,
+    perturb_rig,
 )
 
 __all__ = [
-    "Observations", "ObserverResult", "OracleConfig", "observe_oracle", "observe_positions",
+    "Observations",
+    "ObserverResult",
+    "OracleConfig",
+    "observe_oracle",
+    "observe_positions",
     "perturb_rig",
 ]
 

@@ -65,7 +65,7 @@ out of view); ``noise_px`` is 0 (the boxes are the detector's own, see ``d``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +102,7 @@ class Blobs:
 
 # ---- colour ----------------------------------------------------------------------------------
 
+
 def rgb_to_hue_chroma(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """HSV hue (degrees in [0, 360)) and chroma ``max - min`` of float[..., 3] linear RGB.
 
@@ -112,8 +113,9 @@ def rgb_to_hue_chroma(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     top = rgb.max(axis=-1)
     chroma = top - rgb.min(axis=-1)
     safe = np.where(chroma > 0, chroma, 1.0)
-    sector = np.select([top == r, top == g], [((g - b) / safe) % 6.0, (b - r) / safe + 2.0],
-                       default=(r - g) / safe + 4.0)
+    sector = np.select(
+        [top == r, top == g], [((g - b) / safe) % 6.0, (b - r) / safe + 2.0], default=(r - g) / safe + 4.0
+    )
     hue = np.where(chroma > 0, 60.0 * sector, 0.0) % 360.0
     return hue, chroma
 
@@ -157,8 +159,8 @@ def _mixture_pixels(hue: np.ndarray, chroma: np.ndarray, min_chroma: float, mix_
         for dc in (-1, 0, 1):
             if dr == 0 and dc == 0:
                 continue
-            nh = hp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-            strong = cp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w] >= min_chroma
+            nh = hp[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+            strong = cp[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w] >= min_chroma
             delta = (nh - hue + 180.0) % 360.0 - 180.0
             near = strong & (np.abs(delta) > mix_deg) & (np.abs(delta) <= 90.0)
             lower |= near & (delta < 0)
@@ -166,7 +168,7 @@ def _mixture_pixels(hue: np.ndarray, chroma: np.ndarray, min_chroma: float, mix_
     return lower & higher
 
 
-def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerDetectorSettings"):
+def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: MarkerDetectorSettings):
     """Occlusion-aware disc fit, all blobs at once (Gauss-Newton on per-blob 3x3 systems).
 
     u, v, alpha, blob: float[N] pixel coordinates, observed coverage in [0, 1], int[N] blob
@@ -199,7 +201,7 @@ def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerDet
                 a[:, p, q] = a[:, q, p] = np.bincount(blob, wt * j[:, p] * j[:, q], minlength=b_n)
         g = np.stack([np.bincount(blob, wt * j[:, p] * res, minlength=b_n) for p in range(3)], axis=-1)
         info = np.stack([a[:, 0, 0], a[:, 1, 1]], axis=-1)
-        prior = 1.0 / sigma_r ** 2
+        prior = 1.0 / sigma_r**2
         a[:, 2, 2] += prior
         g[:, 2] += prior * (r_prior - r)
         a[:, 0, 0] += 1e-3
@@ -212,7 +214,7 @@ def _fit_discs(u, v, alpha, blob, c0, r0, r_prior, sigma_r, settings: "MarkerDet
     return c, r, info
 
 
-def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: "MarkerDetectorSettings") -> float:
+def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: MarkerDetectorSettings) -> float:
     """The image's chroma of a pixel fully covered by a marker: the median over blobs of each
     blob's largest chroma (most markers show at least one whole pixel)."""
     peaks = ndimage.maximum(chroma, labels, np.arange(1, count + 1))
@@ -221,8 +223,13 @@ def _full_chroma(chroma: np.ndarray, labels: np.ndarray, count: int, settings: "
 
 # ---- one image ---------------------------------------------------------------------------------
 
-def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerDetectorSettings = MarkerDetectorSettings(),
-                 marker_radii: np.ndarray | None = None) -> Blobs:
+
+def detect_blobs(
+    rgb: np.ndarray,
+    marker_hues_deg: np.ndarray,
+    settings: MarkerDetectorSettings = MarkerDetectorSettings(),
+    marker_radii: np.ndarray | None = None,
+) -> Blobs:
     """The marker blobs of one image (module docstring, steps 1–5).
 
     rgb: float[H, W, 3] linear sensor values. marker_hues_deg: float[J] hue of each marker,
@@ -242,8 +249,11 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerD
     count = 0
     for k in np.unique(hue_class[core]):
         mask = core & (hue_class == k)
-        grown = ndimage.binary_dilation(mask, structure, iterations=settings.merge_radius_px) \
-            if settings.merge_radius_px > 0 else mask
+        grown = (
+            ndimage.binary_dilation(mask, structure, iterations=settings.merge_radius_px)
+            if settings.merge_radius_px > 0
+            else mask
+        )
         lab, n = ndimage.label(grown, structure)
         labels[mask] = lab[mask] + count
         blob_class.append(np.full(n, k))
@@ -272,8 +282,11 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerD
     dist, (near_r, near_c) = ndimage.distance_transform_edt(labels == 0, return_indices=True)
     nearest = labels[near_r, near_c]
     class_hue = np.concatenate([[0.0], hues[blob_class]])
-    joins = ((dist <= settings.support_radius_px) & (chroma >= settings.edge_chroma)
-             & (hue_distance_deg(hue, class_hue[nearest]) <= settings.edge_hue_tolerance_deg))
+    joins = (
+        (dist <= settings.support_radius_px)
+        & (chroma >= settings.edge_chroma)
+        & (hue_distance_deg(hue, class_hue[nearest]) <= settings.edge_hue_tolerance_deg)
+    )
     support = np.where((labels > 0) | joins, nearest, 0)
 
     # step 4: weighted centroids and second moments, all blobs at once
@@ -288,7 +301,7 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerD
     weight = np.maximum(sums(w), 1e-12)
     u_bar, v_bar = sums(w * cols) / weight, sums(w * rows) / weight
     du, dv = cols - np.concatenate([[0.0], u_bar])[support], rows - np.concatenate([[0.0], v_bar])[support]
-    m_uu, m_vv = sums(w * du ** 2), sums(w * dv ** 2)
+    m_uu, m_vv = sums(w * du**2), sums(w * dv**2)
     rad = np.deg2rad(hue)
     hue_bar = np.rad2deg(np.arctan2(sums(w * np.sin(rad)), sums(w * np.cos(rad)))) % 360.0
 
@@ -297,11 +310,11 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerD
     sigma_core = _difference_noise(chroma, labels > 0)
     sigma_bg = 0.0 if not np.isfinite(sigma_bg) else sigma_bg
     sigma_core = sigma_bg if not np.isfinite(sigma_core) else max(sigma_core, sigma_bg)
-    var_pixel = np.where(labels > 0, sigma_core ** 2, sigma_bg ** 2)
-    var_u, var_v = sums(var_pixel * du ** 2) / weight ** 2, sums(var_pixel * dv ** 2) / weight ** 2
+    var_pixel = np.where(labels > 0, sigma_core**2, sigma_bg**2)
+    var_u, var_v = sums(var_pixel * du**2) / weight**2, sums(var_pixel * dv**2) / weight**2
     sigma = np.sqrt(np.maximum(var_u, var_v))
     r_rms = np.sqrt((m_uu + m_vv) / weight)
-    d = np.sqrt(settings.d_floor_px ** 2 + (settings.k_sigma * sigma) ** 2 + (settings.extent_fraction * r_rms) ** 2)
+    d = np.sqrt(settings.d_floor_px**2 + (settings.k_sigma * sigma) ** 2 + (settings.extent_fraction * r_rms) ** 2)
     area = ndimage.sum_labels(np.ones_like(chroma), support, index).astype(np.int64)
     uv = np.stack([u_bar, v_bar], axis=-1)
     if settings.circle_fit:  # step 4b: the disc through the blob's free arc
@@ -318,8 +331,17 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerD
         rel = radii[blob_class]
         big = r_area >= settings.fit_min_radius_px
         scale = np.percentile((r_area / rel)[big], 75) if big.any() else np.median(r_area / rel)
-        c, r, _ = _fit_discs(pc.astype(float), pr.astype(float), alpha, blob, uv, np.maximum(r_area, scale * rel),
-                             scale * rel, 0.3 * scale * rel + 0.3, settings)
+        c, r, _ = _fit_discs(
+            pc.astype(float),
+            pr.astype(float),
+            alpha,
+            blob,
+            uv,
+            np.maximum(r_area, scale * rel),
+            scale * rel,
+            0.3 * scale * rel + 0.3,
+            settings,
+        )
         good = (r >= settings.fit_min_radius_px) & (r <= 3 * scale * rel)
         if good.any():
             scale = np.median((r / rel)[good])
@@ -327,18 +349,26 @@ def detect_blobs(rgb: np.ndarray, marker_hues_deg: np.ndarray, settings: MarkerD
         sigma_r = settings.radius_prior_fraction * r_prior + settings.radius_prior_px
         c, r, info = _fit_discs(pc.astype(float), pr.astype(float), alpha, blob, c, r_prior, r_prior, sigma_r, settings)
         n_px = np.bincount(blob, minlength=count)
-        ok = (np.all(np.isfinite(c), axis=1) & (r_prior >= settings.fit_min_radius_px) & (n_px >= 5)
-              & (np.hypot(*(c - uv).T) <= r_prior + 1.0))
-        hidden = np.clip(1.0 - covered / (np.pi * r ** 2), 0.0, 1.0)
+        ok = (
+            np.all(np.isfinite(c), axis=1)
+            & (r_prior >= settings.fit_min_radius_px)
+            & (n_px >= 5)
+            & (np.hypot(*(c - uv).T) <= r_prior + 1.0)
+        )
+        hidden = np.clip(1.0 - covered / (np.pi * r**2), 0.0, 1.0)
         shape = np.where(ok, settings.shape_fraction * r_prior * hidden, settings.extent_fraction * r_rms)
         uv = np.where(ok[:, None], c, uv)
-        d = np.sqrt(settings.d_floor_px ** 2 + (settings.k_sigma * sigma) ** 2 + shape ** 2)
-    return Blobs(uv_px=uv, d_px=d, sigma_px=sigma, hue_deg=hue_bar,
-                 weight=weight, area_px=area)
+        d = np.sqrt(settings.d_floor_px**2 + (settings.k_sigma * sigma) ** 2 + shape**2)
+    return Blobs(uv_px=uv, d_px=d, sigma_px=sigma, hue_deg=hue_bar, weight=weight, area_px=area)
 
 
-def assign_blobs(blobs: Blobs, marker_hues_deg: np.ndarray, last_uv_px: np.ndarray, frames_since: np.ndarray,
-                 settings: MarkerDetectorSettings = MarkerDetectorSettings()) -> tuple[np.ndarray, np.ndarray]:
+def assign_blobs(
+    blobs: Blobs,
+    marker_hues_deg: np.ndarray,
+    last_uv_px: np.ndarray,
+    frames_since: np.ndarray,
+    settings: MarkerDetectorSettings = MarkerDetectorSettings(),
+) -> tuple[np.ndarray, np.ndarray]:
     """Which blob is which marker (module docstring, step 6).
 
     last_uv_px: float[J, 2] each marker's last reported position in this camera (NaN = never);
@@ -351,7 +381,7 @@ def assign_blobs(blobs: Blobs, marker_hues_deg: np.ndarray, last_uv_px: np.ndarr
     hue_error = np.full(j_n, np.nan)
     if len(blobs) == 0:
         return blob_of_marker, hue_error
-    dhue = hue_distance_deg(blobs.hue_deg[:, None], hues[None, :])                 # [B, J]
+    dhue = hue_distance_deg(blobs.hue_deg[:, None], hues[None, :])  # [B, J]
     feasible = dhue <= settings.hue_tolerance_deg
     dist = np.linalg.norm(blobs.uv_px[:, None, :] - last_uv_px[None, :, :], axis=-1)  # [B, J], NaN = unknown
     scale = settings.track_scale_px * (1.0 + np.asarray(frames_since, dtype=np.float64))[None, :]
@@ -368,6 +398,7 @@ def assign_blobs(blobs: Blobs, marker_hues_deg: np.ndarray, last_uv_px: np.ndarr
 
 # ---- a dataset -------------------------------------------------------------------------------
 
+
 def _frame_paths(folder: Path, camera: str) -> list[Path]:
     paths = sorted((folder / "frames" / camera).glob("*.exr"))
     if not paths:
@@ -379,13 +410,15 @@ def marker_radii_m() -> np.ndarray:
     """float[J] the canonical marker set's radii, m (`bench.body.BodyModel` of the canonical
     skeleton with the studio scene's radius factor): the marker sizes a studio knows."""
     from ..body import BodyModel
-    from ..motion.canonical import canonical_skeleton
     from ..config import load_scene
+    from ..motion.canonical import canonical_skeleton
 
     return BodyModel(canonical_skeleton(), marker_radius_factor=load_scene().markers.radius_factor).marker_radii_m
 
 
-def detect_dataset(dataset_folder: str | Path, settings: MarkerDetectorSettings = MarkerDetectorSettings()) -> Observations:
+def detect_dataset(
+    dataset_folder: str | Path, settings: MarkerDetectorSettings = MarkerDetectorSettings()
+) -> Observations:
     """Observe every camera-frame of a rendered dataset with the marker detector.
 
     dataset_folder: a folder written by `bench.render.build_rendered_dataset`. Reads
@@ -394,9 +427,9 @@ def detect_dataset(dataset_folder: str | Path, settings: MarkerDetectorSettings 
     with uv_px[F, C, J, 2] (px, NaN = not seen), d_px[F, C, J] (px), confidence[F, C, J],
     times_s[F] (mid-exposure, from the EXR headers).
     """
+    from ..body import marker_colors
     from ..camera import load_calibration_json
     from ..motion import CANONICAL_JOINTS
-    from ..body import marker_colors
     from ..render.exr import read_exr
 
     folder = Path(dataset_folder)
@@ -431,12 +464,20 @@ def detect_dataset(dataset_folder: str | Path, settings: MarkerDetectorSettings 
             confidence[f, c, seen] = hue_score * blobs.weight[b] / (blobs.weight[b] + settings.confidence_half_weight)
             last_uv[seen] = blobs.uv_px[b]
             last_frame[seen] = f
-    return Observations(uv_px=uv, d_px=d, confidence=np.clip(confidence, 0.0, 1.0),
-                        occluded=~np.isfinite(uv[..., 0]), times_s=times,
-                        camera_names=tuple(rig.names), joint_names=joint_names, noise_px=0.0)
+    return Observations(
+        uv_px=uv,
+        d_px=d,
+        confidence=np.clip(confidence, 0.0, 1.0),
+        occluded=~np.isfinite(uv[..., 0]),
+        times_s=times,
+        camera_names=tuple(rig.names),
+        joint_names=joint_names,
+        noise_px=0.0,
+    )
 
 
 # ---- quality against the ground truth ----------------------------------------------------------
+
 
 def rendered_marker_visibility(dataset, min_pixels: int = 1) -> np.ndarray:
     """bool[F, C, J]: the marker covers at least `min_pixels` pixels of the part-id channel
@@ -463,8 +504,13 @@ def _percent(numerator: np.ndarray, denominator: np.ndarray) -> float:
     return float(100.0 * np.count_nonzero(numerator & denominator) / n) if n else float("nan")
 
 
-def marker_quality(observations: Observations, dataset, swap_radius_px: float = 2.0,
-                   min_speed_px_per_frame: float = 0.5, pixel_visibility: bool = True) -> dict:
+def marker_quality(
+    observations: Observations,
+    dataset,
+    swap_radius_px: float = 2.0,
+    min_speed_px_per_frame: float = 0.5,
+    pixel_visibility: bool = True,
+) -> dict:
     """Quality figures of detector observations against a dataset's ground truth.
 
     observations: from `detect_dataset` (or any observer) on `dataset` (`bench.dataset.Dataset`).
@@ -499,7 +545,7 @@ def marker_quality(observations: Observations, dataset, swap_radius_px: float = 
     e = err[scored]
 
     # identity swaps: nearest ground-truth projection among all joints of the same view
-    pair = np.linalg.norm(uv[:, :, :, None, :] - gt[:, :, None, :, :], axis=-1)   # [F, C, J, J]
+    pair = np.linalg.norm(uv[:, :, :, None, :] - gt[:, :, None, :, :], axis=-1)  # [F, C, J, J]
     pair = np.where(np.isfinite(pair), pair, np.inf)
     nearest = np.argmin(pair, axis=-1)
     nearest_dist = np.min(pair, axis=-1)
@@ -518,16 +564,20 @@ def marker_quality(observations: Observations, dataset, swap_radius_px: float = 
 
     within = np.all(np.abs(err_vec) <= observations.d_px[..., None], axis=-1)
     out = {
-        "median_px": stat(np.median, e), "p95_px": stat(lambda x: np.percentile(x, 95), e),
-        "rmse_px": stat(lambda x: np.sqrt(np.mean(x ** 2)), e),
-        "miss_pct": _percent(~detected, visible), "false_report_pct": _percent(detected, hidden),
+        "median_px": stat(np.median, e),
+        "p95_px": stat(lambda x: np.percentile(x, 95), e),
+        "rmse_px": stat(lambda x: np.sqrt(np.mean(x**2)), e),
+        "miss_pct": _percent(~detected, visible),
+        "false_report_pct": _percent(detected, hidden),
         "swap_pct": _percent(swapped, detected),
         "along_median_px": stat(np.median, np.abs(along[moving])),
         "across_median_px": stat(np.median, np.abs(across[moving])),
-        "along_rms_px": stat(lambda x: np.sqrt(np.mean(x ** 2)), along[moving]),
-        "across_rms_px": stat(lambda x: np.sqrt(np.mean(x ** 2)), across[moving]),
+        "along_rms_px": stat(lambda x: np.sqrt(np.mean(x**2)), along[moving]),
+        "across_rms_px": stat(lambda x: np.sqrt(np.mean(x**2)), across[moving]),
         "within_d_pct": _percent(within, scored),
-        "visible": int(visible.sum()), "detected": int(detected.sum()), "hidden": int(hidden.sum()),
+        "visible": int(visible.sum()),
+        "detected": int(detected.sum()),
+        "hidden": int(hidden.sum()),
     }
     if pixel_visibility:
         seen_in_render = rendered_marker_visibility(dataset)

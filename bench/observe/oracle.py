@@ -50,6 +50,7 @@ from ..motion.core import Motion, Skeleton
 from ..motion.resample import frame_times_s, positions_at
 from ..seeding import rng_for
 
+
 def level_label(config: OracleConfig) -> str:
     """A short name for an observer setting in result tables: ``box 1px, noise 0px`` (+ dropout/calibration)."""
     parts = [f"box {config.box_px:g}px", f"noise {config.noise_px:g}px"]
@@ -97,8 +98,9 @@ class Observations:
         if times.shape != (f,):
             raise ValueError(f"times_s must be [{f}], got {times.shape}")
         if len(self.camera_names) != c or len(self.joint_names) != j:
-            raise ValueError(f"{len(self.camera_names)} camera / {len(self.joint_names)} joint names for "
-                             f"{c} cameras / {j} joints")
+            raise ValueError(
+                f"{len(self.camera_names)} camera / {len(self.joint_names)} joint names for {c} cameras / {j} joints"
+            )
         object.__setattr__(self, "uv_px", uv)
         object.__setattr__(self, "times_s", times)
         object.__setattr__(self, "camera_names", tuple(self.camera_names))
@@ -118,14 +120,21 @@ class Observations:
         path = Path(path)
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, uv_px=self.uv_px, d_px=self.d_px, confidence=self.confidence,
-                                    occluded=self.occluded, times_s=self.times_s,
-                                    camera_names=np.array(self.camera_names), joint_names=np.array(self.joint_names),
-                                    noise_px=np.array(self.noise_px))
+                np.savez_compressed(
+                    fh,
+                    uv_px=self.uv_px,
+                    d_px=self.d_px,
+                    confidence=self.confidence,
+                    occluded=self.occluded,
+                    times_s=self.times_s,
+                    camera_names=np.array(self.camera_names),
+                    joint_names=np.array(self.joint_names),
+                    noise_px=np.array(self.noise_px),
+                )
         return path
 
     @classmethod
-    def load_npz(cls, path: str | Path) -> "Observations":
+    def load_npz(cls, path: str | Path) -> Observations:
         """Read a file `save_npz` wrote. A truncated, unreadable or incomplete file raises
         `bench.atomic.CorruptFileError` (an `InputError`) naming it; a missing one FileNotFoundError."""
         import zipfile
@@ -135,9 +144,16 @@ class Observations:
 
         try:
             with np.load(path, allow_pickle=False) as z:
-                return cls(uv_px=z["uv_px"], d_px=z["d_px"], confidence=z["confidence"], occluded=z["occluded"],
-                           times_s=z["times_s"], camera_names=tuple(str(s) for s in z["camera_names"]),
-                           joint_names=tuple(str(s) for s in z["joint_names"]), noise_px=float(z["noise_px"]))
+                return cls(
+                    uv_px=z["uv_px"],
+                    d_px=z["d_px"],
+                    confidence=z["confidence"],
+                    occluded=z["occluded"],
+                    times_s=z["times_s"],
+                    camera_names=tuple(str(s) for s in z["camera_names"]),
+                    joint_names=tuple(str(s) for s in z["joint_names"]),
+                    noise_px=float(z["noise_px"]),
+                )
         except FileNotFoundError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
@@ -163,6 +179,7 @@ class ObserverResult:
 
 # ---- calibration error ------------------------------------------------------------------------
 
+
 def _random_unit(rng: np.random.Generator) -> np.ndarray:
     v = rng.normal(size=3)
     return v / np.linalg.norm(v)
@@ -184,13 +201,19 @@ def perturb_rig(rig: Rig, config: OracleConfig, seed: int, clip: str) -> Rig:
         R = Rotation.from_matrix(R).as_matrix()  # re-orthonormalise
         centre = cam.center_m + direction * config.translation_error_mm / 1000
         cams.append(cam.replaced(K=K, R=R, t=-R @ centre))
-    meta = dict(rig.metadata, calibration_error={"focal_pct": config.focal_error_pct,
-                                                 "rotation_deg": config.rotation_error_deg,
-                                                 "translation_mm": config.translation_error_mm})
+    meta = dict(
+        rig.metadata,
+        calibration_error={
+            "focal_pct": config.focal_error_pct,
+            "rotation_deg": config.rotation_error_deg,
+            "translation_mm": config.translation_error_mm,
+        },
+    )
     return Rig(tuple(cams), meta)
 
 
 # ---- the observer -------------------------------------------------------------------------------
+
 
 def _box_centre(uv_px: np.ndarray, box_px: float, offset_px: np.ndarray | float = 0.0) -> np.ndarray:
     """Centre of the box containing each point on a grid of boxes of side ``box_px`` centred on
@@ -204,12 +227,18 @@ def grid_offsets_px(config: OracleConfig, seed: int, clip: str, camera_names) ->
     """float[C, 2]: each camera's box-grid offset, px (zeros for ``box_placement = "aligned"``)."""
     if config.box_placement == "aligned" or config.box_px == 0:
         return np.zeros((len(camera_names), 2))
-    return np.stack([config.box_px * (rng_for(seed, clip, name, "box-grid").random(2) - 0.5)
-                     for name in camera_names])
+    return np.stack([config.box_px * (rng_for(seed, clip, name, "box-grid").random(2) - 0.5) for name in camera_names])
 
 
-def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, skeleton: Skeleton,
-                      config: OracleConfig = OracleConfig(), seed: int = 0, clip: str = "clip") -> ObserverResult:
+def observe_positions(
+    positions_m: np.ndarray,
+    times_s: np.ndarray,
+    rig: Rig,
+    skeleton: Skeleton,
+    config: OracleConfig = OracleConfig(),
+    seed: int = 0,
+    clip: str = "clip",
+) -> ObserverResult:
     """Oracle observations of given joint positions.
 
     positions_m: float[F, J, 3] ground-truth joints at the observation times (m);
@@ -228,7 +257,7 @@ def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, sk
             noisy[:, c] += rng_for(seed, clip, cam.name, "noise").normal(scale=config.noise_px, size=(f_n, j_n, 2))
         if config.dropout > 0:
             drop[:, c] = rng_for(seed, clip, cam.name, "dropout").random((f_n, j_n)) < config.dropout
-    offsets = grid_offsets_px(config, seed, clip, rig.names)               # [C, 2]
+    offsets = grid_offsets_px(config, seed, clip, rig.names)  # [C, 2]
     uv = _box_centre(noisy, config.box_px, offsets[None, :, None, :])
     if config.occlusion != "off":
         radii = bone_radii_m(skeleton, config.capsule_radii_m)
@@ -242,10 +271,24 @@ def observe_positions(positions_m: np.ndarray, times_s: np.ndarray, rig: Rig, sk
     confidence = np.where(seen, np.where(occluded, config.flagged_confidence, 1.0), 0.0)
     uv[~seen] = np.nan
     d = np.where(seen, config.box_px / 2, np.nan)
-    obs = Observations(uv_px=uv, d_px=d, confidence=confidence, occluded=occluded, times_s=times_s,
-                       camera_names=rig.names, joint_names=skeleton.joint_names, noise_px=config.noise_px)
-    return ObserverResult(observations=obs, task_rig=perturb_rig(rig, config, seed, clip), true_rig=rig,
-                          gt_positions_m=pos, gt_uv_px=gt_uv, config=config)
+    obs = Observations(
+        uv_px=uv,
+        d_px=d,
+        confidence=confidence,
+        occluded=occluded,
+        times_s=times_s,
+        camera_names=rig.names,
+        joint_names=skeleton.joint_names,
+        noise_px=config.noise_px,
+    )
+    return ObserverResult(
+        observations=obs,
+        task_rig=perturb_rig(rig, config, seed, clip),
+        true_rig=rig,
+        gt_positions_m=pos,
+        gt_uv_px=gt_uv,
+        config=config,
+    )
 
 
 def observe_oracle(motion: Motion, rig: Rig, config: OracleConfig = OracleConfig(), seed: int = 0) -> ObserverResult:
@@ -257,8 +300,9 @@ def observe_oracle(motion: Motion, rig: Rig, config: OracleConfig = OracleConfig
     fps = {cam.fps for cam in rig}
     exposure = {cam.exposure_s for cam in rig}
     if len(fps) != 1 or len(exposure) != 1:
-        raise ValueError(f"the rig's cameras must share fps and exposure (got fps {sorted(fps)}, "
-                         f"exposure {sorted(exposure)} s)")
+        raise ValueError(
+            f"the rig's cameras must share fps and exposure (got fps {sorted(fps)}, exposure {sorted(exposure)} s)"
+        )
     times = frame_times_s(motion, fps.pop(), exposure.pop())
     pos = positions_at(motion, times)
     return observe_positions(pos, times, rig, motion.skeleton, config, seed, motion.name)
@@ -274,6 +318,9 @@ def check_cached_observations(obs_path: Path, rig_path: Path, dataset) -> None:
     obs = Observations.load_npz(obs_path)  # CorruptFileError naming it when truncated or unreadable
     rig = load_calibration_json(rig_path)
     if obs.num_frames != dataset.num_frames or obs.uv_px.shape[1] != len(dataset.rig) or len(rig) != len(dataset.rig):
-        raise CorruptFileError(obs_path, None, f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
-                                         f"{len(rig)}), the dataset has {dataset.num_frames} x {len(dataset.rig)}")
-
+        raise CorruptFileError(
+            obs_path,
+            None,
+            f"{obs.num_frames} frames x {obs.uv_px.shape[1]} cameras (rig file: "
+            f"{len(rig)}), the dataset has {dataset.num_frames} x {len(dataset.rig)}",
+        )

@@ -12,10 +12,17 @@ from __future__ import annotations
 
 from .errors import RenderError
 from .pipeline import RENDER_VERSION, frame_count, render_frames, sub_frame_times_s
-from .shards import (RenderRequest, build_rendered_dataset, build_rendered_datasets, render_shard,
-                     rendered_dataset_key)
+from .shards import RenderRequest, build_rendered_dataset, build_rendered_datasets, render_shard, rendered_dataset_key
 
 __all__ = [
-    "RENDER_VERSION", "RenderError", "RenderRequest", "build_rendered_dataset", "build_rendered_datasets",
-    "frame_count", "render_frames", "render_shard", "rendered_dataset_key", "sub_frame_times_s",
+    "RENDER_VERSION",
+    "RenderError",
+    "RenderRequest",
+    "build_rendered_dataset",
+    "build_rendered_datasets",
+    "frame_count",
+    "render_frames",
+    "render_shard",
+    "rendered_dataset_key",
+    "sub_frame_times_s",
 ]

@@ -11,8 +11,6 @@ normalised coords (x, y), ``K_pin (x, y, 1)`` the canvas pixel, and the canvas i
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .errors import RenderError
@@ -44,15 +42,21 @@ def pinhole_canvas(camera) -> tuple[np.ndarray, int, int]:
     check = camera.normalized_to_pixels(camera.distort_normalized(camera.pixels_to_normalized(ideal)))
     residual = np.abs(check - _pixel_centres(camera.width_px, camera.height_px))
     if not np.all(np.isfinite(ideal)) or np.nanmax(residual) > 1e-6:
-        raise RenderError(None, f"camera {camera.name!r}.dist",
-                          f"lens distortion {camera.dist.tolist()} cannot be inverted over the image")
+        raise RenderError(
+            None,
+            f"camera {camera.name!r}.dist",
+            f"lens distortion {camera.dist.tolist()} cannot be inverted over the image",
+        )
     lo = np.floor(ideal.reshape(-1, 2).min(axis=0)) - CANVAS_MARGIN_PX
     hi = np.ceil(ideal.reshape(-1, 2).max(axis=0)) + CANVAS_MARGIN_PX
     width_pin, height_pin = int(hi[0] - lo[0]) + 1, int(hi[1] - lo[1]) + 1
     if width_pin > MAX_CANVAS_SCALE * camera.width_px or height_pin > MAX_CANVAS_SCALE * camera.height_px:
-        raise RenderError(None, f"camera {camera.name!r}.dist",
-                          f"lens distortion {camera.dist.tolist()} needs a {width_pin}x{height_pin} px canvas "
-                          f"for a {camera.width_px}x{camera.height_px} px image (more than {MAX_CANVAS_SCALE:g}x)")
+        raise RenderError(
+            None,
+            f"camera {camera.name!r}.dist",
+            f"lens distortion {camera.dist.tolist()} needs a {width_pin}x{height_pin} px canvas "
+            f"for a {camera.width_px}x{camera.height_px} px image (more than {MAX_CANVAS_SCALE:g}x)",
+        )
     K_pin = camera.K.copy()
     K_pin[0, 2] -= lo[0]
     K_pin[1, 2] -= lo[1]
@@ -72,8 +76,9 @@ def canvas_coordinates(camera, K_pin: np.ndarray) -> np.ndarray:
     return np.stack([u, v], axis=-1)
 
 
-def distort_image(image: np.ndarray, camera, K_pin: np.ndarray, interpolation: str = "bilinear",
-                  canvas_uv: np.ndarray | None = None) -> np.ndarray:
+def distort_image(
+    image: np.ndarray, camera, K_pin: np.ndarray, interpolation: str = "bilinear", canvas_uv: np.ndarray | None = None
+) -> np.ndarray:
     """Resample a pinhole canvas render into the camera's distorted image.
 
     image: [Hp, Wp, C] or [Hp, Wp] canvas (rendered with K_pin, the size `pinhole_canvas` gave).

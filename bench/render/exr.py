@@ -47,14 +47,23 @@ HEADER_KEYS = ("K", "frame", "time_s", "camera")
 
 @dataclass(frozen=True)
 class ExrFrame:
-    rgb: np.ndarray       # float32[H, W, 3], linear (exactly the stored half values)
-    depth_m: np.ndarray   # float32[H, W], camera z, m
-    part_id: np.ndarray   # uint32[H, W], 0 = background
-    header: dict          # K float64[3, 3], frame int, time_s float, camera str (+ OpenEXR's own keys)
+    rgb: np.ndarray  # float32[H, W, 3], linear (exactly the stored half values)
+    depth_m: np.ndarray  # float32[H, W], camera z, m
+    part_id: np.ndarray  # uint32[H, W], 0 = background
+    header: dict  # K float64[3, 3], frame int, time_s float, camera str (+ OpenEXR's own keys)
 
 
-def write_exr(path: str | Path, rgb: np.ndarray, depth_m: np.ndarray, part_id: np.ndarray, *,
-              K: np.ndarray, frame: int, time_s: float, camera: str) -> Path:
+def write_exr(
+    path: str | Path,
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    part_id: np.ndarray,
+    *,
+    K: np.ndarray,
+    frame: int,
+    time_s: float,
+    camera: str,
+) -> Path:
     """Write one camera-frame atomically.
 
     rgb: float[H, W, 3] linear (stored as half: values beyond +-65504 become inf);
@@ -81,8 +90,11 @@ def write_exr(path: str | Path, rgb: np.ndarray, depth_m: np.ndarray, part_id: n
     channels[DEPTH_CHANNEL] = np.ascontiguousarray(depth)
     channels[PART_ID_CHANNEL] = np.ascontiguousarray(ids.astype(np.uint32))
     header = {
-        "compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-        "K": K.copy(), "frame": int(frame), "time_s": np.array([float(time_s)], dtype=np.float64),
+        "compression": OpenEXR.ZIP_COMPRESSION,
+        "type": OpenEXR.scanlineimage,
+        "K": K.copy(),
+        "frame": int(frame),
+        "time_s": np.array([float(time_s)], dtype=np.float64),
         "camera": str(camera),
     }
     with atomic_path(path) as tmp:
@@ -119,5 +131,9 @@ def read_exr(path: str | Path) -> ExrFrame:
     header["frame"] = int(header["frame"])
     header["time_s"] = float(time_s[0])
     header["camera"] = str(header["camera"])
-    return ExrFrame(rgb=rgb, depth_m=np.asarray(channels[DEPTH_CHANNEL], dtype=np.float32),
-                    part_id=np.asarray(channels[PART_ID_CHANNEL], dtype=np.uint32), header=header)
+    return ExrFrame(
+        rgb=rgb,
+        depth_m=np.asarray(channels[DEPTH_CHANNEL], dtype=np.float32),
+        part_id=np.asarray(channels[PART_ID_CHANNEL], dtype=np.uint32),
+        header=header,
+    )

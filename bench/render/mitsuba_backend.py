@@ -43,14 +43,12 @@ resolution in time (choose K so that ``(readout_s + exposure_s) / K`` is small).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import glob
 import os
 import re
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -64,9 +62,12 @@ if TYPE_CHECKING:
 
 #: Where to look for a libLLVM >= 17 (newest first) when DRJIT_LIBLLVM_PATH is not usable.
 LLVM_SEARCH_GLOBS = (
-    "/usr/lib/x86_64-linux-gnu/libLLVM-*.so*", "/usr/lib/x86_64-linux-gnu/libLLVM.so.*",
-    "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/lib/aarch64-linux-gnu/libLLVM-*.so*",
-    "/usr/local/lib/libLLVM*.so*", "/opt/homebrew/opt/llvm/lib/libLLVM.dylib",
+    "/usr/lib/x86_64-linux-gnu/libLLVM-*.so*",
+    "/usr/lib/x86_64-linux-gnu/libLLVM.so.*",
+    "/usr/lib/llvm-*/lib/libLLVM*.so*",
+    "/usr/lib/aarch64-linux-gnu/libLLVM-*.so*",
+    "/usr/local/lib/libLLVM*.so*",
+    "/opt/homebrew/opt/llvm/lib/libLLVM.dylib",
 )
 MIN_LLVM_MAJOR = 17
 
@@ -110,21 +111,25 @@ def select_variant(preferred: str = "llvm_ad_rgb") -> str:
     """
     global _fallback_warned
     lib = find_libllvm() if preferred.startswith("llvm_") else None
-    if lib is not None:   # before Mitsuba / Dr.Jit start their LLVM backend
+    if lib is not None:  # before Mitsuba / Dr.Jit start their LLVM backend
         os.environ["DRJIT_LIBLLVM_PATH"] = lib
     import mitsuba as mi
 
     if preferred not in mi.variants():
-        raise RenderError(None, "variant", f"unknown Mitsuba variant {preferred!r}; available: "
-                          f"{', '.join(mi.variants())}")
+        raise RenderError(
+            None, "variant", f"unknown Mitsuba variant {preferred!r}; available: {', '.join(mi.variants())}"
+        )
     variant = preferred
     if preferred.startswith("llvm_"):
         if lib is None:
             variant = "scalar_rgb"
             if not _fallback_warned:
-                warnings.warn(f"no libLLVM >= {MIN_LLVM_MAJOR} found (set DRJIT_LIBLLVM_PATH); "
-                              f"rendering with the slow 'scalar_rgb' variant instead of {preferred!r}",
-                              RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"no libLLVM >= {MIN_LLVM_MAJOR} found (set DRJIT_LIBLLVM_PATH); "
+                    f"rendering with the slow 'scalar_rgb' variant instead of {preferred!r}",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
                 _fallback_warned = True
     if mi.variant() != variant:
         mi.set_variant(variant)
@@ -146,12 +151,22 @@ class RenderOutput:
 
 def _check_square_pixels(K: np.ndarray) -> None:
     if abs(K[0, 1]) > 1e-12 or abs(K[0, 0] - K[1, 1]) > 1e-9 * abs(K[0, 0]):
-        raise RenderError(None, "K", f"Mitsuba's cameras need square pixels without skew "
-                          f"(fx = fy, s = 0); got fx={K[0, 0]}, fy={K[1, 1]}, s={K[0, 1]}")
+        raise RenderError(
+            None,
+            "K",
+            f"Mitsuba's cameras need square pixels without skew "
+            f"(fx = fy, s = 0); got fx={K[0, 0]}, fy={K[1, 1]}, s={K[0, 1]}",
+        )
 
 
-def opencv_to_mitsuba_sensor(camera: Camera, width_px: int, height_px: int, K_px: np.ndarray | None = None,
-                             aperture_radius_m: float = 0.0, focus_distance_m: float | None = None) -> dict:
+def opencv_to_mitsuba_sensor(
+    camera: Camera,
+    width_px: int,
+    height_px: int,
+    K_px: np.ndarray | None = None,
+    aperture_radius_m: float = 0.0,
+    focus_distance_m: float | None = None,
+) -> dict:
     """Mitsuba sensor dict entries (no film/sampler) for an OpenCV camera (module docstring).
 
     width_px, height_px: the rendered (pinhole) image size; K_px: float[3, 3] its
@@ -174,20 +189,37 @@ def opencv_to_mitsuba_sensor(camera: Camera, width_px: int, height_px: int, K_px
         fw, fh = 2.0 * max(cx + 0.5, width_px - cx - 0.5), 2.0 * max(cy + 0.5, height_px - cy - 0.5)
         full_w, full_h = int(round(fw)), int(round(fh))
         ox, oy = full_w / 2 - (cx + 0.5), full_h / 2 - (cy + 0.5)
-        if abs(full_w - fw) > 1e-6 or abs(full_h - fh) > 1e-6 or abs(ox - round(ox)) > 1e-6 \
-                or abs(oy - round(oy)) > 1e-6:
-            raise RenderError(None, "K", f"thin-lens defocus needs 2 cx and 2 cy integral (Mitsuba's "
-                              f"thinlens has no principal-point offset); got cx={cx}, cy={cy}")
+        if (
+            abs(full_w - fw) > 1e-6
+            or abs(full_h - fh) > 1e-6
+            or abs(ox - round(ox)) > 1e-6
+            or abs(oy - round(oy)) > 1e-6
+        ):
+            raise RenderError(
+                None,
+                "K",
+                f"thin-lens defocus needs 2 cx and 2 cy integral (Mitsuba's "
+                f"thinlens has no principal-point offset); got cx={cx}, cy={cy}",
+            )
         if focus_distance_m is None or not focus_distance_m > 0:
-            raise RenderError(None, "focus_distance_m", f"thin-lens defocus needs a focus distance > 0, "
-                              f"got {focus_distance_m}")
-        out.update(type="thinlens", fov=float(np.degrees(2 * np.arctan(full_w / (2 * fx)))),
-                   aperture_radius=float(aperture_radius_m), focus_distance=float(focus_distance_m),
-                   _film_size=(full_w, full_h), _crop_offset=(int(round(ox)), int(round(oy))))
+            raise RenderError(
+                None, "focus_distance_m", f"thin-lens defocus needs a focus distance > 0, got {focus_distance_m}"
+            )
+        out.update(
+            type="thinlens",
+            fov=float(np.degrees(2 * np.arctan(full_w / (2 * fx)))),
+            aperture_radius=float(aperture_radius_m),
+            focus_distance=float(focus_distance_m),
+            _film_size=(full_w, full_h),
+            _crop_offset=(int(round(ox)), int(round(oy))),
+        )
     else:
-        out.update(type="perspective", fov=float(np.degrees(2 * np.arctan(width_px / (2 * fx)))),
-                   principal_point_offset_x=float(0.5 - (cx + 0.5) / width_px),
-                   principal_point_offset_y=float(0.5 - (cy + 0.5) / height_px))
+        out.update(
+            type="perspective",
+            fov=float(np.degrees(2 * np.arctan(width_px / (2 * fx)))),
+            principal_point_offset_x=float(0.5 - (cx + 0.5) / width_px),
+            principal_point_offset_y=float(0.5 - (cy + 0.5) / height_px),
+        )
     return out
 
 
@@ -218,10 +250,22 @@ class MitsubaRenderer:
     is built with (default: the skeleton's rest pose, lifted 1 m).
     """
 
-    def __init__(self, camera: Camera, body: BodyModel, width_px: int | None = None, height_px: int | None = None,
-                 K_px: np.ndarray | None = None, spp: int = 16, *, scene: SceneSettings, max_depth: int = 4,
-                 aperture_radius_m: float = 0.0, focus_distance_m: float | None = None,
-                 variant: str = "llvm_ad_rgb", positions_m: np.ndarray | None = None):
+    def __init__(
+        self,
+        camera: Camera,
+        body: BodyModel,
+        width_px: int | None = None,
+        height_px: int | None = None,
+        K_px: np.ndarray | None = None,
+        spp: int = 16,
+        *,
+        scene: SceneSettings,
+        max_depth: int = 4,
+        aperture_radius_m: float = 0.0,
+        focus_distance_m: float | None = None,
+        variant: str = "llvm_ad_rgb",
+        positions_m: np.ndarray | None = None,
+    ):
         self.variant = select_variant(variant)
         import drjit as dr
         import mitsuba as mi
@@ -239,14 +283,26 @@ class MitsubaRenderer:
         self.K_px = np.asarray(camera.K if K_px is None else K_px, dtype=np.float64)
         self.spp = int(spp)
 
-        sensor = opencv_to_mitsuba_sensor(camera, self.width_px, self.height_px, self.K_px,
-                                          aperture_radius_m, focus_distance_m)
-        film = {"type": "hdrfilm", "rfilter": {"type": "box"}, "pixel_format": "rgb",
-                "width": self.width_px, "height": self.height_px}
+        sensor = opencv_to_mitsuba_sensor(
+            camera, self.width_px, self.height_px, self.K_px, aperture_radius_m, focus_distance_m
+        )
+        film = {
+            "type": "hdrfilm",
+            "rfilter": {"type": "box"},
+            "pixel_format": "rgb",
+            "width": self.width_px,
+            "height": self.height_px,
+        }
         if "_film_size" in sensor:
             (fw, fh), (ox, oy) = sensor.pop("_film_size"), sensor.pop("_crop_offset")
-            film.update(width=fw, height=fh, crop_offset_x=ox, crop_offset_y=oy,
-                        crop_width=self.width_px, crop_height=self.height_px)
+            film.update(
+                width=fw,
+                height=fh,
+                crop_offset_x=ox,
+                crop_offset_y=oy,
+                crop_width=self.width_px,
+                crop_height=self.height_px,
+            )
         sensor["film"] = film
         sensor["sampler"] = {"type": "independent", "sample_count": self.spp}
 
@@ -254,28 +310,39 @@ class MitsubaRenderer:
             return {"type": "rgb", "value": [float(c) for c in value]}
 
         T = mi.ScalarTransform4f
-        squares = fl.size_m / (2.0 * fl.checker_square_m)   # checkerboard: 2x2 squares per unit uv
+        squares = fl.size_m / (2.0 * fl.checker_square_m)  # checkerboard: 2x2 squares per unit uv
         d: dict = {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": int(max_depth)},
             "sensor": sensor,
             "environment": {"type": "constant", "radiance": rgb(scene.environment_radiance_rgb)},
-            "floor": {"type": "rectangle",
-                      "to_world": T().rotate([1, 0, 0], -90).scale([fl.size_m / 2, fl.size_m / 2, 1]),
-                      "bsdf": {"type": "roughplastic", "alpha": float(max(fl.roughness, 1e-3)),
-                               "diffuse_reflectance": {"type": "checkerboard", "color0": rgb(fl.checker_rgb_a),
-                                                       "color1": rgb(fl.checker_rgb_b),
-                                                       "to_uv": T().scale([squares, squares, 1])}}},
+            "floor": {
+                "type": "rectangle",
+                "to_world": T().rotate([1, 0, 0], -90).scale([fl.size_m / 2, fl.size_m / 2, 1]),
+                "bsdf": {
+                    "type": "roughplastic",
+                    "alpha": float(max(fl.roughness, 1e-3)),
+                    "diffuse_reflectance": {
+                        "type": "checkerboard",
+                        "color0": rgb(fl.checker_rgb_a),
+                        "color1": rgb(fl.checker_rgb_b),
+                        "to_uv": T().scale([squares, squares, 1]),
+                    },
+                },
+            },
         }
         for i, light in enumerate(scene.lights):
             centre, target, size, radiance = light.centre_m, light.target_m, light.size_m, light.radiance_rgb
             fwd = np.subtract(target, centre)
             up = [0, 1, 0] if np.linalg.norm(np.cross(fwd, [0, 1, 0])) > 1e-6 * np.linalg.norm(fwd) else [1, 0, 0]
-            d[f"light_{i}"] = {"type": "rectangle",
-                               "to_world": T().look_at(origin=list(map(float, centre)), target=list(map(float, target)),
-                                                       up=up).scale([size[0] / 2, size[1] / 2, 1]),
-                               "bsdf": {"type": "diffuse", "reflectance": rgb((0, 0, 0))},
-                               "emitter": {"type": "area", "radiance": rgb(radiance)}}
+            d[f"light_{i}"] = {
+                "type": "rectangle",
+                "to_world": T()
+                .look_at(origin=list(map(float, centre)), target=list(map(float, target)), up=up)
+                .scale([size[0] / 2, size[1] / 2, 1]),
+                "bsdf": {"type": "diffuse", "reflectance": rgb((0, 0, 0))},
+                "emitter": {"type": "area", "radiance": rgb(radiance)},
+            }
 
         self._keys = []
         self._meshes = []
@@ -284,8 +351,9 @@ class MitsubaRenderer:
             props = mi.Properties()
             if part.kind == "marker" and marker_radiance_scale > 0:
                 props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb((0, 0, 0))})
-                props["emitter"] = mi.load_dict({"type": "area",
-                                                 "radiance": rgb(np.asarray(part.rgb) * marker_radiance_scale)})
+                props["emitter"] = mi.load_dict(
+                    {"type": "area", "radiance": rgb(np.asarray(part.rgb) * marker_radiance_scale)}
+                )
             else:
                 colour = part.rgb if part.kind == "marker" else scene.body_diffuse_rgb
                 props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb(colour)})
@@ -316,8 +384,10 @@ class MitsubaRenderer:
             self._shape_to_part = {k: part.part_id for k, part in zip(self._keys, body.parts)}
         else:
             n_pix = len(dirs)
-            self._ray = mi.Ray3f(mi.Point3f(*[np.full(n_pix, c[a], dtype=np.float32) for a in range(3)]),
-                                 mi.Vector3f(*[dirs[:, a].astype(np.float32) for a in range(3)]))
+            self._ray = mi.Ray3f(
+                mi.Point3f(*[np.full(n_pix, c[a], dtype=np.float32) for a in range(3)]),
+                mi.Vector3f(*[dirs[:, a].astype(np.float32) for a in range(3)]),
+            )
             reg = [int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(s))[0]) for s in self._meshes]
             lut = np.zeros(max(reg + [0]) + 1 + max(len(self.scene.shapes()), 1) * 4, dtype=np.uint32)
             for r, part in zip(reg, body.parts):
@@ -360,7 +430,7 @@ class MitsubaRenderer:
         """(depth_m float32[H, W], part_id uint32[H, W]) through pixel centres, current pose."""
         mi, dr = self._mi, self._dr
         h, w = self.height_px, self.width_px
-        if self._ray is None:   # scalar variant: one ray at a time
+        if self._ray is None:  # scalar variant: one ray at a time
             c = self.camera.center_m
             depth = np.full(h * w, np.inf, dtype=np.float32)
             part = np.zeros(h * w, dtype=np.uint32)
@@ -389,8 +459,9 @@ class MitsubaRenderer:
         outs = [RenderOutput(rgb, depth, part) for rgb in rgbs]
         return outs[0] if single else outs
 
-    def render_exposure(self, positions_m_sub: np.ndarray, seed: int | Sequence[int] = 0,
-                        mid_positions_m: np.ndarray | None = None):
+    def render_exposure(
+        self, positions_m_sub: np.ndarray, seed: int | Sequence[int] = 0, mid_positions_m: np.ndarray | None = None
+    ):
         """Motion-blurred frame: K sub-frame poses float[K, J, 3] (m) over the exposure.
 
         Each sub-frame gets ``max(1, spp // K)`` samples (seed ``seed * K + k``); the radiance
@@ -421,8 +492,15 @@ class MitsubaRenderer:
         outs = [RenderOutput((a / k_n).astype(np.float32), depth, part) for a in acc]
         return outs[0] if single else outs
 
-    def render_rolling_shutter(self, positions_m_sub: np.ndarray, times_s: np.ndarray, t0_s: float,
-                               exposure_s: float, readout_s: float, seed: int | Sequence[int] = 0):
+    def render_rolling_shutter(
+        self,
+        positions_m_sub: np.ndarray,
+        times_s: np.ndarray,
+        t0_s: float,
+        exposure_s: float,
+        readout_s: float,
+        seed: int | Sequence[int] = 0,
+    ):
         """Rolling-shutter frame (module docstring for the approximation).
 
         positions_m_sub: float[K, J, 3] poses at ``times_s`` float[K] (s), which should span
@@ -434,13 +512,14 @@ class MitsubaRenderer:
         sub = np.asarray(positions_m_sub, dtype=np.float64)
         times = np.asarray(times_s, dtype=np.float64)
         if sub.ndim != 3 or times.shape != (sub.shape[0],):
-            raise ValueError(f"positions_m_sub float[K, J, 3] and times_s float[K] must agree, "
-                             f"got {sub.shape} and {times.shape}")
+            raise ValueError(
+                f"positions_m_sub float[K, J, 3] and times_s float[K] must agree, got {sub.shape} and {times.shape}"
+            )
         k_n, h = sub.shape[0], self.height_px
-        row_start = t0_s + readout_s * np.arange(h) / max(h - 1, 1)           # [H]
+        row_start = t0_s + readout_s * np.arange(h) / max(h - 1, 1)  # [H]
         inside = (times[None] >= row_start[:, None]) & (times[None] <= row_start[:, None] + exposure_s)  # [H, K]
         mid_t = row_start + 0.5 * exposure_s
-        nearest = np.argmin(np.abs(times[None] - mid_t[:, None]), axis=1)     # [H]
+        nearest = np.argmin(np.abs(times[None] - mid_t[:, None]), axis=1)  # [H]
         weight = inside.astype(np.float64)
         empty = ~inside.any(axis=1)
         weight[empty, nearest[empty]] = 1.0

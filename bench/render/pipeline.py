@@ -29,13 +29,12 @@ import numpy as np
 from ..atomic import atomic_path
 from ..body import BodyModel, bone_radii_m
 from ..camera import Camera
+from ..config import BACKENDS, RenderSettings, RigSpec, SceneSettings
 from ..motion import frame_times_s, positions_at
 from ..motion.contacts import foot_contacts
-from ..config import RigSpec
 from ..rigs import clip_extent
 from ..seeding import derive_seed, rng_for
 from .errors import RenderError
-from ..config import BACKENDS, RenderSettings, SceneSettings
 
 #: Bump when rendered pixels change for the same inputs (invalidates cached renders).
 RENDER_VERSION = "3"
@@ -60,9 +59,17 @@ def _make_renderer(settings: RenderSettings, scene: SceneSettings, camera: Camer
     if settings.backend == "mitsuba":
         from .mitsuba_backend import MitsubaRenderer
 
-        return MitsubaRenderer(camera, body, w, h, K_pin, spp=settings.spp, scene=scene,
-                               aperture_radius_m=settings.aperture_radius_m if settings.defocus else 0.0,
-                               focus_distance_m=focus_m if settings.defocus else None)
+        return MitsubaRenderer(
+            camera,
+            body,
+            w,
+            h,
+            K_pin,
+            spp=settings.spp,
+            scene=scene,
+            aperture_radius_m=settings.aperture_radius_m if settings.defocus else 0.0,
+            focus_distance_m=focus_m if settings.defocus else None,
+        )
     if settings.backend == "raster":
         from .raster_backend import RasterRenderer
 
@@ -70,8 +77,15 @@ def _make_renderer(settings: RenderSettings, scene: SceneSettings, camera: Camer
     raise RenderError(None, "backend", f"unknown backend {settings.backend!r} (known: {', '.join(BACKENDS)})")
 
 
-def _render_one(renderer, settings: RenderSettings, camera: Camera, poses: np.ndarray, times: np.ndarray,
-                start_s: float, seeds: list[int]) -> list:
+def _render_one(
+    renderer,
+    settings: RenderSettings,
+    camera: Camera,
+    poses: np.ndarray,
+    times: np.ndarray,
+    start_s: float,
+    seeds: list[int],
+) -> list:
     """One camera frame per seed from sub-frame poses float[K, J, 3] at times float[K]; the
     pose updates are shared by the seeds (`MitsubaRenderer.render_exposure`)."""
     if settings.backend == "raster":  # no path tracing: the mid-exposure pose, sharp, the same for every seed
@@ -90,9 +104,19 @@ def _to_preview(rgb: np.ndarray) -> np.ndarray:
     return np.round(255 * srgb).astype(np.uint8)
 
 
-def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path | list[Path], scene: SceneSettings,
-                  settings: RenderSettings, seed: int | list[int], progress: bool = True,
-                  shards: list[tuple[int, list[int]]] | None = None, renderers: dict | None = None) -> dict:
+def render_frames(
+    motion,
+    rig,
+    rig_spec: RigSpec,
+    clip: str,
+    folder: Path | list[Path],
+    scene: SceneSettings,
+    settings: RenderSettings,
+    seed: int | list[int],
+    progress: bool = True,
+    shards: list[tuple[int, list[int]]] | None = None,
+    renderers: dict | None = None,
+) -> dict:
     """Render camera-frames of `motion` through `rig` into ``folder/frames``, skipping existing ones.
 
     folder, seed: one dataset folder and its seed, or lists of them (replicates of one dataset
@@ -117,8 +141,7 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path | list
     contacts = foot_contacts(motion)
     centre, _ = clip_extent(motion.positions_m)
     offset = np.array([centre[0], contacts.floor_y_m, centre[2]])  # studio frame: clip above the origin, floor y=0
-    body = BodyModel(motion.skeleton, bone_radii_m(motion.skeleton),
-                     marker_radius_factor=scene.markers.radius_factor)
+    body = BodyModel(motion.skeleton, bone_radii_m(motion.skeleton), marker_radius_factor=scene.markers.radius_factor)
     if shards is None:
         shards = [(c, list(range(frame_count(motion, cam)))) for c, cam in enumerate(rig)]
     done = skipped = 0
@@ -126,17 +149,19 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path | list
     for cam_index, frames in shards:
         cam = rig[cam_index]
         # per frame, the replicates (folder index) that still lack it
-        missing = {i: [r for r, f in enumerate(folders) if not (f / "frames" / cam.name / f"{i:06d}.exr").exists()]
-                   for i in frames}
+        missing = {
+            i: [r for r, f in enumerate(folders) if not (f / "frames" / cam.name / f"{i:06d}.exr").exists()]
+            for i in frames
+        }
         todo = [i for i in frames if missing[i]]
         skipped += sum(len(folders) - len(missing[i]) for i in frames)
         if not todo:
             continue
         starts = np.asarray(todo, dtype=np.float64) / cam.fps
-        times = sub_frame_times_s(starts, cam, settings)                    # [F, K]
+        times = sub_frame_times_s(starts, cam, settings)  # [F, K]
         poses = positions_at(motion, times.reshape(-1)).reshape(times.shape + motion.positions_m.shape[1:])
         poses = poses - offset
-        shifted = cam.replaced(t=cam.t + cam.R @ offset)                   # same image, studio frame
+        shifted = cam.replaced(t=cam.t + cam.R @ offset)  # same image, studio frame
         distort = settings.distortion and np.any(cam.dist != 0)
         canvas = pinhole_canvas(cam) if distort else (cam.K, cam.width_px, cam.height_px)
         canvas_uv = canvas_coordinates(cam, canvas[0]) if distort else None
@@ -151,7 +176,7 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path | list
             i = todo[k]
             reps = missing[i]
             t0 = time.perf_counter()
-            frame_seeds = [derive_seed(seeds[r], clip, cam.name, "render", str(i)) % (2 ** 31) for r in reps]
+            frame_seeds = [derive_seed(seeds[r], clip, cam.name, "render", str(i)) % (2**31) for r in reps]
             outs = _render_one(renderer, settings, cam, poses[k], times[k], starts[k], frame_seeds)
             depth, part = outs[0].depth_m, outs[0].part_id  # the same pose in every replicate
             if distort:
@@ -169,8 +194,16 @@ def render_frames(motion, rig, rig_spec: RigSpec, clip: str, folder: Path | list
                 with atomic_path(prev_dir / f"{i:06d}.png") as tmp:
                     # Pillow directly: imageio's PNG path was 5x slower for these small previews
                     Image.fromarray(_to_preview(rgb)).save(tmp, format="PNG", compress_level=3)
-                write_exr(folders[r] / "frames" / cam.name / f"{i:06d}.exr", rgb, depth, part, K=cam.K, frame=i,
-                          time_s=mid_s, camera=cam.name)
+                write_exr(
+                    folders[r] / "frames" / cam.name / f"{i:06d}.exr",
+                    rgb,
+                    depth,
+                    part,
+                    K=cam.K,
+                    frame=i,
+                    time_s=mid_s,
+                    camera=cam.name,
+                )
                 done += 1
             t_render += time.perf_counter() - t0
         if renderers is None and hasattr(renderer, "close"):
@@ -202,5 +235,6 @@ def _write_gifs(folder: Path, rig) -> None:
                 with Image.open(f) as im:
                     images.append(im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE))
             with atomic_path(folder / "previews" / f"{cam.name}.gif") as tmp:
-                images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
-                               duration=int(1000 / cam.fps), loop=0)
+                images[0].save(
+                    tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / cam.fps), loop=0
+                )

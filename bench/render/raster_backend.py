@@ -81,9 +81,19 @@ class RasterRenderer:
     Raises `RenderError` naming the cause when EGL cannot start.
     """
 
-    def __init__(self, camera: Camera, body: BodyModel, width_px: int | None = None, height_px: int | None = None,
-                 K_px: np.ndarray | None = None, *, scene: SceneSettings, z_near_m: float = 0.05,
-                 z_far_m: float = 100.0, light_intensity: float = 3.0):
+    def __init__(
+        self,
+        camera: Camera,
+        body: BodyModel,
+        width_px: int | None = None,
+        height_px: int | None = None,
+        K_px: np.ndarray | None = None,
+        *,
+        scene: SceneSettings,
+        z_near_m: float = 0.05,
+        z_far_m: float = 100.0,
+        light_intensity: float = 3.0,
+    ):
         pyrender = _import_pyrender()
         import trimesh
 
@@ -98,13 +108,17 @@ class RasterRenderer:
         try:
             self._renderer = pyrender.OffscreenRenderer(self.width_px, self.height_px)
         except Exception as exc:  # EGL missing, no device, wrong PYOPENGL_PLATFORM
-            raise RenderError(None, "raster backend",
-                              f"cannot start headless OpenGL (PYOPENGL_PLATFORM="
-                              f"{os.environ.get('PYOPENGL_PLATFORM')!r}; needs libEGL and Mesa): "
-                              f"{type(exc).__name__}: {exc}") from exc
+            raise RenderError(
+                None,
+                "raster backend",
+                f"cannot start headless OpenGL (PYOPENGL_PLATFORM="
+                f"{os.environ.get('PYOPENGL_PLATFORM')!r}; needs libEGL and Mesa): "
+                f"{type(exc).__name__}: {exc}",
+            ) from exc
         self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=[0.35, 0.35, 0.35])
-        cam = pyrender.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2] + 0.5, cy=K[1, 2] + 0.5,
-                                        znear=z_near_m, zfar=z_far_m)
+        cam = pyrender.IntrinsicsCamera(
+            fx=K[0, 0], fy=K[1, 1], cx=K[0, 2] + 0.5, cy=K[1, 2] + 0.5, znear=z_near_m, zfar=z_far_m
+        )
         pose = opencv_to_opengl_pose(camera)
         self.scene.add(cam, pose=pose)
         self.scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=light_intensity), pose=pose)
@@ -112,15 +126,18 @@ class RasterRenderer:
         floor_size_m = scene.floor.size_m
         if floor_size_m > 0:
             h = floor_size_m / 2
-            quad = trimesh.Trimesh(vertices=[[-h, 0, -h], [h, 0, -h], [h, 0, h], [-h, 0, h]],
-                                   faces=[[0, 2, 1], [0, 3, 2]], process=False)
-            mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[*FLOOR_RGB, 1.0], metallicFactor=0.0,
-                                                     roughnessFactor=1.0, doubleSided=True)
+            quad = trimesh.Trimesh(
+                vertices=[[-h, 0, -h], [h, 0, -h], [h, 0, h], [-h, 0, h]], faces=[[0, 2, 1], [0, 3, 2]], process=False
+            )
+            mat = pyrender.MetallicRoughnessMaterial(
+                baseColorFactor=[*FLOOR_RGB, 1.0], metallicFactor=0.0, roughnessFactor=1.0, doubleSided=True
+            )
             floor = self.scene.add(pyrender.Mesh.from_trimesh(quad, material=mat, smooth=False))
             self._seg[floor] = np.zeros(3, dtype=np.uint8)
-        self._materials = [pyrender.MetallicRoughnessMaterial(baseColorFactor=[*p.rgb, 1.0], metallicFactor=0.0,
-                                                               roughnessFactor=1.0)
-                           for p in body.parts]
+        self._materials = [
+            pyrender.MetallicRoughnessMaterial(baseColorFactor=[*p.rgb, 1.0], metallicFactor=0.0, roughnessFactor=1.0)
+            for p in body.parts
+        ]
         self._nodes: list = []
 
     @staticmethod
@@ -148,7 +165,7 @@ class RasterRenderer:
         seg, _ = self._renderer.render(self.scene, flags=pr.RenderFlags.SEG, seg_node_map=self._seg)
         seg = seg.astype(np.uint32)
         part = (seg[..., 0] | (seg[..., 1] << 8) | (seg[..., 2] << 16)).astype(np.uint32)
-        rgb = (colour[..., :3].astype(np.float32) / 255.0) ** 2.2   # sRGB-ish 8 bit -> linear
+        rgb = (colour[..., :3].astype(np.float32) / 255.0) ** 2.2  # sRGB-ish 8 bit -> linear
         depth_m = np.where(depth > 0, depth, np.inf).astype(np.float32)
         return RenderOutput(rgb.astype(np.float32), depth_m, part)
 

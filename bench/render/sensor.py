@@ -40,12 +40,12 @@ class SensorModel(SensorSettings):
     units in the module docstring) and what they do to an image."""
 
     @classmethod
-    def from_rig(cls, rig: RigSpec) -> "SensorModel":
+    def from_rig(cls, rig: RigSpec) -> SensorModel:
         """The rig's ``[sensor]`` table (already validated by `bench.config.load_rig`)."""
         return cls(**asdict(rig.sensor))
 
     @classmethod
-    def disabled(cls) -> "SensorModel":
+    def disabled(cls) -> SensorModel:
         """Every stage off: `apply` returns its input (as float32)."""
         return cls(exposure=False, vignetting=False, shot_noise=False, read_noise=False, quantization=False)
 
@@ -57,7 +57,7 @@ class SensorModel(SensorSettings):
     @property
     def levels(self) -> int:
         """Largest quantised code, ``2^bits - 1``."""
-        return 2 ** self.bits - 1
+        return 2**self.bits - 1
 
     def variance(self, signal: float | np.ndarray) -> float | np.ndarray:
         """Predicted per-pixel noise variance in output units for noise-free sensor value(s)
@@ -72,9 +72,9 @@ class SensorModel(SensorSettings):
 
     def vignetting_factor(self, camera) -> np.ndarray:
         """float32[H, W] relative illumination ``1 - strength (1 - cos^4 theta)`` from camera.K."""
-        v, u = np.mgrid[0:camera.height_px, 0:camera.width_px].astype(np.float64)
+        v, u = np.mgrid[0 : camera.height_px, 0 : camera.width_px].astype(np.float64)
         xy = camera.pixels_to_normalized(np.stack([u, v], axis=-1))
-        cos2 = 1.0 / (1.0 + (xy ** 2).sum(axis=-1))
+        cos2 = 1.0 / (1.0 + (xy**2).sum(axis=-1))
         return (1.0 - self.vignetting_strength * (1.0 - cos2 * cos2)).astype(np.float32)
 
     def apply(self, rgb_linear: np.ndarray, rng: np.random.Generator, camera=None) -> np.ndarray:
@@ -91,8 +91,10 @@ class SensorModel(SensorSettings):
             if camera is None:
                 raise ValueError("vignetting needs the camera (its K)")
             if (camera.height_px, camera.width_px) != img.shape[:2]:
-                raise ValueError(f"camera {camera.name!r} is {camera.width_px}x{camera.height_px} px, "
-                                 f"the image is {img.shape[1]}x{img.shape[0]}")
+                raise ValueError(
+                    f"camera {camera.name!r} is {camera.width_px}x{camera.height_px} px, "
+                    f"the image is {img.shape[1]}x{img.shape[0]}"
+                )
             img = img * self.vignetting_factor(camera)[..., None]
         if self.shot_noise or self.read_noise:
             electrons = np.maximum(img, 0.0) * self.full_well_e if self.shot_noise else img * self.full_well_e

@@ -30,17 +30,26 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..atomic import (CorruptFileError, atomic_write_text, check_writable_dir, discard_entry, locked,
-                      remove_temp_files)
-from ..dataset import (MANIFEST, cache_dir, content_key, dataset_key, load_dataset, manifest_entries,
-                       manifest_problems, note_rebuild, read_manifest, write_ground_truth)
+from ..atomic import CorruptFileError, atomic_write_text, check_writable_dir, discard_entry, locked, remove_temp_files
+from ..config import RenderSettings, RigSpec, SceneSettings, load_scene, render_settings
+from ..dataset import (
+    MANIFEST,
+    cache_dir,
+    content_key,
+    dataset_key,
+    load_dataset,
+    manifest_entries,
+    manifest_problems,
+    note_rebuild,
+    read_manifest,
+    write_ground_truth,
+)
 from ..motion import frame_times_s, to_canonical
 from ..motion.catalog import ClipRef
-from ..config import RigSpec
 from ..rigs import frame_rig
 from .errors import RenderError
 from .pipeline import RENDER_VERSION, _write_gifs, frame_count, render_frames
-from ..config import RenderSettings, SceneSettings, load_scene, render_settings
+
 
 @dataclass(frozen=True)
 class RenderRequest:
@@ -65,11 +74,28 @@ def render_shard(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest, folde
     if _WORKER_STATE.get("folder") != folder:  # one dataset at a time per worker: keep what was loaded
         _WORKER_STATE.clear()
         scene, settings = request.resolve()
-        _WORKER_STATE.update(folder=folder, scene=scene, settings=settings, motion=to_canonical(clip.load()),
-                             rig=load_calibration_json(Path(folder) / "calibration.json"), renderers={})
+        _WORKER_STATE.update(
+            folder=folder,
+            scene=scene,
+            settings=settings,
+            motion=to_canonical(clip.load()),
+            rig=load_calibration_json(Path(folder) / "calibration.json"),
+            renderers={},
+        )
     w = _WORKER_STATE
-    return render_frames(w["motion"], w["rig"], rig_spec, clip.name, Path(folder), w["scene"], w["settings"],
-                         request.seed, progress=False, shards=shards, renderers=w["renderers"])
+    return render_frames(
+        w["motion"],
+        w["rig"],
+        rig_spec,
+        clip.name,
+        Path(folder),
+        w["scene"],
+        w["settings"],
+        request.seed,
+        progress=False,
+        shards=shards,
+        renderers=w["renderers"],
+    )
 
 
 #: What a Dask worker process keeps between render shards of the same dataset folder.
@@ -96,15 +122,31 @@ RENDER_RETRIES = 3
 def _render_on_dask(client, clip, rig_spec, request, partial: Path, motion, rig, shard_frames: int) -> dict:
     from distributed import as_completed as dask_completed
 
-    shards = [[(c, list(range(f0, min(f0 + shard_frames, frame_count(motion, cam)))))]
-              for c, cam in enumerate(rig) for f0 in range(0, frame_count(motion, cam), shard_frames)]
+    shards = [
+        [(c, list(range(f0, min(f0 + shard_frames, frame_count(motion, cam)))))]
+        for c, cam in enumerate(rig)
+        for f0 in range(0, frame_count(motion, cam), shard_frames)
+    ]
     homes = _shard_homes(sorted(client.scheduler_info()["workers"]), len(shards))
     # priority: in shard order (a worker runs its restricted tasks newest first otherwise, which
     # measured 10-20 % slower per frame on one worker)
-    futures = [client.submit(render_shard, clip, rig_spec, request, str(partial), shard, retries=RENDER_RETRIES,
-                             pure=False, key=f"render-{partial.name}-{n}", priority=len(shards) - n,
-                             workers=home, allow_other_workers=home is not None)
-               for n, (shard, home) in enumerate(zip(shards, homes))]
+    futures = [
+        client.submit(
+            render_shard,
+            clip,
+            rig_spec,
+            request,
+            str(partial),
+            shard,
+            retries=RENDER_RETRIES,
+            pure=False,
+            key=f"render-{partial.name}-{n}",
+            priority=len(shards) - n,
+            workers=home,
+            allow_other_workers=home is not None,
+        )
+        for n, (shard, home) in enumerate(zip(shards, homes))
+    ]
     total = {"rendered": 0, "skipped": 0, "render_s": 0.0}
     for fut in dask_completed(futures):
         for k, v in fut.result().items():
@@ -124,13 +166,27 @@ def _shard_homes(workers: list[str], n_shards: int) -> list[list[str] | None]:
 
 def rendered_dataset_key(clip: ClipRef, rig: RigSpec, request: RenderRequest) -> str:
     scene, settings = request.resolve()
-    return content_key("rendered", RENDER_VERSION, dataset_key(clip, rig), scene.to_dict(), settings.to_dict(),
-                       asdict(rig.sensor), request.seed)
+    return content_key(
+        "rendered",
+        RENDER_VERSION,
+        dataset_key(clip, rig),
+        scene.to_dict(),
+        settings.to_dict(),
+        asdict(rig.sensor),
+        request.seed,
+    )
 
 
-def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest = RenderRequest(),
-                           cache: str | Path | None = None, progress: bool = True, client=None,
-                           shard_frames: int = 8, verify: bool = False) -> tuple[object, dict]:
+def build_rendered_dataset(
+    clip: ClipRef,
+    rig_spec: RigSpec,
+    request: RenderRequest = RenderRequest(),
+    cache: str | Path | None = None,
+    progress: bool = True,
+    client=None,
+    shard_frames: int = 8,
+    verify: bool = False,
+) -> tuple[object, dict]:
     """The rendered dataset of `clip` through `rig_spec`: from the cache, or rendered (resuming
     a partial render). Returns (Dataset, timing).
 
@@ -142,9 +198,16 @@ def build_rendered_dataset(clip: ClipRef, rig_spec: RigSpec, request: RenderRequ
     return build_rendered_datasets(clip, rig_spec, [request], cache, progress, client, shard_frames, verify)[0]
 
 
-def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[RenderRequest],
-                            cache: str | Path | None = None, progress: bool = True, client=None,
-                            shard_frames: int = 8, verify: bool = False) -> list[tuple[object, dict]]:
+def build_rendered_datasets(
+    clip: ClipRef,
+    rig_spec: RigSpec,
+    requests: list[RenderRequest],
+    cache: str | Path | None = None,
+    progress: bool = True,
+    client=None,
+    shard_frames: int = 8,
+    verify: bool = False,
+) -> list[tuple[object, dict]]:
     """`build_rendered_dataset` for several requests that differ only in the seed (the
     replicates of one cell), rendered together in-process: each sub-frame pose is set once for
     all of them (`render_frames`), and each dataset is the same bytes as rendered alone.
@@ -167,12 +230,14 @@ def build_rendered_datasets(clip: ClipRef, rig_spec: RigSpec, requests: list[Ren
                 held.enter_context(locked(final))
             except OSError as exc:
                 raise RenderError(final.parent, None, f"cannot lock {final.name} ({exc.strerror or exc})") from None
-        return _build_rendered_locked(clip, rig_spec, requests, scene, settings, keys, finals, progress, client,
-                                      shard_frames, verify)
+        return _build_rendered_locked(
+            clip, rig_spec, requests, scene, settings, keys, finals, progress, client, shard_frames, verify
+        )
 
 
-def _build_rendered_locked(clip, rig_spec, requests, scene, settings, keys, finals, progress, client, shard_frames,
-                           verify):
+def _build_rendered_locked(
+    clip, rig_spec, requests, scene, settings, keys, finals, progress, client, shard_frames, verify
+):
     results: list = [None] * len(requests)
     idle = {"rendered": 0, "skipped": 0, "render_s": 0.0, "frames_wall_s": 0.0}
     todo = []
@@ -201,23 +266,31 @@ def _build_rendered_locked(clip, rig_spec, requests, scene, settings, keys, fina
     rig = frame_rig(rig_spec, motion)
     for cam in rig:
         if not (cam.exposure_s > 0 and cam.exposure_s <= 1.0 / cam.fps):
-            raise RenderError(rig_spec.path, "exposure_s", f"camera {cam.name}: exposure {cam.exposure_s} s must be in "
-                                                           f"(0, 1/fps = {1.0 / cam.fps:.4g} s]")
+            raise RenderError(
+                rig_spec.path,
+                "exposure_s",
+                f"camera {cam.name}: exposure {cam.exposure_s} s must be in (0, 1/fps = {1.0 / cam.fps:.4g} s]",
+            )
     for partial in partials:
         write_ground_truth(partial, motion, rig)
     t_frames = time.perf_counter()
     if client is None:
-        timing = render_frames(motion, rig, rig_spec, clip.name, partials, scene, settings,
-                               [requests[n].seed for n in todo], progress)
+        timing = render_frames(
+            motion, rig, rig_spec, clip.name, partials, scene, settings, [requests[n].seed for n in todo], progress
+        )
         timings = [dict(timing)] + [dict(idle) for _ in todo[1:]]
     else:
-        timings = [_render_on_dask(client, clip, rig_spec, requests[n], partial, motion, rig, shard_frames)
-                   for n, partial in zip(todo, partials)]
+        timings = [
+            _render_on_dask(client, clip, rig_spec, requests[n], partial, motion, rig, shard_frames)
+            for n, partial in zip(todo, partials)
+        ]
     timings[0]["frames_wall_s"] = time.perf_counter() - t_frames  # the frame-rendering stage, wall clock
     for n, partial, timing in zip(todo, partials, timings):
         timing.setdefault("frames_wall_s", 0.0)
-        results[n] = (_finish_rendered(partial, finals[n], keys[n], clip, rig_spec, rig, motion, scene, settings,
-                                       requests[n]), timing)
+        results[n] = (
+            _finish_rendered(partial, finals[n], keys[n], clip, rig_spec, rig, motion, scene, settings, requests[n]),
+            timing,
+        )
     return results
 
 
@@ -241,21 +314,38 @@ def _reopen_corrupt(final: Path, partial: Path) -> None:
         if p.is_file() and (rel not in listed or rel in bad or p.suffix == ".gif"):
             p.unlink()
             if rel.startswith("previews/") and rel.endswith(".png"):  # its frame: rendered again with it
-                (partial / "frames" / rel[len("previews/"):]).with_suffix(".exr").unlink(missing_ok=True)
+                (partial / "frames" / rel[len("previews/") :]).with_suffix(".exr").unlink(missing_ok=True)
 
 
-def _finish_rendered(partial: Path, final: Path, key: str, clip: ClipRef, rig_spec: RigSpec, rig, motion, scene: SceneSettings,
-                     settings: RenderSettings, request: RenderRequest):
+def _finish_rendered(
+    partial: Path,
+    final: Path,
+    key: str,
+    clip: ClipRef,
+    rig_spec: RigSpec,
+    rig,
+    motion,
+    scene: SceneSettings,
+    settings: RenderSettings,
+    request: RenderRequest,
+):
     """GIFs and the manifest of a fully rendered partial folder (its final files only: no
     temporary, hidden or lock file), then rename it into place. Runs under the dataset's lock."""
     _write_gifs(partial, rig)
     remove_temp_files(partial)
     manifest = {
-        "kind": "rendered dataset", "key": key, "clip": clip.name,
-        "clip_path": str(clip.path), "rig": rig_spec.name,
-        "rig_path": str(rig_spec.path), "cameras": list(rig.names), "frames": int(len(frame_times_s(
-            motion, rig[0].fps, rig[0].exposure_s))), "scene": scene.to_dict(), "render": settings.to_dict(),
-        "sensor": asdict(rig_spec.sensor), "seed": request.seed,
+        "kind": "rendered dataset",
+        "key": key,
+        "clip": clip.name,
+        "clip_path": str(clip.path),
+        "rig": rig_spec.name,
+        "rig_path": str(rig_spec.path),
+        "cameras": list(rig.names),
+        "frames": int(len(frame_times_s(motion, rig[0].fps, rig[0].exposure_s))),
+        "scene": scene.to_dict(),
+        "render": settings.to_dict(),
+        "sensor": asdict(rig_spec.sensor),
+        "seed": request.seed,
         "versions": {"mocapbench": __version__, "render": RENDER_VERSION, "variant": _variant(settings)},
         **manifest_entries(partial),
     }

@@ -37,8 +37,20 @@ from .plots import (
 )
 from .sections import Report, Table, report_content, worst_moments
 
-__all__ = ["ARTEFACT_METRICS", "Figure", "Report", "Table", "build_report", "figure_artefacts", "figure_spectrum",
-           "figure_trajectories", "render_html", "render_markdown", "report_content", "worst_moments"]
+__all__ = [
+    "ARTEFACT_METRICS",
+    "Figure",
+    "Report",
+    "Table",
+    "build_report",
+    "figure_artefacts",
+    "figure_spectrum",
+    "figure_trajectories",
+    "render_html",
+    "render_markdown",
+    "report_content",
+    "worst_moments",
+]
 
 
 def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[Path]:

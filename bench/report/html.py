@@ -7,10 +7,12 @@ import html
 
 from .sections import Report, Table
 
-STYLE = ("body{font-family:sans-serif;margin:2em;max-width:1400px;color:#222;background:#fff}"
-         "table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}"
-         "td.name{text-align:left}td.best{background:#e3f4e1}"
-         "figure img{max-width:100%}figcaption{font-style:italic;font-size:90%}.meta{color:#777;font-size:85%}")
+STYLE = (
+    "body{font-family:sans-serif;margin:2em;max-width:1400px;color:#222;background:#fff}"
+    "table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}"
+    "td.name{text-align:left}td.best{background:#e3f4e1}"
+    "figure img{max-width:100%}figcaption{font-style:italic;font-size:90%}.meta{color:#777;font-size:85%}"
+)
 
 
 def _td(text: str, name: bool, best: bool) -> str:
@@ -30,23 +32,42 @@ def table_html(table: Table) -> str:
     rows = []
     for row, marks in zip(table.rows, best):
         tds = "".join(_td(c, k == table.name_column, b) for k, (c, b) in enumerate(zip(row, marks)))
-        tr = (f'<tr class="method-row" data-method="{html.escape(row[table.name_column])}">' if table.track is not None
-              else "<tr>")
+        tr = (
+            f'<tr class="method-row" data-method="{html.escape(row[table.name_column])}">'
+            if table.track is not None
+            else "<tr>"
+        )
         rows.append(tr + tds + "</tr>")
-    return (f"<h{table.level}>{html.escape(table.title)}</h{table.level}><table{attrs}><thead><tr>"
-            + "".join(f"<th>{html.escape(h)}</th>" for h in table.header) + "</tr></thead><tbody>"
-            + "".join(rows) + "</tbody></table>")
+    return (
+        f"<h{table.level}>{html.escape(table.title)}</h{table.level}><table{attrs}><thead><tr>"
+        + "".join(f"<th>{html.escape(h)}</th>" for h in table.header)
+        + "</tr></thead><tbody>"
+        + "".join(rows)
+        + "</tbody></table>"
+    )
 
 
 def render_html(report: Report) -> str:
-    body = [f"<h1>{html.escape(report.title)}</h1>",
-            f"<p>{html.escape(report.intro).replace('**Bold**', '<b>Bold</b>')}</p>",
-            '<ul class="columns">' + "".join(f"<li><b>{html.escape(h)}</b>: {html.escape(text)}</li>"
-                                            for h, text in report.notes) + "</ul>"]
+    body = [
+        f"<h1>{html.escape(report.title)}</h1>",
+        f"<p>{html.escape(report.intro).replace('**Bold**', '<b>Bold</b>')}</p>",
+        '<ul class="columns">'
+        + "".join(f"<li><b>{html.escape(h)}</b>: {html.escape(text)}</li>" for h, text in report.notes)
+        + "</ul>",
+    ]
     body += [table_html(t) for t in report.tables]
-    body += [f'<figure><img alt="{html.escape(f.caption)}" src="data:image/png;base64,'
-             f'{base64.b64encode(f.png).decode()}"><figcaption>{html.escape(f.caption)}</figcaption></figure>'
-             for f in report.figures]
+    body += [
+        f'<figure><img alt="{html.escape(f.caption)}" src="data:image/png;base64,'
+        f'{base64.b64encode(f.png).decode()}"><figcaption>{html.escape(f.caption)}</figcaption></figure>'
+        for f in report.figures
+    ]
     body.append(f'<p class="meta">Versions: {html.escape(report.versions)}.</p>')
-    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>" + html.escape(report.title)
-            + "</title><style>" + STYLE + "</style></head><body>" + "".join(body) + "</body></html>")
+    return (
+        '<!DOCTYPE html><html><head><meta charset="utf-8"><title>'
+        + html.escape(report.title)
+        + "</title><style>"
+        + STYLE
+        + "</style></head><body>"
+        + "".join(body)
+        + "</body></html>"
+    )

@@ -12,10 +12,16 @@ def _cell(text: str, best: bool = False) -> str:
 
 def table_markdown(table: Table) -> list[str]:
     best = table.best or tuple((False,) * len(r) for r in table.rows)
-    return ([f"{'#' * table.level} {table.title}", "", "| " + " | ".join(_cell(h) for h in table.header) + " |",
-             "|" + "---|" * len(table.header)]
-            + ["| " + " | ".join(_cell(c, b) for c, b in zip(row, marks)) + " |" for row, marks in zip(table.rows, best)]
-            + [""])
+    return (
+        [
+            f"{'#' * table.level} {table.title}",
+            "",
+            "| " + " | ".join(_cell(h) for h in table.header) + " |",
+            "|" + "---|" * len(table.header),
+        ]
+        + ["| " + " | ".join(_cell(c, b) for c, b in zip(row, marks)) + " |" for row, marks in zip(table.rows, best)]
+        + [""]
+    )
 
 
 def render_markdown(report: Report) -> str:

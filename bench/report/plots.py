@@ -16,9 +16,15 @@ import numpy as np
 
 from ..results import TRACKS, RunInfo
 
-ARTEFACT_METRICS = (("drift_rms", "drift (mm)"), ("wobble_rms", "wobble (mm)"), ("jitter_rms", "jitter (mm)"),
-                    ("damping", "damping (%)"), ("pops_per_min", "pops (1/min)"), ("foot_slide", "foot-slide (mm/s)"),
-                    ("accel_error", "accel. error (m/s²)"))
+ARTEFACT_METRICS = (
+    ("drift_rms", "drift (mm)"),
+    ("wobble_rms", "wobble (mm)"),
+    ("jitter_rms", "jitter (mm)"),
+    ("damping", "damping (%)"),
+    ("pops_per_min", "pops (1/min)"),
+    ("foot_slide", "foot-slide (mm/s)"),
+    ("accel_error", "accel. error (m/s²)"),
+)
 
 
 @dataclass(frozen=True)
@@ -76,8 +82,12 @@ def figure_trajectories(info: RunInfo) -> tuple[bytes, str] | None:
         mono = jobs
     clips = list(dict.fromkeys(mono["clip"]))
     clip = "kick" if "kick" in clips else clips[-1]
-    sel = mono[(mono["clip"] == clip) & (mono["rig"] == mono[mono["clip"] == clip]["rig"].iloc[0])
-               & (mono["seed"] == mono["seed"].min()) & mono["level"].str.contains("noise 0px")]
+    sel = mono[
+        (mono["clip"] == clip)
+        & (mono["rig"] == mono[mono["clip"] == clip]["rig"].iloc[0])
+        & (mono["seed"] == mono["seed"].min())
+        & mono["level"].str.contains("noise 0px")
+    ]
     levels = list(dict.fromkeys(sel["level"]))
     if not levels:
         return None
@@ -102,8 +112,9 @@ def figure_trajectories(info: RunInfo) -> tuple[bytes, str] | None:
         caption = f"{dataset.skeleton.joint_names[j]} {'xyz'[c]} (m)"
         ax.set_ylabel(caption)
     axes[0][-1].legend(fontsize=7, loc="best")
-    return _figure_png(fig), (f"{caption} over time, truth and each monocular method, one panel per box size d "
-                              f"(as the seed's Figure 3)")
+    return _figure_png(fig), (
+        f"{caption} over time, truth and each monocular method, one panel per box size d (as the seed's Figure 3)"
+    )
 
 
 def figure_spectrum(info: RunInfo) -> tuple[bytes, str] | None:
@@ -143,8 +154,10 @@ def figure_spectrum(info: RunInfo) -> tuple[bytes, str] | None:
         ax.set_ylabel("error power (mm²/Hz)")
         if ax.lines:
             ax.legend(fontsize=7)
-    return _figure_png(fig), ("error power spectral density per method (Welch; mean over joints, axes and runs "
-                              "with finite frames): low = drift, 1–6 Hz = wobble (shaded), high = jitter")
+    return _figure_png(fig), (
+        "error power spectral density per method (Welch; mean over joints, axes and runs "
+        "with finite frames): low = drift, 1–6 Hz = wobble (shaded), high = jitter"
+    )
 
 
 def figure_artefacts(summary) -> tuple[bytes, str] | None:
@@ -157,33 +170,47 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
         return None
     observers = sorted(set(summary[summary["track"].isin(tracks)]["observer"]))
     width = 0.8 / len(observers)
-    fig, axes = plt.subplots(len(tracks), len(ARTEFACT_METRICS), figsize=(3.0 * len(ARTEFACT_METRICS),
-                                                                          3.1 * len(tracks)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(tracks), len(ARTEFACT_METRICS), figsize=(3.0 * len(ARTEFACT_METRICS), 3.1 * len(tracks)), squeeze=False
+    )
     for r, track in enumerate(tracks):
         sub = summary[(summary["track"] == track) & (summary["group"] == "all")]
         methods = sorted(set(sub["method"]))
         for c, (metric, label) in enumerate(ARTEFACT_METRICS):
             ax = axes[r][c]
             for k, observer in enumerate(observers):
-                vals = (sub[(sub["metric"] == metric) & (sub["observer"] == observer)]
-                        .set_index("method").reindex(methods))
+                vals = (
+                    sub[(sub["metric"] == metric) & (sub["observer"] == observer)].set_index("method").reindex(methods)
+                )
                 mean = vals["value"].to_numpy(float)
                 err = np.vstack([mean - vals["ci_low"].to_numpy(float), vals["ci_high"].to_numpy(float) - mean])
-                ax.bar(np.arange(len(methods)) + (k - (len(observers) - 1) / 2) * width, mean, width,
-                       yerr=np.where(np.isfinite(err), err, 0.0), capsize=1.5, color=f"C{k}", label=observer,
-                       error_kw={"lw": 0.8})
+                ax.bar(
+                    np.arange(len(methods)) + (k - (len(observers) - 1) / 2) * width,
+                    mean,
+                    width,
+                    yerr=np.where(np.isfinite(err), err, 0.0),
+                    capsize=1.5,
+                    color=f"C{k}",
+                    label=observer,
+                    error_kw={"lw": 0.8},
+                )
             ax.set_xticks(range(len(methods)), methods, rotation=70, ha="right", fontsize=6)
             ax.set_title(f"{track}: {label}", fontsize=8)
     axes[0][-1].legend(title="observer", fontsize=6, title_fontsize=6)
     fig.tight_layout()
-    return _figure_png(fig), ("artefact metrics per method, one bar per observer (oracle boxes; marker detector on "
-                              "rendered frames); bar = mean over clips, rigs, observer levels and replicates, "
-                              "error bar = 95 % bootstrap interval")
+    return _figure_png(fig), (
+        "artefact metrics per method, one bar per observer (oracle boxes; marker detector on "
+        "rendered frames); bar = mean over clips, rigs, observer levels and replicates, "
+        "error bar = 95 % bootstrap interval"
+    )
 
 
 def report_figures(info: RunInfo, summary) -> list[Figure]:
     """The figures of a run's report (those with something to show)."""
     _dataset.cache_clear()  # datasets may have been rebuilt since the last report
-    made = (("trajectories", figure_trajectories(info)), ("spectrum", figure_spectrum(info)),
-            ("artefacts", figure_artefacts(summary)))
+    made = (
+        ("trajectories", figure_trajectories(info)),
+        ("spectrum", figure_spectrum(info)),
+        ("artefacts", figure_artefacts(summary)),
+    )
     return [Figure(name, png, caption) for name, out in made if out is not None for png, caption in [out]]

@@ -32,20 +32,20 @@ class Table:
     rows name their method (``data-method`` in the HTML)."""
 
     title: str
-    level: int                                  # heading level (2: a section, 3: under one)
+    level: int  # heading level (2: a section, 3: under one)
     header: tuple[str, ...]
     rows: tuple[tuple[str, ...], ...]
     css: str = ""
-    best: tuple[tuple[bool, ...], ...] = ()     # per row, per cell
-    name_column: int = 0                        # the left-aligned name column
-    track: str | None = None                    # a leaderboard's track
+    best: tuple[tuple[bool, ...], ...] = ()  # per row, per cell
+    name_column: int = 0  # the left-aligned name column
+    track: str | None = None  # a leaderboard's track
 
 
 @dataclass(frozen=True)
 class Report:
     title: str
-    intro: str                                  # Markdown: **bold** only
-    notes: tuple[tuple[str, str], ...]          # (column header, what it measures)
+    intro: str  # Markdown: **bold** only
+    notes: tuple[tuple[str, str], ...]  # (column header, what it measures)
     tables: tuple[Table, ...]
     figures: tuple[Figure, ...]
     versions: str
@@ -76,9 +76,17 @@ def worst_moments(df, top: int = 10):
         except ValueError:
             detail = {}
         detail = detail if isinstance(detail, dict) else {}
-        out.append({"clip": row["clip"], "rig": row["rig"], "level": row["level"], "method": row["method"],
-                    "time_s": detail.get("time_s", float("nan")), "joint": detail.get("joint", "?"),
-                    "jump_mm": row["value"]})
+        out.append(
+            {
+                "clip": row["clip"],
+                "rig": row["rig"],
+                "level": row["level"],
+                "method": row["method"],
+                "time_s": detail.get("time_s", float("nan")),
+                "joint": detail.get("joint", "?"),
+                "jump_mm": row["value"],
+            }
+        )
     return out
 
 
@@ -95,21 +103,49 @@ def track_tables(df, summary, track: str, higher: dict) -> list[Table]:
     headers = dict(COMPACT_COLUMNS)
     table = board.mean
     best = _best_mask(table, higher)
-    out = [Table(f"{track} track", 2, ("rank", "method", *(headers[m] for m in table.columns), STABILITY_HEADER),
-                 tuple((board.rank_label(m), m, *(board.cell(m, c) for c in table.columns),
-                        format_value(board.stability_mm[m])) for m in board.methods),
-                 css="leaderboard", best=tuple((False, False, *b, False) for b in best.tolist()), name_column=1,
-                 track=track)]
+    out = [
+        Table(
+            f"{track} track",
+            2,
+            ("rank", "method", *(headers[m] for m in table.columns), STABILITY_HEADER),
+            tuple(
+                (
+                    board.rank_label(m),
+                    m,
+                    *(board.cell(m, c) for c in table.columns),
+                    format_value(board.stability_mm[m]),
+                )
+                for m in board.methods
+            ),
+            css="leaderboard",
+            best=tuple((False, False, *b, False) for b in best.tolist()),
+            name_column=1,
+            track=track,
+        )
+    ]
     ok = df[(df["track"] == track) & (df["metric"] == PRIMARY_METRIC) & (df["group"] == "all") & (df["status"] == "ok")]
     if not ok.empty:
         per_clip = ok.pivot_table(index="method", columns="clip", values="value", aggfunc="mean").reindex(board.methods)
-        out.append(Table(f"{track}: MPJPE (mm) per clip", 3, ("method", *per_clip.columns),
-                         tuple((m, *_numbers(r)) for m, r in per_clip.iterrows()), css="per-clip"))
+        out.append(
+            Table(
+                f"{track}: MPJPE (mm) per clip",
+                3,
+                ("method", *per_clip.columns),
+                tuple((m, *_numbers(r)) for m, r in per_clip.iterrows()),
+                css="per-clip",
+            )
+        )
     versus = observer_comparison(df, track)
     if not versus.empty:
-        out.append(Table(f"{track}: MPJPE (mm), oracle 1-px boxes vs the marker detector on rendered frames", 3,
-                         ("method", "oracle mm", "detector mm", "cost mm"),
-                         tuple((m, *_numbers(r)) for m, r in versus.iterrows()), css="observers"))
+        out.append(
+            Table(
+                f"{track}: MPJPE (mm), oracle 1-px boxes vs the marker detector on rendered frames",
+                3,
+                ("method", "oracle mm", "detector mm", "cost mm"),
+                tuple((m, *_numbers(r)) for m, r in versus.iterrows()),
+                css="observers",
+            )
+        )
     return out
 
 
@@ -119,20 +155,49 @@ def run_tables(df) -> list[Table]:
     quality = detector_quality(df)
     if not quality.empty:
         cols = [f"{m.removeprefix('detection_').replace('_', ' ')} ({MARKER_QUALITY[m][1]})" for m in quality.columns]
-        out.append(Table("Marker detector vs ground-truth projections", 2, ("clip / rig", *cols),
-                         tuple((f"{c} / {r}", *_numbers(row)) for (c, r), row in quality.iterrows()), css="detector"))
+        out.append(
+            Table(
+                "Marker detector vs ground-truth projections",
+                2,
+                ("clip / rig", *cols),
+                tuple((f"{c} / {r}", *_numbers(row)) for (c, r), row in quality.iterrows()),
+                css="detector",
+            )
+        )
     failed = df[df["status"] == "failed"]
     if not failed.empty:
-        out.append(Table("Failed runs", 2, ("method", "clip", "rig", "level", "reason"),
-                         tuple((r.method, r.clip, r.rig, r.level, r.reason) for r in failed.itertuples()),
-                         css="failed"))
+        out.append(
+            Table(
+                "Failed runs",
+                2,
+                ("method", "clip", "rig", "level", "reason"),
+                tuple((r.method, r.clip, r.rig, r.level, r.reason) for r in failed.itertuples()),
+                css="failed",
+            )
+        )
     moments = worst_moments(df)
     if moments:
-        out.append(Table("Worst moments (largest pops)", 2,
-                         ("jump (mm)", "method", "clip", "rig", "observer", "time (s)", "joint"),
-                         tuple((f"{m['jump_mm']:.0f}", m["method"], m["clip"], m["rig"], m["level"],
-                                f"{m['time_s']:.2f}", str(m["joint"])) for m in moments),
-                         css="moments", name_column=1))
+        out.append(
+            Table(
+                "Worst moments (largest pops)",
+                2,
+                ("jump (mm)", "method", "clip", "rig", "observer", "time (s)", "joint"),
+                tuple(
+                    (
+                        f"{m['jump_mm']:.0f}",
+                        m["method"],
+                        m["clip"],
+                        m["rig"],
+                        m["level"],
+                        f"{m['time_s']:.2f}",
+                        str(m["joint"]),
+                    )
+                    for m in moments
+                ),
+                css="moments",
+                name_column=1,
+            )
+        )
     return out
 
 
@@ -142,18 +207,25 @@ def report_content(df, info: RunInfo, summary, figures: list[Figure]) -> Report:
     headers = dict(COMPACT_COLUMNS)
     config = info.config
     seeds = list(config.seeds)
-    intro = (f"{len(info.jobs)} method runs over clips {', '.join(config.clips)}; rigs {', '.join(config.rigs)}; "
-             f"observers ({'; '.join(sorted(set(df['level'])))}); {len(seeds)} replicates (seeds {seeds}) per cell. "
-             f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean "
-             f"over clips, rigs, observer levels and replicates of the successful runs, with its 95 % bootstrap "
-             f"interval (MPJPE as [low, high], the other columns as ± half its width). A rank is the range of ranks "
-             f"the intervals allow: methods whose intervals overlap share ranks, and a method that answers fewer than "
-             f"{MIN_COVERAGE_PCT:g} % of the frames ranks after every method that answers more. Stability is the "
-             f"median over cells of the replicate standard deviation of MPJPE (mm): how far an answer moves when only "
-             f"the noise draw or a sub-pixel placement changes. **Bold** marks the best mean per column.")
+    intro = (
+        f"{len(info.jobs)} method runs over clips {', '.join(config.clips)}; rigs {', '.join(config.rigs)}; "
+        f"observers ({'; '.join(sorted(set(df['level'])))}); {len(seeds)} replicates (seeds {seeds}) per cell. "
+        f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean "
+        f"over clips, rigs, observer levels and replicates of the successful runs, with its 95 % bootstrap "
+        f"interval (MPJPE as [low, high], the other columns as ± half its width). A rank is the range of ranks "
+        f"the intervals allow: methods whose intervals overlap share ranks, and a method that answers fewer than "
+        f"{MIN_COVERAGE_PCT:g} % of the frames ranks after every method that answers more. Stability is the "
+        f"median over cells of the replicate standard deviation of MPJPE (mm): how far an answer moves when only "
+        f"the noise draw or a sub-pixel placement changes. **Bold** marks the best mean per column."
+    )
     notes = [(headers[m], COLUMN_NOTES[m]) for m, _ in COMPACT_COLUMNS if m in COLUMN_NOTES]
     notes.append((STABILITY_HEADER, "median over cells of the replicate standard deviation of MPJPE, mm"))
     tables = [t for track in TRACKS for t in track_tables(df, summary, track, higher)] + run_tables(df)
-    return Report(title=f"mocapbench leaderboard — preset {info.preset}", intro=intro, notes=tuple(notes),
-                  tables=tuple(tables), figures=tuple(figures),
-                  versions=", ".join(f"{k} {v}" for k, v in info.versions.items()))
+    return Report(
+        title=f"mocapbench leaderboard — preset {info.preset}",
+        intro=intro,
+        notes=tuple(notes),
+        tables=tuple(tables),
+        figures=tuple(figures),
+        versions=", ".join(f"{k} {v}" for k, v in info.versions.items()),
+    )

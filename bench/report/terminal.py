@@ -17,10 +17,12 @@ from ..results import (
     summarize,
 )
 
-BOARD_NOTE = ("mean over clips, rigs, observer levels and replicates; MPJPE with its 95 % bootstrap interval, "
-              "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
-              f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
-              "of MPJPE")
+BOARD_NOTE = (
+    "mean over clips, rigs, observer levels and replicates; MPJPE with its 95 % bootstrap interval, "
+    "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
+    f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
+    "of MPJPE"
+)
 
 
 def print_leaderboard(df) -> None:
@@ -41,12 +43,18 @@ def print_leaderboard(df) -> None:
             out.add_column(headers[metric], justify="right", no_wrap=True)
         out.add_column(STABILITY_HEADER, justify="right", no_wrap=True)
         for method in board.methods:
-            out.add_row(board.rank_label(method), method, *[board.cell(method, m) for m in board.mean.columns],
-                        format_value(board.stability_mm[method]))
+            out.add_row(
+                board.rank_label(method),
+                method,
+                *[board.cell(method, m) for m in board.mean.columns],
+                format_value(board.stability_mm[method]),
+            )
         console.print(out)
         versus = observer_comparison(df, track)
         if not versus.empty:
-            out = Table(title=f"{track}: MPJPE (mm) with the oracle's 1-px boxes vs the marker detector on rendered frames")
+            out = Table(
+                title=f"{track}: MPJPE (mm) with the oracle's 1-px boxes vs the marker detector on rendered frames"
+            )
             for col in ("method", "oracle mm", "detector mm", "cost mm"):
                 out.add_column(col, justify="left" if col == "method" else "right")
             for method, row in versus.iterrows():

@@ -17,10 +17,10 @@ class FixedDepth(Reconstructor):
 
     def reconstruct(self, task):
         cam = task.rig[0]
-        uv = task.observations.uv_px[:, 0]                      # [F, J, 2]
+        uv = task.observations.uv_px[:, 0]  # [F, J, 2]
         depth = cam.world_to_camera(task.initial_pose_m)[:, 2]  # [J] camera z, m
-        origin, direction = cam.pixel_rays(np.nan_to_num(uv))   # world rays, unit directions
-        along = direction @ cam.R.T                              # ray directions in camera axes
+        origin, direction = cam.pixel_rays(np.nan_to_num(uv))  # world rays, unit directions
+        along = direction @ cam.R.T  # ray directions in camera axes
         pos = origin + direction * (depth / along[..., 2])[..., None]
         seen = np.isfinite(uv[..., 0])
         # forward-fill unseen joints with their last estimate (initial pose before the first sighting)
