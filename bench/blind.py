@@ -138,7 +138,7 @@ def _read_index(root: Path) -> dict:
 def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, cache=None):
     """Score ``task_dir/predictions`` as method `method` of `preset` into run_dir; returns the table."""
     from .plugins import get_method, values_problem
-    from .results import portable_run_info, results_frame, write_results, write_summary
+    from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results, write_summary
     from .runner import _failure, _versions, save_npz_atomic, score_prediction
     from .sealed import read_prediction
 
@@ -179,6 +179,7 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     write_results(df, run)
     write_summary(df, run)
     info = {
+        "schema_version": SCHEMA_VERSION,
         "preset": config.preset,
         "config": asdict(config),
         "config_key": content_key(asdict(config)),

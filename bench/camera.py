@@ -47,6 +47,10 @@ board's length unit; anipose users often calibrate in mm: pass
 ignores: ``fps``, ``exposure_s``, ``readout_s`` and ``rotation_matrix`` (the exact
 R, so our own round trip is exact; when present it must agree with ``rotation``
 to 1e-9). ``fisheye = true`` cameras are rejected (a different lens model).
+aniposelib's own files carry no frame rate: loading one needs ``fps=`` from the caller
+(``load_calibration(path, fps=60.0)``; a camera without ``fps`` and no ``fps=`` raises
+`CalibrationError` naming ``cam_N.fps``); ``exposure_s`` then defaults to half the frame
+interval (a 180-degree shutter) and ``readout_s`` to 0 (global shutter).
 Cameras are read in numeric order of N in ``cam_N``.
 
 A bad file raises `CalibrationError` naming the file and the field, e.g.
@@ -645,14 +649,17 @@ def rig_from_anipose_toml(
     text: str,
     path: str | Path | None = None,
     length_unit_m: float = 1.0,
-    fps: float = 30.0,
-    exposure_s: float = 1.0 / 60.0,
+    fps: float | None = None,
+    exposure_s: float | None = None,
     readout_s: float = 0.0,
 ) -> Rig:
     """Parse an aniposelib calibration TOML.
 
     Translations are multiplied by ``length_unit_m`` (1.0: file in metres; 0.001: mm).
-    ``fps``, ``exposure_s``, ``readout_s`` are used for cameras whose section lacks them.
+    ``fps``, ``exposure_s``, ``readout_s`` are used for cameras whose section lacks them
+    (aniposelib's ``CameraGroup.dump`` writes none of them). There is no default frame rate:
+    a camera without ``fps`` in the file and no ``fps`` given raises `CalibrationError`
+    naming ``cam_N.fps``. ``exposure_s`` defaults to half the frame interval (180-degree shutter).
     """
     try:
         doc = tomllib.loads(text)
@@ -700,6 +707,16 @@ def rig_from_anipose_toml(
                 )
             R = R_exact
         t = _as_array(sec["translation"], (3,), path, f"{key}.translation") * length_unit_m
+        cam_fps = sec.get("fps", fps)
+        if cam_fps is None:
+            raise CalibrationError(
+                path,
+                f"{key}.fps",
+                "missing: aniposelib does not store the frame rate; pass fps (and exposure_s, default half the "
+                "frame interval) when loading, e.g. load_calibration(path, fps=30.0, exposure_s=1/60)",
+            )
+        cam_fps = _check_fps(cam_fps, path, f"{key}.fps")
+        cam_exposure = sec.get("exposure_s", 0.5 / cam_fps if exposure_s is None else exposure_s)
         raw = dict(
             name=sec["name"],
             K=sec["matrix"],
@@ -708,8 +725,8 @@ def rig_from_anipose_toml(
             t=t,
             width_px=size[0],
             height_px=size[1],
-            fps=sec.get("fps", fps),
-            exposure_s=sec.get("exposure_s", exposure_s),
+            fps=cam_fps,
+            exposure_s=cam_exposure,
             readout_s=sec.get("readout_s", readout_s),
         )
         fields = _validate_camera_fields(raw, path, key)
@@ -731,7 +748,9 @@ def load_anipose_toml(path: str | Path, length_unit_m: float = 1.0, **defaults) 
 
 
 def load_calibration(path: str | Path, **kwargs) -> Rig:
-    """Load ``*.json`` (mocapbench) or ``*.toml`` (anipose) by suffix."""
+    """Load ``*.json`` (mocapbench) or ``*.toml`` (anipose) by suffix; `kwargs` go to
+    `load_anipose_toml` (``length_unit_m``; ``fps`` and ``exposure_s``, needed for a file
+    aniposelib wrote, which stores no frame rate)."""
     path = Path(path)
     if path.suffix.lower() == ".json":
         return load_calibration_json(path)

@@ -3,7 +3,8 @@
 One run's number is one draw (another CPU's rounding moves a chaotic monocular solver's MPJPE
 by several per cent), so the gate compares distributions, not values. The baseline
 (``reports/baseline.json``) holds, per (track, observer, method, metric, group), the mean over
-the run's matrix, its 95 % bootstrap interval, the replicate spread ``sd`` (the replicate
+the run's main matrix (rows with ``sweep == ""``; the key's group is the table's
+``joint_group``), its 95 % bootstrap interval, the replicate spread ``sd`` (the replicate
 standard deviation pooled over cells, `bench.results`), the number of cells and replicates, the
 unit and direction, plus the tolerances, and the run it was made from: preset, config key and
 (format 3) the config itself, so that a run made with other settings is refused naming the
@@ -50,7 +51,7 @@ from pydantic import (
 
 from .config import validation_error
 from .errors import InputError, read_json_file
-from .results import SUMMARY_GROUPS, load_run, summarize
+from .results import SUMMARY_GROUPS, load_run, main_matrix, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
 DEFAULT_ABS_TOL = {
@@ -58,12 +59,12 @@ DEFAULT_ABS_TOL = {
     "%": 1.0,
     "px": 0.05,
     "1/min": 10.0,
-    "m/s²": 0.5,
-    "mm/frame²": 0.5,
-    "m/s³": 50.0,
+    "m/s^2": 0.5,
+    "mm/frame^2": 0.5,
+    "m/s^3": 50.0,
     "mm/s": 5.0,
     "mm/frame": 0.2,
-    "degrees": 0.5,
+    "deg": 0.5,
 }
 DEFAULT_REL_TOL = 0.05
 #: Family-wise false-alarm level of the significance test (split over the keys).
@@ -162,7 +163,7 @@ def load_baseline(path: str | Path) -> dict:
 
 
 def _key(row) -> str:
-    return f"{row['track']} | {row['observer']} | {row['method']} | {row['metric']} | {row['group']}"
+    return f"{row['track']} | {row['observer']} | {row['method']} | {row['metric']} | {row['joint_group']}"
 
 
 def _finite_or_none(value) -> float | None:
@@ -286,6 +287,7 @@ def compare(
     if reason:
         return 2, [], f"{path}: {reason}" if path is not None else reason
     current = {_key(r): _stats(r) for _, r in summarize(df, GROUPS).iterrows()}
+    df = main_matrix(df)  # the gate reads the main matrix only (sweep "")
     failed_methods = set(df.loc[df["status"] == "failed", "method"])
     alpha = baseline.tolerances.alpha / max(len(baseline.values), 1)
     rows, missing = [], []

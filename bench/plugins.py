@@ -150,6 +150,13 @@ class Reconstructor:
 # --------------------------------------------------------------------------- registry
 
 
+class PluginLoadError(InputError):
+    """A method that is registered (or named ``package.module:Class``) but cannot be loaded: its
+    module or class is missing or its import fails. ``field`` is ``method '<name>'`` and ``cause``
+    is ``cannot load: <reason>``; `mocapbench methods` lists such a method with the reason and
+    `check-plugin` fails it, while `run` rejects it as any bad method spec."""
+
+
 def _entry_points() -> dict[str, metadata.EntryPoint]:
     return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
@@ -168,14 +175,25 @@ def method_target(name: str) -> Callable[..., Reconstructor] | type[Reconstructo
 def _load_target(name: str) -> Callable[..., Reconstructor] | type[Reconstructor]:
     eps = _entry_points()
     if name in eps:
-        return eps[name].load()
+        try:
+            return eps[name].load()
+        except Exception as exc:  # a broken plugin (missing module or class, an error at import) is reported
+            raise PluginLoadError(
+                None, f"method '{name}'", f"cannot load: entry point {eps[name].value!r}: {_load_reason(exc)}"
+            ) from None
     if ":" in name:  # "package.module:Class", for a method not (yet) registered
         module, _, attr = name.partition(":")
         try:
             return getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as exc:
-            raise InputError(None, f"method '{name}'", f"cannot load: {exc}") from None
+        except Exception as exc:
+            raise PluginLoadError(None, f"method '{name}'", f"cannot load: {_load_reason(exc)}") from None
     raise InputError(None, f"method '{name}'", f"unknown method (available: {', '.join(available_methods())})")
+
+
+def _load_reason(exc: Exception) -> str:
+    """What loading a plugin failed with, in one line."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 _SPEC = re.compile(r"^\s*([A-Za-z0-9_.:\-]+)\s*(?:\((.*)\))?\s*$")

@@ -1,15 +1,17 @@
 """Results: a run's tidy table, its summaries with confidence intervals, ranks and boards as data.
 
-The results table has one row per method run x metric x joint group. A *cell* is one
-(track, clip, rig, cameras, observer level, method); its *replicates* are the runs that differ
+The results table has one row per method run x metric x joint group (columns `RESULT_COLUMNS`,
+documented in the README's "Results table"). A *cell* is one (track, clip_name, rig, cameras,
+observer and its numeric settings, sweep, method); its *replicates* are the runs that differ
 only in the seed (the oracle's noise draw and box placement, the renderer's sample seed and
 sensor noise, the method's seed). One run's number is one draw, so every summary is a
 distribution:
 
-- ``value``: the mean over the successful runs of a (track, observer, method, metric, group)
-  key — over clips, rigs, observer levels and replicates;
+- ``value``: the mean over the successful runs of a (track, observer, method, metric,
+  joint_group) key of the main matrix (``sweep == ""``) — over clips, rigs, observer settings
+  and replicates;
 - ``ci_low`` / ``ci_high``: its 95 % percentile-bootstrap interval (`scipy.stats.bootstrap`,
-  resampling the runs, i.e. clips x levels x replicates, `BOOTSTRAP_RESAMPLES` resamples from
+  resampling the runs, i.e. clips x settings x replicates, `BOOTSTRAP_RESAMPLES` resamples from
   a fixed seed, so the same table gives the same interval);
 - ``within_sd``: the replicate spread, pooled over cells: sqrt(mean over cells of the
   replicate variance) — the variance that another machine's rounding or another seed moves a
@@ -39,19 +41,34 @@ from .config import validation_error
 from .errors import InputError, read_json_file
 from .plugins import MIN_COVERAGE_PCT
 
-#: Columns of the results table, in order.
+#: Version of the results table's columns (and of run.json's jobs), written into run.json and the
+#: parquet file's metadata: bump it when a column is added, renamed or changes meaning. A reader
+#: accepts this version only; an older run folder is an InputError saying to re-run it.
+#: 1: clip, level (a text label), group, detector rows among the method rows, units with ² / ³.
+#: 2: clip_name, joint_group, the observer's numeric settings, sweep / sweep_value, ASCII units,
+#: detector quality in its own table (detector.parquet).
+SCHEMA_VERSION = 2
+#: Parquet metadata key holding `SCHEMA_VERSION`.
+SCHEMA_METADATA_KEY = b"mocapbench.schema_version"
+#: The observer's settings, one float column each (NaN where a setting does not apply: the
+#: marker detector has no box size, noise or dropout). Units in the names.
+SETTING_COLUMNS = ["box_px", "noise_px", "dropout", "focal_error_pct", "rotation_error_deg", "translation_error_mm"]
+#: A sweep's name ("" for the main matrix) and the swept setting's value there (NaN for the main matrix).
+SWEEP_COLUMNS = ["sweep", "sweep_value"]
+#: Columns of the results table, in order (README "Results table" documents each).
 RESULT_COLUMNS = [
     "track",
-    "clip",
+    "clip_name",
     "rig",
     "cameras",
     "observer",
-    "level",
+    *SETTING_COLUMNS,
+    *SWEEP_COLUMNS,
     "method",
     "version",
     "seed",
     "metric",
-    "group",
+    "joint_group",
     "value",
     "unit",
     "higher_is_better",
@@ -59,12 +76,14 @@ RESULT_COLUMNS = [
     "reason",
     "detail",
 ]
-SORT_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed", "metric", "group"]
 #: What identifies one method run (a cell and a replicate seed) and one cell.
-RUN_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method", "seed"]
-CELL_KEYS = ["track", "clip", "rig", "cameras", "observer", "level", "method"]
+RUN_KEYS = ["track", "clip_name", "rig", "cameras", "observer", *SETTING_COLUMNS, *SWEEP_COLUMNS, "method", "seed"]
+CELL_KEYS = [k for k in RUN_KEYS if k != "seed"]
+#: What tells the cells of one summary key apart (clip, rig, cameras, observer settings, sweep).
+_CELL_WITHIN_KEY = [k for k in CELL_KEYS if k not in ("track", "observer", "method")]
+SORT_KEYS = [*RUN_KEYS, "metric", "joint_group"]
 #: A summary key: one value of the board per (track, observer, method, metric, joint group).
-SUMMARY_KEYS = ["track", "observer", "method", "metric", "group"]
+SUMMARY_KEYS = ["track", "observer", "method", "metric", "joint_group"]
 TRACKS = ("monocular", "multi-view")
 #: The metric boards rank by (group "all"); lower is better.
 PRIMARY_METRIC = "mpjpe"
@@ -106,10 +125,18 @@ COLUMN_NOTES = {
 }
 STABILITY_HEADER = "stability mm"
 
-#: The level label of detector observations, and the detector quality figures written as rows
-#: (track "observer", method "markers"): metric -> (key of `marker_quality`, unit). Misses and
-#: false reports are counted against the rendered images' own part ids (what the camera saw).
-MARKER_LEVEL = "detector"
+#: Units as the data holds them (ASCII) -> as the boards print them. A unit not listed prints as is.
+DISPLAY_UNITS = {"m/s^2": "m/s²", "m/s^3": "m/s³", "mm/frame^2": "mm/frame²"}
+
+
+def display_unit(unit: str) -> str:
+    """The printed form of a unit of the data: ``m/s^2`` -> ``m/s²`` (`DISPLAY_UNITS`)."""
+    return DISPLAY_UNITS.get(unit, unit)
+
+
+#: The detector quality figures of the detector table (``detector.parquet``, one row per rendered
+#: (clip, rig) x replicate x figure): metric -> (key of `marker_quality`, unit). Misses and false
+#: reports are counted against the rendered images' own part ids (what the camera saw).
 MARKER_QUALITY = {
     "detection_median_error": ("median_px", "px"),
     "detection_p95_error": ("p95_px", "px"),
@@ -119,30 +146,190 @@ MARKER_QUALITY = {
     "detection_error_along_motion": ("along_median_px", "px"),
     "detection_error_across_motion": ("across_median_px", "px"),
 }
+#: Columns of the detector table, in order.
+DETECTOR_COLUMNS = [
+    "clip_name",
+    "rig",
+    "cameras",
+    "observer",
+    "version",
+    "seed",
+    *SWEEP_COLUMNS,
+    "metric",
+    "joint_group",
+    "value",
+    "unit",
+]
 #: The oracle setting the detector is compared with: the seed's 1-pixel boxes, no noise.
-REFERENCE_ORACLE_LEVEL = "box 1px, noise 0px"
+REFERENCE_ORACLE = {"box_px": 1.0, "noise_px": 0.0}
+
+
+def main_matrix(df):
+    """The rows of the preset's main matrix (``sweep == ""``): what boards, summaries and the gate read."""
+    return df[df["sweep"] == ""] if "sweep" in df.columns else df
+
+
+def reference_oracle(df):
+    """The rows of the reference oracle: observer "oracle", 1-px boxes, no noise, main matrix."""
+    mask = (df["observer"] == "oracle") & (df["sweep"] == "")
+    for col, value in REFERENCE_ORACLE.items():
+        mask &= df[col] == value
+    return df[mask]
+
+
+def observer_label(row) -> str:
+    """A display name of a row's observer settings, built from its numeric columns:
+    ``box 1px, noise 0px`` (+ dropout and calibration errors where set); ``detector`` for the
+    marker detector (no box size). `row`: a mapping or a namedtuple-like with the columns."""
+
+    def get(name):
+        value = getattr(row, name, None) if hasattr(row, "_fields") else row.get(name)  # namedtuple, mapping, Series
+        return float(value) if value is not None else float("nan")
+
+    box, noise = get("box_px"), get("noise_px")
+    if not np.isfinite(box):
+        return "detector"
+    parts = [f"box {box:g}px", f"noise {noise:g}px"]
+    dropout = get("dropout")
+    if np.isfinite(dropout) and dropout:
+        parts.append(f"dropout {100 * dropout:g}%")
+    for name, unit in (("focal_error_pct", "%"), ("rotation_error_deg", "deg"), ("translation_error_mm", "mm")):
+        value = get(name)
+        if np.isfinite(value) and value:
+            parts.append(f"{name.split('_')[0]} err {value:g}{unit}")
+    return ", ".join(parts)
+
+
+def settings_of(oracle=None) -> dict[str, float]:
+    """The settings columns of an oracle observer (`bench.config.OracleConfig`), or of the marker
+    detector (None: no box size, noise or dropout; the method is handed the true calibration)."""
+    if oracle is None:
+        return {
+            "box_px": float("nan"),
+            "noise_px": float("nan"),
+            "dropout": float("nan"),
+            "focal_error_pct": 0.0,
+            "rotation_error_deg": 0.0,
+            "translation_error_mm": 0.0,
+        }
+    return {c: float(getattr(oracle, c)) for c in SETTING_COLUMNS}
 
 
 # --------------------------------------------------------------------------- the table on disk
 
 
 def results_frame(rows: list[dict]):
-    """Rows as the sorted results DataFrame (the table written to results.parquet / .csv)."""
+    """Rows as the sorted results DataFrame (the table written to results.parquet / .csv). A row
+    without the sweep columns is the main matrix's (sweep "", sweep_value NaN)."""
     import pandas as pd
 
     df = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    df["sweep"] = df["sweep"].fillna("").astype(object)
     df["seed"] = df["seed"].astype("int64")
-    df["value"] = df["value"].astype("float64")
+    for col in ("value", *SETTING_COLUMNS, "sweep_value"):
+        df[col] = df[col].astype("float64")
     df["higher_is_better"] = df["higher_is_better"].astype(bool)
     return df.sort_values(SORT_KEYS, kind="stable").reset_index(drop=True)
 
 
+def detector_frame(rows: list[dict]):
+    """Detector quality rows as the sorted detector DataFrame (detector.parquet / .csv)."""
+    import pandas as pd
+
+    df = pd.DataFrame(rows, columns=DETECTOR_COLUMNS)
+    df["sweep"] = df["sweep"].fillna("").astype(object)
+    df["seed"] = df["seed"].astype("int64")
+    df["value"] = df["value"].astype("float64")
+    df["sweep_value"] = df["sweep_value"].astype("float64")
+    keys = ["clip_name", "rig", "cameras", "observer", *SWEEP_COLUMNS, "seed", "metric", "joint_group"]
+    return df.sort_values(keys, kind="stable").reset_index(drop=True)
+
+
+def _write_table(df, run_dir: Path, name: str) -> None:
+    """NAME.parquet (with `SCHEMA_VERSION` in its metadata) and NAME.csv, atomically."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = {**(table.schema.metadata or {}), SCHEMA_METADATA_KEY: str(SCHEMA_VERSION).encode()}
+    with atomic_path(run_dir / f"{name}.parquet") as tmp:
+        pq.write_table(table.replace_schema_metadata(meta), tmp)
+    with atomic_path(run_dir / f"{name}.csv") as tmp:
+        df.to_csv(tmp, index=False)
+
+
 def write_results(df, run_dir: Path) -> None:
     """results.parquet and results.csv, atomically."""
-    with atomic_path(run_dir / "results.parquet") as tmp:
-        df.to_parquet(tmp, index=False)
-    with atomic_path(run_dir / "results.csv") as tmp:
-        df.to_csv(tmp, index=False)
+    _write_table(df, run_dir, "results")
+
+
+def write_detector(df, run_dir: Path) -> None:
+    """detector.parquet and detector.csv (the marker detector's quality), atomically."""
+    _write_table(df, run_dir, "detector")
+
+
+def read_detector(run_dir: str | Path):
+    """The detector table of a run folder (``detector.parquet``, else ``detector.csv``): an empty
+    table when the run rendered nothing (no file). InputError naming the file otherwise."""
+    import pandas as pd
+
+    path = Path(run_dir) / "detector.parquet"
+    if not path.exists() and path.with_suffix(".csv").exists():
+        path = path.with_suffix(".csv")
+    if not path.exists():
+        return detector_frame([])
+    try:
+        if path.suffix == ".csv":
+            df = pd.read_csv(path, keep_default_na=False, na_values=["", "nan", "NaN"])
+            df["sweep"] = df["sweep"].fillna("").astype(str) if "sweep" in df.columns else ""
+        else:
+            _check_parquet_version(path)
+            df = pd.read_parquet(path)
+    except InputError:
+        raise
+    except Exception as exc:  # unreadable, truncated or foreign
+        raise InputError(path, None, f"unreadable detector table ({type(exc).__name__})") from None
+    missing = [c for c in DETECTOR_COLUMNS if c not in df.columns]
+    if missing:
+        raise InputError(
+            path, missing[0], f"missing column; a detector table has columns {', '.join(DETECTOR_COLUMNS)}"
+        )
+    return df
+
+
+def _older_mocapbench(path: Path, version: int | str) -> InputError:
+    """The error for a table or run.json written by an older mocapbench: re-run, or read with that version."""
+    written_by = "an older version"
+    try:  # the run.json beside it names the mocapbench version that wrote the folder
+        import json
+
+        doc = json.loads((path.parent / "run.json").read_text())
+        written_by = doc["versions"]["mocapbench"]
+    except Exception:
+        pass
+    return InputError(
+        path,
+        None,
+        f"written by an older mocapbench (results schema {version}, this version reads {SCHEMA_VERSION}): "
+        f"re-run it, or read it with mocapbench {written_by}",
+    )
+
+
+def _check_parquet_version(path: Path) -> None:
+    """InputError when a parquet table's metadata names another `SCHEMA_VERSION`."""
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(path).metadata or {}
+    version = meta.get(SCHEMA_METADATA_KEY)
+    if version is not None and version != str(SCHEMA_VERSION).encode():
+        text = version.decode(errors="replace")
+        if text.isdigit() and int(text) > SCHEMA_VERSION:
+            raise InputError(
+                path,
+                None,
+                f"written by a newer mocapbench (results schema {text}, this version reads {SCHEMA_VERSION})",
+            )
+        raise _older_mocapbench(path, text)
 
 
 #: Joint groups of the summary table and the gate.
@@ -161,11 +348,17 @@ def write_summary(df, run_dir: Path):
 
 
 #: What each column of the results table holds: "str", "int", "float" (NaN allowed) or "bool".
-COLUMN_KINDS = {**{c: "str" for c in RESULT_COLUMNS}, "seed": "int", "value": "float", "higher_is_better": "bool"}
+COLUMN_KINDS = {
+    **{c: "str" for c in RESULT_COLUMNS},
+    **{c: "float" for c in (*SETTING_COLUMNS, "sweep_value")},
+    "seed": "int",
+    "value": "float",
+    "higher_is_better": "bool",
+}
 #: The values the categorical columns take.
-COLUMN_VALUES = {"status": ("ok", "failed"), "track": (*TRACKS, "observer")}
-#: Text columns that may be empty (a failure's detail, an ok row's reason).
-_MAY_BE_EMPTY = ("reason", "detail", "unit", "version")
+COLUMN_VALUES = {"status": ("ok", "failed"), "track": TRACKS}
+#: Text columns that may be empty (a failure's detail, an ok row's reason, the main matrix's sweep).
+_MAY_BE_EMPTY = ("reason", "detail", "unit", "version", "sweep")
 
 
 def read_results(run_dir: str | Path):
@@ -194,6 +387,8 @@ def read_results(run_dir: str | Path):
         if type(exc).__module__.startswith("pyarrow"):
             raise InputError(path, None, f"unreadable results table ({type(exc).__name__}: {exc})") from None
         raise
+    if path.suffix != ".csv":
+        _check_parquet_version(path)
     return _checked_table(df, path)
 
 
@@ -201,6 +396,8 @@ def _checked_table(df, path: Path):
     """`df` with the results table's columns and kinds, or InputError(path, column, cause)."""
     import pandas as pd
 
+    if "clip_name" not in df.columns and {"clip", "level", "group"} & set(df.columns):
+        raise _older_mocapbench(path, 1)  # schema 1: clip, level, group
     missing = [c for c in RESULT_COLUMNS if c not in df.columns]
     if missing:
         more = f" (also missing: {', '.join(missing[1:])})" if len(missing) > 1 else ""
@@ -304,7 +501,6 @@ class JobRecord(_Record):
     rig: str
     cameras: tuple[int, ...]
     camera_label: str
-    level: str
     seed: int
     method: str
     dataset_dir: str
@@ -316,6 +512,14 @@ class JobRecord(_Record):
     observer: str = "oracle"
     memory_limit_gb: float | None = 8.0
     hidden: tuple[str, ...] = ()
+    box_px: float = float("nan")  # the observer's settings (`SETTING_COLUMNS`), NaN where they do not apply
+    noise_px: float = float("nan")
+    dropout: float = float("nan")
+    focal_error_pct: float = float("nan")
+    rotation_error_deg: float = float("nan")
+    translation_error_mm: float = float("nan")
+    sweep: str = ""
+    sweep_value: float = float("nan")
 
 
 class RunConfigRecord(BaseModel):
@@ -337,6 +541,7 @@ class RunConfigRecord(BaseModel):
 class RunInfo(_Record):
     """run.json of a run folder (written by `mocapbench run` and `mocapbench score`)."""
 
+    schema_version: int  # `SCHEMA_VERSION` of the folder's tables and jobs
     preset: str
     config: RunConfigRecord
     config_key: str
@@ -392,7 +597,8 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
     """run.json of a run folder, schema-checked (`RunInfo`), its jobs' paths resolved
     (`resolve_run_path`). InputError naming run.json and the dotted field otherwise."""
     path = Path(run_dir) / "run.json"
-    read_json_file(path, f"no run.json (is {run_dir} a run folder written by `mocapbench run`?)")
+    doc = read_json_file(path, f"no run.json (is {run_dir} a run folder written by `mocapbench run`?)")
+    check_schema_version(doc, path)
     try:
         info = RunInfo.model_validate_json(path.read_bytes())
     except ValidationError as exc:
@@ -413,6 +619,30 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
     return info.model_copy(update={"jobs": jobs})
 
 
+def check_schema_version(doc, path: Path) -> None:
+    """InputError (one line, exit 2) when run.json `doc` was written for another `SCHEMA_VERSION`:
+    a run.json without one is from an older mocapbench (schema 1)."""
+    if not isinstance(doc, dict) or ("schema_version" not in doc and "jobs" not in doc):
+        return  # not a run.json at all: the schema check names what is wrong
+    version = doc.get("schema_version", 1)
+    if version == SCHEMA_VERSION:
+        return
+    written_by = doc.get("versions", {}).get("mocapbench") if isinstance(doc.get("versions"), dict) else None
+    if isinstance(version, int) and not isinstance(version, bool) and version > SCHEMA_VERSION:
+        raise InputError(
+            path,
+            "schema_version",
+            f"written by a newer mocapbench{f' ({written_by})' if written_by else ''} (results schema {version}, "
+            f"this version reads {SCHEMA_VERSION}): read it with that version",
+        )
+    raise InputError(
+        path,
+        "schema_version",
+        f"written by an older mocapbench (results schema {version}, this version reads {SCHEMA_VERSION}): "
+        f"re-run it, or read it with mocapbench {written_by or 'of that time'}",
+    )
+
+
 def load_run(run_dir: str | Path) -> tuple[object, RunInfo]:
     """(results DataFrame, run.json as a `RunInfo`) of a run folder, both schema-checked."""
     run_dir = Path(run_dir)
@@ -424,18 +654,18 @@ def load_run(run_dir: str | Path) -> tuple[object, RunInfo]:
 
 
 def run_values(df, groups: tuple[str, ...] = ("all",)):
-    """One row per run x metric x group: the successful runs' finite values, plus a
-    ``runs_failed`` row per run (100 % for a failed run, 0 % otherwise, unit %)."""
+    """One row per run x metric x joint group of the main matrix (``sweep == ""``): the
+    successful runs' finite values, plus a ``runs_failed`` row per run (100 % for a failed run,
+    0 % otherwise, unit %)."""
     import pandas as pd
 
-    cols = RUN_KEYS + ["metric", "group", "value", "unit", "higher_is_better"]
-    ok = df[(df["status"] == "ok") & df["group"].isin(groups) & np.isfinite(df["value"]) & (df["track"] != "observer")][
-        cols
-    ]
-    runs = df[df["track"] != "observer"].drop_duplicates(RUN_KEYS)
+    df = main_matrix(df)
+    cols = RUN_KEYS + ["metric", "joint_group", "value", "unit", "higher_is_better"]
+    ok = df[(df["status"] == "ok") & df["joint_group"].isin(groups) & np.isfinite(df["value"])][cols]
+    runs = df.drop_duplicates(RUN_KEYS)
     failed = runs[RUN_KEYS].assign(
         metric="runs_failed",
-        group="all",
+        joint_group="all",
         value=np.where(runs["status"] == "failed", 100.0, 0.0),
         unit="%",
         higher_is_better=False,
@@ -476,23 +706,34 @@ def bootstrap_intervals(
     return low, high
 
 
-def summarize(df, groups: tuple[str, ...] = ("all",)):
-    """Per (track, observer, method, metric, group): mean, 95 % interval and replicate spread
-    of the successful runs, with unit and direction; plus each method's failed-run share.
-
-    Returns a DataFrame with columns track, observer, method, metric, group, value (mean),
-    ci_low, ci_high, within_sd, replicate_sd, n_runs, n_cells, replicates, unit,
-    higher_is_better (see the module docstring)."""
-    values = run_values(df, groups)
-    keys = values.groupby(SUMMARY_KEYS, sort=True)
-    out = keys.agg(
+def key_means(values, keys: list[str]):
+    """Per key of `values` (rows with value, unit, higher_is_better): the mean, the number of runs,
+    unit, direction and the 95 % bootstrap interval of the mean (ci_low, ci_high), sorted by key."""
+    groups = values.groupby(keys, sort=True)
+    out = groups.agg(
         value=("value", "mean"),
         n_runs=("value", "size"),
         unit=("unit", "first"),
         higher_is_better=("higher_is_better", "first"),
     ).reset_index()
+    samples = [g.to_numpy(float) for _, g in groups["value"]]  # the same key order as `out` (both sorted)
+    out["ci_low"], out["ci_high"] = bootstrap_intervals(samples)
+    return out
+
+
+def summarize(df, groups: tuple[str, ...] = ("all",)):
+    """Per (track, observer, method, metric, joint_group) of the main matrix: mean, 95 % interval
+    and replicate spread of the successful runs, with unit and direction; plus each method's
+    failed-run share. A cell is one (clip, rig, cameras, observer settings); its replicates differ
+    in the seed only.
+
+    Returns a DataFrame with columns track, observer, method, metric, joint_group, value (mean),
+    ci_low, ci_high, within_sd, replicate_sd, n_runs, n_cells, replicates, unit,
+    higher_is_better (see the module docstring)."""
+    values = run_values(df, groups)
+    out = key_means(values, SUMMARY_KEYS)
     cells = (
-        values.groupby(SUMMARY_KEYS + ["clip", "rig", "cameras", "level"], sort=True)["value"]  # cells of a key
+        values.groupby(SUMMARY_KEYS + _CELL_WITHIN_KEY, sort=True, dropna=False)["value"]  # cells of a key
         .agg(var="var", sd="std", count="size")
         .reset_index()
     )
@@ -504,8 +745,6 @@ def summarize(df, groups: tuple[str, ...] = ("all",)):
     )
     out = out.merge(spread.reset_index(), on=SUMMARY_KEYS, how="left")
     out["within_sd"] = np.sqrt(out.pop("within_var"))
-    samples = [g.to_numpy(float) for _, g in keys["value"]]  # same key order as `out` (both sorted)
-    out["ci_low"], out["ci_high"] = bootstrap_intervals(samples)
     out["n_cells"] = out["n_cells"].astype("int64")
     out["replicates"] = out["replicates"].astype("int64")
     return out[
@@ -589,7 +828,7 @@ def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
     and scored, but giving up must never be a way up the board)."""
     import pandas as pd
 
-    sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["group"] == "all")]
+    sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["joint_group"] == "all")]
     wanted = [m for m, _ in COMPACT_COLUMNS if m in set(sub["metric"])]
     tables = {
         col: sub.pivot_table(index="method", columns="metric", values=col, aggfunc="first", dropna=False).reindex(
@@ -654,15 +893,17 @@ def format_interval(mean: float, low: float, high: float, bracket: bool = False)
 
 def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
     """Methods x (oracle, detector, cost) for `metric` (group "all"), means over the runs on the
-    (clip, rig) pairs the detector observed; the oracle side is the seed's 1-px boxes without noise."""
+    (clip, rig) pairs the detector observed; the oracle side is the seed's 1-px boxes without
+    noise (`reference_oracle`), both of the main matrix."""
     import pandas as pd
 
-    ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["group"] == "all") & (df["status"] == "ok")]
-    seen = ok[ok["observer"] == "markers"][["clip", "rig"]].drop_duplicates()
+    df = main_matrix(df)
+    ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["joint_group"] == "all") & (df["status"] == "ok")]
+    seen = ok[ok["observer"] == "markers"][["clip_name", "rig"]].drop_duplicates()
     if seen.empty:
         return pd.DataFrame()
-    ok = ok.merge(seen, on=["clip", "rig"])
-    oracle = ok[(ok["observer"] == "oracle") & (ok["level"] == REFERENCE_ORACLE_LEVEL)]
+    ok = ok.merge(seen, on=["clip_name", "rig"])
+    oracle = reference_oracle(ok)
     table = pd.DataFrame(
         {
             "oracle": oracle.groupby("method")["value"].mean(),
@@ -673,9 +914,10 @@ def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
     return table.sort_values("detector", na_position="last")
 
 
-def detector_quality(df):
-    """Detector quality per (clip, rig): metric columns, means over the replicates (track "observer" rows)."""
-    rows = df[df["track"] == "observer"]
+def detector_quality(detector):
+    """Detector quality per (clip, rig): metric columns, means over the replicates, from the
+    detector table (`read_detector`; the main matrix's rows)."""
+    rows = main_matrix(detector)
     if rows.empty:
         return rows
-    return rows.pivot_table(index=["clip", "rig"], columns="metric", values="value", aggfunc="mean")
+    return rows.pivot_table(index=["clip_name", "rig"], columns="metric", values="value", aggfunc="mean")

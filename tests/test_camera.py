@@ -163,7 +163,7 @@ adjusted = false
 def test_reads_a_plain_aniposelib_file_in_mm(tmp_path):
     path = tmp_path / "calibration.toml"
     path.write_text(PLAIN_ANIPOSE)
-    rig = load_anipose_toml(path, length_unit_m=0.001)
+    rig = load_anipose_toml(path, length_unit_m=0.001, fps=30.0)  # aniposelib stores no frame rate
     assert rig.names == ("A", "B")
     np.testing.assert_allclose(rig["A"].t, [0.1, -0.05, 2.0])
     np.testing.assert_allclose(rig["B"].R, [[0, 0, 1], [0, 1, 0], [-1, 0, 0]], atol=1e-12)
@@ -243,7 +243,7 @@ def test_bad_anipose_calibration_names_file_and_field(tmp_path, old, new, field,
     path = tmp_path / "bad.toml"
     path.write_text(PLAIN_ANIPOSE.replace(old, new, 1))
     with pytest.raises(CalibrationError) as exc:
-        load_anipose_toml(path)
+        load_anipose_toml(path, fps=30.0)
     assert "bad.toml" in str(exc.value) and field in str(exc.value) and words in str(exc.value)
 
 

@@ -26,8 +26,12 @@ def test_export_writes_a_readable_bvh(tmp_path, capsys):
     out = tmp_path / "kick.bvh"
     assert main(["clips", "--export", "kick", str(out)]) == 0
     back, original = read_bvh(out), read_deepmimic(clip_paths()["kick"])
-    idx = [back.skeleton.index(n) for n in original.skeleton.joint_names]
+    sk = original.skeleton
+    leaves = set(range(sk.num_joints)) - set(sk.parents.tolist())  # head_top, wrists, toes: End Sites
+    names = [f"{sk.joint_names[sk.parents[j]]}_End" if j in leaves else n for j, n in enumerate(sk.joint_names)]
+    idx = [back.skeleton.index(n) for n in names]
     assert np.abs(back.positions_m[:, idx] - original.positions_m).max() < 1e-6
+    assert "JOINT head_top" not in out.read_text() and out.read_text().count("End Site") == 5
 
 
 def test_bad_input_prints_one_line_and_exits_2(tmp_path):

@@ -131,9 +131,34 @@ def test_round_trip_cmu_and_deepmimic(tmp_path, cmu_dir):
     for motion in (read_bvh(cmu_dir / "131_03.bvh"), read_deepmimic(clip_paths()["spinkick"])):
         back = read_bvh(write_bvh(motion, tmp_path / f"{motion.name}.bvh"))
         assert back.fps == motion.fps and back.num_frames == motion.num_frames
-        shared = [back.skeleton.index(n) for n in motion.skeleton.joint_names]
+        sk = motion.skeleton
+        # a leaf joint (DeepMimic's head_top, wrists, toes) is written as an End Site: "<parent>_End"
+        leaves = set(range(sk.num_joints)) - set(sk.parents.tolist())
+        names = [
+            f"{sk.joint_names[sk.parents[j]]}_End" if j in leaves and not n.endswith("_End") else n
+            for j, n in enumerate(sk.joint_names)
+        ]
+        shared = [back.skeleton.index(n) for n in names]
         assert np.abs(back.positions_m[:, shared] - motion.positions_m).max() < 1e-6
         np.testing.assert_allclose(to_canonical(back).positions_m, to_canonical(motion).positions_m, atol=1e-6)
+
+
+def test_export_has_real_end_sites_and_fixed_notation(tmp_path):
+    motion = read_deepmimic(clip_paths()["spinkick"])
+    text = write_bvh(motion, tmp_path / "s.bvh").read_text()
+    hierarchy = text.split("MOTION")[0]
+    # leaves are End Sites with their rest offsets, not joints with always-zero rotation channels
+    for leaf in ("head_top", "left_wrist", "right_wrist", "left_toe", "right_toe"):
+        assert f"JOINT {leaf}" not in hierarchy
+    assert hierarchy.count("End Site") == 5
+    lines = hierarchy.splitlines()
+    end_offsets = [lines[i + 2].split()[1:] for i, ln in enumerate(lines) if ln.strip() == "End Site"]
+    assert all(np.linalg.norm(np.array(o, dtype=float)) > 0.1 for o in end_offsets)
+    assert ["0.133500000", "-0.050000000", "0.000000000"] in end_offsets  # the toe tip below the ankle
+    # fixed notation only, no negative zero
+    tokens = [t for t in text.replace("Frame Time:", "").split() if t[0].isdigit() or t[0] == "-"]
+    assert tokens and not [t for t in tokens if "e" in t.lower() or t.strip("-0.") == "" and t[0] == "-"]
+    assert text.count("CHANNELS") == motion.skeleton.num_joints - 5
 
 
 def cgspeed_copy(cmu_dir, tmp_path) -> tuple:

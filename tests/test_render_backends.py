@@ -346,3 +346,29 @@ def test_silhouette_iou_mitsuba_vs_raster(raster_cls, walk_canonical):
     both = a & b & (mit.part_id == ras.part_id)
     assert both.sum() / (a & b).sum() > 0.95
     np.testing.assert_allclose(mit.depth_m[both], ras.depth_m[both], rtol=5e-3)
+    # the raster frame shows the studio: the background is the environment, not black ...
+    sky = ~np.isfinite(ras.depth_m)
+    assert sky.sum() > 300
+    np.testing.assert_allclose(
+        ras.rgb[sky], np.broadcast_to(STUDIO.environment_radiance_rgb, (sky.sum(), 3)), rtol=0.03
+    )
+    # ... the floor is the checkerboard, in the Mitsuba render's phase: classify each floor
+    # pixel by the square its ray hits; the light squares are brighter in both renders
+    floor = (ras.part_id == 0) & (mit.part_id == 0) & np.isfinite(ras.depth_m)
+    v, u = np.nonzero(floor)
+    d_w = (np.stack([u, v, np.ones_like(u)], axis=1) @ np.linalg.inv(cam.K).T) @ cam.R
+    hit = cam.center_m + (-cam.center_m[1] / d_w[:, 1])[:, None] * d_w
+    h, s = STUDIO.floor.size_m / 2, STUDIO.floor.checker_square_m
+    light = (np.floor((hit[:, 0] + h) / s) + np.floor((h - hit[:, 2]) / s)) % 2 == 0  # checker_rgb_a
+    assert 300 < floor.sum() and 0.2 < light.mean() < 0.8
+    for img in (ras, mit):
+        lum = img.rgb[v, u].mean(axis=1)
+        assert lum[light].mean() > 1.4 * lum[~light].mean(), (lum[light].mean(), lum[~light].mean())
+    # two distinct floor colours in the raster frame, in the ratio of the two reflectances
+    ratio = (ras.rgb[v, u][light] / ras.rgb[v, u][~light].mean(axis=0)).mean(axis=0)
+    expect = np.divide(STUDIO.floor.checker_rgb_a, STUDIO.floor.checker_rgb_b)
+    np.testing.assert_allclose(ratio, expect, rtol=0.15)
+    # the body in the scene's diffuse colour, lit about as brightly as in the path tracer
+    body_px = (ras.part_id > 0) & ~np.isin(ras.part_id, body.marker_part_ids) & both
+    assert body_px.sum() > 50
+    assert 0.7 < ras.rgb[body_px].mean() / mit.rgb[body_px].mean() < 1.4

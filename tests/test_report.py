@@ -60,7 +60,7 @@ def test_worst_moments_name_clip_time_and_joint(report):
     _, df, _ = report
     moments = worst_moments(df, top=3)
     assert len(moments) == 3 and moments[0]["jump_mm"] >= moments[1]["jump_mm"] >= moments[2]["jump_mm"]
-    assert moments[0]["clip"] == "walk" and moments[0]["joint"] in CANONICAL_JOINTS
+    assert moments[0]["clip_name"] == "walk" and moments[0]["joint"] in CANONICAL_JOINTS
     assert 0 <= moments[0]["time_s"] <= 1.3
 
 
@@ -144,6 +144,15 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     for method in ("seed-constraint-p0", "seed-constraint-limits", "taylor", "dlt", "skeleton-fit"):
         assert method in printed
     assert (reports / "leaderboard.md").exists() and (reports / "leaderboard.html").exists()
+    # the detector's quality is its own table; the results table holds method rows only, in ASCII units
+    from bench.results import read_detector, read_results
+
+    detector, table = read_detector(out), read_results(out)
+    assert not detector.empty and set(detector.observer) == {"markers"} and set(detector.clip_name) == {"kick"}
+    assert "markers" in set(table.observer) and not table.metric.str.startswith("detection_").any()
+    assert table.unit.map(str.isascii).all() and detector.unit.map(str.isascii).all()
+    assert table[table.observer == "markers"].box_px.isna().all()
+    assert "Marker detector vs ground-truth projections" in (reports / "leaderboard.md").read_text()
     gate = subprocess.run(
         [sys.executable, "-m", "bench.cli", "gate", str(out), "--baseline", str(BASELINE)],
         env=env,

@@ -50,23 +50,41 @@ def test_rank_ranges_share_ranks_where_intervals_overlap():
     assert list(best) == [2, 1] and list(worst) == [2, 1]
 
 
-def _rows(method, values_by_cell, metric="mpjpe", track="monocular", status="ok"):
+def _rows(
+    method,
+    values_by_cell,
+    metric="mpjpe",
+    track="monocular",
+    status="ok",
+    observer="oracle",
+    box_px=1.0,
+    noise_px=0.0,
+    sweep="",
+    sweep_value=float("nan"),
+):
     rows = []
     for clip, values in values_by_cell.items():
         for seed, v in enumerate(values):
             rows.append(
                 {
                     "track": track,
-                    "clip": clip,
+                    "clip_name": clip,
                     "rig": "mono-front",
                     "cameras": "front",
-                    "observer": "oracle",
-                    "level": "box 1px, noise 0px",
+                    "observer": observer,
+                    "box_px": box_px,
+                    "noise_px": noise_px,
+                    "dropout": 0.0 if observer == "oracle" else float("nan"),
+                    "focal_error_pct": 0.0,
+                    "rotation_error_deg": 0.0,
+                    "translation_error_mm": 0.0,
+                    "sweep": sweep,
+                    "sweep_value": sweep_value,
                     "method": method,
                     "version": "1",
                     "seed": seed,
                     "metric": metric if status == "ok" else "failure_rate",
-                    "group": "all",
+                    "joint_group": "all",
                     "value": v if status == "ok" else 100.0,
                     "unit": "mm" if status == "ok" else "%",
                     "higher_is_better": False,
@@ -129,14 +147,90 @@ def test_welch_p_value_reads_the_replicate_spread():
     )
 
 
-def test_a_summary_of_a_table_with_observer_rows_leaves_them_out():
+def test_a_summary_reads_the_main_matrix_only_and_cells_are_the_numeric_settings():
     df = results_frame(
         _rows("m", {"walk": [1.0, 2.0]})
-        + _rows("markers", {"walk": [0.2]}, metric="detection_p95_error", track="observer")
+        + _rows("m", {"walk": [5.0, 7.0]}, noise_px=1.0)
+        + _rows("m", {"walk": [90.0, 99.0]}, sweep="box", sweep_value=8.0, box_px=8.0)  # a sweep's rows
+        + _rows("m", {"walk": [3.0, 3.0]}, observer="markers", box_px=float("nan"), noise_px=float("nan"))
     )
-    s = summarize(df)
-    assert set(s["method"]) == {"m"}
-    assert isinstance(s, pd.DataFrame)
+    s = summarize(df).set_index(["observer", "metric"])
+    oracle = s.loc[("oracle", "mpjpe")]
+    assert oracle["value"] == pytest.approx(15.0 / 4) and oracle["n_cells"] == 2 and oracle["replicates"] == 2
+    assert s.loc[("markers", "mpjpe"), "n_cells"] == 1  # NaN settings still make a cell
+    assert isinstance(s, pd.DataFrame) and "joint_group" in s.columns and "group" not in s.columns
+
+
+def test_clip_name_works_as_an_attribute_and_no_column_clashes_with_pandas_or_sql():
+    df = results_frame(_rows("m", {"walk": [1.0, 2.0], "kick": [3.0]}))
+    assert (df.clip_name == "walk").sum() == 2  # `df.clip` would be DataFrame.clip, silently never equal
+    assert not {"clip", "group", "level"} & set(df.columns)
+    assert not [c for c in df.columns if hasattr(pd.DataFrame, c)]  # no column shadowed by a DataFrame method
+    sql_reserved = {"group", "order", "level", "value_", "select", "from", "where", "table", "user", "end"}
+    assert not sql_reserved & set(df.columns)
+    assert df["box_px"].dtype == "float64" and df["sweep_value"].dtype == "float64"
+
+
+def test_observer_labels_are_built_from_the_numbers():
+    from bench.results import observer_label
+
+    assert observer_label({"box_px": 1.0, "noise_px": 0.0, "dropout": 0.0}) == "box 1px, noise 0px"
+    row = {"box_px": 4.0, "noise_px": 0.5, "dropout": 0.1, "focal_error_pct": 2.0, "rotation_error_deg": 0.0}
+    assert observer_label({**row, "translation_error_mm": 0.0}) == "box 4px, noise 0.5px, dropout 10%, focal err 2%"
+    assert observer_label({"box_px": float("nan"), "noise_px": float("nan")}) == "detector"
+
+
+def test_the_board_picks_the_reference_observer_by_its_columns():
+    from bench.results import observer_comparison, reference_oracle
+
+    df = results_frame(
+        _rows("m", {"walk": [10.0, 10.0]})  # the reference: oracle, box 1 px, noise 0 px, main matrix
+        + _rows("m", {"walk": [50.0, 50.0]}, noise_px=1.0)
+        + _rows("m", {"walk": [70.0, 70.0]}, box_px=4.0)
+        + _rows("m", {"walk": [99.0, 99.0]}, sweep="noise", sweep_value=0.0)  # same settings, but a sweep's
+        + _rows("m", {"walk": [30.0, 30.0]}, observer="markers", box_px=float("nan"), noise_px=float("nan"))
+    )
+    ref = reference_oracle(df)
+    assert len(ref) == 2 and (ref.value == 10.0).all()
+    versus = observer_comparison(df, "monocular")
+    assert versus.loc["m", "oracle"] == 10.0 and versus.loc["m", "detector"] == 30.0 and versus.loc["m", "cost"] == 20
+    board = leaderboard(summarize(df), "monocular", observer="markers")
+    assert board.mean.at["m", "mpjpe"] == 30.0
+
+
+def test_units_display_in_one_mapping():
+    from bench.results import DISPLAY_UNITS, display_unit
+
+    assert display_unit("m/s^2") == "m/s²" and display_unit("mm") == "mm"
+    assert all(unit.isascii() for unit in DISPLAY_UNITS)
+
+
+def test_detector_rows_go_to_their_own_table(tmp_path):
+    from bench.report.sections import run_tables
+    from bench.results import (
+        DETECTOR_COLUMNS,
+        MARKER_QUALITY,
+        detector_frame,
+        detector_quality,
+        read_detector,
+        write_detector,
+    )
+    from bench.runner import _quality_rows
+
+    class _Ds:  # what `_quality_rows` reads of a `bench.dataset.Dataset`
+        clip, rig_name = "kick", "stereo"
+
+    quality = {key: 1.5 for key, _ in MARKER_QUALITY.values()}
+    rows = _quality_rows(_Ds(), quality, seed=0) + _quality_rows(_Ds(), {**quality, "median_px": 2.5}, seed=1)
+    write_detector(detector_frame(rows), tmp_path)
+    back = read_detector(tmp_path)
+    assert list(back.columns) == DETECTOR_COLUMNS and len(back) == 2 * len(MARKER_QUALITY)
+    assert set(back.metric) == set(MARKER_QUALITY) and back.unit.map(str.isascii).all()
+    table = detector_quality(back)
+    assert table.loc[("kick", "stereo"), "detection_median_error"] == pytest.approx(2.0)
+    titles = [t.title for t in run_tables(results_frame(_rows("m", {"walk": [1.0]})), back)]
+    assert "Marker detector vs ground-truth projections" in titles
+    assert read_detector(tmp_path / "nothing").empty  # a run that rendered nothing
 
 
 # --------------------------------------------------------------------------- the table on disk is schema-checked

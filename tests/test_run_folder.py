@@ -264,3 +264,79 @@ def test_the_committed_baseline_reads():
 
     path = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"
     assert len(parse_baseline(load_baseline(path), path).values) > 100
+
+
+# ------------------------------------------------------------------ the table's schema version and the README query
+
+
+def test_run_json_and_the_parquet_tables_carry_the_schema_version(tiny_run):
+    import pyarrow.parquet as pq
+
+    from bench.results import SCHEMA_METADATA_KEY, SCHEMA_VERSION
+
+    assert json.loads((tiny_run / "run.json").read_text())["schema_version"] == SCHEMA_VERSION
+    for name in ("results.parquet", "detector.parquet"):
+        assert pq.read_schema(tiny_run / name).metadata[SCHEMA_METADATA_KEY] == str(SCHEMA_VERSION).encode()
+    df, info = load_run(tiny_run)
+    assert info.schema_version == SCHEMA_VERSION and (df.track != "observer").all()
+    assert not (df.observer == "markers").any() and set(df.method) == {"taylor", "dlt"}
+
+
+def _as_schema_1(folder: Path) -> None:
+    """Rewrite a run folder as mocapbench schema 1 wrote it: clip, level, group; no schema_version."""
+    import pandas as pd
+
+    df = pd.read_parquet(folder / "results.parquet")
+    df = df.rename(columns={"clip_name": "clip", "joint_group": "group"}).assign(level="box 1px, noise 0px")
+    df = df.drop(columns=["box_px", "noise_px", "dropout", "focal_error_pct", "rotation_error_deg"])
+    df.drop(columns=["translation_error_mm", "sweep", "sweep_value"]).to_parquet(folder / "results.parquet")
+    (folder / "results.csv").unlink()
+    _edit_run_json(folder, lambda d: (d.pop("schema_version"), d["versions"].__setitem__("mocapbench", "0.9.0")))
+
+
+def test_an_old_run_folder_is_one_line_exit_2_saying_to_rerun_it(tiny_run, tmp_path, capsys):
+    folder = _copy(tiny_run, tmp_path / "old")
+    _as_schema_1(folder)
+    for argv in (
+        ["report", str(folder), "--out", str(tmp_path / "out")],
+        ["gate", str(folder), "--baseline", str(tmp_path / "b.json"), "--update"],
+    ):
+        err = _fails_with_one_line(argv, capsys)
+        assert "older mocapbench" in err and "re-run it, or read it with mocapbench 0.9.0" in err
+    # run.json alone from an older version (the table rewritten): named by run.json's schema_version
+    folder = _copy(tiny_run, tmp_path / "old-json")
+    _edit_run_json(folder, lambda d: d.pop("schema_version"))
+    err = _fails_with_one_line(["report", str(folder), "--out", str(tmp_path / "out")], capsys)
+    assert "run.json: schema_version: written by an older mocapbench (results schema 1" in err
+
+
+def _readme_query() -> str:
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text.split("<!-- results-query: start -->", 1)[1].split("<!-- results-query: end -->", 1)[0]
+    return block.strip().removeprefix("```sql").removesuffix("```").strip()
+
+
+def test_the_readme_duckdb_query_runs_as_written_and_agrees_with_pandas(tiny_run, monkeypatch):
+    import numpy as np
+    import pandas as pd
+
+    duckdb = pytest.importorskip("duckdb")
+    query = _readme_query()
+    assert "FROM 'results.parquet'" in query and "box_px = 1" in query
+    monkeypatch.chdir(tiny_run)  # the README runs it from inside a run folder
+    got = duckdb.sql(query).df()
+    df = pd.read_parquet("results.parquet")
+    sel = df[
+        (df.metric == "mpjpe")
+        & (df.joint_group == "all")
+        & (df.status == "ok")
+        & (df.observer == "oracle")
+        & (df.box_px == 1)
+        & (df.noise_px == 0)
+        & (df.sweep == "")
+    ]
+    want = sel.groupby(["track", "method"]).value.agg(["mean", "size"]).reset_index()
+    assert len(got) == len(want) == 2
+    got = got.sort_values(["track", "method"]).reset_index(drop=True)
+    assert list(got.track) == list(want.track) and list(got.method) == list(want.method)
+    assert np.allclose(got.mpjpe_mm, want["mean"]) and list(got.runs) == list(want["size"])

@@ -46,17 +46,23 @@ def small_run(tmp_path_factory):
 def test_matrix_runs_methods_where_they_fit(small_run):
     _, config, df, info = small_run
     assert list(df.columns) == RESULT_COLUMNS
-    runs = df.drop_duplicates(["track", "rig", "cameras", "level", "method"])
+    runs = df.drop_duplicates(["track", "rig", "cameras", "box_px", "noise_px", "method"])
     # seed-constraint-p0 (monocular) on the first camera of both rigs, dlt only on the stereo rig; 2 box sizes
     assert sorted(zip(runs.track, runs.rig, runs.method)) == sorted(
         [("monocular", "mono-front", "seed-constraint-p0")] * 2
         + [("monocular", "stereo", "seed-constraint-p0")] * 2
         + [("multi-view", "stereo", "dlt")] * 2
     )
-    assert set(df.level) == {"box 1px, noise 0px", "box 4px, noise 0px"}
+    # the oracle's levels as numeric settings columns
+    assert set(zip(df.box_px, df.noise_px)) == {(1.0, 0.0), (4.0, 0.0)}
+    assert (df.dropout == 0).all() and (df.focal_error_pct == 0).all() and (df.translation_error_mm == 0).all()
+    assert (df.sweep == "").all() and df.sweep_value.isna().all()
+    assert not {"clip", "group", "level"} & set(df.columns)
+    assert (df.clip_name == "walk").all() and len(df[df.clip_name == "walk"]) == len(df)
     assert (df.status == "ok").all()
-    mpjpe = df[(df.metric == "mpjpe") & (df.group == "all")]
+    mpjpe = df[(df.metric == "mpjpe") & (df.joint_group == "all")]
     assert (mpjpe.unit == "mm").all() and mpjpe.value.between(0, 1000).all()
+    assert all(unit.isascii() for unit in set(df.unit)) and "m/s^2" in set(df.unit)  # ASCII units in the data
     assert set(info["wall_s"]) == {"dataset_s", "observe_s", "methods_s", "total_s"}
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from bench.conformance import conformance_task
 from bench.plugins import get_method
-from bench.results import summarize
+from bench.results import RUN_KEYS, summarize
 from bench.runner import expand_preset, run
 from bench.sealed import Limits, SealedMethod, read_task, write_task
 from test_runner import write_preset
@@ -197,7 +197,7 @@ def test_export_tasks_then_score_gives_the_run_table(tmp_path, method):
     short = pd.read_parquet(tmp_path / "short" / "results.parquet")
     failed = short[short.status == "failed"]
     assert len(failed) == 1 and failed.reason.iloc[0].startswith(f"no prediction submitted ({first.name})")
-    runs = ["track", "clip", "rig", "cameras", "observer", "level", "seed"]
+    runs = RUN_KEYS
     assert short.drop_duplicates(runs).shape[0] == ran.drop_duplicates(runs).shape[0]  # every run has its rows
 
 

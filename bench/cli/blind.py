@@ -91,5 +91,7 @@ def register_cli(subparsers) -> None:
 
 def _failed_runs(df) -> int:
     """Method runs (one per job, not per metric row) that ended in a failure."""
-    runs = df.drop_duplicates(["track", "clip", "rig", "cameras", "observer", "level", "seed"])
+    from ..results import RUN_KEYS
+
+    runs = df.drop_duplicates(RUN_KEYS)
     return int((runs.status == "failed").sum())

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..atomic import atomic_write_text
 from ..gate import baseline_from_run, compare, load_baseline
-from ..results import format_interval
+from ..results import display_unit, format_interval
 from ._checks import writable_file
 
 
@@ -36,7 +36,9 @@ def _cmd_gate(args) -> int:
         for col in ("change", "track | observer | method | metric | group", "baseline", "run", "unit", "why"):
             table.add_column(col)
         for r in sorted(rows, key=lambda r: (r["change"] != "regressed", r["key"])):
-            table.add_row(r["change"], r["key"], _interval(r["baseline"]), _interval(r["run"]), r["unit"], r["why"])
+            table.add_row(
+                r["change"], r["key"], _interval(r["baseline"]), _interval(r["run"]), display_unit(r["unit"]), r["why"]
+            )
         Console(width=max(160, Console().width)).print(table)
     verdict = {0: "PASS: no regression", 1: "FAIL: regression", 2: f"CANNOT COMPARE: {reason}"}[code]
     print(

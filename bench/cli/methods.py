@@ -2,9 +2,32 @@
 
 from __future__ import annotations
 
+import argparse
+
 from ..conformance import check_plugin
-from ..plugins import ENTRY_POINT_GROUP, MIN_COVERAGE_PCT, Requirements, available_methods, get_method, method_target
-from ._types import method_spec, percent, positive_float
+from ..errors import InputError
+from ..plugins import (
+    ENTRY_POINT_GROUP,
+    MIN_COVERAGE_PCT,
+    PluginLoadError,
+    Requirements,
+    available_methods,
+    get_method,
+    method_target,
+)
+from ._types import percent, positive_float
+
+
+def _plugin_spec(text: str) -> str:
+    """`check-plugin`'s argument: a spec that parses and names a method (exit 2 otherwise); one
+    that names a plugin that cannot be loaded passes, for the command to fail it."""
+    try:
+        get_method(text)
+    except PluginLoadError:
+        return text
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def _cmd_methods(args) -> int:
@@ -15,7 +38,11 @@ def _cmd_methods(args) -> int:
     for col in ("name", "version", "requirements", "package"):
         table.add_column(col, no_wrap=col != "requirements")
     for name, origin in available_methods().items():
-        target = method_target(name)
+        try:
+            target = method_target(name)
+        except PluginLoadError as exc:  # a broken plugin: listed with the reason, the others still listed
+            table.add_row(name, "", exc.cause, origin)
+            continue
         req = getattr(target, "requirements", None)
         version = getattr(target, "version", "")
         table.add_row(
@@ -31,7 +58,11 @@ def _cmd_methods(args) -> int:
 def _cmd_check_plugin(args) -> int:
     from ..sealed import Limits
 
-    method = get_method(args.method)
+    try:
+        method = get_method(args.method)
+    except PluginLoadError as exc:  # installed but broken: the plugin fails the kit (exit 1), not the command line
+        print(f"verdict: FAIL: method {args.method!r}: {exc.cause}")
+        return 1
     results = check_plugin(
         args.method,
         max_ms_per_frame=args.max_ms_per_frame,
@@ -52,7 +83,9 @@ def register_cli(subparsers) -> None:
         "methods",
         help="list the reconstruction methods and their requirements",
         description="List every registered reconstruction method: the shipped baselines and "
-        f"those installed packages expose in the entry-point group '{ENTRY_POINT_GROUP}'.",
+        f"those installed packages expose in the entry-point group '{ENTRY_POINT_GROUP}', with version and "
+        "requirements. A plugin that cannot be loaded (its module or class missing, its import failing) is listed "
+        "as 'cannot load: <reason>'.",
     )
     p.set_defaults(func=_cmd_methods)
     p = subparsers.add_parser(
@@ -62,9 +95,10 @@ def register_cli(subparsers) -> None:
         "Prediction contract: it runs, shape [F, J, 3], finite values or whole NaN rows, answers at least "
         f"{MIN_COVERAGE_PCT:g} % of the frames, determinism for a fixed seed, missing observations, time per frame. "
         "The method runs as in a benchmark run: in its own sandboxed process, under the same wall-time and memory "
-        "limits. Exit code 0 when every check passes, 1 otherwise.",
+        "limits. Exit code 0 when every check passes, 1 otherwise (a plugin that cannot be loaded fails with the "
+        "reason).",
     )
-    p.add_argument("method", type=method_spec, help="method spec, e.g. dlt or 'lowpass(dlt, 6)'")
+    p.add_argument("method", type=_plugin_spec, help="method spec, e.g. dlt or 'lowpass(dlt, 6)'")
     p.add_argument(
         "--max-ms-per-frame",
         type=positive_float,

@@ -2,13 +2,55 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ..config import PRESETS_DIR, RIGS_DIR, list_presets, list_rigs, load_preset, load_rig
+from ..errors import InputError
 from ..rigs import frame_rig
+from ._checks import writable_file
+
+#: The clip `--export` frames a rig on when no --clip is given.
+DEFAULT_EXPORT_CLIP = "walk"
+#: Calibration formats `--export` writes, by the file's extension.
+EXPORT_FORMATS = {".toml": "anipose TOML", ".json": "mocapbench calibration JSON"}
+
+
+def _export(name: str, file: str, clip_name: str) -> int:
+    """Write rig `name` framed on `clip_name` as the calibration format of `file`'s extension."""
+    from ..camera import save_calibration
+    from ..motion.canonical import to_canonical
+    from ..motion.catalog import find_clip
+
+    path = Path(file)
+    if path.suffix.lower() not in EXPORT_FORMATS:
+        raise InputError(
+            path,
+            "--export",
+            f"unknown calibration format {path.suffix or '(no extension)'!r} (expected .toml for anipose / "
+            "aniposelib, .json for a mocapbench calibration)",
+        )
+    writable_file(path, "--export")
+    if name not in list_rigs() and not Path(name).is_file():
+        raise InputError(None, "--export", f"unknown rig {name!r} (have: {', '.join(list_rigs())}; or a rig TOML file)")
+    spec = load_rig(name)
+    try:
+        clip = find_clip(clip_name)
+        motion = to_canonical(clip.load())
+    except InputError as exc:
+        raise InputError(exc.path, "--clip", exc.cause, line=exc.line) from None
+    rig = frame_rig(spec, motion)
+    save_calibration(rig, path)
+    print(f"wrote {path}: rig {spec.name} framed on clip {clip.name}, {len(rig)} cameras")
+    return 0
 
 
 def _rigs_command(args) -> int:
+    if args.export:
+        return _export(*args.export, args.clip or DEFAULT_EXPORT_CLIP)
+    if args.clip:
+        raise InputError(None, "--clip", "only with --export (to frame every rig for the listing: --frame CLIP)")
     print(f"rigs ({RIGS_DIR})")
     header = (
         f"  {'name':<12} {'cams':>4}  {'resolution':>11}  {'fps':>5}  {'hfov':>5}  {'exposure':>9}  {'readout':>8}"
@@ -65,12 +107,30 @@ def register_cli(subparsers) -> None:
         help="list camera rigs and presets",
         description="List the camera rigs in scenes/rigs/ (cameras, resolution in px, fps, horizontal "
         "field of view in degrees, exposure and rolling-shutter readout in ms) and the presets "
-        "in scenes/presets/. Rigs are placed around each clip by auto-framing.",
+        "in scenes/presets/. Rigs are placed around each clip by auto-framing. --export NAME FILE writes one rig, "
+        "framed on --clip, as a calibration file (anipose TOML or mocapbench JSON).",
     )
     p.add_argument(
         "--frame",
         metavar="CLIP",
         default=None,
         help="also auto-frame every rig on this embedded clip (e.g. walk) and print camera centres (m)",
+    )
+    p.add_argument(
+        "--export",
+        nargs=2,
+        metavar=("NAME", "FILE"),
+        default=None,
+        help="instead of listing, write rig NAME's calibration to FILE: an anipose / aniposelib calibration TOML "
+        "(FILE.toml, translations in metres, with our fps / exposure_s / readout_s keys) or a mocapbench "
+        "calibration JSON (FILE.json). A rig file places its cameras relative to a clip, so the rig is first "
+        "auto-framed on --clip: the file holds the cameras exactly as a dataset of that clip is filmed",
+    )
+    p.add_argument(
+        "--clip",
+        metavar="CLIP",
+        default=None,
+        help=f"with --export: the clip (name or file) to frame the rig on (default: the embedded "
+        f"{DEFAULT_EXPORT_CLIP!r})",
     )
     p.set_defaults(func=_rigs_command)

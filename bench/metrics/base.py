@@ -2,8 +2,8 @@
 
 A metric (TrackEval style) is a declaration plus a function:
 
-- ``name``, ``unit`` (mm, mm/frame², m/s², m/s³, mm/s, mm/frame, degrees, px, %, 1/min),
-  ``higher_is_better``,
+- ``name``, ``unit`` (ASCII: mm, mm/frame^2, m/s^2, m/s^3, mm/s, mm/frame, deg, px, %, 1/min;
+  `bench.results.display_unit` gives the printed form, m/s²), ``higher_is_better``,
 - ``needs``: the inputs beyond gt/pred it cannot do without (``fps``, ``contacts``,
   ``cameras``, ``observations``),
 - ``groups``: the joint groups it reports (names from ``MetricContext.groups``),

@@ -108,7 +108,7 @@ def _windowed_norms(ws: Workspace, key: str, order: int, use_error: bool) -> tup
 
 @register(
     "accel_error_per_frame",
-    "mm/frame²",
+    "mm/frame^2",
     family="temporal",
     needs={"fps"},
     description="mean ‖Δ²pred - Δ²gt‖ (x[t-1] - 2x[t] + x[t+1]) at the evaluation frame rate, mm/frame²",
@@ -118,7 +118,7 @@ def accel_error_per_frame(ws: Workspace, joints: np.ndarray) -> float:
     return MM * group_mean(sums, n, joints)
 
 
-@register("accel_error", "m/s²", family="temporal", needs={"fps"}, description="mean ‖Δ²pred - Δ²gt‖ · fps², m/s²")
+@register("accel_error", "m/s^2", family="temporal", needs={"fps"}, description="mean ‖Δ²pred - Δ²gt‖ · fps², m/s²")
 def accel_error(ws: Workspace, joints: np.ndarray) -> float:
     sums, n = _windowed_norms(ws, "accel_error", 2, use_error=True)
     return ws.fps**2 * group_mean(sums, n, joints)
@@ -126,7 +126,7 @@ def accel_error(ws: Workspace, joints: np.ndarray) -> float:
 
 @register(
     "jerk",
-    "m/s³",
+    "m/s^3",
     family="temporal",
     needs={"fps"},
     description="jerk-based jitter of the prediction: mean ‖x[t+3] - 3x[t+2] + 3x[t+1] - x[t]‖ · fps³, m/s³",
@@ -138,7 +138,7 @@ def jerk(ws: Workspace, joints: np.ndarray) -> float:
 
 @register(
     "jerk_excess",
-    "m/s³",
+    "m/s^3",
     family="temporal",
     needs={"fps"},
     description="jerk of the prediction minus the ground truth's jerk on the same windows, m/s³",

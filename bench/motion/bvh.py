@@ -303,17 +303,30 @@ def read_bvh(
     return motion
 
 
-def _fmt(values: np.ndarray) -> str:
-    return " ".join(f"{v:.9g}" if abs(v) >= 1e-12 else "0" for v in values)
+def _fmt(values: np.ndarray, decimals: int) -> str:
+    """Numbers in fixed notation (``-0.000000`` written as ``0.000000``)."""
+    texts = (f"{v:.{decimals}f}" for v in values)
+    return " ".join(t[1:] if t[0] == "-" and not t.strip("-0.") else t for t in texts)
+
+
+#: Decimals written: lengths (nanometres in a metre file, so a 10-joint chain stays far
+#: inside 1e-6 m) and angles (degrees; 1e-6 degree moves a 2 m limb by 2e-8 m).
+LENGTH_DECIMALS, ANGLE_DECIMALS = 9, 6
 
 
 def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path:
     """Write a Motion with local rotations as BVH (atomically), lengths in metres / unit_scale.
 
-    Joints named ``<parent>_End`` that are leaves become End Sites; any other leaf
-    is written as a joint with an End Site of zero length, so names survive a
-    round trip. Every joint gets Z Y X rotation channels; the root, and any
-    joint whose local translation varies, also gets position channels.
+    Every leaf of the tree (the head top, the wrist or hand tips, the toe tips) is an
+    ``End Site`` with its real rest offset from its parent and no channels, as
+    Blender's importer expects: a leaf's rotation moves no joint. Read back, a leaf
+    is named ``<parent>_End`` (the reader's convention; ``bench.motion.canonical``
+    maps those names too). A leaf is kept as a joint only where an End Site cannot
+    stand for it: its local translation varies over the clip, or its parent has
+    another leaf child (two End Sites would read back under the same name).
+    Joints get ``Zrotation Yrotation Xrotation`` channels; the root, and any joint
+    whose local translation varies, also ``Xposition Yposition Zposition`` first.
+    Numbers are fixed-point: lengths with LENGTH_DECIMALS, angles with ANGLE_DECIMALS.
     """
     if motion.local is None or motion.joint_weights is not None:
         raise ValueError(
@@ -324,33 +337,32 @@ def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path
     children = [[] for _ in range(sk.num_joints)]
     for j in range(1, sk.num_joints):
         children[sk.parents[j]].append(j)
-    end_site = [
-        not children[j] and j > 0 and sk.joint_names[j] == f"{sk.joint_names[sk.parents[j]]}_End"
-        for j in range(sk.num_joints)
-    ]
     moving = np.ptp(local.translations_m, axis=0).max(axis=1) > 1e-12
     has_pos = [j == 0 or bool(moving[j]) for j in range(sk.num_joints)]
+    leaves_of = [[c for c in children[j] if not children[c]] for j in range(sk.num_joints)]
+    end_site = [
+        j > 0 and not children[j] and not has_pos[j] and len(leaves_of[sk.parents[j]]) == 1
+        for j in range(sk.num_joints)
+    ]
     out: list[str] = ["HIERARCHY"]
     order: list[int] = []
 
     def emit(j: int, depth: int):
         pad = "\t" * depth
         if end_site[j]:
-            offset = _fmt(sk.offsets_m[j] / unit_scale)
+            offset = _fmt(sk.offsets_m[j] / unit_scale, LENGTH_DECIMALS)
             out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}\tOFFSET {offset}", f"{pad}}}"])
             return
         order.append(j)
         out.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} {sk.joint_names[j]}")
         out.append(f"{pad}{{")
         offset = np.zeros(3) if j == 0 else sk.offsets_m[j]
-        out.append(f"{pad}\tOFFSET {_fmt(offset / unit_scale)}")
+        out.append(f"{pad}\tOFFSET {_fmt(offset / unit_scale, LENGTH_DECIMALS)}")
         chans = ["Xposition", "Yposition", "Zposition"] if has_pos[j] else []
         chans += ["Zrotation", "Yrotation", "Xrotation"]
         out.append(f"{pad}\tCHANNELS {len(chans)} {' '.join(chans)}")
         for c in children[j]:
             emit(c, depth + 1)
-        if not children[j]:
-            out.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET 0 0 0", f"{pad}\t}}"])
         out.append(f"{pad}}}")
 
     emit(0, 0)
@@ -358,14 +370,16 @@ def write_bvh(motion: Motion, path: str | Path, unit_scale: float = 1.0) -> Path
     n = motion.num_frames
     euler = Rotation.from_quat(local.rotations[:, idx].reshape(-1, 4)).as_euler("ZYX", degrees=True)
     euler = euler.reshape(n, len(idx), 3)
-    cols = []
+    cols, decimals = [], []
     for k, j in enumerate(idx):
         if has_pos[j]:
             cols.append(local.translations_m[:, j] / unit_scale)
+            decimals += [LENGTH_DECIMALS] * 3
         cols.append(euler[:, k])
+        decimals += [ANGLE_DECIMALS] * 3
     table = np.concatenate(cols, axis=1)
-    out += ["MOTION", f"Frames: {n}", f"Frame Time: {1.0 / motion.fps:.10g}"]
-    out += [_fmt(row) for row in table]
+    out += ["MOTION", f"Frames: {n}", f"Frame Time: {1.0 / motion.fps:.10f}"]
+    out += [" ".join(_fmt(row[c : c + 3], decimals[c]) for c in range(0, len(row), 3)) for row in table]
     path = Path(path)
     atomic_write_text(path, "\n".join(out) + "\n")
     return path

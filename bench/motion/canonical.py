@@ -24,7 +24,9 @@ Every metric, observer and method works on these joints, in this order:
 body geometry in humanoid.urdf: the toe is the front-bottom centre of the foot
 box, the head top the top of the head sphere (see ``bench.motion.deepmimic``).
 ``X_End`` is the BVH ``End Site`` below joint X: the toe is the tip of the foot
-and the head joint is the top of the head in every source.
+and the head joint is the top of the head in every source. A DeepMimic clip
+exported as BVH (`bench.motion.bvh.write_bvh`) has its leaves as End Sites, read
+back as ``neck_End`` (head top), ``{s}_elbow_End`` (wrist), ``{s}_ankle_End`` (toe).
 
 Note: the issue text calls this a 17-joint set but lists 18 names (four on the
 axis, seven per side); we keep all 18 named joints — toes are needed for
@@ -75,14 +77,14 @@ FOOT_JOINTS: tuple[str, ...] = ("left_ankle", "left_toe", "right_ankle", "right_
 _ALIASES: dict[str, tuple[str, ...]] = {
     "spine": ("chest", "Chest", "Spine"),
     "neck": ("neck", "Neck"),
-    "head": ("head_top", "Head_End"),
+    "head": ("head_top", "Head_End", "neck_End"),
     "hip": ("{s}_hip", "{S}Hip", "{S}UpLeg"),
     "knee": ("{s}_knee", "{S}Knee", "{S}Leg"),
     "ankle": ("{s}_ankle", "{S}Ankle", "{S}Foot"),
-    "toe": ("{s}_toe", "{S}Toe_End", "{S}ToeBase_End", "{S}Toe"),
+    "toe": ("{s}_toe", "{S}Toe_End", "{S}ToeBase_End", "{S}Toe", "{s}_ankle_End"),
     "shoulder": ("{s}_shoulder", "{S}Arm", "{S}Shoulder"),  # cgspeed's {S}Shoulder is the collar
     "elbow": ("{s}_elbow", "{S}Elbow", "{S}ForeArm"),
-    "wrist": ("{s}_wrist", "{S}Wrist", "{S}Hand"),
+    "wrist": ("{s}_wrist", "{S}Wrist", "{S}Hand", "{s}_elbow_End"),
 }
 
 

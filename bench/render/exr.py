@@ -17,8 +17,12 @@ key                EXR type                      meaning
 =================  ============================  =====================================
 ``K``              m33d (float64 3x3)            intrinsics of this image, px
 ``frame``          int                           video frame index
-``time_s``         double vector, 1 element      frame start time, s (stored as float64:
-                                                 a plain Python float would be a 32-bit ``float``)
+``time_s``         double vector, 1 element      mid-exposure time of the frame, s:
+                                                 ``frame / fps + exposure_s / 2`` (with a
+                                                 rolling shutter, of the first row; row v
+                                                 is later by ``v / (H - 1) * readout_s``).
+                                                 Stored as float64: a plain Python float
+                                                 would be a 32-bit ``float``
 ``camera``         string                        camera name
 =================  ============================  =====================================
 
@@ -50,7 +54,7 @@ class ExrFrame:
     rgb: np.ndarray  # float32[H, W, 3], linear (exactly the stored half values)
     depth_m: np.ndarray  # float32[H, W], camera z, m
     part_id: np.ndarray  # uint32[H, W], 0 = background
-    header: dict  # K float64[3, 3], frame int, time_s float, camera str (+ OpenEXR's own keys)
+    header: dict  # K float64[3, 3], frame int, time_s float (mid-exposure, s), camera str (+ OpenEXR's own keys)
 
 
 def write_exr(
@@ -68,7 +72,8 @@ def write_exr(
 
     rgb: float[H, W, 3] linear (stored as half: values beyond +-65504 become inf);
     depth_m: float[H, W] camera z, m (stored as float32); part_id: int[H, W] >= 0 (uint32);
-    K: float[3, 3] px; frame: index; time_s: s; camera: name.
+    K: float[3, 3] px; frame: index; time_s: mid-exposure time, s (the pipeline writes
+    ``frame / fps + exposure_s / 2``, not the frame start); camera: name.
     """
     path = Path(path)
     rgb = np.asarray(rgb)

@@ -37,7 +37,7 @@ from ..seeding import derive_seed, rng_for
 from .errors import RenderError
 
 #: Bump when rendered pixels change for the same inputs (invalidates cached renders).
-RENDER_VERSION = "3"
+RENDER_VERSION = "4"  # 4: raster previews read the studio (floor, lights, body colour)
 
 
 def sub_frame_times_s(frame_start_s: np.ndarray, camera: Camera, settings: RenderSettings) -> np.ndarray:

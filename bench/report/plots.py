@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results import TRACKS, RunInfo
+from ..results import TRACKS, RunInfo, observer_label
 
 ARTEFACT_METRICS = (
     ("drift_rms", "drift (mm)"),
@@ -86,15 +86,17 @@ def figure_trajectories(info: RunInfo) -> tuple[bytes, str] | None:
         (mono["clip"] == clip)
         & (mono["rig"] == mono[mono["clip"] == clip]["rig"].iloc[0])
         & (mono["seed"] == mono["seed"].min())
-        & mono["level"].str.contains("noise 0px")
+        & (mono["observer"] == "oracle")
+        & (mono["sweep"] == "")
+        & (mono["noise_px"] == 0)
     ]
-    levels = list(dict.fromkeys(sel["level"]))
-    if not levels:
+    boxes = sorted(set(sel["box_px"]))  # one panel per box size d, noise-free
+    if not boxes:
         return None
-    fig, axes = plt.subplots(1, len(levels), figsize=(5.2 * len(levels), 3.4), sharey=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(boxes), figsize=(5.2 * len(boxes), 3.4), sharey=True, squeeze=False)
     caption = ""
-    for ax, level in zip(axes[0], levels):
-        rows = sel[sel["level"] == level]
+    for ax, box in zip(axes[0], boxes):
+        rows = sel[sel["box_px"] == box]
         pair = next((p for p in (load_pair(r.to_dict()) for _, r in rows.iterrows()) if p is not None), None)
         if pair is None:
             continue
@@ -107,7 +109,7 @@ def figure_trajectories(info: RunInfo) -> tuple[bytes, str] | None:
             loaded = load_pair(row.to_dict())
             if loaded is not None:
                 ax.plot(t, loaded[1][:, j, c], lw=1.2, label=row["method"])
-        ax.set_title(f"{clip} / {rows.iloc[0]['rig']} — {level}", fontsize=9)
+        ax.set_title(f"{clip} / {rows.iloc[0]['rig']} — {observer_label(rows.iloc[0])}", fontsize=9)
         ax.set_xlabel("time (s)")
         caption = f"{dataset.skeleton.joint_names[j]} {'xyz'[c]} (m)"
         ax.set_ylabel(caption)
@@ -174,7 +176,7 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
         len(tracks), len(ARTEFACT_METRICS), figsize=(3.0 * len(ARTEFACT_METRICS), 3.1 * len(tracks)), squeeze=False
     )
     for r, track in enumerate(tracks):
-        sub = summary[(summary["track"] == track) & (summary["group"] == "all")]
+        sub = summary[(summary["track"] == track) & (summary["joint_group"] == "all")]
         methods = sorted(set(sub["method"]))
         for c, (metric, label) in enumerate(ARTEFACT_METRICS):
             ax = axes[r][c]
@@ -200,7 +202,7 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
     fig.tight_layout()
     return _figure_png(fig), (
         "artefact metrics per method, one bar per observer (oracle boxes; marker detector on "
-        "rendered frames); bar = mean over clips, rigs, observer levels and replicates, "
+        "rendered frames); bar = mean over clips, rigs, observer settings and replicates, "
         "error bar = 95 % bootstrap interval"
     )
 

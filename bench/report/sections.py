@@ -14,13 +14,17 @@ from ..results import (
     COMPACT_COLUMNS,
     MARKER_QUALITY,
     PRIMARY_METRIC,
+    SETTING_COLUMNS,
     STABILITY_HEADER,
     TRACKS,
     RunInfo,
     detector_quality,
+    display_unit,
     format_value,
     leaderboard,
+    main_matrix,
     observer_comparison,
+    observer_label,
 )
 from .plots import Figure
 
@@ -66,8 +70,9 @@ def _best_mask(table, higher_better: dict) -> np.ndarray:
 
 def worst_moments(df, top: int = 10):
     """The largest pops: one row per run, its largest per-joint jump of the error (mm) with
-    clip, rig, observer level, method, time (s) and joint, largest first."""
-    pops = df[(df["metric"] == "pop_max_jump") & (df["group"] == "all") & (df["status"] == "ok")]
+    clip, rig, observer (its settings as a label), method, time (s) and joint, largest first (main matrix)."""
+    df = main_matrix(df)
+    pops = df[(df["metric"] == "pop_max_jump") & (df["joint_group"] == "all") & (df["status"] == "ok")]
     pops = pops.sort_values(["value", "method"], ascending=[False, True]).head(top)
     out = []
     for _, row in pops.iterrows():
@@ -78,9 +83,9 @@ def worst_moments(df, top: int = 10):
         detail = detail if isinstance(detail, dict) else {}
         out.append(
             {
-                "clip": row["clip"],
+                "clip_name": row["clip_name"],
                 "rig": row["rig"],
-                "level": row["level"],
+                "observer": row["observer"] if row["observer"] != "oracle" else observer_label(row),
                 "method": row["method"],
                 "time_s": detail.get("time_s", float("nan")),
                 "joint": detail.get("joint", "?"),
@@ -123,9 +128,17 @@ def track_tables(df, summary, track: str, higher: dict) -> list[Table]:
             track=track,
         )
     ]
-    ok = df[(df["track"] == track) & (df["metric"] == PRIMARY_METRIC) & (df["group"] == "all") & (df["status"] == "ok")]
+    main = main_matrix(df)
+    ok = main[
+        (main["track"] == track)
+        & (main["metric"] == PRIMARY_METRIC)
+        & (main["joint_group"] == "all")
+        & (main["status"] == "ok")
+    ]
     if not ok.empty:
-        per_clip = ok.pivot_table(index="method", columns="clip", values="value", aggfunc="mean").reindex(board.methods)
+        per_clip = ok.pivot_table(index="method", columns="clip_name", values="value", aggfunc="mean").reindex(
+            board.methods
+        )
         out.append(
             Table(
                 f"{track}: MPJPE (mm) per clip",
@@ -149,12 +162,16 @@ def track_tables(df, summary, track: str, higher: dict) -> list[Table]:
     return out
 
 
-def run_tables(df) -> list[Table]:
-    """Detector quality, failed runs and worst moments (those with rows)."""
+def run_tables(df, detector=None) -> list[Table]:
+    """Detector quality (from the detector table, `bench.results.read_detector`), failed runs and
+    worst moments (those with rows)."""
     out = []
-    quality = detector_quality(df)
-    if not quality.empty:
-        cols = [f"{m.removeprefix('detection_').replace('_', ' ')} ({MARKER_QUALITY[m][1]})" for m in quality.columns]
+    quality = detector_quality(detector) if detector is not None else detector
+    if quality is not None and not quality.empty:
+        cols = [
+            f"{m.removeprefix('detection_').replace('_', ' ')} ({display_unit(MARKER_QUALITY[m][1])})"
+            for m in quality.columns
+        ]
         out.append(
             Table(
                 "Marker detector vs ground-truth projections",
@@ -170,8 +187,17 @@ def run_tables(df) -> list[Table]:
             Table(
                 "Failed runs",
                 2,
-                ("method", "clip", "rig", "level", "reason"),
-                tuple((r.method, r.clip, r.rig, r.level, r.reason) for r in failed.itertuples()),
+                ("method", "clip", "rig", "observer", "reason"),
+                tuple(
+                    (
+                        r.method,
+                        r.clip_name,
+                        r.rig,
+                        observer_label(r) if r.observer == "oracle" else r.observer,
+                        r.reason if not r.sweep else f"{r.reason} (sweep {r.sweep} = {r.sweep_value:g})",
+                    )
+                    for r in failed.itertuples()
+                ),
                 css="failed",
             )
         )
@@ -186,9 +212,9 @@ def run_tables(df) -> list[Table]:
                     (
                         f"{m['jump_mm']:.0f}",
                         m["method"],
-                        m["clip"],
+                        m["clip_name"],
                         m["rig"],
-                        m["level"],
+                        m["observer"],
                         f"{m['time_s']:.2f}",
                         str(m["joint"]),
                     )
@@ -201,17 +227,18 @@ def run_tables(df) -> list[Table]:
     return out
 
 
-def report_content(df, info: RunInfo, summary, figures: list[Figure]) -> Report:
-    """The whole report of a run: its results table, run.json, summary and figures."""
+def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=None) -> Report:
+    """The whole report of a run: its results table, run.json, summary, figures and detector table."""
     higher = dict(zip(summary["metric"], summary["higher_is_better"]))
     headers = dict(COMPACT_COLUMNS)
     config = info.config
     seeds = list(config.seeds)
     intro = (
         f"{len(info.jobs)} method runs over clips {', '.join(config.clips)}; rigs {', '.join(config.rigs)}; "
-        f"observers ({'; '.join(sorted(set(df['level'])))}); {len(seeds)} replicates (seeds {seeds}) per cell. "
+        f"observers ({'; '.join(_observer_labels(main_matrix(df)))}); "
+        f"{len(seeds)} replicates (seeds {seeds}) per cell. "
         f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean "
-        f"over clips, rigs, observer levels and replicates of the successful runs, with its 95 % bootstrap "
+        f"over clips, rigs, observer settings and replicates of the successful runs, with its 95 % bootstrap "
         f"interval (MPJPE as [low, high], the other columns as ± half its width). A rank is the range of ranks "
         f"the intervals allow: methods whose intervals overlap share ranks, and a method that answers fewer than "
         f"{MIN_COVERAGE_PCT:g} % of the frames ranks after every method that answers more. Stability is the "
@@ -220,7 +247,7 @@ def report_content(df, info: RunInfo, summary, figures: list[Figure]) -> Report:
     )
     notes = [(headers[m], COLUMN_NOTES[m]) for m, _ in COMPACT_COLUMNS if m in COLUMN_NOTES]
     notes.append((STABILITY_HEADER, "median over cells of the replicate standard deviation of MPJPE, mm"))
-    tables = [t for track in TRACKS for t in track_tables(df, summary, track, higher)] + run_tables(df)
+    tables = [t for track in TRACKS for t in track_tables(df, summary, track, higher)] + run_tables(df, detector)
     return Report(
         title=f"mocapbench leaderboard — preset {info.preset}",
         intro=intro,
@@ -229,3 +256,9 @@ def report_content(df, info: RunInfo, summary, figures: list[Figure]) -> Report:
         figures=tuple(figures),
         versions=", ".join(f"{k} {v}" for k, v in info.versions.items()),
     )
+
+
+def _observer_labels(df) -> list[str]:
+    """The observers of a table as display labels (``box 1px, noise 0px``; ``detector``), sorted."""
+    runs = df.drop_duplicates(["observer", *SETTING_COLUMNS])
+    return sorted({observer_label(r) if r.observer == "oracle" else "detector" for r in runs.itertuples()})

@@ -11,6 +11,7 @@ from ..results import (
     STABILITY_HEADER,
     TRACKS,
     detector_quality,
+    display_unit,
     format_value,
     leaderboard,
     observer_comparison,
@@ -18,14 +19,16 @@ from ..results import (
 )
 
 BOARD_NOTE = (
-    "mean over clips, rigs, observer levels and replicates; MPJPE with its 95 % bootstrap interval, "
+    "mean over clips, rigs, observer settings and replicates; MPJPE with its 95 % bootstrap interval, "
     "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
     f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
     "of MPJPE"
 )
 
 
-def print_leaderboard(df) -> None:
+def print_leaderboard(df, detector=None) -> None:
+    """The boards of a results table (its main matrix) and, given the detector table
+    (`bench.results.read_detector`), the detector's quality."""
     from rich.console import Console
     from rich.table import Table
 
@@ -60,12 +63,14 @@ def print_leaderboard(df) -> None:
             for method, row in versus.iterrows():
                 out.add_row(method, *[format_value(v) for v in row.to_numpy(float)])
             console.print(out)
-    quality = detector_quality(df)
-    if not quality.empty:
+    quality = detector_quality(detector) if detector is not None else None
+    if quality is not None and not quality.empty:
         out = Table(title="marker detector vs ground-truth projections (mean over replicates)")
         out.add_column("clip / rig")
         for metric in quality.columns:
-            out.add_column(f"{metric.removeprefix('detection_')} {MARKER_QUALITY[metric][1]}", justify="right")
+            out.add_column(
+                f"{metric.removeprefix('detection_')} {display_unit(MARKER_QUALITY[metric][1])}", justify="right"
+            )
         for (clip, rig), row in quality.iterrows():
             out.add_row(f"{clip} / {rig}", *[f"{v:.3g}" for v in np.asarray(row, float)])
         console.print(out)
