@@ -677,6 +677,87 @@ class SceneFile:
     description: Str = ""
 
 
+# ---- sweeps --------------------------------------------------------------------------------------
+
+#: Factors a sweep may vary, with the unit of their values (the curves' x axis).
+SWEEP_FACTORS: dict[str, str] = {
+    "box_px": "px",  # oracle box size d (the seed's bound tightness)
+    "noise_px": "px",  # oracle observation noise sigma
+    "dropout": "fraction",  # oracle probability a joint is not reported
+    "calibration": "level",  # calibration error handed to the method, in multiples of `per_unit`
+    "focal_error_pct": "%",
+    "rotation_error_deg": "deg",
+    "translation_error_mm": "mm",
+    "exposure_s": "s",  # camera exposure (motion blur): rendered cells, observed by the marker detector
+    "num_cameras": "cameras",  # evenly spaced subsets of one rig's cameras (multi-view methods)
+}
+#: Oracle settings a sweep varies directly.
+ORACLE_FACTORS = ("box_px", "noise_px", "dropout", "focal_error_pct", "rotation_error_deg", "translation_error_mm")
+#: One calibration level's error, unless a sweep sets its own ``per_unit``.
+CALIBRATION_PER_UNIT = {"focal_error_pct": 1.0, "rotation_error_deg": 0.5, "translation_error_mm": 10.0}
+
+
+@dataclass(frozen=True, config=_CONFIG)
+class CalibrationUnit:
+    """One calibration-error level: the errors of the rig handed to the method."""
+
+    focal_error_pct: Annotated[Float, Field(ge=0, le=100)] = CALIBRATION_PER_UNIT["focal_error_pct"]
+    rotation_error_deg: Annotated[Float, Field(ge=0, le=45)] = CALIBRATION_PER_UNIT["rotation_error_deg"]
+    translation_error_mm: Annotated[Float, Field(ge=0, le=1e4)] = CALIBRATION_PER_UNIT["translation_error_mm"]
+
+
+SweepValues = Annotated[
+    tuple[Annotated[Float, Field(ge=0, le=1e6)], ...], Field(min_length=2, max_length=50), AfterValidator(_unique)
+]
+
+
+@dataclass(frozen=True, config=_CONFIG)
+class SweepTable:
+    """A preset's ``[[sweeps]]`` entry: one factor varied over `values`, everything else at the
+    preset's reference setting (the first value of each ``[observer]`` list; the rig's own
+    exposure; all of a rig's cameras). The cells: the preset's clips and rigs, or the listed
+    ones; its methods, or the listed ones, where they fit."""
+
+    factor: Literal[
+        "box_px",
+        "noise_px",
+        "dropout",
+        "calibration",
+        "focal_error_pct",
+        "rotation_error_deg",
+        "translation_error_mm",
+        "exposure_s",
+        "num_cameras",
+    ]
+    values: SweepValues  # ascending, in the factor's unit (SWEEP_FACTORS)
+    name: Str = ""  # default: the factor
+    clips: OptionalNames = ()  # default: the preset's clips (exposure_s: its rendered clips)
+    rigs: OptionalNames = ()  # default: the preset's rigs (exposure_s: its rendered rigs; num_cameras: one rig)
+    methods: OptionalNames = ()  # default: the preset's methods
+    per_unit: CalibrationUnit = CalibrationUnit()  # factor "calibration": the error of one level
+
+    def __post_init__(self):
+        if list(self.values) != sorted(self.values):
+            _fail("values", f"expected ascending values, got {list(self.values)}")
+        if self.factor == "dropout" and max(self.values) > 1:
+            _fail("values", f"a dropout is a probability in [0, 1], got {max(self.values):g}")
+        if self.factor == "num_cameras":
+            if any(v != int(v) or v < 1 for v in self.values):
+                _fail("values", f"camera counts are whole numbers >= 1, got {list(self.values)}")
+            if len(self.rigs) != 1:
+                _fail("rigs", 'a num_cameras sweep takes subsets of one rig: name it (rigs = ["ring8"])')
+        if self.factor == "exposure_s" and max(self.values) > 1:
+            _fail("values", f"exposures are seconds, at most one frame, got {max(self.values):g}")
+
+    @property
+    def label(self) -> str:
+        return self.name or self.factor
+
+    @property
+    def unit(self) -> str:
+        return SWEEP_FACTORS[self.factor]
+
+
 # ---- presets -------------------------------------------------------------------------------------
 
 
@@ -742,8 +823,25 @@ class PresetFile:
     methods: MethodsTable = MethodsTable()
     run: RunTable = RunTable()
     render: RenderRequestTable | None = None
+    sweeps: tuple[SweepTable, ...] = ()  # [[sweeps]]: degradation curves (bench.sweeps)
 
     def __post_init__(self):
+        labels = [sweep.label for sweep in self.sweeps]
+        for i, sweep in enumerate(self.sweeps):
+            if labels.index(sweep.label) != i:
+                _fail(f"sweeps[{i}].name", f"two sweeps are named {sweep.label!r} (give each a name)")
+            for key in ("clips", "rigs"):
+                missing = [n for n in getattr(sweep, key) if n not in getattr(self, key)]
+                if missing:
+                    _fail(f"sweeps[{i}].{key}", f"{missing[0]!r} is not one of the preset's {key}")
+            methods = set(self.methods.monocular) | set(self.methods.multiview)
+            missing = [m for m in sweep.methods if m not in methods]
+            if missing:
+                _fail(f"sweeps[{i}].methods", f"{missing[0]!r} is not one of the preset's methods")
+            if sweep.factor == "exposure_s" and self.render is None:
+                _fail(
+                    f"sweeps[{i}].factor", "an exposure sweep films rendered cells: the preset needs a [render] table"
+                )
         for name, (start, end) in self.clip_windows.items():
             if name not in self.clips:
                 _fail(f"clip_windows.{name}", f"{name!r} is not one of the preset's clips ({', '.join(self.clips)})")
@@ -990,6 +1088,7 @@ class Preset:
     methods: MethodsTable
     run: RunTable
     render: RenderRequestTable | None
+    sweeps: tuple[SweepTable, ...] = ()
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -1022,14 +1121,32 @@ def load_preset(name_or_path: str | Path) -> Preset:
         methods=doc.methods,
         run=doc.run,
         render=doc.render,
+        sweeps=doc.sweeps,
     )
+    rigs = {}
     for i, rig in enumerate(preset.rigs):
         rig_path = resolve(rig, RIGS_DIR)
         if not rig_path.is_file():
             raise ConfigError(
                 path, f"rigs[{i}]", f"no rig {rig!r} ({rig_path} does not exist; have: {', '.join(list_rigs())})"
             )
-        load_rig(rig, overrides=preset.camera, overrides_path=path)
+        rigs[rig] = load_rig(rig, overrides=preset.camera, overrides_path=path)
+    for i, sweep in enumerate(preset.sweeps):
+        if sweep.factor == "num_cameras":
+            have = len(rigs[sweep.rigs[0]].cameras)
+            if max(sweep.values) > have:
+                raise ConfigError(
+                    path, f"sweeps[{i}].values", f"rig {sweep.rigs[0]!r} has {have} cameras, got {max(sweep.values):g}"
+                )
+        if sweep.factor == "exposure_s":
+            for rig in sweep.rigs or preset.render.rigs:
+                frame_s = min(1.0 / c.fps for c in rigs[rig].cameras)
+                if max(sweep.values) > frame_s:
+                    raise ConfigError(
+                        path,
+                        f"sweeps[{i}].values",
+                        f"exposure {max(sweep.values):g} s is longer than one frame of rig {rig!r} ({frame_s:.6g} s)",
+                    )
     if preset.render is not None:
         scene_path = resolve(preset.render.scene, SCENES_DIR)
         if not scene_path.is_file():

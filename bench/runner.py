@@ -12,7 +12,9 @@ skips what exists. Method runs are isolated: an exception, a wrong shape, non-fi
 garbage or a run past ``time_limit_s`` becomes a failure row with the reason; the run goes on.
 
 Output in the run folder: ``results.parquet`` and ``results.csv`` (one row per job x metric x
-joint group, sorted, so the same seed and inputs give byte-identical tables), ``summary.parquet``
+joint group, sorted, so the same seed and inputs give byte-identical tables; columns in
+`bench.results.RESULT_COLUMNS`), ``detector.parquet`` and ``detector.csv`` (the marker
+detector's quality per rendered cell and replicate), ``summary.parquet``
 and ``summary.csv`` (per track, observer, method, metric and joint group: mean, 95 % interval,
 replicate spread; `bench.results`), ``run.json``
 (expanded config, versions, wall time per stage, the jobs) and ``predictions/<job>.npz``
@@ -35,15 +37,32 @@ import numpy as np
 from . import __version__
 from .atomic import atomic_write_text, check_writable_dir
 from .camera import load_calibration_json, save_calibration_json
-from .config import CameraPatch, OracleConfig, RenderRequestTable, load_preset
+from .config import (
+    CALIBRATION_PER_UNIT,
+    ORACLE_FACTORS,
+    CameraPatch,
+    OracleConfig,
+    RenderRequestTable,
+    SweepTable,
+    load_preset,
+)
 from .dataset import Dataset, build_dataset, cache_dir, content_key, load_dataset, save_npz_atomic
 from .errors import InputError
 from .metrics import MetricContext, evaluate
 from .motion.catalog import find_clip
 from .observe import Observations, observe_positions
-from .observe.oracle import level_label
 from .plugins import get_method, make_task, values_problem
-from .results import MARKER_LEVEL, MARKER_QUALITY, results_frame, write_results, write_summary
+from .results import (
+    MARKER_QUALITY,
+    SCHEMA_VERSION,
+    SETTING_COLUMNS,
+    detector_frame,
+    results_frame,
+    settings_of,
+    write_detector,
+    write_results,
+    write_summary,
+)
 
 
 @dataclass(frozen=True)
@@ -63,16 +82,29 @@ class RunConfig:
     camera: CameraPatch = CameraPatch()  # the preset's overrides of every camera
     render: RenderRequestTable | None = None  # which cells are also rendered and marker-observed, how
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
+    sweeps: tuple[SweepTable, ...] = ()  # degradation curves (bench.sweeps), beside the main matrix
+    main: bool = True  # run the main matrix (False: the sweeps only, `mocapbench sweep`)
 
     def rendered(self, rig: str, clip: str) -> bool:
         """Whether the (clip, rig) cell is also rendered."""
         return self.render is not None and rig in self.render.rigs and clip in (self.render.clips or self.clips)
 
 
-def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunConfig:
-    """Read a preset into a RunConfig; `methods` (specs) replaces both method lists when given."""
+def expand_preset(
+    name_or_path: str, methods: list[str] | None = None, add_methods: list[str] | None = None
+) -> RunConfig:
+    """Read a preset into a RunConfig; `methods` (specs) replaces both method lists when given;
+    `add_methods` (specs, ``--add-method``) adds to them, each on the tracks its requirements fit."""
     preset = load_preset(name_or_path)
     mono, multi = list(preset.methods.monocular), list(preset.methods.multiview)
+    if methods and add_methods:
+        raise InputError(None, "--add-method", "cannot be combined with --method (which replaces the preset's methods)")
+    for spec in add_methods or ():
+        if spec in mono or spec in multi:
+            raise InputError(None, "--add-method", f"{spec!r} is already listed in preset {preset.name!r}'s methods")
+        req = get_method(spec).requirements
+        mono += [spec] if req.min_cameras <= 1 else []
+        multi += [spec] if req.max_cameras is None or req.max_cameras >= 2 else []
     if methods:  # --method: these specs only, on the preset's tracks for them, else where they fit
         chosen_mono = [m for m in methods if m in mono]
         chosen_multi = [m for m in methods if m in multi]
@@ -110,7 +142,50 @@ def expand_preset(name_or_path: str, methods: list[str] | None = None) -> RunCon
         camera=preset.camera,
         render=preset.render,
         clip_windows=dict(preset.clip_windows),
+        sweeps=preset.sweeps,
     )
+
+
+def one_off_sweep(config: RunConfig, sweep: SweepTable) -> RunConfig:
+    """`config` running only `sweep` (``mocapbench sweep``): its clips, rigs and methods must be the
+    preset's; InputError naming the flag otherwise."""
+    from .config import load_rig
+
+    for key, flag in (("clips", "--clip"), ("rigs", "--rig")):
+        have = getattr(config, key)
+        missing = [n for n in getattr(sweep, key) if n not in have]
+        if missing:
+            raise InputError(None, flag, f"{missing[0]!r} is not one of the preset's {key} ({', '.join(have)})")
+    missing = [m for m in sweep.methods if m not in config.monocular + config.multiview]
+    if missing:
+        raise InputError(None, "--method", f"{missing[0]!r} is not one of the preset's methods")
+    if sweep.factor == "exposure_s" and config.render is None:
+        raise InputError(None, "--factor", f"an exposure sweep films rendered cells; {config.preset!r} renders none")
+    if sweep.factor == "num_cameras":
+        have = len(load_rig(sweep.rigs[0]).cameras)
+        if max(sweep.values) > have:
+            raise InputError(None, "--values", f"rig {sweep.rigs[0]!r} has {have} cameras, got {max(sweep.values):g}")
+    return replace(config, sweeps=(sweep,), main=False)
+
+
+def sweep_reference(config: RunConfig, sweep: SweepTable) -> float:
+    """The swept factor's value at the preset's reference setting: the first observer level's
+    settings, the calibration error the observer table sets (in levels of ``per_unit``), the rig's
+    exposure, all of the rig's cameras."""
+    from .config import load_rig
+
+    reference = config.observers[0]
+    if sweep.factor in ORACLE_FACTORS:
+        return float(getattr(reference, sweep.factor))
+    if sweep.factor == "calibration":
+        unit = sweep.per_unit
+        levels = [getattr(reference, k) / getattr(unit, k) for k in CALIBRATION_PER_UNIT if getattr(unit, k) > 0]
+        return float(max(levels, default=0.0))
+    rigs = sweep.rigs or (config.render.rigs if sweep.factor == "exposure_s" else config.rigs)
+    rig = load_rig(rigs[0], overrides=config.camera)
+    if sweep.factor == "exposure_s":
+        return float(rig.cameras[0].exposure_s)
+    return float(len(rig.cameras))
 
 
 def _render_request(render: RenderRequestTable, seed: int = 0):
@@ -129,7 +204,6 @@ class Job:
     rig: str
     cameras: tuple[int, ...]
     camera_label: str
-    level: str
     seed: int
     method: str
     dataset_dir: str
@@ -141,16 +215,27 @@ class Job:
     observer: str = "oracle"
     memory_limit_gb: float | None = 8.0
     hidden: tuple[str, ...] = ()  # folders the method's sandbox must not see (cache, run folder)
+    # the observer's settings (`bench.results.SETTING_COLUMNS`; NaN where one does not apply)
+    box_px: float = float("nan")
+    noise_px: float = float("nan")
+    dropout: float = float("nan")
+    focal_error_pct: float = float("nan")
+    rotation_error_deg: float = float("nan")
+    translation_error_mm: float = float("nan")
+    sweep: str = ""  # the sweep this run belongs to ("" for the main matrix)
+    sweep_value: float = float("nan")  # the swept setting's value (NaN for the main matrix)
 
 
 def _base_row(job: Job, version: str) -> dict:
     return {
         "track": job.track,
-        "clip": job.clip,
+        "clip_name": job.clip,
         "rig": job.rig,
         "cameras": job.camera_label,
         "observer": job.observer,
-        "level": job.level,
+        **{c: getattr(job, c) for c in SETTING_COLUMNS},
+        "sweep": job.sweep,
+        "sweep_value": job.sweep_value,
         "method": job.method,
         "version": version,
         "seed": job.seed,
@@ -162,7 +247,7 @@ def _failure(job: Job, version: str, reason: str) -> list[dict]:
         dict(
             _base_row(job, version),
             metric="failure_rate",
-            group="all",
+            joint_group="all",
             value=100.0,
             unit="%",
             higher_is_better=False,
@@ -236,7 +321,7 @@ def score_prediction(job: Job, version: str, dataset: Dataset, task, positions_m
         dict(
             base,
             metric=s.metric,
-            group=s.group,
+            joint_group=s.group,
             value=float(s.value),
             unit=s.unit,
             higher_is_better=bool(s.higher_is_better),
@@ -309,7 +394,7 @@ def prepare(
     frames = {"dataset": 0, "observe": 0}
     jobs: list[Job] = []
     rendered_cells = []
-    for clip_name in config.clips:
+    for clip_name in config.clips if config.main else ():
         clip = _clip_ref(config, clip_name)
         for rig_name in config.rigs:
             t0 = time.perf_counter()
@@ -327,7 +412,7 @@ def prepare(
                     obs_path, rig_path = _observations(dataset, oracle, seed, cache)
                     times["observe_s"] += time.perf_counter() - t0
                     frames["observe"] += dataset.num_frames * len(dataset.rig)
-                    batch = _jobs_for(config, dataset, level_label(oracle), seed, obs_path, rig_path, run_dir)
+                    batch = _jobs_for(config, dataset, oracle, seed, obs_path, rig_path, run_dir)
                     jobs += batch
                     submit(batch)
     detections = []  # (seed, dataset folder, detection result or future)
@@ -354,12 +439,104 @@ def prepare(
         obs_path, rig_path, quality = result.result() if pool is not None else result
         rendered_ds = load_dataset(folder)
         quality_rows += _quality_rows(rendered_ds, quality, seed)
-        batch = _jobs_for(config, rendered_ds, MARKER_LEVEL, seed, obs_path, rig_path, run_dir, observer="markers")
+        batch = _jobs_for(config, rendered_ds, None, seed, obs_path, rig_path, run_dir, observer="markers")
         jobs += batch
         submit(batch)
     if pool is not None and detections:
         times["detect_wait_s"] = time.perf_counter() - t1  # the detector ran beside the renders
+    for sweep in config.sweeps:
+        t0 = time.perf_counter()
+        batch = _sweep_jobs(config, sweep, run_dir, cache, client, verify)
+        times["sweeps_s"] = times.get("sweeps_s", 0.0) + time.perf_counter() - t0
+        jobs += batch
+        submit(batch)
     return jobs, {"times": times, "camera_frames": frames}, quality_rows
+
+
+def _sweep_oracle(reference: OracleConfig, sweep: SweepTable, value: float) -> OracleConfig:
+    """The reference observer with the swept factor set to `value`."""
+    if sweep.factor in ORACLE_FACTORS:
+        return replace(reference, **{sweep.factor: float(value)})
+    if sweep.factor == "calibration":
+        return replace(reference, **{k: float(value) * getattr(sweep.per_unit, k) for k in CALIBRATION_PER_UNIT})
+    return reference
+
+
+def camera_subset(n: int, count: int) -> tuple[int, ...]:
+    """`n` of a rig's `count` cameras (in rig order, a ring's cameras around it), evenly spaced:
+    cameras 0, 2, 4, 6 of 8 for n = 4. A pair is a quarter of the rig apart (0 and 2 of 8): two
+    opposite cameras look down one line, and their rays cannot triangulate."""
+    if n == 2 and count >= 4:
+        return (0, count // 4)
+    return tuple(sorted({int(round(k * count / n)) % count for k in range(n)}))
+
+
+def _sweep_jobs(config: RunConfig, sweep: SweepTable, run_dir: Path, cache: Path, client, verify: bool) -> list[Job]:
+    """The method jobs of one sweep: its cells filmed once per value (`bench.sweeps`)."""
+    from .config import load_rig
+
+    rendered = sweep.factor == "exposure_s"
+    clips = sweep.clips or ((config.render.clips or config.clips) if rendered else config.clips)
+    rigs = sweep.rigs or (config.render.rigs if rendered else config.rigs)
+    methods = set(sweep.methods or config.monocular + config.multiview)
+    reference = config.observers[0]
+    jobs: list[Job] = []
+    for clip_name in clips:
+        clip = _clip_ref(config, clip_name)
+        for rig_name in rigs:
+            rig_spec = load_rig(rig_name, overrides=config.camera)
+            for value in sweep.values:
+                observed = _sweep_observations(config, sweep, value, clip, rig_spec, reference, cache, client, verify)
+                for seed, dataset, obs_path, rig_path, oracle in observed:
+                    observer = "oracle" if oracle is not None else "markers"
+                    cells = _jobs_for(
+                        config, dataset, oracle, seed, obs_path, rig_path, run_dir, observer, sweep.label, value
+                    )
+                    for job in cells:
+                        job = _camera_count_job(job, sweep, value, len(dataset.rig), run_dir)
+                        if job is not None and job.method in methods:
+                            jobs.append(job)
+    return jobs
+
+
+def _sweep_observations(config, sweep, value, clip, rig_spec, reference, cache, client, verify):
+    """(seed, dataset, observations, task rig, oracle settings or None for the marker detector) per
+    replicate at one swept value."""
+    if sweep.factor == "exposure_s":  # rendered through cameras with this exposure, marker-observed
+        from .render import build_rendered_datasets
+
+        spec = replace(rig_spec, cameras=tuple(replace(c, exposure_s=float(value)) for c in rig_spec.cameras))
+        requests = [_render_request(config.render, seed) for seed in config.seeds]
+        built = build_rendered_datasets(clip, spec, requests, cache, client=client, verify=verify)
+        for seed, (dataset, _) in zip(config.seeds, built):
+            obs_path, rig_path, _quality = _marker_observations(dataset.path, cache)
+            yield seed, load_dataset(dataset.path), obs_path, rig_path, None
+        return
+    dataset = build_dataset(clip, rig_spec, cache, verify=verify)
+    oracle = _sweep_oracle(reference, sweep, value)
+    for seed in config.seeds:
+        obs_path, rig_path = _observations(dataset, oracle, seed, cache)
+        yield seed, dataset, obs_path, rig_path, oracle
+
+
+def _camera_count_job(job: Job, sweep: SweepTable, value: float, num_cameras: int, run_dir: Path) -> Job | None:
+    """A camera-count sweep runs the multi-view methods on an evenly spaced subset of the rig (its
+    own job id); None where the method's requirements do not fit. Other sweeps keep the job."""
+    if sweep.factor != "num_cameras":
+        return job
+    if job.track != "multi-view":
+        return None
+    cams = camera_subset(int(value), num_cameras)
+    if not get_method(job.method).requirements.fits(len(cams), has_initial_pose=True)[0]:
+        return None
+    job_id = content_key(job.job_id, "cameras", cams)
+    return replace(
+        job,
+        cameras=cams,
+        camera_label=f"{len(cams)} of {num_cameras}",
+        job_id=job_id,
+        predictions_path=str(run_dir / "predictions" / f"{job_id}.npz"),
+    )
 
 
 def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, dict]:
@@ -399,22 +576,18 @@ def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, di
         return obs_path, rig_path, json.loads(quality_path.read_text())
 
 
-def _quality_rows(dataset: Dataset, quality: dict, seed: int) -> list[dict]:
+def _quality_rows(dataset: Dataset, quality: dict, seed: int, sweep: str = "", sweep_value: float = float("nan")):
+    """The detector table's rows (`bench.results.DETECTOR_COLUMNS`) of one detection."""
     base = {
-        "track": "observer",
-        "clip": dataset.clip,
+        "clip_name": dataset.clip,
         "rig": dataset.rig_name,
         "cameras": "all",
         "observer": "markers",
-        "level": MARKER_LEVEL,
-        "method": "markers",
         "version": "1",
         "seed": seed,
-        "group": "all",
-        "higher_is_better": False,
-        "status": "ok",
-        "reason": "",
-        "detail": "",
+        "sweep": sweep,
+        "sweep_value": sweep_value,
+        "joint_group": "all",
     }
     return [
         dict(base, metric=metric, value=float(quality[key]), unit=unit)
@@ -453,13 +626,20 @@ def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path
 def _jobs_for(
     config: RunConfig,
     dataset: Dataset,
-    level: str,
+    oracle: OracleConfig | None,
     seed: int,
     obs_path: Path,
     rig_path: Path,
     run_dir: Path,
     observer: str = "oracle",
+    sweep: str = "",
+    sweep_value: float = float("nan"),
 ) -> list[Job]:
+    """The method jobs of one observation of `dataset`: `oracle`'s settings (None: the marker
+    detector's) and `sweep` / `sweep_value` go into every job (and so into its result rows)."""
+    settings = settings_of(oracle)
+    observed = oracle.as_dict() if oracle is not None else "detector"  # what the job id is keyed by
+    in_sweep = (sweep, sweep_value) if sweep else ()
     n_cams = len(dataset.rig)
     cells: list[tuple[str, tuple[int, ...], str, str]] = []
     mono_cams = [0] if config.monocular_cameras == "first" else list(range(n_cams))
@@ -472,7 +652,7 @@ def _jobs_for(
         ok, _ = get_method(spec).requirements.fits(len(cams), has_initial_pose=True)
         if not ok:
             continue
-        job_id = content_key(track, dataset.key, observer, level, seed, cams, spec)
+        job_id = content_key(track, dataset.key, observer, observed, seed, cams, spec, *in_sweep)
         jobs.append(
             Job(
                 job_id=job_id,
@@ -481,7 +661,6 @@ def _jobs_for(
                 rig=dataset.rig_name,
                 cameras=cams,
                 camera_label=label,
-                level=level,
                 seed=seed,
                 method=spec,
                 dataset_dir=str(dataset.path),
@@ -493,6 +672,9 @@ def _jobs_for(
                 observer=observer,
                 memory_limit_gb=config.memory_limit_gb,
                 hidden=(str(Path(dataset.path).parents[1].resolve()), str(run_dir.resolve())),
+                **settings,
+                sweep=sweep,
+                sweep_value=float(sweep_value),
             )
         )
     return jobs
@@ -547,6 +729,15 @@ def run(
         json.dumps(portable_run_info(info, run_dir), indent=2, sort_keys=True, default=_jsonable) + "\n",
     )
     return df, info
+
+
+def write_sweeps(df, config: RunConfig, run_dir: Path) -> list[Path]:
+    """The sweeps' curve table and breaking points (`bench.sweeps`) into the run folder."""
+    from .sweeps import curves, sweep_summary, write_curves
+
+    references = {sweep.label: sweep_reference(config, sweep) for sweep in config.sweeps}
+    table = curves(df, config.sweeps, references)
+    return write_curves(table, sweep_summary(table, config.sweeps, references), run_dir)
 
 
 def local_cluster(workers: int):
@@ -627,12 +818,15 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
             else:
                 for job in job_list:
                     collect(bar, task, job, run_job(job))
-    rows = quality + rows
     methods_s = time.perf_counter() - t0
     df = results_frame(rows)
     write_results(df, run_dir)
+    write_detector(detector_frame(quality), run_dir)
     write_summary(df, run_dir)
+    if config.sweeps:
+        write_sweeps(df, config, run_dir)
     info = {
+        "schema_version": SCHEMA_VERSION,
         "preset": config.preset,
         "config": asdict(config),
         "config_key": content_key(asdict(config)),

@@ -52,6 +52,8 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.conformance",),
     ("bench.metrics",),
     ("bench.results",),
+    # degradation curves from the results table's sweep rows (bench.sweeps)
+    ("bench.sweeps",),
     # orchestrators: the benchmark matrix and the blind export may import every earlier stage
     ("bench.runner", "bench.blind"),
     # consumers of results (and perf, which times every stage)

@@ -31,6 +31,7 @@ COMMANDS = {
     "render": "bench.cli.render",
     "observe": "bench.cli.observe",
     "run": "bench.cli.run",
+    "sweep": "bench.cli.sweep",
     "export-tasks": "bench.cli.blind",
     "solve-tasks": "bench.cli.blind",
     "score": "bench.cli.blind",

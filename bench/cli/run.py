@@ -15,13 +15,19 @@ def _cmd_run(args) -> int:
     writable_dir(cache_dir(args.cache), "--cache")
     if args.report:
         writable_dir(args.report, "--report")
-    config = expand_preset(args.preset, args.method)
+    config = expand_preset(args.preset, args.method, args.add_method)
     from ..report.terminal import print_leaderboard
 
     df, info = run(
         config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, verify=args.verify
     )
-    print_leaderboard(df)
+    from ..results import read_detector
+
+    print_leaderboard(df, read_detector(args.out))
+    if config.sweeps:
+        from ..report.curves import print_sweeps
+
+        print_sweeps(args.out)
     wall = info["wall_s"]
     print(
         f"{len(info['jobs'])} method runs ({info['failures']} failed) in {wall['total_s']:.1f} s "
@@ -43,8 +49,9 @@ def register_cli(subparsers) -> None:
         description="Expand a preset (scenes/presets/NAME.toml: clips x rigs x observers x seeds x methods) and "
         "run it: datasets and observations are cached by content in $MOCAPBENCH_CACHE (default .mocapbench/), "
         "every method run is isolated (a crash, bad output or time-out becomes failure rows). Writes "
-        "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units), OUT/run.json "
-        "and prints the leaderboard.",
+        "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units; columns in the "
+        "README's Results table), OUT/detector.parquet (the marker detector's quality), OUT/summary.parquet, "
+        "OUT/run.json and prints the leaderboard.",
     )
     p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
     p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")
@@ -72,6 +79,15 @@ def register_cli(subparsers) -> None:
         type=method_spec,
         metavar="SPEC",
         help="run only these methods (repeatable), e.g. --method dlt --method 'lowpass(dlt, 6)'",
+    )
+    p.add_argument(
+        "--add-method",
+        action="append",
+        type=method_spec,
+        metavar="SPEC",
+        help="also run this method (repeatable), beside the preset's, on the tracks whose camera counts its "
+        "requirements fit; not with --method. The run's config then differs from the preset's, so a gate "
+        "baseline of the plain preset will not compare",
     )
     p.add_argument(
         "--verify",

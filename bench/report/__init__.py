@@ -4,7 +4,7 @@
 ``figures/``) and ``leaderboard.html`` (the same, images embedded as data URIs):
 
 - one table per track (monocular, multi-view): methods ranked by the primary metric
-  (MPJPE, mm, mean over clips, rigs, observer levels and replicates) with its 95 %
+  (MPJPE, mm, mean over clips, rigs, observer settings and replicates) with its 95 %
   bootstrap interval, ranks as the ranges the intervals allow, every column with its unit
   and interval, the best mean per column marked, and the stability column (median over
   cells of the replicate SD of MPJPE, mm);
@@ -12,7 +12,10 @@
 - plots: a joint coordinate over time for the truth and each method at several box
   sizes d (as the seed's Figure 3), the error spectrum per method (where jitter and
   wobble live), bar charts of the artefact metrics per observer with interval error bars;
-- "worst moments": the largest pops with clip, time and joint.
+- "worst moments": the largest pops with clip, time and joint;
+- sweeps (a preset's ``[[sweeps]]``, `bench.sweeps`): one figure per swept factor (each metric
+  against the factor, one line per method, interval bands) and per method its breaking point
+  and slope near the reference.
 
 Modules by output: `sections` (the report as data), `markdown`, `html`, `plots` (figures),
 `terminal` (the boards `mocapbench run` prints). The report reads a run folder through
@@ -21,10 +24,12 @@ Modules by output: `sections` (the report as data), `markdown`, `html`, `plots` 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 from ..atomic import atomic_path, atomic_write_text
-from ..results import load_run, summarize
+from ..results import load_run, read_detector, summarize
+from .curves import read_sweep_tables, sweep_figures, sweep_tables
 from .html import render_html
 from .markdown import render_markdown
 from .plots import (
@@ -59,10 +64,15 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
     out = Path(out_dir)
     summary = summarize(df)
     figures = report_figures(info, summary)
+    curve_table, sweep_summary = read_sweep_tables(run_dir)  # the sweeps' curves and breaking points
+    if curve_table is not None:
+        figures = list(figures) + sweep_figures(curve_table)
     for fig in figures:
         with atomic_path(out / "figures" / f"{fig.name}.png") as tmp:
             tmp.write_bytes(fig.png)
-    report = report_content(df, info, summary, figures)
+    report = report_content(df, info, summary, figures, read_detector(run_dir))
+    if sweep_summary is not None:
+        report = replace(report, tables=report.tables + tuple(sweep_tables(sweep_summary)))
     md_path, html_path = out / "leaderboard.md", out / "leaderboard.html"
     atomic_write_text(md_path, render_markdown(report))
     atomic_write_text(html_path, render_html(report))
