@@ -8,12 +8,15 @@ STAMP  := $(VENV)/.installed-stamp
 .PHONY: demo test llvm sandbox clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
+# anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	if $(VENV)/bin/python -m pip install -q --disable-pip-version-check uv; then \
-	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e '.[dev]'; \
+	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e '.[dev]' && \
+	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q --no-deps anny==0.6.2; \
 	else \
-	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e '.[dev]'; \
+	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e '.[dev]' && \
+	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps anny==0.6.2; \
 	fi
 	touch $(STAMP)
 

@@ -139,7 +139,7 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     """Score ``task_dir/predictions`` as method `method` of `preset` into run_dir; returns the table."""
     from .plugins import get_method, values_problem
     from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results, write_summary
-    from .runner import _failure, _versions, save_npz_atomic, score_prediction
+    from .runner import _failure, _versions, config_record, save_npz_atomic, score_prediction
     from .sealed import read_prediction
 
     root, run = Path(task_dir), Path(run_dir)
@@ -181,8 +181,8 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     info = {
         "schema_version": SCHEMA_VERSION,
         "preset": config.preset,
-        "config": asdict(config),
-        "config_key": content_key(asdict(config)),
+        "config": config_record(config),
+        "config_key": content_key(config_record(config)),
         "versions": _versions(),
         "submission": str(root),
         "wall_s": {"total_s": time.perf_counter() - t0},

@@ -70,6 +70,9 @@ Preset file
     noise_px = [0.0, 1.0]            #   noise_px is a list: one observer per noise level)
     [run]
     replicates = 3                   # runs per cell, seeds 0 .. 2 (or seeds = [0, 7, 9])
+    [render]                         # optional: cells also rendered, and who watches their frames
+    rigs = ["stereo"]
+    observers = ["markers", "noisy-centroid(sigma_px=0.5)"]  # frame observers (default ["markers"])
 
 Scene file
 ----------
@@ -80,9 +83,12 @@ tables override any ``[render]`` key.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import difflib
+import json
 import math
+import re
 import tomllib
 import types
 import typing
@@ -577,6 +583,95 @@ class MarkerDetectorSettings:
         return parse(cls, raw, path, prefix)
 
 
+# ---- observer specs ------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ObserverSpec:
+    """An observer named with its settings, as a preset or the command line writes it:
+    ``markers``, ``noisy-centroid(sigma_px=0.5, channel="id")`` (`parse_observer_spec`).
+
+    name: the registry name (entry-point group ``mocapbench.observers``) or ``package.module:Class``;
+    settings: (key, value) pairs in the order written, validated later against the observer's
+    settings dataclass (`bench.observe.registry.get_observer`)."""
+
+    name: str
+    settings: tuple[tuple[str, Any], ...] = ()
+
+    def __str__(self) -> str:
+        return observer_label(self.name, dict(self.settings))
+
+
+def _spec_value(value: Any) -> str:
+    """A setting's value as a spec writes it: TOML spelling (true/false, double-quoted strings)."""
+    return json.dumps(value) if isinstance(value, (str, bool, list, tuple)) else repr(value)
+
+
+def observer_label(name: str, settings: dict) -> str:
+    """``name`` or ``name(key=value, ...)``: the label of an observer and the settings it sets."""
+    if not settings:
+        return name
+    return f"{name}({', '.join(f'{k}={_spec_value(v)}' for k, v in settings.items())})"
+
+
+_OBSERVER_SPEC = re.compile(r"^\s*([A-Za-z0-9_.:\-]+)\s*(?:\((.*)\))?\s*$", re.S)
+
+
+def _literal(node: ast.expr) -> Any:
+    if isinstance(node, ast.Name) and node.id in ("true", "false"):  # TOML's spelling
+        return node.id == "true"
+    return ast.literal_eval(node)
+
+
+def parse_observer_spec(text: str) -> ObserverSpec:
+    """``NAME`` or ``NAME(key=value, ...)`` (values are numbers, quoted strings, true/false or lists
+    of them) as an `ObserverSpec`; ValueError with the cause when it does not parse."""
+    match = _OBSERVER_SPEC.match(text) if isinstance(text, str) else None
+    if not match:
+        raise ValueError(f"cannot parse observer spec {text!r} (expected NAME or NAME(key=value, ...))")
+    name, args = match.group(1), match.group(2)
+    if args is None or not args.strip():
+        return ObserverSpec(name)
+    try:
+        call = ast.parse(f"_({args})", mode="eval").body
+    except SyntaxError:
+        raise ValueError(f"cannot parse the settings of {text!r} (expected NAME(key=value, ...))") from None
+    if not isinstance(call, ast.Call) or call.args or any(k.arg is None for k in call.keywords):
+        raise ValueError(f"{text!r}: an observer's settings are named, as key=value")
+    settings = []
+    for keyword in call.keywords:
+        try:
+            settings.append((keyword.arg, _literal(keyword.value)))
+        except (ValueError, TypeError, SyntaxError):
+            raise ValueError(
+                f"{text!r}: {keyword.arg}: expected a number, a quoted string, true/false or a list of them"
+            ) from None
+    return ObserverSpec(name, tuple(settings))
+
+
+def _observer_specs(specs: tuple) -> tuple:
+    labels = []
+    for i, text in enumerate(specs):
+        try:
+            labels.append(str(parse_observer_spec(text)))
+        except ValueError as exc:
+            _fail(f"[{i}]", str(exc))
+        if labels[-1] in labels[:-1]:
+            _fail(f"[{i}]", f"{text!r} is listed twice")
+    return specs
+
+
+#: The frame observers of a rendered cell when a preset's [render] table names none.
+DEFAULT_FRAME_OBSERVERS = ("markers",)
+ObserverSpecs = Annotated[tuple[Name, ...], Field(min_length=1), AfterValidator(_observer_specs)]
+
+
+def settings_dataclass(cls):
+    """Decorate an observer's settings class: frozen and validated like every settings table here
+    (unknown keys rejected with a "did you mean", strict types with `Float`, `Int`, `Bool`, `Str`)."""
+    return dataclass(frozen=True, config=_CONFIG)(cls)
+
+
 # ---- scenes and render settings ------------------------------------------------------------------
 
 BACKENDS = ("mitsuba", "raster")
@@ -797,13 +892,15 @@ class RunTable:
 
 @dataclass(frozen=True, config=_CONFIG)
 class RenderRequestTable:
-    """A preset's ``[render]``: which (rig, clip) datasets are also rendered and marker-observed, how."""
+    """A preset's ``[render]``: which (rig, clip) datasets are also rendered, how, and which frame
+    observers (specs, `parse_observer_spec`) watch every rendered dataset."""
 
     rigs: OptionalNames = ()  # of these rigs (default: none rendered unless listed)
     clips: OptionalNames = ()  # ... and these clips (default: all of the preset's)
     scene: Name = "studio"  # scenes/<scene>.toml
     preset: Name = "quick"  # its [render.<preset>] settings
     overrides: RenderPatch = RenderPatch()
+    observers: ObserverSpecs = DEFAULT_FRAME_OBSERVERS  # registry names with settings: "markers", "x(k=1.5)"
 
 
 ClipWindow = tuple[Annotated[Float, Field(ge=0, le=1e5)], Annotated[Float, Field(ge=0, le=1e5)]]

@@ -1,7 +1,8 @@
 """The benchmark run: a preset expanded into a matrix, every stage cached, one results table.
 
-Matrix: clips x rigs x observers (every combination of the preset's box sizes and noise
-levels) x seeds x methods. A method runs where its requirements fit: the **monocular**
+Matrix: clips x rigs x observers (the oracle at every combination of the preset's box sizes and
+noise levels; on rendered cells, every frame observer of ``[render] observers``, loaded from the
+registry `bench.observe.registry`) x seeds x methods. A method runs where its requirements fit: the **monocular**
 track gives it one camera of each rig (the first, or each in turn:
 ``[methods] monocular_cameras``), the **multi-view** track all cameras of each rig with
 two or more.
@@ -13,8 +14,8 @@ garbage or a run past ``time_limit_s`` becomes a failure row with the reason; th
 
 Output in the run folder: ``results.parquet`` and ``results.csv`` (one row per job x metric x
 joint group, sorted, so the same seed and inputs give byte-identical tables; columns in
-`bench.results.RESULT_COLUMNS`), ``detector.parquet`` and ``detector.csv`` (the marker
-detector's quality per rendered cell and replicate), ``summary.parquet``
+`bench.results.RESULT_COLUMNS`), ``detector.parquet`` and ``detector.csv`` (each frame
+observer's quality per rendered cell and replicate), ``summary.parquet``
 and ``summary.csv`` (per track, observer, method, metric and joint group: mean, 95 % interval,
 replicate spread; `bench.results`), ``run.json``
 (expanded config, versions, wall time per stage, the jobs) and ``predictions/<job>.npz``
@@ -50,7 +51,7 @@ from .dataset import Dataset, build_dataset, cache_dir, content_key, load_datase
 from .errors import InputError
 from .metrics import MetricContext, evaluate
 from .motion.catalog import find_clip
-from .observe import Observations, observe_positions
+from .observe import FrameSource, Observations, OracleObserver, TruthSource, get_observer
 from .plugins import get_method, make_task, values_problem
 from .results import (
     MARKER_QUALITY,
@@ -80,7 +81,7 @@ class RunConfig:
     time_limit_s: float = 60.0
     memory_limit_gb: float = 8.0  # address space of a method's process (RLIMIT_AS)
     camera: CameraPatch = CameraPatch()  # the preset's overrides of every camera
-    render: RenderRequestTable | None = None  # which cells are also rendered and marker-observed, how
+    render: RenderRequestTable | None = None  # which cells are also rendered, how, and their frame observers
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
     sweeps: tuple[SweepTable, ...] = ()  # degradation curves (bench.sweeps), beside the main matrix
     main: bool = True  # run the main matrix (False: the sweeps only, `mocapbench sweep`)
@@ -128,6 +129,20 @@ def expand_preset(
                 get_method(spec)  # unknown methods and bad arguments fail now, naming the preset's field
             except InputError as exc:
                 raise InputError(preset.path, f"methods.{track}[{i}]", f"{spec!r}: {exc.cause}") from None
+    labels: list[str] = []
+    for i, spec in enumerate(preset.render.observers if preset.render is not None else ()):
+        observer = get_observer(spec, preset.path, f"render.observers[{i}]")  # unknown names and settings fail now
+        labels.append(observer.label)
+        if labels[-1] in labels[:-1]:
+            raise InputError(
+                preset.path, f"render.observers[{i}]", f"{spec!r} is {labels[-1]!r}, listed twice (with its defaults)"
+            )
+        if observer.needs != "frames":
+            raise InputError(
+                preset.path,
+                f"render.observers[{i}]",
+                f"{spec!r} observes the ground truth, not the frames (oracle levels go in [observer])",
+            )
     return RunConfig(
         preset=preset.name,
         clips=preset.clips,
@@ -144,6 +159,11 @@ def expand_preset(
         clip_windows=dict(preset.clip_windows),
         sweeps=preset.sweeps,
     )
+
+
+def config_record(config: RunConfig) -> dict:
+    """The config as run.json records it and as its key (``config_key``) is computed: every field."""
+    return asdict(config)
 
 
 def one_off_sweep(config: RunConfig, sweep: SweepTable) -> RunConfig:
@@ -383,9 +403,10 @@ def prepare(
 
     Oracle cells come first, then the rendered ones: one rendered dataset per replicate (the
     path tracer's sample seed and the sensor noise are the replicate's; Dask shards when
-    `client` is given), each observed by the marker detector. ``submit(jobs)`` is called with
-    each batch of jobs as soon as its inputs exist, so an executor runs the oracle cells'
-    methods while the frames render; with a process ``pool`` the detector runs there too.
+    `client` is given), each observed by every frame observer of ``[render] observers``.
+    ``submit(jobs)`` is called with each batch of jobs as soon as its inputs exist, so an executor
+    runs the oracle cells' methods while the frames render; with a process ``pool`` the frame
+    observers run there too.
     """
     from .config import load_rig
 
@@ -415,7 +436,8 @@ def prepare(
                     batch = _jobs_for(config, dataset, oracle, seed, obs_path, rig_path, run_dir)
                     jobs += batch
                     submit(batch)
-    detections = []  # (seed, dataset folder, detection result or future)
+    detections = []  # (seed, observer spec, dataset folder, detection result or future)
+    frame_observers = config.render.observers if config.render is not None else ()
     for clip, rig_spec in rendered_cells:
         from .render import build_rendered_datasets
 
@@ -427,19 +449,23 @@ def prepare(
             times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
             frames["render"] = frames.get("render", 0) + rendered["rendered"]
             frames["detect"] = frames.get("detect", 0) + rendered_ds.num_frames * len(rendered_ds.rig)
-            if pool is not None:
-                detections.append((seed, rendered_ds.path, pool.submit(_marker_observations, rendered_ds.path, cache)))
-            else:
-                t1 = time.perf_counter()
-                detections.append((seed, rendered_ds.path, _marker_observations(rendered_ds.path, cache)))
-                times["detect_s"] = times.get("detect_s", 0.0) + time.perf_counter() - t1
+            for spec in frame_observers:
+                if pool is not None:
+                    future = pool.submit(_frame_observations, rendered_ds.path, cache, spec, seed)
+                    detections.append((seed, spec, rendered_ds.path, future))
+                else:
+                    t1 = time.perf_counter()
+                    result = _frame_observations(rendered_ds.path, cache, spec, seed)
+                    detections.append((seed, spec, rendered_ds.path, result))
+                    times["detect_s"] = times.get("detect_s", 0.0) + time.perf_counter() - t1
     quality_rows: list[dict] = []
     t1 = time.perf_counter()
-    for seed, folder, result in detections:
+    for seed, spec, folder, result in detections:
         obs_path, rig_path, quality = result.result() if pool is not None else result
         rendered_ds = load_dataset(folder)
-        quality_rows += _quality_rows(rendered_ds, quality, seed)
-        batch = _jobs_for(config, rendered_ds, None, seed, obs_path, rig_path, run_dir, observer="markers")
+        observer = get_observer(spec)
+        quality_rows += _quality_rows(rendered_ds, quality, seed, observer)
+        batch = _jobs_for(config, rendered_ds, None, seed, obs_path, rig_path, run_dir, observer=observer.label)
         jobs += batch
         submit(batch)
     if pool is not None and detections:
@@ -487,8 +513,7 @@ def _sweep_jobs(config: RunConfig, sweep: SweepTable, run_dir: Path, cache: Path
             rig_spec = load_rig(rig_name, overrides=config.camera)
             for value in sweep.values:
                 observed = _sweep_observations(config, sweep, value, clip, rig_spec, reference, cache, client, verify)
-                for seed, dataset, obs_path, rig_path, oracle in observed:
-                    observer = "oracle" if oracle is not None else "markers"
+                for seed, dataset, obs_path, rig_path, oracle, observer in observed:
                     cells = _jobs_for(
                         config, dataset, oracle, seed, obs_path, rig_path, run_dir, observer, sweep.label, value
                     )
@@ -500,23 +525,24 @@ def _sweep_jobs(config: RunConfig, sweep: SweepTable, run_dir: Path, cache: Path
 
 
 def _sweep_observations(config, sweep, value, clip, rig_spec, reference, cache, client, verify):
-    """(seed, dataset, observations, task rig, oracle settings or None for the marker detector) per
-    replicate at one swept value."""
-    if sweep.factor == "exposure_s":  # rendered through cameras with this exposure, marker-observed
+    """(seed, dataset, observations, task rig, oracle settings or None for a frame observer, the
+    observer's label) per replicate (and frame observer) at one swept value."""
+    if sweep.factor == "exposure_s":  # rendered through cameras with this exposure, seen by the frame observers
         from .render import build_rendered_datasets
 
         spec = replace(rig_spec, cameras=tuple(replace(c, exposure_s=float(value)) for c in rig_spec.cameras))
         requests = [_render_request(config.render, seed) for seed in config.seeds]
         built = build_rendered_datasets(clip, spec, requests, cache, client=client, verify=verify)
         for seed, (dataset, _) in zip(config.seeds, built):
-            obs_path, rig_path, _quality = _marker_observations(dataset.path, cache)
-            yield seed, load_dataset(dataset.path), obs_path, rig_path, None
+            for spec in config.render.observers:
+                obs_path, rig_path, _quality = _frame_observations(dataset.path, cache, spec, seed)
+                yield seed, load_dataset(dataset.path), obs_path, rig_path, None, get_observer(spec).label
         return
     dataset = build_dataset(clip, rig_spec, cache, verify=verify)
     oracle = _sweep_oracle(reference, sweep, value)
     for seed in config.seeds:
         obs_path, rig_path = _observations(dataset, oracle, seed, cache)
-        yield seed, dataset, obs_path, rig_path, oracle
+        yield seed, dataset, obs_path, rig_path, oracle, OracleObserver.name
 
 
 def _camera_count_job(job: Job, sweep: SweepTable, value: float, num_cameras: int, run_dir: Path) -> Job | None:
@@ -540,22 +566,29 @@ def _camera_count_job(job: Job, sweep: SweepTable, value: float, num_cameras: in
 
 
 def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, dict]:
-    """Detector observations of a rendered dataset (cached by dataset and detector settings),
-    the rig a method is handed (the true calibration) and the detector's quality figures.
-    Takes the dataset's folder, so a pool worker can run it. Built under the entry's lock; cached
-    files that do not read whole or do not fit the dataset are detected again."""
+    """The marker detector's observations of a rendered dataset (`_frame_observations`)."""
+    return _frame_observations(dataset_dir, cache, "markers", 0)
+
+
+def _frame_observations(dataset_dir: Path, cache: Path, spec: str, seed: int) -> tuple[Path, Path, dict]:
+    """A frame observer's observations of a rendered dataset (cached by dataset, observer, version,
+    settings and seed), the rig a method is handed and the observer's quality figures against the
+    truth. The observer sees only the folder's calibration and frames (`FrameSource`); the runner
+    scores it against gt.npz afterwards. Takes the dataset's folder and the spec, so a pool worker
+    can run it. Built under the entry's lock; cached files that do not read whole or do not fit the
+    dataset are observed again. An observer whose observations break the contract's shapes or
+    joint order is an `InputError` naming it."""
     from .atomic import CorruptFileError, locked
     from .dataset import note_rebuild
-    from .observe.markers import MarkerDetectorSettings, detect_dataset, marker_quality
     from .observe.oracle import check_cached_observations
 
+    observer = get_observer(spec)
     dataset = load_dataset(dataset_dir)
-    settings = MarkerDetectorSettings()
-    key = content_key("markers", "2", dataset.key, asdict(settings))
+    key = content_key("observations", observer.name, observer.version, dataset.key, observer.settings_dict(), seed)
     folder = cache / "observations"
-    obs_path = folder / f"{dataset.clip}-{dataset.rig_name}-markers-{key}.npz"
+    obs_path = folder / f"{dataset.clip}-{dataset.rig_name}-{observer.name}-{key}.npz"
     rig_path, quality_path = folder / f"{key}-task-rig.json", folder / f"{key}-quality.json"
-    with locked(obs_path):  # one process detects, the others wait and read it
+    with locked(obs_path):  # one process observes, the others wait and read it
         if obs_path.exists() and rig_path.exists() and quality_path.exists():
             try:
                 check_cached_observations(obs_path, rig_path, dataset)
@@ -568,32 +601,51 @@ def _marker_observations(dataset_dir: Path, cache: Path) -> tuple[Path, Path, di
                 raise CorruptFileError(quality_path, None, "not a table of quality figures")
             except InputError as exc:
                 note_rebuild(obs_path, exc)
-        obs = detect_dataset(dataset.path, settings)
-        save_calibration_json(dataset.rig, rig_path)
-        quality = marker_quality(obs, dataset)
+        obs = observer.observe(FrameSource.from_folder(dataset.path), seed)
+        expected = (dataset.num_frames, len(dataset.rig), dataset.skeleton.num_joints)
+        if not isinstance(obs, Observations) or obs.uv_px.shape[:3] != expected:
+            got = obs.uv_px.shape if isinstance(obs, Observations) else type(obs).__name__
+            raise InputError(
+                None, f"observer '{observer.label}'", f"observations are {got}, expected {expected} + (2,)"
+            )
+        if obs.joint_names != dataset.skeleton.joint_names:
+            raise InputError(None, f"observer '{observer.label}'", "observations are not in the canonical joint order")
+        save_calibration_json(observer.task_rig(dataset.rig, seed, dataset.clip), rig_path)
+        quality = observer.quality(obs, dataset) or {}
         atomic_write_text(quality_path, json.dumps(quality, sort_keys=True, default=_jsonable))
         obs.save_npz(obs_path)  # written last: its presence means all three are complete
         return obs_path, rig_path, json.loads(quality_path.read_text())
 
 
-def _quality_rows(dataset: Dataset, quality: dict, seed: int, sweep: str = "", sweep_value: float = float("nan")):
-    """The detector table's rows (`bench.results.DETECTOR_COLUMNS`) of one detection."""
+#: Detector figures that stand in for a `MARKER_QUALITY` figure an observer does not report: the
+#: miss and false-report rates against the capsule visibility where the render's own marker
+#: visibility (the marker detector's) is not there.
+_QUALITY_STAND_INS = {"render_miss_pct": "miss_pct", "render_false_report_pct": "false_report_pct"}
+
+
+def _quality_rows(
+    dataset: Dataset, quality: dict, seed: int, observer=None, sweep: str = "", sweep_value: float = float("nan")
+):
+    """The detector table's rows (`bench.results.DETECTOR_COLUMNS`) of one detection by `observer`
+    (an `Observer`; None: the marker detector)."""
+    observer = observer if observer is not None else get_observer("markers")
     base = {
         "clip_name": dataset.clip,
         "rig": dataset.rig_name,
         "cameras": "all",
-        "observer": "markers",
-        "version": "1",
+        "observer": observer.label,
+        "version": observer.version,
         "seed": seed,
         "sweep": sweep,
         "sweep_value": sweep_value,
         "joint_group": "all",
     }
-    return [
-        dict(base, metric=metric, value=float(quality[key]), unit=unit)
-        for metric, (key, unit) in MARKER_QUALITY.items()
-        if key in quality
-    ]
+    rows = []
+    for metric, (key, unit) in MARKER_QUALITY.items():
+        key = key if key in quality else _QUALITY_STAND_INS.get(key, key)
+        if key in quality:
+            rows.append(dict(base, metric=metric, value=float(quality[key]), unit=unit))
+    return rows
 
 
 def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path) -> tuple[Path, Path]:
@@ -615,11 +667,10 @@ def _observations(dataset: Dataset, oracle: OracleConfig, seed: int, cache: Path
                 return obs_path, rig_path
             except InputError as exc:
                 note_rebuild(obs_path, exc)
-        result = observe_positions(
-            dataset.positions_m, dataset.times_s, dataset.rig, dataset.skeleton, oracle, seed, dataset.clip
-        )
-        save_calibration_json(result.task_rig, rig_path)
-        result.observations.save_npz(obs_path)  # written last: its presence means both are complete
+        observer = OracleObserver(oracle)
+        observations = observer.observe(TruthSource.from_dataset(dataset), seed)
+        save_calibration_json(observer.task_rig(dataset.rig, seed, dataset.clip), rig_path)
+        observations.save_npz(obs_path)  # written last: its presence means both are complete
     return obs_path, rig_path
 
 
@@ -635,8 +686,9 @@ def _jobs_for(
     sweep: str = "",
     sweep_value: float = float("nan"),
 ) -> list[Job]:
-    """The method jobs of one observation of `dataset`: `oracle`'s settings (None: the marker
-    detector's) and `sweep` / `sweep_value` go into every job (and so into its result rows)."""
+    """The method jobs of one observation of `dataset` by `observer` (its label): `oracle`'s settings
+    (None: a frame observer's, which the label names) and `sweep` / `sweep_value` go into every job
+    (and so into its result rows)."""
     settings = settings_of(oracle)
     observed = oracle.as_dict() if oracle is not None else "detector"  # what the job id is keyed by
     in_sweep = (sweep, sweep_value) if sweep else ()
@@ -828,8 +880,8 @@ def _run_stages(config: RunConfig, run_dir: Path, cache: Path, jobs: int, client
     info = {
         "schema_version": SCHEMA_VERSION,
         "preset": config.preset,
-        "config": asdict(config),
-        "config_key": content_key(asdict(config)),
+        "config": config_record(config),
+        "config_key": content_key(config_record(config)),
         "versions": _versions(),
         "cache": str(cache),
         "wall_s": {**prep["times"], "methods_s": methods_s, "total_s": time.perf_counter() - wall0},

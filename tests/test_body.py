@@ -17,6 +17,8 @@ from bench.render.errors import RenderError
 
 BENCH = Path(__file__).resolve().parents[1] / "bench"
 
+STUDIO_MARKER_FACTOR = load_scene().markers.radius_factor  # the scene file's value
+
 
 def _imports(path: Path) -> set[str]:
     """Absolute names of the bench modules a file imports (top level or inside functions)."""
@@ -54,7 +56,7 @@ def test_capsules_and_mesh_share_radii():
     from bench.motion.deepmimic import clip_paths, read_deepmimic
 
     walk = to_canonical(read_deepmimic(clip_paths()["walk"]))
-    body = BodyModel(walk.skeleton)
+    body = BodyModel(walk.skeleton, marker_radius_factor=STUDIO_MARKER_FACTOR)
     np.testing.assert_array_equal(body.radii_m, bone_radii_m(walk.skeleton))
     assert body.marker_rgb.shape == (walk.skeleton.num_joints, 3)
     np.testing.assert_array_equal(body.marker_rgb, marker_colors(walk.skeleton.num_joints))

@@ -325,6 +325,8 @@ def clip_case(id, text, says=None, via="clips") -> Case:
     if via == "clips":
         argv = ("clips", "--export", "{tmp}/bad.bvh", "{tmp}/out/clip.bvh")
         files["out/.keep"] = ""
+    elif via == "render":
+        argv = ("render", "--clip", "{tmp}/bad.bvh", "--rig", "mono-front", "--cache", "{tmp}/cache")
     else:
         argv = (
             "observe",
@@ -354,6 +356,7 @@ CLIP_CASES = [
     clip_case("no-motion-section", bvh()[: bvh().index("MOTION")].replace("\nMOTION", "")),
     clip_case("nan-in-motion", bvh(rows=GOOD_ROWS[:2] + ["2.0 nan 0.0 0.0 0.0 0.0 0.0 0.0 0.0"]), via="observe"),
     clip_case("frame-time-1e7", bvh(frame_time="1e7"), "Frame Time", via="observe"),
+    clip_case("one-frame", bvh(frames=1, rows=GOOD_ROWS[:1]), "1 frame", via="render"),
 ]
 
 

@@ -18,6 +18,8 @@ from bench.render.errors import RenderError
 #: The studio scene file: every backend takes its scene values from it.
 STUDIO = load_scene("studio")
 
+STUDIO_MARKER_FACTOR = load_scene().markers.radius_factor  # the scene file's value
+
 
 def dark_scene():
     """The studio without lights, environment or floor, body black: only the markers emit."""
@@ -94,7 +96,7 @@ def test_body_parts_and_pose(walk_canonical):
     import trimesh
 
     sk = walk_canonical.skeleton
-    body = BodyModel(sk)
+    body = BodyModel(sk, marker_radius_factor=STUDIO_MARKER_FACTOR)
     kinds = [p.kind for p in body.parts]
     assert kinds.count("marker") == sk.num_joints and kinds.count("head") == 1 and kinds.count("foot") == 2
     assert [p.part_id for p in body.parts] == list(range(1, len(body.parts) + 1))
@@ -116,7 +118,7 @@ def test_body_parts_and_pose(walk_canonical):
 
 
 def test_body_rejects_bad_pose(walk_canonical):
-    body = BodyModel(walk_canonical.skeleton)
+    body = BodyModel(walk_canonical.skeleton, marker_radius_factor=STUDIO_MARKER_FACTOR)
     bad = walk_canonical.positions_m[0].copy()
     bad[3, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
@@ -205,7 +207,7 @@ def test_depth_is_camera_z(grid_render, thin_body):
 def test_in_place_update_matches_fresh_scene(walk_canonical):
     from bench.render.mitsuba_backend import MitsubaRenderer
 
-    body = BodyModel(walk_canonical.skeleton)
+    body = BodyModel(walk_canonical.skeleton, marker_radius_factor=STUDIO_MARKER_FACTOR)
     cam = Camera.look_at("c", [2.5, 1.3, 3.2], [0.0, 0.9, 0.0], intrinsics_from_fov(50, 64, 48), 64, 48)
     p1, p2 = walk_canonical.positions_m[3], walk_canonical.positions_m[17]
     moved = MitsubaRenderer(cam, body, scene=STUDIO, spp=16, positions_m=p1)
@@ -335,7 +337,7 @@ def test_raster_projection_and_depth(raster_cls, thin_body):
 def test_silhouette_iou_mitsuba_vs_raster(raster_cls, walk_canonical):
     from bench.render.mitsuba_backend import MitsubaRenderer
 
-    body = BodyModel(walk_canonical.skeleton)
+    body = BodyModel(walk_canonical.skeleton, marker_radius_factor=STUDIO_MARKER_FACTOR)
     cam = Camera.look_at("c", [2.6, 1.4, 3.0], [0.0, 0.9, 0.0], intrinsics_from_fov(45, 96, 72), 96, 72)
     pose = walk_canonical.positions_m[10]
     mit = MitsubaRenderer(cam, body, scene=STUDIO, spp=4, positions_m=pose).render(pose)

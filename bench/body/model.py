@@ -175,11 +175,14 @@ class BodyModel:
     with joints named like the canonical ones for the default radii).
     radii_m: float[B] capsule radius per ``skeleton.bones``, m (default
     `bench.body.capsules.bone_radii_m`).
-    marker_radius_factor: marker radius / largest radius of the bones meeting at its joint.
-    marker_radius_m: optional float or float[J] marker radii, m, overriding the factor.
+    marker_radius_factor: marker radius / largest radius of the bones meeting at its joint (the
+    scene file's ``[markers] radius_factor``: no second default here).
+    marker_radius_m: optional float or float[J] marker radii, m, instead of the factor.
     """
 
-    def __init__(self, skeleton: Skeleton, radii_m=None, marker_radius_factor: float = 1.25, marker_radius_m=None):
+    def __init__(
+        self, skeleton: Skeleton, radii_m=None, *, marker_radius_factor: float | None = None, marker_radius_m=None
+    ):
         self.skeleton = skeleton
         bones = np.asarray(skeleton.bones, dtype=np.int64)
         self.bones = bones
@@ -194,6 +197,8 @@ class BodyModel:
         incident = np.zeros(j_n)
         np.maximum.at(incident, bones[:, 0], radii)
         np.maximum.at(incident, bones[:, 1], radii)
+        if (marker_radius_factor is None) == (marker_radius_m is None):
+            raise TypeError("give marker_radius_factor (the scene's [markers] radius_factor) or marker_radius_m")
         if marker_radius_m is None:
             if not marker_radius_factor > 0:
                 raise ValueError(f"marker_radius_factor must be > 0, got {marker_radius_factor}")

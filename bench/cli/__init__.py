@@ -28,6 +28,8 @@ COMMANDS = {
     "metrics": "bench.cli.metrics",
     "methods": "bench.cli.methods",
     "check-plugin": "bench.cli.methods",
+    "observers": "bench.cli.observers",
+    "check-observer": "bench.cli.observers",
     "render": "bench.cli.render",
     "observe": "bench.cli.observe",
     "run": "bench.cli.run",

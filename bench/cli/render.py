@@ -38,8 +38,11 @@ def _cmd_render(args) -> int:
     if args.backend:
         settings["backend"] = args.backend
     request = RenderRequest(scene=args.scene, preset=args.preset, overrides=settings, seed=args.seed)
+    request.resolve()  # a bad scene or setting fails now, naming its file and field
+    clip = find_clip(args.clip)
+    clip.load()  # a bad clip file fails now, before anything is written to the cache
     t0 = time.perf_counter()
-    dataset, timing = build_rendered_dataset(find_clip(args.clip), rig_spec, request, args.cache)
+    dataset, timing = build_rendered_dataset(clip, rig_spec, request, args.cache)
     wall = time.perf_counter() - t0
     n = timing["rendered"]
     rate = f"{n / timing['render_s']:.2f} camera-frames/s" if n else "nothing to render (cached)"

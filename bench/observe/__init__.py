@@ -21,3 +21,19 @@ __all__ = [
 from .markers import MarkerDetectorSettings, detect_blobs, detect_dataset, marker_quality  # noqa: E402
 
 __all__ += ["MarkerDetectorSettings", "detect_blobs", "detect_dataset", "marker_quality"]
+
+from .base import FrameSource, MarkerObserver, NoSettings, Observer, OracleObserver, TruthSource  # noqa: E402
+from .registry import ENTRY_POINT_GROUP, ObserverLoadError, available_observers, get_observer  # noqa: E402
+
+__all__ += [
+    "ENTRY_POINT_GROUP",
+    "FrameSource",
+    "MarkerObserver",
+    "NoSettings",
+    "ObserverLoadError",
+    "Observer",
+    "OracleObserver",
+    "TruthSource",
+    "available_observers",
+    "get_observer",
+]

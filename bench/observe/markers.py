@@ -485,7 +485,7 @@ def rendered_marker_visibility(dataset, min_pixels: int = 1) -> np.ndarray:
     from ..body import BodyModel
     from ..render.exr import read_exr
 
-    ids = BodyModel(dataset.skeleton).marker_part_ids.astype(np.int64)
+    ids = BodyModel(dataset.skeleton, marker_radius_m=1.0).marker_part_ids.astype(np.int64)  # ids only
     folder = Path(dataset.path)
     out = np.zeros(dataset.visible.shape, dtype=bool)
     lookup = np.zeros(int(ids.max()) + 1, dtype=np.int64)

@@ -1,0 +1,88 @@
+"""``mocapbench observers`` and ``mocapbench check-observer``: the observer registry and its
+conformance check."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import InputError
+from ..observe.registry import ENTRY_POINT_GROUP, ObserverLoadError, available_observers, get_observer, observer_class
+
+
+def _observer_spec(text: str) -> str:
+    """`check-observer`'s argument: a spec that parses and names an observer with valid settings
+    (exit 2 otherwise); one that names an observer that cannot be loaded passes, for the command
+    to fail it."""
+    try:
+        get_observer(text)
+    except ObserverLoadError:
+        return text
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _cmd_observers(args) -> int:
+    from dataclasses import fields
+
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="observers")
+    for col in ("name", "version", "needs", "settings", "package"):
+        table.add_column(col, no_wrap=col != "settings")
+    for name, origin in available_observers().items():
+        try:
+            cls = observer_class(name)
+        except ObserverLoadError as exc:  # a broken plugin: listed with the reason, the others still listed
+            table.add_row(name, "", "", exc.cause, origin)
+            continue
+        settings = ", ".join(f.name for f in fields(cls.Settings)) or "(none)"
+        table.add_row(name, str(cls.version), cls.needs, settings, origin)
+    Console(width=max(100, Console().width)).print(table)
+    return 0
+
+
+def _cmd_check_observer(args) -> int:
+    from ..observe.conformance import check_observer
+
+    try:
+        observer = get_observer(args.observer)
+    except ObserverLoadError as exc:  # installed but broken: the observer fails the check (exit 1)
+        print(f"  FAIL  loads  {exc.cause}")
+        print("verdict: FAIL")
+        return 1
+    results = check_observer(observer, seed=args.seed, cache=args.cache)
+    width = max(len(r.check) for r in results)
+    print(f"conformance of observer {observer.label} v{observer.version}:")
+    for r in results:
+        print(f"  {r.verdict.upper():4}  {r.check:<{width}}  {r.detail}")
+    failed = [r for r in results if r.verdict == "fail"]
+    print("verdict:", "FAIL" if failed else "PASS")
+    return 1 if failed else 0
+
+
+def register_cli(subparsers) -> None:
+    p = subparsers.add_parser(
+        "observers",
+        help="list the observers (oracle, detectors) and their settings",
+        description="List every registered observer: the shipped ones and those installed packages expose in the "
+        f"entry-point group '{ENTRY_POINT_GROUP}', with version, what it needs (the ground truth for an oracle, "
+        "the rendered frames for a detector) and its settings. A plugin that cannot be loaded is listed as "
+        "'cannot load: <reason>'.",
+    )
+    p.set_defaults(func=_cmd_observers)
+    p = subparsers.add_parser(
+        "check-observer",
+        help="run the conformance check on an observer",
+        description="Run an observer on a tiny rendered dataset (the walk, 6 frames, stereo rig, 64x48 px, 4 spp; "
+        "rendered once into the cache) and check the Observations contract: it runs, shapes [F, C, J, 2] and "
+        "[F, C, J], float dtypes, cameras and canonical joints in order, not seen = NaN (and confidence 0), "
+        "d_px >= 0, confidence in [0, 1], mid-exposure times, determinism for a seed, for a frame observer the "
+        "same answer with gt.npz removed, and numeric quality figures. Exit code 0 when every check passes, 1 "
+        "otherwise (an observer that cannot be loaded fails with the reason).",
+    )
+    p.add_argument("observer", type=_observer_spec, help="observer spec, e.g. markers or 'markers(circle_fit=false)'")
+    p.add_argument("--seed", type=int, default=0, help="the observer's seed (default 0)")
+    p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench/)")
+    p.set_defaults(func=_cmd_check_observer)
