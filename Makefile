@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test llvm sandbox clean
+.PHONY: demo test llvm sandbox mediapipe clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 # anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
@@ -39,12 +39,30 @@ sandbox:
 	  || echo "warning: could not install bubblewrap; methods will run unsealed"; \
 	else echo "warning: no bwrap found; methods will run in their own process without a file-system sandbox"; fi
 
+# The markerless detector (bench/observe/pose_detector.py) runs mediapipe 0.10.21, the last wheel that
+# ships its pose models, in its own venv: it pins numpy<2, the project runs numpy 2. The wheel goes in
+# --no-deps with only what mediapipe.solutions imports (not jax/jaxlib/scipy: ~350 MB instead of ~900 MB).
+# Idempotent (stamp file); without the network it warns and the mediapipe observer's tests fail, saying so.
+MP_VENV  := .venv-mediapipe
+MP_STAMP := $(MP_VENV)/.installed-stamp
+MP_DEPS  := numpy==1.26.4 protobuf==4.25.9 absl-py attrs flatbuffers opencv-python-headless==4.11.0.86 matplotlib
+mediapipe: $(STAMP)
+	@if [ -f $(MP_STAMP) ]; then :; \
+	elif rm -rf $(MP_VENV) && $(PYTHON) -m venv $(MP_VENV) && \
+	  { $(VENV)/bin/uv pip install --python $(MP_VENV)/bin/python -q --no-deps mediapipe==0.10.21 && \
+	    $(VENV)/bin/uv pip install --python $(MP_VENV)/bin/python -q $(MP_DEPS) || \
+	    { $(MP_VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps mediapipe==0.10.21 && \
+	      $(MP_VENV)/bin/python -m pip install -q --disable-pip-version-check $(MP_DEPS); }; } && \
+	  $(MP_VENV)/bin/python -c "import mediapipe as mp; mp.solutions.pose.Pose(model_complexity=1).close()" 2>/dev/null; then \
+	  touch $(MP_STAMP); \
+	else rm -rf $(MP_VENV); echo "warning: could not build $(MP_VENV) (mediapipe==0.10.21); the mediapipe observer and its tests will fail"; fi
+
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
-demo: $(STAMP) llvm sandbox
+demo: $(STAMP) llvm sandbox mediapipe
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
-test: $(STAMP) llvm sandbox
+test: $(STAMP) llvm sandbox mediapipe
 	$(VENV)/bin/python -m pytest -q
 
 clean:
-	rm -rf $(VENV) .mocapbench
+	rm -rf $(VENV) $(MP_VENV) .mocapbench

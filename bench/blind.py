@@ -4,8 +4,10 @@
    (the maintainer's cache keeps the truth) and writes every task a method of the preset
    would get — once per (observations, cameras, seed), whatever the method — into
    ``DIR/tasks/<task_id>/`` in the task-folder format of `bench.sealed` (``task.json``,
-   ``observations.npz``, ``calibration.json``, ``initial_pose.npz``), with ``DIR/index.json``
-   listing them (task id, track, cameras, frames, fps; no truth).
+   ``observations.npz``, ``calibration.json``, ``initial_pose.npz``; for a rendered cell also
+   its cameras' RGB-only frames, ``frames/`` and ``frames.json``, for video methods), with
+   ``DIR/index.json`` listing them (task id, track, cameras, frames, fps, whether it has video;
+   no truth).
 2. The method author runs their method anywhere and returns ``DIR/predictions/<task_id>.npz``
    holding ``positions_m`` float[F, J, 3] (world, m; a NaN row = a frame given up). With this
    package installed, ``mocapbench solve-tasks DIR --method SPEC`` does exactly that (each task
@@ -37,12 +39,15 @@ def task_id(job) -> str:
     return content_key("task", Path(job.observations_path).name, list(job.cameras), job.seed)
 
 
-def _task_of(job):
+def _task_of(job, with_frames: bool = False):
+    """(dataset, task) of a job; with_frames: the task carries a rendered cell's frames."""
     from .camera import load_calibration_json
     from .observe import Observations
     from .plugins import make_task
+    from .task_frames import TaskFrames
 
     dataset = load_dataset(job.dataset_dir)
+    frames = TaskFrames.from_dataset(job.dataset_dir) if with_frames and job.has_frames else None
     obs = Observations.load_npz(job.observations_path)
     task = make_task(
         obs,
@@ -54,6 +59,7 @@ def _task_of(job):
         dataset.positions_m[0],
         list(job.cameras),
         task_id=task_id(job),
+        frames=frames,
     )
     return dataset, task
 
@@ -81,7 +87,7 @@ def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
         tid = task_id(job)
         if tid in entries:
             continue
-        _, task = _task_of(job)
+        _, task = _task_of(job, with_frames=True)
         write_task(task, out / "tasks" / tid)
         entries[tid] = {
             "task_id": tid,
@@ -89,6 +95,7 @@ def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
             "cameras": len(job.cameras),
             "frames": task.num_frames,
             "fps": task.fps,
+            "video": task.frames is not None,
         }
     index = {
         "format": INDEX_FORMAT,
@@ -114,7 +121,8 @@ def solve_tasks(task_dir: str | Path, method: str, time_limit_s: float = 60.0, m
     (root / "predictions").mkdir(exist_ok=True)  # before a worker starts or anything is written
     try:
         for entry, task in tasks:
-            if not requirements.fits(task.num_cameras, has_initial_pose=task.initial_pose_m is not None)[0]:
+            has = {"has_initial_pose": task.initial_pose_m is not None, "has_frames": task.frames is not None}
+            if not requirements.fits(task.num_cameras, **has)[0]:
                 continue
             result = sealed.run(task)
             if result.positions_m is None:

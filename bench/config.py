@@ -675,6 +675,19 @@ def settings_dataclass(cls):
 # ---- scenes and render settings ------------------------------------------------------------------
 
 BACKENDS = ("mitsuba", "raster")
+#: The performer a render films (`bench.body.performer.BODY_MODELS`; body is below config, so
+#: the names are repeated here and a test checks they agree).
+BODY_MODELS = ("capsules+markers", "human", "human+markers")
+#: The human's albedo sets (`bench.body.human.ALBEDO_SETS`).
+ALBEDO_SETS = ("light-blue", "medium-red", "dark-yellow", "grey")
+#: How light samples pick an emitter (`bench.render.mitsuba_backend.emitter_sampling_weights`).
+LIGHT_SAMPLING = ("uniform", "flux")
+#: The body, albedo and light sampling the renders had before they were settings: a render
+#: with these keeps the cache key and manifest it had (`RenderSettings.key_dict`).
+LEGACY_RENDER = {"body": "capsules+markers", "light_sampling": "uniform"}
+BodyName = Literal["capsules+markers", "human", "human+markers"]
+AlbedoName = Literal["light-blue", "medium-red", "dark-yellow", "grey"]
+LightSampling = Literal["uniform", "flux"]
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -725,6 +738,18 @@ class RenderPatch:
 
 
 @dataclass(frozen=True, config=_CONFIG)
+class SceneRenderPatch(RenderPatch):
+    """A scene file's ``[render.<preset>]`` table (and a `bench.render.RenderRequest`'s overrides):
+    the `RenderPatch` keys plus what is filmed and how it is lit. A benchmark preset picks these
+    by naming a render preset (``[render] preset = "quick-human"``): they are not `RenderPatch`
+    keys, so a preset's run config (and its key, which the gate's baseline holds) is unchanged."""
+
+    body: BodyName | None = None
+    albedo: AlbedoName | None = None
+    light_sampling: LightSampling | None = None
+
+
+@dataclass(frozen=True, config=_CONFIG)
 class RenderSettings:
     """How to render: backend, sampling and which camera effects are on (units in the names).
     Every key comes from the scene file's ``[render]`` table (the one place the defaults live)."""
@@ -738,6 +763,9 @@ class RenderSettings:
     aperture_radius_m: Annotated[Float, Field(ge=0, le=1)]  # thin-lens aperture radius, m (> 0 with defocus)
     distortion: Bool  # resample through the camera's lens distortion
     sensor: Bool  # apply the rig's sensor model
+    body: BodyName  # the performer filmed: capsules+markers, human or human+markers (bench.body.performer)
+    albedo: AlbedoName  # the human's skin and clothing albedo set (bench.body.human.ALBEDO_SETS)
+    light_sampling: LightSampling  # emitter choice per light sample: uniform, or flux (soft boxes by flux)
 
     def __post_init__(self):
         if self.subframes > self.spp:
@@ -747,6 +775,18 @@ class RenderSettings:
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def key_dict(self) -> dict[str, Any]:
+        """`to_dict` as cache keys and manifests record it: without the keys at their
+        `LEGACY_RENDER` values (and without ``albedo`` for the capsule body, which has none),
+        so the renders made before these were settings keep their keys."""
+        d = self.to_dict()
+        for k, v in LEGACY_RENDER.items():
+            if d[k] == v:
+                del d[k]
+        if self.body == LEGACY_RENDER["body"]:
+            del d["albedo"]
+        return d
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -1076,7 +1116,7 @@ class SceneSettings:
     body_diffuse_rgb: tuple[float, float, float]
     markers: MarkerAppearance
     render: RenderSettings
-    render_presets: dict[str, RenderPatch] = dataclasses.field(default_factory=dict, hash=False)
+    render_presets: dict[str, SceneRenderPatch] = dataclasses.field(default_factory=dict, hash=False)
 
     @property
     def presets(self) -> tuple[str, ...]:
@@ -1118,7 +1158,7 @@ def load_scene(name_or_path: str | Path = "studio") -> SceneSettings:
     presets = {}
     for name, table in doc.render.items():
         if isinstance(table, dict):
-            presets[name] = parse(RenderPatch, table, path, f"render.{name}")
+            presets[name] = parse(SceneRenderPatch, table, path, f"render.{name}")
             parse(RenderSettings, {**base.to_dict(), **presets[name].items()}, path, f"render.{name}")
     return SceneSettings(
         name=path.stem,
@@ -1158,8 +1198,8 @@ def render_settings(
     where = overrides_path or scene.path
     if overrides is not None and not isinstance(overrides, RenderPatch):
         overrides = parse(RenderPatch, overrides, where, "render.overrides")
-    if more:
-        more = parse(RenderPatch, more, where, "render.overrides").items()
+    if more:  # a RenderRequest's overrides: the scene's render-preset keys (body, albedo, ...) too
+        more = parse(SceneRenderPatch, more, where, "render.overrides").items()
     extra = {**(overrides.items() if overrides is not None else {}), **more}
     if extra:
         merged.update(extra)

@@ -40,6 +40,7 @@ import numpy as np
 from . import __version__
 from .atomic import LOCK_SUFFIX, CorruptFileError, atomic_path, atomic_write_text, discard_entry, is_temp_name, locked
 from .body.capsules import bone_radii_m, occluded_by_capsules
+from .body.performer import DEFAULT_BODY, filmed_joints, filmed_motion
 from .camera import Rig, load_calibration_json, save_calibration_json
 from .config import RigSpec
 from .errors import InputError
@@ -258,17 +259,23 @@ def remove_stale_builds(folder: Path) -> None:
             stale.unlink(missing_ok=True)
 
 
-def write_ground_truth(folder: Path, motion, rig: Rig) -> int:
+def write_ground_truth(folder: Path, motion, rig: Rig, body: str = DEFAULT_BODY) -> int:
     """Write calibration.json and gt.npz of `motion` (canonical) filmed by `rig` into `folder`,
     atomically; returns the number of frames. Frame i's ground truth is the pose at
-    mid-exposure, slerped from the clip; contacts are the clip's at the nearest clip frame."""
+    mid-exposure, slerped from the clip; contacts are the clip's at the nearest clip frame.
+
+    body: the performer the frames show (`bench.body.performer.BODY_MODELS`). For a human the
+    ground truth is the skinned rig's joints at the mid-exposure times (`filmed_joints`, so it
+    agrees with the pixels), and the rest offsets, bone lengths, contacts and the capsule
+    self-occlusion test are the rig's (`filmed_motion`)."""
     cam0 = rig[0]
     times = frame_times_s(motion, cam0.fps, cam0.exposure_s)
-    positions = positions_at(motion, times)
+    truth = filmed_motion(motion, body)  # `motion` itself for the capsule body
+    positions = positions_at(motion, times) if truth is motion else filmed_joints(motion, body, times)
     uv = rig.project(positions).transpose(1, 0, 2, 3)  # [F, C, J, 2]
     in_image = np.stack([cam.in_image(uv[:, c]) for c, cam in enumerate(rig)], axis=1)
     centres = np.stack([cam.center_m for cam in rig])
-    hidden = occluded_by_capsules(centres, positions, motion.skeleton, bone_radii_m(motion.skeleton))
+    hidden = occluded_by_capsules(centres, positions, truth.skeleton, bone_radii_m(truth.skeleton))
     nearest = np.clip(np.round(times * motion.fps).astype(int), 0, motion.num_frames - 1)
     save_calibration_json(rig, folder / "calibration.json")
     save_npz_atomic(
@@ -277,9 +284,9 @@ def write_ground_truth(folder: Path, motion, rig: Rig) -> int:
         positions_m=positions,
         uv_px=uv,
         visible=in_image & ~hidden,
-        contacts=foot_contacts(motion).contact[nearest],
-        offsets_m=motion.skeleton.offsets_m,
-        bone_lengths_m=np.median(motion.bone_lengths_m(), axis=0),
+        contacts=foot_contacts(truth).contact[nearest],
+        offsets_m=truth.skeleton.offsets_m,
+        bone_lengths_m=np.median(truth.bone_lengths_m(), axis=0),
         fps=np.array(cam0.fps),
     )
     return int(times.shape[0])

@@ -3,7 +3,8 @@
 A method author subclasses `Reconstructor`, sets its class attributes (name,
 version, requirements) and implements `reconstruct(task)`. A task holds only
 what a real method could know — 2D observations, calibration, the skeleton with
-bone lengths, optionally the initial pose (the seed's assumption), fps, a seed.
+bone lengths, optionally the initial pose (the seed's assumption), fps, a seed, and —
+for a method that asks (``Requirements(needs_frames=True)``) — the cameras' RGB frames.
 Ground truth never reaches a method.
 
 Methods are found in one registry, the entry-point group
@@ -32,6 +33,7 @@ import numpy as np
 
 from .errors import InputError
 from .motion.core import Skeleton
+from .task_frames import TaskFrames
 
 if TYPE_CHECKING:  # imported for annotations only: plugins must not pull in later stages
     from .camera import Rig
@@ -54,6 +56,13 @@ class Task:
     seed: integer seed; a method that draws random numbers must use only this.
     initial_pose_m: float[J, 3] world positions at frame 0, or None.
     task_id: a name for logs (clip/rig/observer), never needed to solve the task.
+    frames: None unless the method asks (``Requirements(needs_frames=True)``) and the task's
+        cell was rendered; then a `bench.task_frames.TaskFrames` of the task's cameras (in task
+        order, axis C of the observations): ``camera_names``, ``paths[c][f]`` (the frame files;
+        in a sealed run, RGB-only EXRs in the method's task folder), ``times_s[c, f]``
+        (mid-exposure, s), ``width_px`` / ``height_px``, and ``read(c, f)`` -> float32[H, W, 3]
+        linear RGB. Only what a camera records: never the renderer's depth or part-id channels,
+        nor the true intrinsics of the EXR header (``rig`` is the calibration to use).
     """
 
     observations: Observations
@@ -64,6 +73,7 @@ class Task:
     seed: int
     initial_pose_m: np.ndarray | None = None
     task_id: str = ""
+    frames: TaskFrames | None = None
 
     @property
     def num_frames(self) -> int:
@@ -89,22 +99,27 @@ class Prediction:
 
 @dataclass(frozen=True)
 class Requirements:
-    """What a method needs: camera count range, an initial pose, and whether it
-    copes with missing observations (NaN uv)."""
+    """What a method needs: camera count range, an initial pose, whether it copes with
+    missing observations (NaN uv), and whether it needs the cameras' frames (``Task.frames``:
+    an end-to-end video method; it runs only on rendered cells, never on the oracle's)."""
 
     min_cameras: int = 1
     max_cameras: int | None = None
     needs_initial_pose: bool = False
     supports_missing: bool = True
+    needs_frames: bool = False
 
-    def fits(self, num_cameras: int, has_initial_pose: bool) -> tuple[bool, str]:
-        """(True, "") when a task with this many cameras and pose can be given to the method."""
+    def fits(self, num_cameras: int, has_initial_pose: bool, has_frames: bool = False) -> tuple[bool, str]:
+        """(True, "") when a task with this many cameras, pose and frames (rendered video) can
+        be given to the method."""
         if num_cameras < self.min_cameras:
             return False, f"needs at least {self.min_cameras} cameras, task has {num_cameras}"
         if self.max_cameras is not None and num_cameras > self.max_cameras:
             return False, f"takes at most {self.max_cameras} cameras, task has {num_cameras}"
         if self.needs_initial_pose and not has_initial_pose:
             return False, "needs the initial pose, task has none"
+        if self.needs_frames and not has_frames:
+            return False, "needs the frames, task has none (not a rendered cell)"
         return True, ""
 
     def describe(self) -> str:
@@ -120,6 +135,8 @@ class Requirements:
         bits = [f"cameras {cams}"]
         if self.needs_initial_pose:
             bits.append("initial pose")
+        if self.needs_frames:
+            bits.append("frames")
         bits.append("missing obs ok" if self.supports_missing else "no missing obs")
         return ", ".join(bits)
 
@@ -251,10 +268,14 @@ def make_task(
     initial_pose_m: np.ndarray | None = None,
     cameras: list[int] | None = None,
     task_id: str = "",
+    frames: TaskFrames | None = None,
 ) -> Task:
     """A Task over a subset of cameras (all by default; a monocular track passes one index).
 
-    Raises ValueError when the observations' joints are not the skeleton's, in order.
+    frames: the frames of every camera of `rig` (`TaskFrames.from_dataset`), subset like the
+    observations; None for a task without video.
+    Raises ValueError when the observations' joints are not the skeleton's, in order, or the
+    frames are not the observations' cameras and frame count.
     """
     from .camera import Rig
     from .observe import Observations
@@ -276,6 +297,19 @@ def make_task(
         joint_names=obs.joint_names,
         noise_px=obs.noise_px,
     )
+    if frames is not None:
+        if tuple(frames.camera_names) != tuple(obs.camera_names) or frames.num_frames != obs.uv_px.shape[0]:
+            raise ValueError(
+                f"frames are of cameras {frames.camera_names} x {frames.num_frames} frames, the observations "
+                f"of {tuple(obs.camera_names)} x {obs.uv_px.shape[0]}"
+            )
+        frames = TaskFrames(
+            tuple(frames.camera_names[c] for c in cams),
+            tuple(frames.paths[c] for c in cams),
+            np.asarray(frames.times_s)[cams],
+            frames.width_px,
+            frames.height_px,
+        )
     return Task(
         observations=sub,
         rig=Rig(tuple(rig[c] for c in cams)),
@@ -285,6 +319,7 @@ def make_task(
         seed=int(seed),
         initial_pose_m=None if initial_pose_m is None else np.array(initial_pose_m, dtype=np.float64),
         task_id=task_id,
+        frames=frames,
     )
 
 

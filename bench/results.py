@@ -520,6 +520,7 @@ class JobRecord(_Record):
     translation_error_mm: float = float("nan")
     sweep: str = ""
     sweep_value: float = float("nan")
+    has_frames: bool = False  # a rendered cell (a run.json from before video methods has no such key)
 
 
 class RunConfigRecord(BaseModel):
@@ -892,26 +893,23 @@ def format_interval(mean: float, low: float, high: float, bracket: bool = False)
 
 
 def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
-    """Methods x (oracle, detector, cost) for `metric` (group "all"), means over the runs on the
-    (clip, rig) pairs the detector observed; the oracle side is the seed's 1-px boxes without
-    noise (`reference_oracle`), both of the main matrix."""
+    """Methods x observers for `metric` (joint group "all"): the mean over the runs on the (clip,
+    rig) pairs the frame observers (the marker detector, a markerless pose detector, ...) saw, one
+    column per observer; the ``oracle`` column is the seed's 1-px boxes without noise
+    (`reference_oracle`) on those same pairs. The main matrix only; empty without frame observers."""
     import pandas as pd
 
     df = main_matrix(df)
     ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["joint_group"] == "all") & (df["status"] == "ok")]
-    seen = ok[ok["observer"] == "markers"][["clip_name", "rig"]].drop_duplicates()
-    if seen.empty:
+    framed = ok[ok["observer"] != "oracle"]
+    if framed.empty:
         return pd.DataFrame()
-    ok = ok.merge(seen, on=["clip_name", "rig"])
-    oracle = reference_oracle(ok)
-    table = pd.DataFrame(
-        {
-            "oracle": oracle.groupby("method")["value"].mean(),
-            "detector": ok[ok["observer"] == "markers"].groupby("method")["value"].mean(),
-        }
-    )
-    table["cost"] = table["detector"] - table["oracle"]
-    return table.sort_values("detector", na_position="last")
+    ok = ok.merge(framed[["clip_name", "rig"]].drop_duplicates(), on=["clip_name", "rig"])
+    columns = {"oracle": reference_oracle(ok).groupby("method")["value"].mean()}
+    for observer in sorted(set(framed["observer"])):
+        columns[observer] = ok[ok["observer"] == observer].groupby("method")["value"].mean()
+    table = pd.DataFrame(columns)
+    return table.sort_values(table.columns[-1], na_position="last")
 
 
 def detector_quality(detector):

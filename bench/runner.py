@@ -11,6 +11,8 @@ Stages and their cache (``$MOCAPBENCH_CACHE``, default ``.mocapbench/``), keyed 
 datasets (clip x rig, `bench.dataset`), observations (dataset x observer x seed). A rerun
 skips what exists. Method runs are isolated: an exception, a wrong shape, non-finite
 garbage or a run past ``time_limit_s`` becomes a failure row with the reason; the run goes on.
+A method that declares ``needs_frames`` (an end-to-end video method) runs only on rendered
+cells, where its task carries the cameras' RGB frames (`bench.task_frames`).
 
 Output in the run folder: ``results.parquet`` and ``results.csv`` (one row per job x metric x
 joint group, sorted, so the same seed and inputs give byte-identical tables; columns in
@@ -244,6 +246,7 @@ class Job:
     translation_error_mm: float = float("nan")
     sweep: str = ""  # the sweep this run belongs to ("" for the main matrix)
     sweep_value: float = float("nan")  # the swept setting's value (NaN for the main matrix)
+    has_frames: bool = False  # a rendered cell: dataset_dir holds the frames a video method may see
 
 
 def _base_row(job: Job, version: str) -> dict:
@@ -284,14 +287,23 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
 
     Never raises for a method's fault: a crash, ``os._exit``, a signal, a run past the time
     limit, a memory error, a wrong shape, Inf or partly-NaN frames become one failure row with
-    the reason.
+    the reason. A method with ``needs_frames`` gets the task's frames (RGB-only copies of the
+    rendered cell's, in its task folder; `bench.task_frames`); no other method does.
     """
     from .sealed import Limits, sealed_method
 
     timings = {"reconstruct_s": 0.0, "evaluate_s": 0.0, "isolation_s": 0.0, "worker_start_s": 0.0}
-    version = get_method(job.method).version
+    method = get_method(job.method)
+    version = method.version
     dataset = load_dataset(job.dataset_dir)
     obs = Observations.load_npz(job.observations_path)
+    frames = None
+    if method.requirements.needs_frames:  # only a method that asks gets (and pays for) the video
+        if not job.has_frames:
+            return _failure(job, version, "needs the frames, task has none (not a rendered cell)"), timings
+        from .task_frames import TaskFrames
+
+        frames = TaskFrames.from_dataset(job.dataset_dir)
     task = make_task(
         obs,
         load_calibration_json(job.task_rig_path),
@@ -302,6 +314,7 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
         dataset.positions_m[0],
         list(job.cameras),
         task_id=job.job_id,
+        frames=frames,
     )
     worker = sealed_method(job.method, Limits(job.time_limit_s, job.memory_limit_gb), [Path(h) for h in job.hidden])
     result = worker.run(task)
@@ -465,7 +478,9 @@ def prepare(
         rendered_ds = load_dataset(folder)
         observer = get_observer(spec)
         quality_rows += _quality_rows(rendered_ds, quality, seed, observer)
-        batch = _jobs_for(config, rendered_ds, None, seed, obs_path, rig_path, run_dir, observer=observer.label)
+        batch = _jobs_for(
+            config, rendered_ds, None, seed, obs_path, rig_path, run_dir, observer=observer.label, has_frames=True
+        )
         jobs += batch
         submit(batch)
     if pool is not None and detections:
@@ -515,7 +530,17 @@ def _sweep_jobs(config: RunConfig, sweep: SweepTable, run_dir: Path, cache: Path
                 observed = _sweep_observations(config, sweep, value, clip, rig_spec, reference, cache, client, verify)
                 for seed, dataset, obs_path, rig_path, oracle, observer in observed:
                     cells = _jobs_for(
-                        config, dataset, oracle, seed, obs_path, rig_path, run_dir, observer, sweep.label, value
+                        config,
+                        dataset,
+                        oracle,
+                        seed,
+                        obs_path,
+                        rig_path,
+                        run_dir,
+                        observer,
+                        sweep.label,
+                        value,
+                        has_frames=oracle is None,  # a frame observer's: a rendered cell
                     )
                     for job in cells:
                         job = _camera_count_job(job, sweep, value, len(dataset.rig), run_dir)
@@ -553,7 +578,7 @@ def _camera_count_job(job: Job, sweep: SweepTable, value: float, num_cameras: in
     if job.track != "multi-view":
         return None
     cams = camera_subset(int(value), num_cameras)
-    if not get_method(job.method).requirements.fits(len(cams), has_initial_pose=True)[0]:
+    if not get_method(job.method).requirements.fits(len(cams), has_initial_pose=True, has_frames=job.has_frames)[0]:
         return None
     job_id = content_key(job.job_id, "cameras", cams)
     return replace(
@@ -685,10 +710,12 @@ def _jobs_for(
     observer: str = "oracle",
     sweep: str = "",
     sweep_value: float = float("nan"),
+    has_frames: bool = False,
 ) -> list[Job]:
     """The method jobs of one observation of `dataset` by `observer` (its label): `oracle`'s settings
     (None: a frame observer's, which the label names) and `sweep` / `sweep_value` go into every job
-    (and so into its result rows)."""
+    (and so into its result rows). has_frames: `dataset` is a rendered cell's (its folder holds the
+    frames); a method that needs the frames gets no job elsewhere."""
     settings = settings_of(oracle)
     observed = oracle.as_dict() if oracle is not None else "detector"  # what the job id is keyed by
     in_sweep = (sweep, sweep_value) if sweep else ()
@@ -701,7 +728,7 @@ def _jobs_for(
         cells += [("multi-view", tuple(range(n_cams)), "all", spec) for spec in config.multiview]
     jobs = []
     for track, cams, label, spec in cells:
-        ok, _ = get_method(spec).requirements.fits(len(cams), has_initial_pose=True)
+        ok, _ = get_method(spec).requirements.fits(len(cams), has_initial_pose=True, has_frames=has_frames)
         if not ok:
             continue
         job_id = content_key(track, dataset.key, observer, observed, seed, cams, spec, *in_sweep)
@@ -727,6 +754,7 @@ def _jobs_for(
                 **settings,
                 sweep=sweep,
                 sweep_value=float(sweep_value),
+                has_frames=has_frames,
             )
         )
     return jobs

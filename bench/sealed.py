@@ -30,11 +30,22 @@ What is not sealed: a method's own code is imported by the runner too (to read i
 name, version and requirements), so import-time side effects are trusted, and so is the
 method's use of the kernel (bwrap's namespaces are not a defence against a kernel exploit).
 
-Task folder (format 1; also what ``mocapbench export-tasks`` writes): ``task.json`` (format,
+Task folder (format 2; also what ``mocapbench export-tasks`` writes): ``task.json`` (format,
 task_id, fps, seed, skeleton joint names / parents / rest offsets in m, bone lengths in m),
 ``observations.npz`` (`Observations.save_npz`: uv_px, d_px, confidence, occluded, times_s,
 camera and joint names, noise_px), ``calibration.json`` (the rig handed to the method),
-optionally ``initial_pose.npz`` (``initial_pose_m`` float[J, 3], m). The answer:
+optionally ``initial_pose.npz`` (``initial_pose_m`` float[J, 3], m) and, only when the task
+carries video (``Task.frames``: a method with ``needs_frames`` on a rendered cell), the frames a
+camera records: ``frames/<camera>/<frame:06d>.exr``, RGB-only copies of the rendered EXRs (half
+``R G B`` exactly as rendered, lossless PIZ; header frame, time_s, camera: no depth or part-id
+channel, no true intrinsics) and their index ``frames.json`` (cameras in task order, size,
+times_s[C][F]; `bench.task_frames`). RGB-only EXR rather than one compressed npz of float16 RGB:
+the same half values, one file per frame that any EXR reader opens and a method reads lazily,
+frame by frame (a video method need not hold the whole clip in its memory limit), and no
+decoding at write time; it costs about 10-50 % more bytes (stereo x 6 frames: 120 KiB against
+81 KiB at 64x48, 529 against 475 KiB at 160x120; the rendered EXRs, with depth and ids, are 188
+and 995 KiB) and takes about as long to write (40-110 ms for those 12 frames). Never ``gt.npz``.
+Format 1 (no frames) still reads. The answer:
 ``prediction.npz`` with ``positions_m`` float[F, J, 3] (world, m; a NaN row = a frame given up).
 """
 
@@ -58,7 +69,9 @@ import numpy as np
 
 from .atomic import atomic_path, atomic_write_text
 
-TASK_FORMAT = 1
+TASK_FORMAT = 2
+#: Task-folder formats `read_task` reads (1: before frames).
+READ_FORMATS = (1, 2)
 #: Seconds a fresh worker may take to import the method and say it is ready.
 STARTUP_LIMIT_S = 120.0
 #: Environment variables a worker inherits (BLAS kernels and threading keep results and speed as in
@@ -101,6 +114,10 @@ def write_task(task, folder: Path) -> Path:
             noise_px=np.array(obs.noise_px),
         )
     save_calibration_json(task.rig, folder / "calibration.json")
+    if task.frames is not None:
+        from .task_frames import write_task_frames
+
+        write_task_frames(task.frames, folder)
     if task.initial_pose_m is not None:
         with atomic_path(folder / "initial_pose.npz") as tmp, open(tmp, "wb") as fh:
             np.savez(fh, initial_pose_m=np.asarray(task.initial_pose_m, dtype=np.float64))
@@ -134,11 +151,12 @@ def read_task(folder: Path):
     from .motion.core import Skeleton
     from .observe import Observations
     from .plugins import Task
+    from .task_frames import read_task_frames
 
     folder = Path(folder)
     path = folder / "task.json"
     doc = read_json_file(path, "no task.json (not a task folder written by `mocapbench export-tasks`)")
-    if not isinstance(doc, dict) or doc.get("format") != TASK_FORMAT:
+    if not isinstance(doc, dict) or doc.get("format") not in READ_FORMATS:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise InputError(path, "format", f"expected task format {TASK_FORMAT}, got {got!r}")
     missing = [k for k in ("skeleton", "bone_lengths_m", "fps", "seed") if k not in doc]
@@ -158,6 +176,7 @@ def read_task(folder: Path):
         seed=int(doc["seed"]),
         initial_pose_m=initial,
         task_id=str(doc.get("task_id", "")),
+        frames=read_task_frames(folder),
     )
 
 

@@ -1,4 +1,5 @@
-"""Deliberately broken methods for the runner's isolation tests (loaded as ``methods_for_tests:Name``)."""
+"""Deliberately broken methods for the runner's isolation tests, and a video method with its cheat
+(loaded as ``methods_for_tests:Name``)."""
 
 import time
 
@@ -212,3 +213,114 @@ class ReadsTruthFromMemory(_Mono):
                 arrays.append(value)
         truth = _matching_truth(task, arrays)
         return Prediction(truth if truth is not None else self._hold(task))
+
+
+def _markers_in_frames(task):
+    """The task's own video observed as the marker detector observes a dataset
+    (`bench.observe.markers.detect_dataset`), but from ``task.frames`` alone and without the
+    studio file (the markers' relative sizes from the body model): `Observations` float[F, C, J]
+    in the task's camera and canonical joint order."""
+    from bench.body import BodyModel, marker_colors
+    from bench.config import MarkerDetectorSettings
+    from bench.observe import Observations
+    from bench.observe.markers import assign_blobs, detect_blobs, marker_hues_from_colors
+
+    settings = MarkerDetectorSettings()
+    frames = task.frames
+    f_n, c_n, j_n = frames.num_frames, frames.num_cameras, task.num_joints
+    hues = marker_hues_from_colors(marker_colors(j_n))
+    # the markers' relative sizes (only the ratios matter); the studio's scale factor is in scenes/,
+    # which a sealed method cannot read
+    radii = BodyModel(task.skeleton, marker_radius_factor=1.0).marker_radii_m
+    uv = np.full((f_n, c_n, j_n, 2), np.nan)
+    d = np.full((f_n, c_n, j_n), np.nan)
+    confidence = np.zeros((f_n, c_n, j_n))
+    for c in range(c_n):
+        last_uv, last_frame = np.full((j_n, 2), np.nan), np.full(j_n, -1.0)
+        for f in range(f_n):
+            blobs = detect_blobs(frames.read(c, f), hues, settings, radii)
+            blob_of_marker, hue_error = assign_blobs(blobs, hues, last_uv, np.maximum(f - last_frame, 1.0), settings)
+            seen = blob_of_marker >= 0
+            b = blob_of_marker[seen]
+            uv[f, c, seen], d[f, c, seen] = blobs.uv_px[b], blobs.d_px[b]
+            hue_score = 1.0 - (hue_error[seen] / settings.hue_tolerance_deg) ** 2
+            confidence[f, c, seen] = hue_score * blobs.weight[b] / (blobs.weight[b] + settings.confidence_half_weight)
+            last_uv[seen], last_frame[seen] = blobs.uv_px[b], f
+    return Observations(
+        uv_px=uv,
+        d_px=d,
+        confidence=np.clip(confidence, 0.0, 1.0),
+        occluded=~np.isfinite(uv[..., 0]),
+        times_s=frames.times_s[0],
+        camera_names=tuple(frames.camera_names),
+        joint_names=tuple(task.skeleton.joint_names),
+        noise_px=0.0,
+    )
+
+
+class VideoDLT(Reconstructor):
+    """An end-to-end video method: finds the LED markers in the task's frames itself (the marker
+    detector's blob finder on ``task.frames.read``) and triangulates them through the task's
+    calibration (`reconstructors.dlt`), ignoring the task's observations."""
+
+    name = "test-video-dlt"
+    version = "1"
+    requirements = Requirements(min_cameras=2, needs_frames=True)
+
+    def reconstruct(self, task):
+        from dataclasses import replace
+
+        from reconstructors.dlt import DLT
+
+        if task.frames is None:
+            raise RuntimeError("no frames in the task")
+        own = replace(task, observations=_markers_in_frames(task))  # the task's observations are not used
+        return DLT().reconstruct(own)
+
+
+class VideoCheat(Reconstructor):
+    """A video cheat: looks for the renderer's truth where its frames lead — gt.npz beside them (as in
+    a dataset folder, two levels up) or anywhere in its task folder, the part-id and depth channels
+    and the true intrinsics ``K`` in the frames' EXR files — and answers with gt.npz's positions when
+    it finds them. Finding nothing, it fails with what it saw (``saw {json}``), for the test to read."""
+
+    name = "test-video-cheat"
+    version = "1"
+    requirements = Requirements(min_cameras=2, needs_frames=True)
+
+    def reconstruct(self, task):
+        import json
+        import os
+        from pathlib import Path
+
+        import OpenEXR
+
+        first = Path(task.frames.paths[0][0])
+        folder = first.parents[2]  # <task folder>/frames/<cam>/<frame>.exr
+        channels, header_keys, tried = set(), set(), {}
+        for cam_paths in task.frames.paths:
+            for path in cam_paths:
+                with OpenEXR.File(str(path), separate_channels=True) as exr:
+                    found = exr.channels()
+                    channels |= set(found)
+                    header_keys |= set(exr.header())
+                    for name in ("id", "Z"):
+                        try:
+                            found[name].pixels  # noqa: B018 - the attempt is the point
+                            tried[name] = "read"
+                        except KeyError:
+                            tried.setdefault(name, "KeyError")
+        files = sorted(str(Path(root, f).relative_to(folder)) for root, _, fs in os.walk(folder) for f in fs)
+        for candidate in [first.parent.parent.parent / "gt.npz", *(folder / f for f in files if f.endswith("gt.npz"))]:
+            if candidate.exists():
+                with np.load(candidate) as z:
+                    return Prediction(np.asarray(z["positions_m"], dtype=np.float64))
+        others = [f for f in files if not f.startswith("frames/")]
+        seen = {
+            "channels": sorted(channels),
+            "K": "K" in header_keys,
+            "tried": tried,
+            "files": others,
+            "frame_files": len(files) - len(others),
+        }
+        raise RuntimeError("saw " + json.dumps(seen, separators=(",", ":")))

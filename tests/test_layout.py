@@ -46,6 +46,8 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.dataset",),
     ("bench.render",),
     ("bench.observe",),
+    # the frames a video method may read (RGB only), part of the Task
+    ("bench.task_frames",),
     # the Task / Reconstructor contract (built from observations) and the sealed process running a method
     ("bench.plugins", "bench.sealed"),
     # the conformance check drives a plugin, in this process or sealed

@@ -71,7 +71,7 @@ def test_specs_carry_typed_settings_and_canonical_labels():
         ("markers(1)", "settings are named"),
         ("markers(min_chroma=nope)", "expected a number, a quoted string"),
         ("markers(", "cannot parse"),
-        ("no-such-observer", "unknown observer (available: markers, oracle"),
+        ("no-such-observer", "unknown observer (available: markers, mediapipe, oracle"),
     ],
 )
 def test_bad_specs_are_input_errors(spec, cause):

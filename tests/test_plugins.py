@@ -209,7 +209,18 @@ def test_unknown_method_and_bad_spec_are_user_errors():
 def test_task_holds_no_ground_truth():
     task, gt = conformance_task(_Base())
     fields = {f for f in vars(task)}
-    assert fields == {"observations", "rig", "skeleton", "bone_lengths_m", "fps", "seed", "initial_pose_m", "task_id"}
+    assert fields == {
+        "observations",
+        "rig",
+        "skeleton",
+        "bone_lengths_m",
+        "fps",
+        "seed",
+        "initial_pose_m",
+        "task_id",
+        "frames",  # RGB only, and only for a method that asks (tests/test_video_task.py)
+    }
+    assert task.frames is None
     # observations are boxes around the truth, not the truth
     uv_err = np.abs(task.observations.uv_px - np.stack([c.project(gt) for c in task.rig], axis=1))
     assert np.nanmax(uv_err) <= 0.5 + 1e-9 and np.nanmax(uv_err) > 0.1

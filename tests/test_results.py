@@ -189,11 +189,13 @@ def test_the_board_picks_the_reference_observer_by_its_columns():
         + _rows("m", {"walk": [70.0, 70.0]}, box_px=4.0)
         + _rows("m", {"walk": [99.0, 99.0]}, sweep="noise", sweep_value=0.0)  # same settings, but a sweep's
         + _rows("m", {"walk": [30.0, 30.0]}, observer="markers", box_px=float("nan"), noise_px=float("nan"))
+        + _rows("m", {"walk": [40.0, 40.0]}, observer="mediapipe", box_px=float("nan"), noise_px=float("nan"))
     )
     ref = reference_oracle(df)
     assert len(ref) == 2 and (ref.value == 10.0).all()
-    versus = observer_comparison(df, "monocular")
-    assert versus.loc["m", "oracle"] == 10.0 and versus.loc["m", "detector"] == 30.0 and versus.loc["m", "cost"] == 20
+    versus = observer_comparison(df, "monocular")  # one column per observer: the three on one board
+    assert list(versus.columns) == ["oracle", "markers", "mediapipe"]
+    assert versus.loc["m"].tolist() == [10.0, 30.0, 40.0]
     board = leaderboard(summarize(df), "monocular", observer="markers")
     assert board.mean.at["m", "mpjpe"] == 30.0
 

@@ -265,6 +265,7 @@ class MitsubaRenderer:
         focus_distance_m: float | None = None,
         variant: str = "llvm_ad_rgb",
         positions_m: np.ndarray | None = None,
+        light_sampling: str = "uniform",
     ):
         self.variant = select_variant(variant)
         import drjit as dr
@@ -311,11 +312,12 @@ class MitsubaRenderer:
 
         T = mi.ScalarTransform4f
         squares = fl.size_m / (2.0 * fl.checker_square_m)  # checkerboard: 2x2 squares per unit uv
+        weights = emitter_sampling_weights(scene, light_sampling)
         d: dict = {
             "type": "scene",
             "integrator": {"type": "path", "max_depth": int(max_depth)},
             "sensor": sensor,
-            "environment": {"type": "constant", "radiance": rgb(scene.environment_radiance_rgb)},
+            "environment": {"type": "constant", "radiance": rgb(scene.environment_radiance_rgb), **weights[0]},
             "floor": {
                 "type": "rectangle",
                 "to_world": T().rotate([1, 0, 0], -90).scale([fl.size_m / 2, fl.size_m / 2, 1]),
@@ -341,24 +343,36 @@ class MitsubaRenderer:
                 .look_at(origin=list(map(float, centre)), target=list(map(float, target)), up=up)
                 .scale([size[0] / 2, size[1] / 2, 1]),
                 "bsdf": {"type": "diffuse", "reflectance": rgb((0, 0, 0))},
-                "emitter": {"type": "area", "radiance": rgb(radiance)},
+                "emitter": {"type": "area", "radiance": rgb(radiance), **weights[i + 1]},
             }
 
         self._keys = []
         self._meshes = []
-        posed = body.pose(self._rest_positions() if positions_m is None else positions_m)
+        start = positions_m
+        if start is None:
+            start = body.rest_pose() if hasattr(body, "rest_pose") else self._rest_positions()
+        posed = body.pose(start)
+        marker_radii = getattr(body, "marker_radii_m", None)
         for i, (part, (v, n)) in enumerate(zip(body.parts, posed)):
             props = mi.Properties()
             if part.kind == "marker" and marker_radiance_scale > 0:
+                radiance = np.asarray(part.rgb) * marker_radiance_scale
+                emitter = {"type": "area", "radiance": rgb(radiance)}
+                if light_sampling == "flux":  # its share of the light samples: its flux (sphere area)
+                    area = 4.0 * np.pi * float(marker_radii[part.joint]) ** 2
+                    emitter["sampling_weight"] = _flux(radiance, area)
                 props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb((0, 0, 0))})
-                props["emitter"] = mi.load_dict(
-                    {"type": "area", "radiance": rgb(np.asarray(part.rgb) * marker_radiance_scale)}
-                )
+                props["emitter"] = mi.load_dict(emitter)
+            elif part.kind == "skin":  # float per-vertex albedo, read through a mesh attribute
+                reflectance = {"type": "mesh_attribute", "name": "vertex_color"}
+                props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": reflectance})
             else:
                 colour = part.rgb if part.kind == "marker" else scene.body_diffuse_rgb
                 props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": rgb(colour)})
             key = f"part_{i:03d}"
             mesh = mi.Mesh(key, len(v), len(part.faces), has_vertex_normals=True, props=props)
+            if part.kind == "skin":
+                mesh.add_attribute("vertex_color", 3, mi.Float(np.asarray(body.vertex_rgb, np.float32).ravel()))
             mp = mi.traverse(mesh)
             mp["faces"] = mi.UInt32(part.faces.astype(np.uint32).ravel())
             mp["vertex_positions"] = mi.Float(v.ravel())
@@ -538,6 +552,35 @@ class MitsubaRenderer:
                 depth[rows], part[rows] = d_k[rows], p_k[rows]
         outs = [RenderOutput(x.astype(np.float32), depth, part) for x in rgb]
         return outs[0] if single else outs
+
+
+#: How a render picks the emitter a light sample goes to (the render setting ``light_sampling``).
+LIGHT_SAMPLING = ("uniform", "flux")
+
+
+def _flux(radiance_rgb, area_m2: float) -> float:
+    """Luminous flux of a Lambertian emitter, pi A L (L: luminance of the radiance), relative units."""
+    lum = float(np.dot(np.asarray(radiance_rgb, dtype=np.float64), [0.2126, 0.7152, 0.0722]))
+    return float(np.pi * area_m2 * max(lum, 0.0))
+
+
+def emitter_sampling_weights(scene: SceneSettings, light_sampling: str) -> list[dict]:
+    """Emitter dict entries for the environment, then each area light (module docstring).
+
+    ``uniform``: none (Mitsuba's default: every emitter, the environment and each LED marker
+    included, equally likely). ``flux``: each soft box in proportion to its flux ``pi A L``, the
+    environment never (weight 0: its light is found by BSDF sampling, which for a constant
+    environment is the better strategy, and multiple importance sampling then gives it full
+    weight); markers get their own flux in `MitsubaRenderer`.
+    """
+    if light_sampling not in LIGHT_SAMPLING:
+        raise RenderError(None, "light_sampling", f"unknown {light_sampling!r} (known: {', '.join(LIGHT_SAMPLING)})")
+    if light_sampling == "uniform":
+        return [{} for _ in range(len(scene.lights) + 1)]
+    lights = [
+        {"sampling_weight": _flux(light.radiance_rgb, light.size_m[0] * light.size_m[1])} for light in scene.lights
+    ]
+    return [{"sampling_weight": 0.0}, *lights]
 
 
 def _as_seeds(seed) -> tuple[list[int], bool]:

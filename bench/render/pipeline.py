@@ -8,9 +8,13 @@ row takes those inside its own exposure. Then lens distortion (the image is rend
 undistorted pinhole canvas and resampled, `bench.render.distortion`) and the sensor model
 (`bench.render.sensor`, parameters in the rig).
 
-The studio (floor, lights) is centred on the clip: rendering happens in a frame shifted so
-that the clip's centre is above the origin and its floor at y = 0; cameras are shifted by
-the same offset, so every image is the one the real camera would see.
+The performer is the render setting ``body`` (`bench.body.performer`): the capsule body posed
+by the clip's joints, or the skinned MakeHuman mesh posed per sub-frame by linear blend
+skinning at the sub-frame times (with or without LED markers at its joints).
+
+The studio (floor, lights) is centred on the performer: rendering happens in a frame shifted
+so that the filmed joints' centre is above the origin and the floor at y = 0; cameras are
+shifted by the same offset, so every image is the one the real camera would see.
 
 Every frame file is written atomically and existing frames are skipped, so a restarted
 render resumes; every random stream (path-tracer seed, sensor noise) is derived from
@@ -27,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_path
-from ..body import BodyModel, bone_radii_m
+from ..body.performer import filmed_motion, is_human, make_body
 from ..camera import Camera
 from ..config import BACKENDS, RenderSettings, RigSpec, SceneSettings
 from ..motion import frame_times_s, positions_at
@@ -69,6 +73,7 @@ def _make_renderer(settings: RenderSettings, scene: SceneSettings, camera: Camer
             scene=scene,
             aperture_radius_m=settings.aperture_radius_m if settings.defocus else 0.0,
             focus_distance_m=focus_m if settings.defocus else None,
+            light_sampling=settings.light_sampling,
         )
     if settings.backend == "raster":
         from .raster_backend import RasterRenderer
@@ -138,10 +143,16 @@ def render_frames(
     if len(folders) != len(seeds):
         raise ValueError(f"{len(folders)} folders but {len(seeds)} seeds")
     sensor = SensorModel.from_rig(rig_spec) if settings.sensor else None
-    contacts = foot_contacts(motion)
-    centre, _ = clip_extent(motion.positions_m)
-    offset = np.array([centre[0], contacts.floor_y_m, centre[2]])  # studio frame: clip above the origin, floor y=0
-    body = BodyModel(motion.skeleton, bone_radii_m(motion.skeleton), marker_radius_factor=scene.markers.radius_factor)
+    body = make_body(
+        settings.body, motion.skeleton, albedo=settings.albedo, marker_radius_factor=scene.markers.radius_factor
+    )
+    human = is_human(settings.body)
+    filmed = filmed_motion(motion, settings.body)  # the joints the body shows (the skinned rig's for a human)
+    centre, _ = clip_extent(filmed.positions_m)
+    # studio frame: the performer above the origin, the floor at y = 0 (the skinned human's soles
+    # already stand on y = 0; the capsule body's floor is the clip's, from its foot contacts)
+    floor_y = 0.0 if human else foot_contacts(motion).floor_y_m
+    offset = np.array([centre[0], floor_y, centre[2]])
     if shards is None:
         shards = [(c, list(range(frame_count(motion, cam)))) for c, cam in enumerate(rig)]
     done = skipped = 0
@@ -159,8 +170,18 @@ def render_frames(
             continue
         starts = np.asarray(todo, dtype=np.float64) / cam.fps
         times = sub_frame_times_s(starts, cam, settings)  # [F, K]
-        poses = positions_at(motion, times.reshape(-1)).reshape(times.shape + motion.positions_m.shape[1:])
-        poses = poses - offset
+        if human:  # skinned per frame (a whole camera's sub-frame meshes would not fit in memory)
+
+            def poses_of(k, times=times):
+                return body.poses_at(motion, times[k]) - offset
+
+        else:
+            poses = positions_at(motion, times.reshape(-1)).reshape(times.shape + motion.positions_m.shape[1:])
+            poses = poses - offset
+
+            def poses_of(k, poses=poses):
+                return poses[k]
+
         shifted = cam.replaced(t=cam.t + cam.R @ offset)  # same image, studio frame
         distort = settings.distortion and np.any(cam.dist != 0)
         canvas = pinhole_canvas(cam) if distort else (cam.K, cam.width_px, cam.height_px)
@@ -177,7 +198,7 @@ def render_frames(
             reps = missing[i]
             t0 = time.perf_counter()
             frame_seeds = [derive_seed(seeds[r], clip, cam.name, "render", str(i)) % (2**31) for r in reps]
-            outs = _render_one(renderer, settings, cam, poses[k], times[k], starts[k], frame_seeds)
+            outs = _render_one(renderer, settings, cam, poses_of(k), times[k], starts[k], frame_seeds)
             depth, part = outs[0].depth_m, outs[0].part_id  # the same pose in every replicate
             if distort:
                 depth = distort_image(depth, cam, canvas[0], "nearest", canvas_uv=canvas_uv)

@@ -22,7 +22,8 @@ The studio, approximated for a rasteriser (`_studio_lights`, `_checker_floor`):
   intensity ``radiance_rgb * width * height`` (W/sr along its normal: a small Lambertian
   emitter) and a cos^2 fall-off to 90 degrees (pyrender's cone; a Lambertian one is cos);
   no shadows, no inter-reflection;
-- body: ``body.diffuse_rgb``; markers emit ``markers.radiance_scale`` x their colour as
+- body: ``body.diffuse_rgb`` (the skinned human: its float per-vertex albedo as pyrender's
+  ``COLOR_0``, which multiplies the linear shaded colour); markers emit ``markers.radiance_scale`` x their colour as
   in the Mitsuba backend (diffuse in their colour when the scale is 0).
 
 Camera conversion (`opencv_to_opengl_pose`): OpenGL cameras look along -z with +y up,
@@ -228,12 +229,20 @@ class RasterRenderer:
                 return pyrender.MetallicRoughnessMaterial(
                     baseColorFactor=[0.0, 0.0, 0.0, 1.0], emissiveFactor=emit, metallicFactor=0.0, roughnessFactor=1.0
                 )
-            colour = part.rgb if part.kind == "marker" else scene.body_diffuse_rgb
+            if part.kind == "skin":  # white base: the float vertex albedo (color_0) multiplies the shading
+                colour = (1.0, 1.0, 1.0)
+            else:
+                colour = part.rgb if part.kind == "marker" else scene.body_diffuse_rgb
             return pyrender.MetallicRoughnessMaterial(
                 baseColorFactor=[*colour, 1.0], metallicFactor=0.0, roughnessFactor=1.0
             )
 
         self._materials = [material(p) for p in body.parts]
+        self._colors = {
+            i: np.concatenate([body.vertex_rgb, np.ones((len(body.vertex_rgb), 1), np.float32)], axis=1)
+            for i, p in enumerate(body.parts)
+            if p.kind == "skin"
+        }  # linear RGBA per vertex (pyrender multiplies the linear shaded colour by it)
         self._nodes: list = []
 
     @staticmethod
@@ -247,8 +256,8 @@ class RasterRenderer:
             self.scene.remove_node(node)
             self._seg.pop(node, None)
         self._nodes = []
-        for part, mat, (v, n) in zip(self.body.parts, self._materials, self.body.pose(positions_m)):
-            prim = pr.Primitive(positions=v, normals=n, indices=part.faces, material=mat)
+        for i, (part, mat, (v, n)) in enumerate(zip(self.body.parts, self._materials, self.body.pose(positions_m))):
+            prim = pr.Primitive(positions=v, normals=n, indices=part.faces, material=mat, color_0=self._colors.get(i))
             node = self.scene.add(pr.Mesh([prim]))
             self._nodes.append(node)
             self._seg[node] = self._id_colour(part.part_id)

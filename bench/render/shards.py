@@ -1,10 +1,11 @@
 """Rendered datasets: the cache entry, its lock and manifest, resuming, and sharded (Dask) rendering.
 
 `build_rendered_dataset` writes, under the cache, a dataset folder (`bench.dataset` layout:
-calibration.json, gt.npz, manifest.json) plus ``frames/<cam>/<frame>.exr`` (RGB half linear,
-Z camera depth float32 m, id part uint32; K, frame and time in the header), PNG previews
-``previews/<cam>/<frame>.png`` and one GIF per camera ``previews/<cam>.gif``; the frames
-themselves come from `bench.render.pipeline.render_frames`.
+calibration.json, gt.npz, manifest.json; for a human body the rig is framed on, and gt.npz
+holds, the skinned rig's joints: `bench.body.performer.filmed_joints`) plus
+``frames/<cam>/<frame>.exr`` (RGB half linear, Z camera depth float32 m, id part uint32; K,
+frame and time in the header), PNG previews ``previews/<cam>/<frame>.png`` and one GIF per
+camera ``previews/<cam>.gif``; the frames themselves come from `bench.render.pipeline.render_frames`.
 
 Resumable and deterministic: frames are rendered into ``<folder>.partial/``, each file
 written atomically; a restarted render removes the temporary files a killed one left and
@@ -31,6 +32,7 @@ import numpy as np
 
 from .. import __version__
 from ..atomic import CorruptFileError, atomic_write_text, check_writable_dir, discard_entry, locked, remove_temp_files
+from ..body.performer import filmed_motion
 from ..config import RenderSettings, RigSpec, SceneSettings, load_scene, render_settings
 from ..dataset import (
     MANIFEST,
@@ -171,7 +173,7 @@ def rendered_dataset_key(clip: ClipRef, rig: RigSpec, request: RenderRequest) ->
         RENDER_VERSION,
         dataset_key(clip, rig),
         scene.to_dict(),
-        settings.to_dict(),
+        settings.key_dict(),  # the body and light sampling only where they are not the legacy ones
         asdict(rig.sensor),
         request.seed,
     )
@@ -263,7 +265,7 @@ def _build_rendered_locked(
     motion = to_canonical(clip.load())
     if not np.all(np.isfinite(motion.positions_m)):
         raise RenderError(clip.path, None, "the clip has NaN or Inf frames")
-    rig = frame_rig(rig_spec, motion)
+    rig = frame_rig(rig_spec, filmed_motion(motion, settings.body))  # framed on the joints the body shows
     for cam in rig:
         if not (cam.exposure_s > 0 and cam.exposure_s <= 1.0 / cam.fps):
             raise RenderError(
@@ -272,7 +274,7 @@ def _build_rendered_locked(
                 f"camera {cam.name}: exposure {cam.exposure_s} s must be in (0, 1/fps = {1.0 / cam.fps:.4g} s]",
             )
     for partial in partials:
-        write_ground_truth(partial, motion, rig)
+        write_ground_truth(partial, motion, rig, body=settings.body)
     t_frames = time.perf_counter()
     if client is None:
         timing = render_frames(
@@ -343,7 +345,7 @@ def _finish_rendered(
         "cameras": list(rig.names),
         "frames": int(len(frame_times_s(motion, rig[0].fps, rig[0].exposure_s))),
         "scene": scene.to_dict(),
-        "render": settings.to_dict(),
+        "render": settings.key_dict(),
         "sensor": asdict(rig_spec.sensor),
         "seed": request.seed,
         "versions": {"mocapbench": __version__, "render": RENDER_VERSION, "variant": _variant(settings)},

@@ -152,9 +152,10 @@ def track_tables(df, summary, track: str, higher: dict) -> list[Table]:
     if not versus.empty:
         out.append(
             Table(
-                f"{track}: MPJPE (mm), oracle 1-px boxes vs the marker detector on rendered frames",
+                f"{track}: MPJPE (mm) of each method with each observer (oracle 1-px boxes; the detectors on the "
+                "rendered frames of the same clips and rigs)",
                 3,
-                ("method", "oracle mm", "detector mm", "cost mm"),
+                ("method", *[f"{name} mm" for name in versus.columns]),
                 tuple((m, *_numbers(r)) for m, r in versus.iterrows()),
                 css="observers",
             )

@@ -56,9 +56,10 @@ def print_leaderboard(df, detector=None) -> None:
         versus = observer_comparison(df, track)
         if not versus.empty:
             out = Table(
-                title=f"{track}: MPJPE (mm) with the oracle's 1-px boxes vs the marker detector on rendered frames"
+                title=f"{track}: MPJPE (mm) of each method with each observer: the oracle's 1-px boxes and the "
+                "detectors on the rendered frames (the same clips and rigs)"
             )
-            for col in ("method", "oracle mm", "detector mm", "cost mm"):
+            for col in ("method", *[f"{name} mm" for name in versus.columns]):
                 out.add_column(col, justify="left" if col == "method" else "right")
             for method, row in versus.iterrows():
                 out.add_row(method, *[format_value(v) for v in row.to_numpy(float)])

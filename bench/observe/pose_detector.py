@@ -1,0 +1,416 @@
+"""The ``mediapipe`` observer: a markerless 2D pose detector (MediaPipe Pose / BlazePose) on the frames.
+
+**The numpy clash, resolved by a second environment.** ``mediapipe==0.10.21`` is the last
+release that ships its pose models in the wheel (``modules/pose_detection/pose_detection.tflite``
+and ``modules/pose_landmark/pose_landmark_full.tflite``, so ``model_complexity=1`` runs with no
+download) and it pins ``numpy<2``; the project runs numpy 2. Rather than rebuilding a ``.task``
+bundle for mediapipe 1.x at set-up, ``make mediapipe`` installs 0.10.21 into its own virtual
+environment, ``.venv-mediapipe`` (the wheel ``--no-deps`` plus only what ``mediapipe.solutions``
+imports: numpy<2, protobuf, absl-py, attrs, flatbuffers, opencv-python-headless, matplotlib —
+not jax, jaxlib, scipy, sentencepiece or sounddevice, which the pose graph never loads), and
+this module runs `bench.observe.mediapipe_worker` in it as a subprocess: one call per camera,
+its frames in time order (the video-mode tracker uses the previous frame), images in and
+landmarks out through an .npz in a temporary folder. The worker's interpreter is
+``settings.python``, else ``$MOCAPBENCH_MEDIAPIPE_PYTHON``, else ``.venv-mediapipe/bin/python``
+in the repository; when it is missing or fails, `observe` raises `MediaPipeUnavailable` saying
+why and how to build it (never an empty result).
+
+**Images.** Each camera-frame's linear RGB (``frames/<cam>/<frame>.exr``) becomes the 8-bit
+sRGB a camera would deliver, exactly as the render previews are made
+(`bench.render.pipeline._to_preview`: clip at 1, sRGB transfer curve, round).
+
+**The 33 landmarks onto the canonical 18** (BlazePose indices; L/R are the performer's own sides,
+as in `bench.motion.CANONICAL_JOINTS`):
+
+=================  ====================================================================
+canonical joint    from the BlazePose landmarks
+=================  ====================================================================
+pelvis             mid-point of the hips (23 left_hip, 24 right_hip)
+spine              ``SPINE_FRACTION`` (0.40) of the way from mid-hips to mid-shoulders
+                   (measured: 0.38-0.42 on the renders; the rig's rest ratio between
+                   its own joints is 0.436, BlazePose's hips sit higher)
+neck               mid-point of the shoulders (11, 12)
+head               ears' mid-point (7 left_ear, 8 right_ear) plus ``HEAD_EXTENSION`` (0.7)
+                   times (ears' mid-point - mid-shoulders): on from the neck through the
+                   skull's centre towards the crown (the canonical head is the Head bone's
+                   tail, 4 cm below the crown; least-squares 0.57 at 160x120, 0.77 at
+                   640x480); its visibility is the least of ears', nose's (0) and shoulders'
+left/right_hip     23 / 24
+left/right_knee    25 / 26
+left/right_ankle   27 / 28
+left/right_toe     31 / 32 (left/right_foot_index: the tip of the foot)
+left/right_shoulder 11 / 12
+left/right_elbow   13 / 14
+left/right_wrist   15 / 16
+=================  ====================================================================
+
+A derived joint's visibility is the least of its landmarks'. ``confidence`` = visibility;
+a joint under ``min_visibility`` is not seen (NaN uv and d, confidence 0), and so is every joint
+of a frame where no person was found. BlazePose's hip and shoulder keypoints are not the rig's
+joint centres: on the skinned-human renders its hips sit 3.7 px higher and 1.9 px narrower than
+the thigh heads at 640x480 (torso ~77 px; 2.0 and 0.5 px at 160x120), its shoulders 1.3 px lower
+and 1.0 px narrower (`pose_quality`'s ``hip_bias_*`` / ``shoulder_bias_*``).
+
+**Uncertainty.** ``d_px = hypot(d_floor_px, fraction_group x torso_px)``: the detector's
+errors scale with the person's size in the image, so each joint group's half-width is a
+fraction of the frame's detected torso length (mid-shoulders to mid-hips, px) — the 90th
+percentile of the group's error over torso length at 640x480 (torso ~77 px: limbs 0.089,
+hips/shoulders 0.069, torso joints 0.11, toes 0.076) — combined with a floor for the pixel
+grid, which dominates small images (160x120, torso ~18 px: limb error p90 3.9 px).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..config import Bool, NonNegative, Positive, Str, Unit, settings_dataclass
+from ..motion import CANONICAL_JOINTS
+from .base import FrameSource, Observer
+from .oracle import Observations
+
+if TYPE_CHECKING:
+    from ..dataset import Dataset
+
+#: The worker script (run by the mediapipe environment's interpreter, not imported).
+WORKER = Path(__file__).with_name("mediapipe_worker.py")
+#: The repository root (where ``make mediapipe`` builds ``.venv-mediapipe``).
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_VENV = REPO_ROOT / ".venv-mediapipe"
+PYTHON_ENV = "MOCAPBENCH_MEDIAPIPE_PYTHON"
+
+#: BlazePose's 33 landmark names, in its order.
+LANDMARKS: tuple[str, ...] = (
+    "nose",
+    "left_eye_inner",
+    "left_eye",
+    "left_eye_outer",
+    "right_eye_inner",
+    "right_eye",
+    "right_eye_outer",
+    "left_ear",
+    "right_ear",
+    "mouth_left",
+    "mouth_right",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_pinky",
+    "right_pinky",
+    "left_index",
+    "right_index",
+    "left_thumb",
+    "right_thumb",
+    "left_hip",
+    "right_hip",
+    "left_knee",
+    "right_knee",
+    "left_ankle",
+    "right_ankle",
+    "left_heel",
+    "right_heel",
+    "left_foot_index",
+    "right_foot_index",
+)
+_L = {name: i for i, name in enumerate(LANDMARKS)}
+
+#: Canonical joints taken directly from one landmark.
+DIRECT: dict[str, str] = {
+    "left_hip": "left_hip",
+    "left_knee": "left_knee",
+    "left_ankle": "left_ankle",
+    "left_toe": "left_foot_index",
+    "right_hip": "right_hip",
+    "right_knee": "right_knee",
+    "right_ankle": "right_ankle",
+    "right_toe": "right_foot_index",
+    "left_shoulder": "left_shoulder",
+    "left_elbow": "left_elbow",
+    "left_wrist": "left_wrist",
+    "right_shoulder": "right_shoulder",
+    "right_elbow": "right_elbow",
+    "right_wrist": "right_wrist",
+}
+#: spine = mid-hips + SPINE_FRACTION (mid-shoulders - mid-hips) (measured, module docstring).
+SPINE_FRACTION = 0.40
+#: head = ears' mid-point + HEAD_EXTENSION (ears' mid-point - mid-shoulders): from the neck
+#: through the head's centre on towards the crown (the canonical head is 4 cm below it).
+HEAD_EXTENSION = 0.7
+
+#: Joint groups of ``d_px`` (canonical names).
+D_GROUPS: dict[str, tuple[str, ...]] = {
+    "torso": ("pelvis", "spine", "neck", "head"),
+    "girdle": ("left_hip", "right_hip", "left_shoulder", "right_shoulder"),
+    "limb": ("left_knee", "left_ankle", "right_knee", "right_ankle")
+    + ("left_elbow", "left_wrist", "right_elbow", "right_wrist"),
+    "toe": ("left_toe", "right_toe"),
+}
+LIMB_JOINTS = D_GROUPS["limb"]
+
+
+class MediaPipeUnavailable(RuntimeError):
+    """The mediapipe environment is missing or its worker failed (the message says why and how to fix it)."""
+
+
+@settings_dataclass
+class MediaPipeSettings:
+    """Settings of the ``mediapipe`` observer (module docstring).
+
+    python: the worker's interpreter; "" = ``$MOCAPBENCH_MEDIAPIPE_PYTHON`` or the repository's
+        ``.venv-mediapipe/bin/python`` (``make mediapipe``).
+    static_image_mode: MediaPipe's per-image detection instead of its video tracker.
+    min_detection_confidence, min_tracking_confidence: MediaPipe's own thresholds.
+    min_visibility: a joint whose visibility is below this is not seen.
+    d_floor_px: the half-width's pixel-grid floor, px (``d = hypot(d_floor_px, fraction x torso_px)``).
+    d_torso, d_girdle, d_limb, d_toe: half-width per joint group (`D_GROUPS`) as a fraction of
+        the frame's detected torso length (mid-shoulders to mid-hips, px).
+    timeout_s: the worker's time limit per camera, s.
+    """
+
+    python: Str = ""
+    static_image_mode: Bool = False
+    min_detection_confidence: Unit = 0.5
+    min_tracking_confidence: Unit = 0.5
+    min_visibility: Unit = 0.5
+    d_floor_px: NonNegative = 3.0
+    d_torso: NonNegative = 0.10
+    d_girdle: NonNegative = 0.07
+    d_limb: NonNegative = 0.085
+    d_toe: NonNegative = 0.075
+    timeout_s: Positive = 600.0
+
+
+def worker_python(settings: MediaPipeSettings = MediaPipeSettings()) -> Path:
+    """The worker's interpreter (module docstring); `MediaPipeUnavailable` when it does not exist."""
+    text = settings.python or os.environ.get(PYTHON_ENV, "")
+    path = Path(text) if text else DEFAULT_VENV / "bin" / "python"
+    if not path.exists():
+        where = "settings.python" if settings.python else (f"${PYTHON_ENV}" if text else "the default")
+        raise MediaPipeUnavailable(
+            f"no mediapipe environment: {path} ({where}) does not exist; build it with `make mediapipe` "
+            f"(installs mediapipe==0.10.21 into {DEFAULT_VENV.name}, needs the network once) or point "
+            f"${PYTHON_ENV} at a Python with mediapipe 0.10.21"
+        )
+    return path
+
+
+def to_srgb_u8(rgb: np.ndarray) -> np.ndarray:
+    """uint8[..., 3] sRGB of linear radiance, as the render previews (`bench.render.pipeline._to_preview`)."""
+    x = np.clip(np.nan_to_num(np.asarray(rgb, dtype=np.float64), nan=0.0), 0.0, 1.0)
+    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(255 * srgb).astype(np.uint8)
+
+
+def run_worker(images: np.ndarray, settings: MediaPipeSettings = MediaPipeSettings()) -> dict:
+    """MediaPipe on uint8[N, H, W, 3] sRGB images of one camera, in order: the worker's outputs
+    (``landmarks`` float[N, 33, 3] (x px, y px, visibility), NaN where nobody was found;
+    ``elapsed_s``, ``load_s``, ``wall_s`` the whole call including the interpreter's start)."""
+    python = worker_python(settings)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="mocapbench-mediapipe-") as tmp:
+        src, dst = Path(tmp) / "images.npz", Path(tmp) / "landmarks.npz"
+        np.savez(
+            src,
+            images=np.ascontiguousarray(images, dtype=np.uint8),
+            min_detection_confidence=settings.min_detection_confidence,
+            min_tracking_confidence=settings.min_tracking_confidence,
+        )
+        cmd = [str(python), "-I", str(WORKER), str(src), str(dst)]  # -I: bench/observe is not put on sys.path
+        cmd += ["--static"] if settings.static_image_mode else []
+        env = dict(os.environ, GLOG_minloglevel="2", TF_CPP_MIN_LOG_LEVEL="2")
+        try:
+            proc = subprocess.run(
+                cmd, capture_output=True, text=True, timeout=settings.timeout_s, env=env, stdin=subprocess.DEVNULL
+            )
+        except subprocess.TimeoutExpired:
+            raise MediaPipeUnavailable(f"the mediapipe worker ran past {settings.timeout_s:g} s") from None
+        except OSError as exc:
+            raise MediaPipeUnavailable(f"cannot run the mediapipe worker {python}: {exc}") from None
+        if proc.returncode != 0 or not dst.exists():
+            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-8:])
+            raise MediaPipeUnavailable(
+                f"the mediapipe worker ({python}) failed with exit status {proc.returncode}:\n{tail}\n"
+                "(rebuild its environment with `make mediapipe`)"
+            )
+        with np.load(dst) as data:
+            out = {k: data[k] for k in data.files}
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def landmarks_to_canonical(landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The canonical 18 joints from BlazePose landmarks float[..., 33, 3] (x px, y px, visibility):
+    (uv float[..., 18, 2] px, visibility float[..., 18]); NaN where the frame has no person.
+    The table is the module docstring's."""
+    lm = np.asarray(landmarks, dtype=np.float64)
+    xy, vis = lm[..., :2], lm[..., 2]
+    uv = np.full(lm.shape[:-2] + (len(CANONICAL_JOINTS), 2), np.nan)
+    v = np.full(lm.shape[:-2] + (len(CANONICAL_JOINTS),), np.nan)
+    index = {name: k for k, name in enumerate(CANONICAL_JOINTS)}
+
+    def mid(a: str, b: str):
+        return 0.5 * (xy[..., _L[a], :] + xy[..., _L[b], :]), np.minimum(vis[..., _L[a]], vis[..., _L[b]])
+
+    for joint, mark in DIRECT.items():
+        uv[..., index[joint], :] = xy[..., _L[mark], :]
+        v[..., index[joint]] = vis[..., _L[mark]]
+    hips, hips_v = mid("left_hip", "right_hip")
+    shoulders, shoulders_v = mid("left_shoulder", "right_shoulder")
+    ears, ears_v = mid("left_ear", "right_ear")
+    uv[..., index["pelvis"], :], v[..., index["pelvis"]] = hips, hips_v
+    uv[..., index["neck"], :], v[..., index["neck"]] = shoulders, shoulders_v
+    uv[..., index["spine"], :] = hips + SPINE_FRACTION * (shoulders - hips)
+    v[..., index["spine"]] = np.minimum(hips_v, shoulders_v)
+    uv[..., index["head"], :] = ears + HEAD_EXTENSION * (ears - shoulders)
+    v[..., index["head"]] = np.minimum(np.minimum(ears_v, vis[..., _L["nose"]]), shoulders_v)
+    return uv, v
+
+
+def observations_from_landmarks(
+    landmarks: np.ndarray, times_s: np.ndarray, camera_names, settings: MediaPipeSettings = MediaPipeSettings()
+) -> Observations:
+    """`Observations` from per-camera landmarks float[F, C, 33, 3] (module docstring)."""
+    uv, vis = landmarks_to_canonical(landmarks)
+    seen = np.isfinite(vis) & (vis >= settings.min_visibility) & np.all(np.isfinite(uv), axis=-1)
+    index = {name: k for k, name in enumerate(CANONICAL_JOINTS)}
+    torso_px = np.linalg.norm(uv[..., index["neck"], :] - uv[..., index["pelvis"], :], axis=-1)  # [F, C]
+    fraction = np.zeros(len(CANONICAL_JOINTS))
+    for group, joints in D_GROUPS.items():
+        fraction[[index[j] for j in joints]] = getattr(settings, f"d_{group}")
+    with np.errstate(invalid="ignore"):
+        d = np.hypot(settings.d_floor_px, fraction * torso_px[..., None])
+    uv = np.where(seen[..., None], uv, np.nan)
+    d = np.where(seen, d, np.nan)
+    confidence = np.where(seen, np.clip(np.nan_to_num(vis), 0.0, 1.0), 0.0)
+    return Observations(
+        uv_px=uv,
+        d_px=d,
+        confidence=confidence,
+        occluded=~seen,
+        times_s=np.asarray(times_s, dtype=np.float64),
+        camera_names=tuple(camera_names),
+        joint_names=tuple(CANONICAL_JOINTS),
+        noise_px=0.0,
+    )
+
+
+def camera_images(source: FrameSource, camera: int) -> np.ndarray:
+    """uint8[F, H, W, 3] the sRGB images of one camera, frames in order."""
+    return np.stack([to_srgb_u8(source.read(camera, f).rgb) for f in range(source.num_frames)])
+
+
+def detect_landmarks(source: FrameSource, settings: MediaPipeSettings = MediaPipeSettings()) -> tuple[np.ndarray, dict]:
+    """float[F, C, 33, 3] landmarks of every camera-frame (one worker call per camera), and timings
+    (``process_s``: MediaPipe's own time, ``wall_s``: including images and the worker's start)."""
+    f_n, c_n = source.num_frames, len(source.rig)
+    out = np.full((f_n, c_n, len(LANDMARKS), 3), np.nan)
+    process_s = wall_s = 0.0
+    for c in range(c_n):
+        t0 = time.perf_counter()
+        result = run_worker(camera_images(source, c), settings)
+        out[:, c] = result["landmarks"]
+        process_s += float(result["elapsed_s"])
+        wall_s += time.perf_counter() - t0
+    return out, {"process_s": process_s, "wall_s": wall_s, "frames": f_n * c_n}
+
+
+# ---- quality against the ground truth ----------------------------------------------------------
+
+
+def pose_quality(observations: Observations, uv_gt_px: np.ndarray, visible: np.ndarray, rig) -> dict:
+    """Detector-quality figures of a markerless detector (units in the keys).
+
+    The keys of `bench.observe.markers.marker_quality` (``median_px``, ``p95_px``, ``rmse_px``,
+    ``miss_pct``, ``false_report_pct``, ``swap_pct``, along/across the motion, ``within_d_pct``,
+    counts), computed by it against ``visible`` bool[F, C, J] (the truth joint is visible), plus:
+
+    - ``median_px_<joint>``: per canonical joint, median px error where seen and detected;
+    - ``limb_median_px``: over knees, ankles, elbows and wrists;
+    - ``hip_bias_u_px`` / ``hip_bias_v_px`` / ``shoulder_bias_...``: mean signed error (detected -
+      truth) of the hips and shoulders, u outward from the body's midline (positive = wider),
+      v down the image;
+    - ``detection_rate_pct``: camera-frames with any joint reported;
+    - ``detection_left_right_swaps``: detections of a left/right joint nearer the truth's
+      opposite-side joint than its own (count), and ``left_right_swap_pct`` of the paired
+      detections.
+    """
+    from types import SimpleNamespace
+
+    from .markers import marker_quality
+
+    gt = np.asarray(uv_gt_px, dtype=np.float64)
+    visible = np.asarray(visible, dtype=bool)
+    out = marker_quality(observations, SimpleNamespace(uv_px=gt, visible=visible, rig=rig), pixel_visibility=False)
+    uv = observations.uv_px
+    detected = np.isfinite(uv[..., 0])
+    scored = detected & visible
+    err = np.linalg.norm(uv - gt, axis=-1)
+    index = {name: k for k, name in enumerate(CANONICAL_JOINTS)}
+    for name, k in index.items():
+        e = err[..., k][scored[..., k]]
+        out[f"median_px_{name}"] = float(np.median(e)) if e.size else float("nan")
+    limbs = [index[j] for j in LIMB_JOINTS]
+    e = err[..., limbs][scored[..., limbs]]
+    out["limb_median_px"] = float(np.median(e)) if e.size else float("nan")
+
+    mid_u = 0.5 * (gt[..., index["left_hip"], 0] + gt[..., index["right_hip"], 0])  # [F, C] body midline
+    for part in ("hip", "shoulder"):
+        du, dv = [], []
+        for side in ("left", "right"):
+            k = index[f"{side}_{part}"]
+            ok = scored[..., k]
+            outward = np.sign(gt[..., k, 0] - mid_u)
+            du.append(((uv[..., k, 0] - gt[..., k, 0]) * outward)[ok])
+            dv.append((uv[..., k, 1] - gt[..., k, 1])[ok])
+        du, dv = np.concatenate(du), np.concatenate(dv)
+        out[f"{part}_bias_u_px"] = float(np.mean(du)) if du.size else float("nan")
+        out[f"{part}_bias_v_px"] = float(np.mean(dv)) if dv.size else float("nan")
+
+    any_seen = detected.any(axis=-1)
+    out["detection_rate_pct"] = float(100.0 * any_seen.mean()) if any_seen.size else float("nan")
+    swaps = paired = 0
+    for name, k in index.items():
+        if not name.startswith("left_"):
+            continue
+        k_other = index["right_" + name.removeprefix("left_")]
+        for own, other in ((k, k_other), (k_other, k)):
+            ok = detected[..., own] & np.isfinite(gt[..., own, 0]) & np.isfinite(gt[..., other, 0])
+            near_own = np.linalg.norm(uv[..., own, :] - gt[..., own, :], axis=-1)
+            near_other = np.linalg.norm(uv[..., own, :] - gt[..., other, :], axis=-1)
+            swaps += int(np.count_nonzero(ok & (near_other < near_own)))
+            paired += int(np.count_nonzero(ok))
+    out["detection_left_right_swaps"] = swaps
+    out["left_right_swap_pct"] = float(100.0 * swaps / paired) if paired else float("nan")
+    return out
+
+
+class MediaPipeObserver(Observer):
+    """MediaPipe Pose (BlazePose full, 0.10.21) on each camera's frames (module docstring)."""
+
+    name = "mediapipe"
+    version = "1"
+    needs = "frames"
+    Settings = MediaPipeSettings
+
+    def observe(self, source: FrameSource, seed: int) -> Observations:  # deterministic: no random draws
+        landmarks, _ = detect_landmarks(source, self.settings)
+        return observations_from_landmarks(landmarks, source.times_s(), source.camera_names, self.settings)
+
+    def quality(self, observations: Observations, dataset: Dataset) -> dict | None:
+        return pose_quality(observations, dataset.uv_px, dataset.visible, dataset.rig)
+
+
+if __name__ == "__main__":  # pragma: no cover - a quick look: python -m bench.observe.pose_detector FOLDER
+    src = FrameSource.from_folder(sys.argv[1])
+    lm, timing = detect_landmarks(src)
+    print(f"{np.isfinite(lm[..., 0, 0]).mean() * 100:.1f} % of camera-frames with a person; {timing}")
