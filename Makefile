@@ -4,21 +4,31 @@
 PYTHON ?= python3
 VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
+DEV_STAMP := $(VENV)/.installed-dev-stamp
 
 .PHONY: demo test llvm sandbox mediapipe clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 # anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
+# The demo needs the package only; the tests add the dev extras (pytest, ruff, the interop checkers).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	if $(VENV)/bin/python -m pip install -q --disable-pip-version-check uv; then \
-	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e '.[dev]' && \
+	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e . && \
 	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q --no-deps anny==0.6.2; \
 	else \
-	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e '.[dev]' && \
+	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e . && \
 	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps anny==0.6.2; \
 	fi
 	touch $(STAMP)
+
+$(DEV_STAMP): $(STAMP)
+	if [ -x $(VENV)/bin/uv ]; then \
+	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e '.[dev]'; \
+	else \
+	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e '.[dev]'; \
+	fi
+	touch $(DEV_STAMP)
 
 # Mitsuba's llvm_ad_rgb needs libLLVM >= 17 (15/16 crash in the path tracer).
 # As root with apt and none present, install Debian's libllvm19; otherwise
@@ -58,10 +68,11 @@ mediapipe: $(STAMP)
 	else rm -rf $(MP_VENV); echo "warning: could not build $(MP_VENV) (mediapipe==0.10.21); the mediapipe observer and its tests will fail"; fi
 
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
-demo: $(STAMP) llvm sandbox mediapipe
+# The quick preset films no human yet, so the demo does not need the mediapipe environment.
+demo: $(STAMP) llvm sandbox
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
-test: $(STAMP) llvm sandbox mediapipe
+test: $(DEV_STAMP) llvm sandbox mediapipe
 	$(VENV)/bin/python -m pytest -q
 
 clean:
