@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write_text, check_writable_dir
-from .dataset import cache_dir, content_key, load_dataset
+from .dataset import cache_dir, content_key
 from .errors import InputError, read_json_file
 
 INDEX_FORMAT = 1
@@ -40,28 +40,11 @@ def task_id(job) -> str:
 
 
 def _task_of(job, with_frames: bool = False):
-    """(dataset, task) of a job; with_frames: the task carries a rendered cell's frames."""
-    from .camera import load_calibration_json
-    from .observe import Observations
-    from .plugins import make_task
-    from .task_frames import TaskFrames
+    """(dataset, task) of a job, its task id the blind one; with_frames: the task carries a rendered
+    cell's frames."""
+    from .runner import job_task
 
-    dataset = load_dataset(job.dataset_dir)
-    frames = TaskFrames.from_dataset(job.dataset_dir) if with_frames and job.has_frames else None
-    obs = Observations.load_npz(job.observations_path)
-    task = make_task(
-        obs,
-        load_calibration_json(job.task_rig_path),
-        dataset.skeleton,
-        dataset.bone_lengths_m,
-        dataset.fps,
-        job.seed,
-        dataset.positions_m[0],
-        list(job.cameras),
-        task_id=task_id(job),
-        frames=frames,
-    )
-    return dataset, task
+    return job_task(job, task_id(job), with_frames)
 
 
 def _jobs(preset: str, methods: list[str] | None, out: Path, cache):

@@ -281,6 +281,29 @@ def _failure(job: Job, version: str, reason: str) -> list[dict]:
     ]
 
 
+def job_task(job: Job, task_id: str, with_frames: bool = False):
+    """(dataset, the `Task` a method gets) of a job: its observations, the calibration it is handed,
+    the skeleton with bone lengths, the initial pose, its cameras; with_frames: the rendered cell's
+    frames too (`bench.task_frames`; a job without frames gets none)."""
+    from .task_frames import TaskFrames
+
+    dataset = load_dataset(job.dataset_dir)
+    frames = TaskFrames.from_dataset(job.dataset_dir) if with_frames and job.has_frames else None
+    task = make_task(
+        Observations.load_npz(job.observations_path),
+        load_calibration_json(job.task_rig_path),
+        dataset.skeleton,
+        dataset.bone_lengths_m,
+        dataset.fps,
+        job.seed,
+        dataset.positions_m[0],
+        list(job.cameras),
+        task_id=task_id,
+        frames=frames,
+    )
+    return dataset, task
+
+
 def run_job(job: Job) -> tuple[list[dict], dict]:
     """Run one method on its task in the method's sealed worker process (`bench.sealed`) and
     score it. Returns (result rows, timings in s).
@@ -295,27 +318,10 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
     timings = {"reconstruct_s": 0.0, "evaluate_s": 0.0, "isolation_s": 0.0, "worker_start_s": 0.0}
     method = get_method(job.method)
     version = method.version
-    dataset = load_dataset(job.dataset_dir)
-    obs = Observations.load_npz(job.observations_path)
-    frames = None
-    if method.requirements.needs_frames:  # only a method that asks gets (and pays for) the video
-        if not job.has_frames:
-            return _failure(job, version, "needs the frames, task has none (not a rendered cell)"), timings
-        from .task_frames import TaskFrames
-
-        frames = TaskFrames.from_dataset(job.dataset_dir)
-    task = make_task(
-        obs,
-        load_calibration_json(job.task_rig_path),
-        dataset.skeleton,
-        dataset.bone_lengths_m,
-        dataset.fps,
-        job.seed,
-        dataset.positions_m[0],
-        list(job.cameras),
-        task_id=job.job_id,
-        frames=frames,
-    )
+    if method.requirements.needs_frames and not job.has_frames:
+        return _failure(job, version, "needs the frames, task has none (not a rendered cell)"), timings
+    # only a method that asks gets (and pays for) the video
+    dataset, task = job_task(job, job.job_id, with_frames=method.requirements.needs_frames)
     worker = sealed_method(job.method, Limits(job.time_limit_s, job.memory_limit_gb), [Path(h) for h in job.hidden])
     result = worker.run(task)
     timings["reconstruct_s"], timings["isolation_s"] = result.method_s, result.overhead_s
