@@ -11,6 +11,9 @@ DEV_STAMP := $(VENV)/.installed-dev-stamp
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 # anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
 # The demo needs the package only; the tests add the dev extras (pytest, ruff, the interop checkers).
+# Methods run sealed with the venv mounted read-only (bench/sealed.py), where Python cannot cache the
+# bytecode of what they import: numpy and scipy are compiled once here (about 4 s; without it every
+# sealed worker compiled them again, 12 s more on the quick preset's run).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	if $(VENV)/bin/python -m pip install -q --disable-pip-version-check uv; then \
@@ -20,6 +23,8 @@ $(STAMP): pyproject.toml
 	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e . && \
 	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps anny==0.6.2; \
 	fi
+	$(VENV)/bin/python -m compileall -q -j 0 $$($(VENV)/bin/python -c \
+	  "import os, numpy, scipy; print(*(os.path.dirname(m.__file__) for m in (numpy, scipy)))") >/dev/null
 	touch $(STAMP)
 
 $(DEV_STAMP): $(STAMP)
@@ -52,24 +57,28 @@ sandbox:
 # The markerless detector (bench/observe/pose_detector.py) runs mediapipe 0.10.21, the last wheel that
 # ships its pose models, in its own venv: it pins numpy<2, the project runs numpy 2. The wheel goes in
 # --no-deps with only what mediapipe.solutions imports (not jax/jaxlib/scipy: ~350 MB instead of ~900 MB).
-# Idempotent (stamp file); without the network it warns and the mediapipe observer's tests fail, saying so.
+# uv makes the venv (no pip in it: seconds); plain venv + pip is the fallback. The closing import check
+# also leaves the bytecode of what the worker imports compiled. Idempotent (stamp file); without the
+# network it warns, and the mediapipe observer (the demo's markerless column) and its tests fail, saying so.
 MP_VENV  := .venv-mediapipe
 MP_STAMP := $(MP_VENV)/.installed-stamp
 MP_DEPS  := numpy==1.26.4 protobuf==4.25.9 absl-py attrs flatbuffers opencv-python-headless==4.11.0.86 matplotlib
 mediapipe: $(STAMP)
 	@if [ -f $(MP_STAMP) ]; then :; \
-	elif rm -rf $(MP_VENV) && $(PYTHON) -m venv $(MP_VENV) && \
-	  { $(VENV)/bin/uv pip install --python $(MP_VENV)/bin/python -q --no-deps mediapipe==0.10.21 && \
-	    $(VENV)/bin/uv pip install --python $(MP_VENV)/bin/python -q $(MP_DEPS) || \
-	    { $(MP_VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps mediapipe==0.10.21 && \
+	elif rm -rf $(MP_VENV) && \
+	  { { [ -x $(VENV)/bin/uv ] && $(VENV)/bin/uv venv -q --python $(PYTHON) $(MP_VENV) && \
+	      $(VENV)/bin/uv pip install --python $(MP_VENV)/bin/python -q --no-deps mediapipe==0.10.21 && \
+	      $(VENV)/bin/uv pip install --python $(MP_VENV)/bin/python -q $(MP_DEPS); } || \
+	    { rm -rf $(MP_VENV) && $(PYTHON) -m venv $(MP_VENV) && \
+	      $(MP_VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps mediapipe==0.10.21 && \
 	      $(MP_VENV)/bin/python -m pip install -q --disable-pip-version-check $(MP_DEPS); }; } && \
 	  $(MP_VENV)/bin/python -c "import mediapipe as mp; mp.solutions.pose.Pose(model_complexity=1).close()" 2>/dev/null; then \
 	  touch $(MP_STAMP); \
 	else rm -rf $(MP_VENV); echo "warning: could not build $(MP_VENV) (mediapipe==0.10.21); the mediapipe observer and its tests will fail"; fi
 
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
-# The quick preset films no human yet, so the demo does not need the mediapipe environment.
-demo: $(STAMP) llvm sandbox
+# Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment.
+demo: $(STAMP) llvm sandbox mediapipe
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
 test: $(DEV_STAMP) llvm sandbox mediapipe

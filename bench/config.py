@@ -258,6 +258,7 @@ def _field_name(loc: tuple, kind: Any) -> tuple[str, set[str]]:
         if isinstance(item, int):
             parts.append(f"[{item}]")
             current = _element(current)
+            keys = _keys(current) or keys  # a list of tables (``[[render]]``): an element's keys
             continue
         if item == "[key]":
             parts.append(" (key)")
@@ -932,8 +933,10 @@ class RunTable:
 
 @dataclass(frozen=True, config=_CONFIG)
 class RenderRequestTable:
-    """A preset's ``[render]``: which (rig, clip) datasets are also rendered, how, and which frame
-    observers (specs, `parse_observer_spec`) watch every rendered dataset."""
+    """A preset's ``[render]`` (or each of its ``[[render]]`` tables): which (rig, clip) datasets
+    are also rendered, how, and which frame observers (specs, `parse_observer_spec`) watch every
+    dataset it renders. Several tables film one cell with different performers (the marker
+    detector's capsule suit, the markerless detector's human); an observer films a cell once."""
 
     rigs: OptionalNames = ()  # of these rigs (default: none rendered unless listed)
     clips: OptionalNames = ()  # ... and these clips (default: all of the preset's)
@@ -959,7 +962,7 @@ class PresetFile:
     observer: ObserverTable = ObserverTable()
     methods: MethodsTable = MethodsTable()
     run: RunTable = RunTable()
-    render: RenderRequestTable | None = None
+    render: tuple[RenderRequestTable, ...] = ()  # [render] (one table) or [[render]] (several)
     sweeps: tuple[SweepTable, ...] = ()  # [[sweeps]]: degradation curves (bench.sweeps)
 
     def __post_init__(self):
@@ -975,7 +978,7 @@ class PresetFile:
             missing = [m for m in sweep.methods if m not in methods]
             if missing:
                 _fail(f"sweeps[{i}].methods", f"{missing[0]!r} is not one of the preset's methods")
-            if sweep.factor == "exposure_s" and self.render is None:
+            if sweep.factor == "exposure_s" and not self.render:
                 _fail(
                     f"sweeps[{i}].factor", "an exposure sweep films rendered cells: the preset needs a [render] table"
                 )
@@ -986,11 +989,11 @@ class PresetFile:
                 _fail(
                     f"clip_windows.{name}", f"expected [start_s, end_s] with start_s < end_s, got [{start:g}, {end:g}]"
                 )
-        if self.render is not None:
+        for i, table in enumerate(self.render):
             for key in ("rigs", "clips"):
-                missing = [n for n in getattr(self.render, key) if n not in getattr(self, key)]
+                missing = [n for n in getattr(table, key) if n not in getattr(self, key)]
                 if missing:
-                    _fail(f"render.{key}", f"{missing[0]!r} is not one of the preset's {key}")
+                    _fail(f"render[{i}].{key}", f"{missing[0]!r} is not one of the preset's {key}")
 
 
 # ---- loading: rigs -------------------------------------------------------------------------------
@@ -1179,12 +1182,14 @@ def render_settings(
     preset: str | None = "quick",
     overrides: RenderPatch | dict | None = None,
     overrides_path: str | Path | None = None,
+    overrides_field: str = "render",
     **more: Any,
 ) -> RenderSettings:
     """``[render]`` merged with ``[render.<preset>]`` (None: no preset), then the overrides, validated.
 
     ``render_settings(scene, "quick", spp=16, motion_blur=False)``. An unknown preset or
-    override key, or a bad value, raises `ConfigError` naming the file and the field.
+    override key, or a bad value, raises `ConfigError` naming the file and the field (an override
+    is named ``<overrides_field>.overrides.<key>`` in ``overrides_path``).
     """
     merged = scene.render.to_dict()
     fld = "render"
@@ -1197,13 +1202,14 @@ def render_settings(
         fld = f"render.{preset}"
     where = overrides_path or scene.path
     if overrides is not None and not isinstance(overrides, RenderPatch):
-        overrides = parse(RenderPatch, overrides, where, "render.overrides")
+        overrides = parse(RenderPatch, overrides, where, f"{overrides_field}.overrides")
     if more:  # a RenderRequest's overrides: the scene's render-preset keys (body, albedo, ...) too
-        more = parse(SceneRenderPatch, more, where, "render.overrides").items()
+        more = parse(SceneRenderPatch, more, where, f"{overrides_field}.overrides").items()
     extra = {**(overrides.items() if overrides is not None else {}), **more}
     if extra:
         merged.update(extra)
-        return parse(RenderSettings, merged, where, "render.overrides" if overrides_path else f"{fld}+overrides")
+        fld = f"{overrides_field}.overrides" if overrides_path else f"{fld}+overrides"
+        return parse(RenderSettings, merged, where, fld)
     return parse(RenderSettings, merged, scene.path, fld)
 
 
@@ -1224,8 +1230,13 @@ class Preset:
     observer: ObserverTable
     methods: MethodsTable
     run: RunTable
-    render: RenderRequestTable | None
+    renders: tuple[RenderRequestTable, ...]  # its [render] table, or its [[render]] tables: () renders nothing
     sweeps: tuple[SweepTable, ...] = ()
+    single_render: bool = True  # written as one [render] table: its fields are named render.<key>
+
+    def render_field(self, i: int) -> str:
+        """The dotted name of render table `i` in the file: ``render`` or ``render[i]``."""
+        return "render" if self.single_render else f"render[{i}]"
 
     @property
     def seeds(self) -> tuple[int, ...]:
@@ -1245,7 +1256,16 @@ def load_preset(name_or_path: str | Path) -> Preset:
     """Read a preset (a name in scenes/presets/ or a path); its rigs and its render scene are
     loaded too, so a bad one fails now, naming its file and field."""
     path = resolve(name_or_path, PRESETS_DIR)
-    doc = parse(PresetFile, read_toml(path, "preset"), path)
+    data = read_toml(path, "preset")
+    single = isinstance(data.get("render"), dict)  # [render]: one table; [[render]]: a list of them
+    if single:
+        data = {**data, "render": [data["render"]]}
+    try:
+        doc = parse(PresetFile, data, path)
+    except ConfigError as exc:
+        if single and exc.field and exc.field.startswith("render[0]"):  # named as the file writes it
+            raise ConfigError(path, "render" + exc.field[len("render[0]") :], exc.cause) from None
+        raise
     preset = Preset(
         name=path.stem,
         path=path,
@@ -1257,8 +1277,9 @@ def load_preset(name_or_path: str | Path) -> Preset:
         observer=doc.observer,
         methods=doc.methods,
         run=doc.run,
-        render=doc.render,
+        renders=doc.render,
         sweeps=doc.sweeps,
+        single_render=single,
     )
     rigs = {}
     for i, rig in enumerate(preset.rigs):
@@ -1276,7 +1297,7 @@ def load_preset(name_or_path: str | Path) -> Preset:
                     path, f"sweeps[{i}].values", f"rig {sweep.rigs[0]!r} has {have} cameras, got {max(sweep.values):g}"
                 )
         if sweep.factor == "exposure_s":
-            for rig in sweep.rigs or preset.render.rigs:
+            for rig in sweep.rigs or sorted({r for table in preset.renders for r in table.rigs}):
                 frame_s = min(1.0 / c.fps for c in rigs[rig].cameras)
                 if max(sweep.values) > frame_s:
                     raise ConfigError(
@@ -1284,17 +1305,17 @@ def load_preset(name_or_path: str | Path) -> Preset:
                         f"sweeps[{i}].values",
                         f"exposure {max(sweep.values):g} s is longer than one frame of rig {rig!r} ({frame_s:.6g} s)",
                     )
-    if preset.render is not None:
-        scene_path = resolve(preset.render.scene, SCENES_DIR)
+    for i, table in enumerate(preset.renders):
+        fld = preset.render_field(i)
+        scene_path = resolve(table.scene, SCENES_DIR)
         if not scene_path.is_file():
-            raise ConfigError(path, "render.scene", f"no scene {preset.render.scene!r} ({scene_path} does not exist)")
+            raise ConfigError(path, f"{fld}.scene", f"no scene {table.scene!r} ({scene_path} does not exist)")
         scene = load_scene(scene_path)
-        if preset.render.preset not in scene.render_presets:  # the preset file names it: blame that
+        if table.preset not in scene.render_presets:  # the preset file names it: blame that
             raise ConfigError(
                 path,
-                "render.preset",
-                f"no render preset {preset.render.preset!r} in {scene_path} "
-                f"(have: {', '.join(scene.presets) or 'none'})",
+                f"{fld}.preset",
+                f"no render preset {table.preset!r} in {scene_path} (have: {', '.join(scene.presets) or 'none'})",
             )
-        render_settings(scene, preset.render.preset, preset.render.overrides, overrides_path=path)
+        render_settings(scene, table.preset, table.overrides, overrides_path=path, overrides_field=fld)
     return preset

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from .entrypoints import entry_points
 from .errors import InputError
 from .motion.core import Skeleton
 from .task_frames import TaskFrames
@@ -175,7 +176,7 @@ class PluginLoadError(InputError):
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    return entry_points(ENTRY_POINT_GROUP)
 
 
 def available_methods() -> dict[str, str]:

@@ -134,9 +134,13 @@ def display_unit(unit: str) -> str:
     return DISPLAY_UNITS.get(unit, unit)
 
 
-#: The detector quality figures of the detector table (``detector.parquet``, one row per rendered
-#: (clip, rig) x replicate x figure): metric -> (key of `marker_quality`, unit). Misses and false
-#: reports are counted against the rendered images' own part ids (what the camera saw).
+#: The detector quality figures of the detector table (``detector.parquet``, one row per frame
+#: observer x rendered (clip, rig) x replicate x figure): metric -> (key of the observer's
+#: `quality` dict, unit); a figure the observer does not give has no row. The marker detector's
+#: misses and false reports are counted against the rendered images' own part ids (what the
+#: camera saw); a markerless detector's against the truth's visibility (in the image, not behind
+#: the body). ``detection_median_error`` has one more row per joint (``joint_group`` = the joint:
+#: ``median_px_<joint>``) where the observer gives it.
 MARKER_QUALITY = {
     "detection_median_error": ("median_px", "px"),
     "detection_p95_error": ("p95_px", "px"),
@@ -145,6 +149,9 @@ MARKER_QUALITY = {
     "detection_identity_swaps": ("swap_pct", "%"),
     "detection_error_along_motion": ("along_median_px", "px"),
     "detection_error_across_motion": ("across_median_px", "px"),
+    "detection_limb_median_error": ("limb_median_px", "px"),  # knees, ankles, elbows, wrists
+    "detection_left_right_swaps": ("left_right_swap_pct", "%"),  # nearer the other side's joint
+    "detection_person_rate": ("detection_rate_pct", "%"),  # camera-frames with a person found
 }
 #: Columns of the detector table, in order.
 DETECTOR_COLUMNS = [
@@ -913,9 +920,12 @@ def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
 
 
 def detector_quality(detector):
-    """Detector quality per (clip, rig): metric columns, means over the replicates, from the
-    detector table (`read_detector`; the main matrix's rows)."""
+    """Detector quality per (observer, clip, rig): metric columns (`MARKER_QUALITY` order; NaN
+    where an observer does not give one), means over the replicates, from the detector table
+    (`read_detector`; the main matrix's rows, all joints)."""
     rows = main_matrix(detector)
+    rows = rows[rows["joint_group"] == "all"]
     if rows.empty:
         return rows
-    return rows.pivot_table(index=["clip_name", "rig"], columns="metric", values="value", aggfunc="mean")
+    table = rows.pivot_table(index=["observer", "clip_name", "rig"], columns="metric", values="value", aggfunc="mean")
+    return table[[m for m in MARKER_QUALITY if m in table.columns]]

@@ -83,14 +83,14 @@ class RunConfig:
     time_limit_s: float = 60.0
     memory_limit_gb: float = 8.0  # address space of a method's process (RLIMIT_AS)
     camera: CameraPatch = CameraPatch()  # the preset's overrides of every camera
-    render: RenderRequestTable | None = None  # which cells are also rendered, how, and their frame observers
+    renders: tuple[RenderRequestTable, ...] = ()  # which cells are also rendered, how, and their frame observers
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
     sweeps: tuple[SweepTable, ...] = ()  # degradation curves (bench.sweeps), beside the main matrix
     main: bool = True  # run the main matrix (False: the sweeps only, `mocapbench sweep`)
 
-    def rendered(self, rig: str, clip: str) -> bool:
-        """Whether the (clip, rig) cell is also rendered."""
-        return self.render is not None and rig in self.render.rigs and clip in (self.render.clips or self.clips)
+    def render_tables(self, rig: str, clip: str) -> tuple[RenderRequestTable, ...]:
+        """The render tables that also render the (clip, rig) cell (none: an oracle-only cell)."""
+        return tuple(t for t in self.renders if rig in t.rigs and clip in (t.clips or self.clips))
 
 
 def expand_preset(
@@ -131,20 +131,7 @@ def expand_preset(
                 get_method(spec)  # unknown methods and bad arguments fail now, naming the preset's field
             except InputError as exc:
                 raise InputError(preset.path, f"methods.{track}[{i}]", f"{spec!r}: {exc.cause}") from None
-    labels: list[str] = []
-    for i, spec in enumerate(preset.render.observers if preset.render is not None else ()):
-        observer = get_observer(spec, preset.path, f"render.observers[{i}]")  # unknown names and settings fail now
-        labels.append(observer.label)
-        if labels[-1] in labels[:-1]:
-            raise InputError(
-                preset.path, f"render.observers[{i}]", f"{spec!r} is {labels[-1]!r}, listed twice (with its defaults)"
-            )
-        if observer.needs != "frames":
-            raise InputError(
-                preset.path,
-                f"render.observers[{i}]",
-                f"{spec!r} observes the ground truth, not the frames (oracle levels go in [observer])",
-            )
+    _check_frame_observers(preset)
     return RunConfig(
         preset=preset.name,
         clips=preset.clips,
@@ -157,10 +144,45 @@ def expand_preset(
         time_limit_s=preset.run.time_limit_s,
         memory_limit_gb=preset.run.memory_limit_gb,
         camera=preset.camera,
-        render=preset.render,
+        renders=preset.renders,
         clip_windows=dict(preset.clip_windows),
         sweeps=preset.sweeps,
     )
+
+
+def _check_frame_observers(preset) -> None:
+    """Every render table's observers load, watch frames, and film each of its cells once: an
+    observer listed twice in a table, or by two tables that render one (clip, rig) cell, would
+    make two result rows with one key. InputError naming the preset's field otherwise."""
+    filmed: dict[tuple[str, str, str], int] = {}  # (clip, rig, observer label) -> render table
+    for t, table in enumerate(preset.renders):
+        fld = preset.render_field(t)
+        labels: list[str] = []
+        for i, spec in enumerate(table.observers):
+            observer = get_observer(spec, preset.path, f"{fld}.observers[{i}]")  # unknown names and settings fail now
+            labels.append(observer.label)
+            if labels[-1] in labels[:-1]:
+                raise InputError(
+                    preset.path,
+                    f"{fld}.observers[{i}]",
+                    f"{spec!r} is {labels[-1]!r}, listed twice (with its defaults)",
+                )
+            if observer.needs != "frames":
+                raise InputError(
+                    preset.path,
+                    f"{fld}.observers[{i}]",
+                    f"{spec!r} observes the ground truth, not the frames (oracle levels go in [observer])",
+                )
+            for clip in table.clips or preset.clips:
+                for rig in table.rigs:
+                    other = filmed.setdefault((clip, rig, observer.label), t)
+                    if other != t:
+                        raise InputError(
+                            preset.path,
+                            f"{fld}.observers[{i}]",
+                            f"{observer.label!r} already films {clip} / {rig} in render[{other}] "
+                            "(an observer films a cell once)",
+                        )
 
 
 def config_record(config: RunConfig) -> dict:
@@ -181,7 +203,7 @@ def one_off_sweep(config: RunConfig, sweep: SweepTable) -> RunConfig:
     missing = [m for m in sweep.methods if m not in config.monocular + config.multiview]
     if missing:
         raise InputError(None, "--method", f"{missing[0]!r} is not one of the preset's methods")
-    if sweep.factor == "exposure_s" and config.render is None:
+    if sweep.factor == "exposure_s" and not config.renders:
         raise InputError(None, "--factor", f"an exposure sweep films rendered cells; {config.preset!r} renders none")
     if sweep.factor == "num_cameras":
         have = len(load_rig(sweep.rigs[0]).cameras)
@@ -203,7 +225,7 @@ def sweep_reference(config: RunConfig, sweep: SweepTable) -> float:
         unit = sweep.per_unit
         levels = [getattr(reference, k) / getattr(unit, k) for k in CALIBRATION_PER_UNIT if getattr(unit, k) > 0]
         return float(max(levels, default=0.0))
-    rigs = sweep.rigs or (config.render.rigs if sweep.factor == "exposure_s" else config.rigs)
+    rigs = sweep.rigs or (config.renders[0].rigs if sweep.factor == "exposure_s" else config.rigs)
     rig = load_rig(rigs[0], overrides=config.camera)
     if sweep.factor == "exposure_s":
         return float(rig.cameras[0].exposure_s)
@@ -422,10 +444,11 @@ def prepare(
 
     Oracle cells come first, then the rendered ones: one rendered dataset per replicate (the
     path tracer's sample seed and the sensor noise are the replicate's; Dask shards when
-    `client` is given), each observed by every frame observer of ``[render] observers``.
+    `client` is given), each observed by every frame observer of its render table.
     ``submit(jobs)`` is called with each batch of jobs as soon as its inputs exist, so an executor
-    runs the oracle cells' methods while the frames render; with a process ``pool`` the frame
-    observers run there too.
+    runs the oracle cells' methods while the frames render. With a process ``pool`` the renders
+    (one pool task per rendered cell, queued first) and the frame observers run there too: the
+    renders use both cores while this process builds the oracle cells.
     """
     from .config import load_rig
 
@@ -433,14 +456,21 @@ def prepare(
     times = {"dataset_s": 0.0, "observe_s": 0.0}
     frames = {"dataset": 0, "observe": 0}
     jobs: list[Job] = []
-    rendered_cells = []
+    rendered_cells = [  # (render table, clip, rig) of every rendered cell
+        (table, _clip_ref(config, clip_name), load_rig(rig_name, overrides=config.camera))
+        for clip_name in (config.clips if config.main else ())
+        for rig_name in config.rigs
+        for table in config.render_tables(rig_name, clip_name)
+    ]
+    renders = [  # pool tasks, queued before any method job
+        pool.submit(_render_cell, clip, rig_spec, [_render_request(table, s) for s in config.seeds], cache, verify)
+        for table, clip, rig_spec in (rendered_cells if pool is not None and client is None else ())
+    ]
     for clip_name in config.clips if config.main else ():
         clip = _clip_ref(config, clip_name)
         for rig_name in config.rigs:
             t0 = time.perf_counter()
             rig_spec = load_rig(rig_name, overrides=config.camera)
-            if config.rendered(rig_name, clip_name):
-                rendered_cells.append((clip, rig_spec))
             dataset = build_dataset(
                 clip, rig_spec, cache, verify=verify
             )  # ground truth + calibration: the oracle's input
@@ -455,20 +485,28 @@ def prepare(
                     batch = _jobs_for(config, dataset, oracle, seed, obs_path, rig_path, run_dir)
                     jobs += batch
                     submit(batch)
-    detections = []  # (seed, observer spec, dataset folder, detection result or future)
-    frame_observers = config.render.observers if config.render is not None else ()
-    for clip, rig_spec in rendered_cells:
-        from .render import build_rendered_datasets
-
+    if renders:  # one bar for the pool's renders (each pool task renders one cell's replicates)
         t0 = time.perf_counter()
-        requests = [_render_request(config.render, seed) for seed in config.seeds]
-        built = build_rendered_datasets(clip, rig_spec, requests, cache, client=client, verify=verify)
+        with _progress(len(renders), "renders") as bar:
+            task = bar.add_task("", total=len(renders))
+            for _ in as_completed(renders):
+                bar.update(task, advance=1)
+        times["dataset_s"] += time.perf_counter() - t0  # the wait: the renders ran beside the oracle cells
+    detections = []  # (seed, observer spec, dataset folder, detection result or future)
+    for n, (table, clip, rig_spec) in enumerate(rendered_cells):
+        t0 = time.perf_counter()
+        if renders:
+            built = renders[n].result()
+        else:
+            requests = [_render_request(table, seed) for seed in config.seeds]
+            built = _render_cell(clip, rig_spec, requests, cache, verify, client)
         times["dataset_s"] += time.perf_counter() - t0
-        for seed, (rendered_ds, rendered) in zip(config.seeds, built):
+        for seed, (folder, rendered) in zip(config.seeds, built):
+            rendered_ds = load_dataset(folder)
             times["render_s"] = times.get("render_s", 0.0) + rendered["render_s"]
             frames["render"] = frames.get("render", 0) + rendered["rendered"]
             frames["detect"] = frames.get("detect", 0) + rendered_ds.num_frames * len(rendered_ds.rig)
-            for spec in frame_observers:
+            for spec in table.observers:
                 if pool is not None:
                     future = pool.submit(_frame_observations, rendered_ds.path, cache, spec, seed)
                     detections.append((seed, spec, rendered_ds.path, future))
@@ -500,6 +538,23 @@ def prepare(
     return jobs, {"times": times, "camera_frames": frames}, quality_rows
 
 
+def _render_cell(clip, rig_spec, requests, cache: Path, verify: bool, client=None) -> list[tuple[Path, dict]]:
+    """The rendered datasets of one cell, one per request (replicate): (folder, render timing)
+    each; a pool task (plain data in and out), so it shows no progress bar of its own."""
+    from .render import build_rendered_datasets
+
+    built = build_rendered_datasets(
+        clip, rig_spec, requests, cache, progress=_in_main_process(), client=client, verify=verify
+    )
+    return [(dataset.path, timing) for dataset, timing in built]
+
+
+def _in_main_process() -> bool:
+    import multiprocessing
+
+    return multiprocessing.parent_process() is None
+
+
 def _sweep_oracle(reference: OracleConfig, sweep: SweepTable, value: float) -> OracleConfig:
     """The reference observer with the swept factor set to `value`."""
     if sweep.factor in ORACLE_FACTORS:
@@ -523,8 +578,9 @@ def _sweep_jobs(config: RunConfig, sweep: SweepTable, run_dir: Path, cache: Path
     from .config import load_rig
 
     rendered = sweep.factor == "exposure_s"
-    clips = sweep.clips or ((config.render.clips or config.clips) if rendered else config.clips)
-    rigs = sweep.rigs or (config.render.rigs if rendered else config.rigs)
+    tables = config.renders if rendered else ()
+    clips = sweep.clips or (_union(t.clips or config.clips for t in tables) if rendered else config.clips)
+    rigs = sweep.rigs or (_union(t.rigs for t in tables) if rendered else config.rigs)
     methods = set(sweep.methods or config.monocular + config.multiview)
     reference = config.observers[0]
     jobs: list[Job] = []
@@ -555,19 +611,28 @@ def _sweep_jobs(config: RunConfig, sweep: SweepTable, run_dir: Path, cache: Path
     return jobs
 
 
+def _union(groups) -> tuple[str, ...]:
+    """The names of several lists, each once, in first-seen order."""
+    return tuple(dict.fromkeys(name for group in groups for name in group))
+
+
 def _sweep_observations(config, sweep, value, clip, rig_spec, reference, cache, client, verify):
     """(seed, dataset, observations, task rig, oracle settings or None for a frame observer, the
-    observer's label) per replicate (and frame observer) at one swept value."""
+    observer's label) per replicate (and frame observer) at one swept value. An exposure sweep
+    films its cell through each render table that renders it (every table, for a cell none of
+    them renders), seen by that table's observers."""
     if sweep.factor == "exposure_s":  # rendered through cameras with this exposure, seen by the frame observers
         from .render import build_rendered_datasets
 
         spec = replace(rig_spec, cameras=tuple(replace(c, exposure_s=float(value)) for c in rig_spec.cameras))
-        requests = [_render_request(config.render, seed) for seed in config.seeds]
-        built = build_rendered_datasets(clip, spec, requests, cache, client=client, verify=verify)
-        for seed, (dataset, _) in zip(config.seeds, built):
-            for spec in config.render.observers:
-                obs_path, rig_path, _quality = _frame_observations(dataset.path, cache, spec, seed)
-                yield seed, load_dataset(dataset.path), obs_path, rig_path, None, get_observer(spec).label
+        for table in config.render_tables(rig_spec.name, clip.name) or config.renders:
+            requests = [_render_request(table, seed) for seed in config.seeds]
+            built = build_rendered_datasets(clip, spec, requests, cache, client=client, verify=verify)
+            for seed, (dataset, _) in zip(config.seeds, built):
+                for observer_spec in table.observers:
+                    obs_path, rig_path, _quality = _frame_observations(dataset.path, cache, observer_spec, seed)
+                    label = get_observer(observer_spec).label
+                    yield seed, load_dataset(dataset.path), obs_path, rig_path, None, label
         return
     dataset = build_dataset(clip, rig_spec, cache, verify=verify)
     oracle = _sweep_oracle(reference, sweep, value)
@@ -676,6 +741,10 @@ def _quality_rows(
         key = key if key in quality else _QUALITY_STAND_INS.get(key, key)
         if key in quality:
             rows.append(dict(base, metric=metric, value=float(quality[key]), unit=unit))
+    for key, value in quality.items():  # per-joint median error (``median_px_<joint>``), where given
+        if key.startswith("median_px_"):
+            joint = key.removeprefix("median_px_")
+            rows.append(dict(base, metric="detection_median_error", joint_group=joint, value=float(value), unit="px"))
     return rows
 
 

@@ -261,14 +261,54 @@ def test_render_observers_default_to_the_marker_detector_and_are_part_of_the_con
     from bench.dataset import content_key
     from bench.runner import config_record, expand_preset
 
-    assert load_preset(_preset(tmp_path)).render.observers == ("markers",)
+    (table,) = load_preset(_preset(tmp_path)).renders
+    assert table.observers == ("markers",)
     plain = expand_preset(str(_preset(tmp_path)))
-    assert config_record(plain)["render"]["observers"] == ("markers",)  # recorded, default or not
+    assert config_record(plain)["renders"][0]["observers"] == ("markers",)  # recorded, default or not
     named = expand_preset(str(_preset(tmp_path, 'observers = ["markers"]\n')))
     assert content_key(config_record(named)) == content_key(config_record(plain))
     other = expand_preset(str(_preset(tmp_path, 'observers = ["markers(circle_fit=false)"]\n')))
-    assert config_record(other)["render"]["observers"] == ("markers(circle_fit=false)",)
+    assert config_record(other)["renders"][0]["observers"] == ("markers(circle_fit=false)",)
     assert content_key(config_record(other)) != content_key(config_record(plain))
+
+
+TWO_TABLES = PRESET.replace('[render]\nrigs = ["stereo"]\n', "")
+
+
+def test_two_render_tables_film_one_cell_with_different_performers_and_observers(tmp_path):
+    from bench.runner import expand_preset
+
+    path = tmp_path / "p.toml"
+    path.write_text(
+        TWO_TABLES
+        + '[[render]]\nrigs = ["stereo"]\nobservers = ["markers"]\n'
+        + '[[render]]\nrigs = ["stereo"]\npreset = "quick-human"\nobservers = ["mediapipe"]\n'
+    )
+    config = expand_preset(str(path))
+    assert [t.preset for t in config.render_tables("stereo", "walk")] == ["quick", "quick-human"]
+    assert config.render_tables("mono-front", "walk") == ()
+
+
+@pytest.mark.parametrize(
+    "tables, field, cause",
+    [
+        (  # one observer filming one cell twice would give two result rows one key
+            '[[render]]\nrigs = ["stereo"]\n[[render]]\nrigs = ["stereo"]\npreset = "quick-human"\n',
+            "render[1].observers[0]",
+            "'markers' already films walk / stereo in render[0]",
+        ),
+        ('[[render]]\nrigs = ["stereo"]\n[[render]]\nrigs = ["stereo"]\npreset = "quik"\n', "render[1].preset", "quik"),
+        ('[[render]]\nrigs = ["stereo"]\n[[render]]\nrigs = ["stereo"]\nspp = 4\n', "render[1].spp", "unknown key"),
+    ],
+)
+def test_bad_render_tables_name_the_table(tmp_path, tables, field, cause):
+    from bench.runner import expand_preset
+
+    path = tmp_path / "p.toml"
+    path.write_text(TWO_TABLES + tables)
+    with pytest.raises(InputError) as info:
+        expand_preset(str(path))
+    assert info.value.field == field and cause in info.value.cause and info.value.path.endswith("p.toml")
 
 
 @pytest.mark.parametrize(

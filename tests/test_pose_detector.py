@@ -112,7 +112,7 @@ class _Cam:
 def test_a_missing_environment_fails_loudly(tmp_path):
     settings = P.MediaPipeSettings(python=str(tmp_path / "no-such-python"))
     with pytest.raises(P.MediaPipeUnavailable, match="make mediapipe"):
-        P.run_worker(np.zeros((1, 8, 8, 3), np.uint8), settings)
+        P.run_worker([np.zeros((1, 8, 8, 3), np.uint8)], settings)
 
 
 def test_srgb_matches_the_render_previews():
@@ -161,3 +161,23 @@ def test_mediapipe_passes_the_conformance_check(mediapipe_python, tmp_path):
     failed = [(r.check, r.detail) for r in results if r.verdict == "fail"]
     assert not failed
     assert {r.check for r in results if r.verdict == "pass"} >= {"runs", "not seen = NaN", "deterministic", "quality"}
+
+
+@pytest.mark.slow
+def test_observe_cli_runs_mediapipe_on_a_path_traced_human(mediapipe_python, tmp_path, capsys):
+    """``mocapbench observe --observer mediapipe --render-preset quick-human``: the walk path-traced
+    (Mitsuba, quick-human settings) through the front camera at the quick preset's 160x120, and
+    MediaPipe finds the person in every frame, with a limb-joint error of a few px."""
+    import json
+
+    from bench.cli import main
+
+    out = tmp_path / "o.npz"
+    argv = ["observe", "--clip", "walk", "--rig", "mono-front", "--width", "160", "--height", "120"]
+    argv += ["--observer", "mediapipe", "--render-preset", "quick-human", "--out", str(out)]
+    assert main([*argv, "--cache", str(tmp_path / "cache")]) == 0
+    printed = capsys.readouterr().out
+    quality = json.loads(printed.split("detector vs ground-truth projections: ", 1)[1].splitlines()[0])
+    assert quality["detection_rate_pct"] == 100.0
+    assert quality["limb_median_px"] < 3.0  # 160x120; measured in the quick preset: 2.2 px (stereo)
+    assert "mediapipe:" in printed and out.exists()

@@ -148,11 +148,14 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     from bench.results import read_detector, read_results
 
     detector, table = read_detector(out), read_results(out)
-    assert not detector.empty and set(detector.observer) == {"markers"} and set(detector.clip_name) == {"kick"}
+    assert set(detector.observer) == {"markers", "mediapipe"} and set(detector.clip_name) == {"walk"}
+    found = detector[(detector.observer == "mediapipe") & (detector.metric == "detection_person_rate")]
+    assert len(found) == 3 and (found.value >= 95.0).all()  # every replicate: the person in >= 95 % of frames
+    assert "mediapipe mm" in printed  # the markerless column of the observer table
     assert "markers" in set(table.observer) and not table.metric.str.startswith("detection_").any()
     assert table.unit.map(str.isascii).all() and detector.unit.map(str.isascii).all()
     assert table[table.observer == "markers"].box_px.isna().all()
-    assert "Marker detector vs ground-truth projections" in (reports / "leaderboard.md").read_text()
+    assert "Detectors vs ground-truth projections" in (reports / "leaderboard.md").read_text()
     gate = subprocess.run(
         [sys.executable, "-m", "bench.cli", "gate", str(out), "--baseline", str(BASELINE)],
         env=env,

@@ -229,9 +229,13 @@ def test_detector_rows_go_to_their_own_table(tmp_path):
     assert list(back.columns) == DETECTOR_COLUMNS and len(back) == 2 * len(MARKER_QUALITY)
     assert set(back.metric) == set(MARKER_QUALITY) and back.unit.map(str.isascii).all()
     table = detector_quality(back)
-    assert table.loc[("kick", "stereo"), "detection_median_error"] == pytest.approx(2.0)
+    assert table.loc[("markers", "kick", "stereo"), "detection_median_error"] == pytest.approx(2.0)
     titles = [t.title for t in run_tables(results_frame(_rows("m", {"walk": [1.0]})), back)]
-    assert "Marker detector vs ground-truth projections" in titles
+    assert "Detectors vs ground-truth projections" in titles
+    # a markerless detector's per-joint errors are rows of their own joint group, outside the summary table
+    per_joint = _quality_rows(_Ds(), {"median_px": 2.0, "median_px_left_knee": 3.5}, seed=0)
+    assert [(r["joint_group"], r["value"]) for r in per_joint] == [("all", 2.0), ("left_knee", 3.5)]
+    assert list(detector_quality(detector_frame(per_joint)).columns) == ["detection_median_error"]
     assert read_detector(tmp_path / "nothing").empty  # a run that rendered nothing
 
 

@@ -203,7 +203,7 @@ def test_one_off_sweep_checks_the_preset_has_what_it_names():
 
     from bench.errors import InputError
 
-    no_render = replace(expand_preset("quick"), render=None)
+    no_render = replace(expand_preset("quick"), renders=())
     with pytest.raises(InputError, match="--factor: an exposure sweep films rendered cells"):
         one_off_sweep(no_render, parse(SweepTable, {"factor": "exposure_s", "values": [0.004, 0.008]}, None))
     quad = parse(SweepTable, {"factor": "num_cameras", "values": [2, 8], "rigs": ["stereo"]}, None)

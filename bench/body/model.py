@@ -31,6 +31,7 @@ Mitsuba's one-sided BSDFs and emitters need).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -115,15 +116,18 @@ def _capsule_template(segments: int = CAPSULE_SEGMENTS, rings: int = CAPSULE_RIN
     return s, end, _orient_outward(pos, faces, s)
 
 
+@lru_cache(maxsize=4)
 def _sphere_template(subdivisions: int = SPHERE_SUBDIVISIONS):
-    """Unit icosphere: (s float[V, 3] unit vertices = normals, faces int32[T, 3])."""
+    """Unit icosphere: (s float[V, 3] unit vertices = normals, faces int32[T, 3]), read-only
+    (built once per process: every body model and renderer shares it)."""
     import trimesh
 
     ico = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
     s = np.asarray(ico.vertices, dtype=np.float64)
     s /= np.linalg.norm(s, axis=1, keepdims=True)
-    faces = np.asarray(ico.faces, dtype=np.int32)
-    return s, _orient_outward(s, faces, s)
+    faces = _orient_outward(s, np.asarray(ico.faces, dtype=np.int32), s)
+    s.flags.writeable = faces.flags.writeable = False
+    return s, faces
 
 
 def _box_template():

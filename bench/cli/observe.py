@@ -1,8 +1,8 @@
 """``mocapbench observe``: observe one clip through one rig and save the `Observations`.
 
-The oracle observes the dataset's ground truth (seed eq. 1 boxes); the marker detector
-renders the dataset first (cached) and observes its frames, then prints its quality
-against the ground-truth projections.
+The oracle observes the dataset's ground truth (seed eq. 1 boxes); a frame observer (the marker
+detector, the markerless detector, a plugin) has the dataset rendered first (cached) and observes
+its frames, then prints its quality against the ground-truth projections.
 """
 
 from __future__ import annotations
@@ -43,6 +43,14 @@ def _cmd_observe(args) -> int:
     for path in extra.values():
         writable_file(path, "--out")
     writable_dir(cache_dir(args.cache), "--cache")
+    observer = None
+    if args.observer != "oracle":  # a frame observer: its name and settings are checked before any render
+        from ..errors import InputError
+        from ..observe import get_observer
+
+        observer = get_observer(args.observer, None, "--observer")
+        if observer.needs != "frames":
+            raise InputError(None, "--observer", f"{args.observer!r} observes the ground truth, not the frames")
     overrides = {k: v for k, v in (("width_px", args.width), ("height_px", args.height)) if v is not None}
     rig_spec = load_rig(args.rig, overrides=overrides or None)
     clip = find_clip(args.clip)
@@ -63,17 +71,17 @@ def _cmd_observe(args) -> int:
         )
         label = f"oracle ({level_label(config)})"
     else:
-        from ..observe import detect_dataset, marker_quality
+        from ..observe import FrameSource
         from ..render import RenderRequest, build_rendered_dataset
 
         dataset, _ = build_rendered_dataset(
             clip, rig_spec, RenderRequest(preset=args.render_preset, seed=args.seed), args.cache
         )
-        obs = detect_dataset(dataset.path)
+        obs = observer.observe(FrameSource.from_folder(dataset.path), args.seed)
         task_rig = true_rig = dataset.rig  # the detector observes through the dataset's own cameras
         gt_positions = dataset.positions_m
-        label = "marker detector"
-        quality = marker_quality(obs, dataset)
+        label = observer.label
+        quality = observer.quality(obs, dataset) or {}
         print(
             "detector vs ground-truth projections: "
             + json.dumps({k: round(v, 3) for k, v in quality.items() if isinstance(v, float)})
@@ -103,12 +111,14 @@ def _cmd_observe(args) -> int:
 def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
         "observe",
-        help="observe a clip through a rig (oracle boxes or the marker detector) into an .npz",
+        help="observe a clip through a rig (oracle boxes or a detector on its frames) into an .npz",
         description="Build (or reuse) the dataset of CLIP filmed by RIG and observe it: the oracle reports the "
         "centre of the pixel box containing each joint's projection (seed eq. 1), with optional Gaussian noise "
-        "(px), dropout and self-occlusion; the marker detector renders the frames and finds the markers in "
-        "them. Writes the Observations (uv px, box half-width d px, confidence) as OUT (.npz) and beside it, for "
-        "OUT = x.npz: x.calibration.json, the calibration handed to methods (mocapbench calibration JSON); "
+        "(px), dropout and self-occlusion; a frame observer (markers: the marker detector; mediapipe: the "
+        "markerless detector, with --render-preset quick-human; any registered plugin, with its settings) has "
+        "the frames rendered and finds the joints in them. Writes the Observations (uv px, box half-width d px, "
+        "confidence) as OUT (.npz) and beside it, for OUT = x.npz: x.calibration.json, the calibration handed "
+        "to methods (mocapbench calibration JSON); "
         "x.gt_calibration.json, the true calibration the observations were made through (the same file unless "
         "the calibration is perturbed); x.gt.npz, the ground truth (positions_m[F, J, 3] m at the observation "
         "times, times_s[F] s, joint_names[J], parents[J], fps). Prints every file written and the dataset folder "
@@ -116,7 +126,12 @@ def register_cli(subparsers) -> None:
     )
     p.add_argument("--clip", required=True, help="clip name or file")
     p.add_argument("--rig", required=True, help="rig name or TOML file")
-    p.add_argument("--observer", choices=("oracle", "markers"), default="oracle")
+    p.add_argument(
+        "--observer",
+        default="oracle",
+        help="oracle (default) or a frame observer spec: markers, mediapipe, 'markers(circle_fit=false)', a "
+        "plugin (mocapbench observers lists them)",
+    )
     p.add_argument(
         "--out",
         required=True,
@@ -138,7 +153,12 @@ def register_cli(subparsers) -> None:
         default="missing",
         help="oracle self-occlusion handling (default missing)",
     )
-    p.add_argument("--render-preset", default="quick", help="render preset for the detector (default quick)")
+    p.add_argument(
+        "--render-preset",
+        default="quick",
+        help="render preset of scenes/studio.toml for a frame observer (default quick: capsules with markers; "
+        "quick-human: the skinned human, for mediapipe)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
     p.set_defaults(func=_cmd_observe)

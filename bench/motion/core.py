@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
 
@@ -145,6 +144,8 @@ def forward_kinematics(skeleton: Skeleton, rotations: np.ndarray, translations_m
     (or [1, J, 3], broadcast). Returns float[N, J, 3], metres.
     Vectorised over frames and over all joints of one tree depth.
     """
+    from scipy.spatial.transform import Rotation  # here: a sealed method's worker imports this module, not scipy
+
     n, j = rotations.shape[:2]
     local_rot = Rotation.from_quat(rotations.reshape(-1, 4)).as_matrix().reshape(n, j, 3, 3)
     trans = np.broadcast_to(translations_m, (n, j, 3))

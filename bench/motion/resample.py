@@ -12,7 +12,6 @@ import warnings
 from dataclasses import replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .core import ClipError, LocalPose, Motion
 
@@ -37,6 +36,8 @@ def slerp_quaternions(times_s: np.ndarray, quats: np.ndarray, new_times_s: np.nd
     m, j = len(new_times_s), quats.shape[1]
     if times_s.shape[0] == 1:
         return np.repeat(quats[:1], m, axis=0)
+    from scipy.spatial.transform import Rotation  # here: a sealed method's worker imports this module
+
     r0 = Rotation.from_quat(quats[idx].reshape(-1, 4))
     r1 = Rotation.from_quat(quats[idx + 1].reshape(-1, 4))
     # The relative rotation's rotation vector has angle <= pi: the shortest arc.

@@ -8,8 +8,8 @@ bundle for mediapipe 1.x at set-up, ``make mediapipe`` installs 0.10.21 into its
 environment, ``.venv-mediapipe`` (the wheel ``--no-deps`` plus only what ``mediapipe.solutions``
 imports: numpy<2, protobuf, absl-py, attrs, flatbuffers, opencv-python-headless, matplotlib —
 not jax, jaxlib, scipy, sentencepiece or sounddevice, which the pose graph never loads), and
-this module runs `bench.observe.mediapipe_worker` in it as a subprocess: one call per camera,
-its frames in time order (the video-mode tracker uses the previous frame), images in and
+this module runs `bench.observe.mediapipe_worker` in it as a subprocess: one call per dataset,
+each camera's frames in time order (the video-mode tracker uses the previous frame), images in and
 landmarks out through an .npz in a temporary folder. The worker's interpreter is
 ``settings.python``, else ``$MOCAPBENCH_MEDIAPIPE_PYTHON``, else ``.venv-mediapipe/bin/python``
 in the repository; when it is missing or fails, `observe` raises `MediaPipeUnavailable` saying
@@ -211,17 +211,18 @@ def to_srgb_u8(rgb: np.ndarray) -> np.ndarray:
     return np.round(255 * srgb).astype(np.uint8)
 
 
-def run_worker(images: np.ndarray, settings: MediaPipeSettings = MediaPipeSettings()) -> dict:
-    """MediaPipe on uint8[N, H, W, 3] sRGB images of one camera, in order: the worker's outputs
-    (``landmarks`` float[N, 33, 3] (x px, y px, visibility), NaN where nobody was found;
-    ``elapsed_s``, ``load_s``, ``wall_s`` the whole call including the interpreter's start)."""
+def run_worker(sequences: list[np.ndarray], settings: MediaPipeSettings = MediaPipeSettings()) -> dict:
+    """MediaPipe on image sequences, each uint8[N, H, W, 3] sRGB images of one camera in order,
+    in one worker process: its outputs (``landmarks_k`` float[N, 33, 3] (x px, y px, visibility)
+    per sequence k, NaN where nobody was found; ``elapsed_s``, ``load_s``, ``wall_s`` the whole
+    call including the interpreter's start)."""
     python = worker_python(settings)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="mocapbench-mediapipe-") as tmp:
         src, dst = Path(tmp) / "images.npz", Path(tmp) / "landmarks.npz"
         np.savez(
             src,
-            images=np.ascontiguousarray(images, dtype=np.uint8),
+            **{f"images_{k}": np.ascontiguousarray(images, dtype=np.uint8) for k, images in enumerate(sequences)},
             min_detection_confidence=settings.min_detection_confidence,
             min_tracking_confidence=settings.min_tracking_confidence,
         )
@@ -310,18 +311,15 @@ def camera_images(source: FrameSource, camera: int) -> np.ndarray:
 
 
 def detect_landmarks(source: FrameSource, settings: MediaPipeSettings = MediaPipeSettings()) -> tuple[np.ndarray, dict]:
-    """float[F, C, 33, 3] landmarks of every camera-frame (one worker call per camera), and timings
-    (``process_s``: MediaPipe's own time, ``wall_s``: including images and the worker's start)."""
-    f_n, c_n = source.num_frames, len(source.rig)
-    out = np.full((f_n, c_n, len(LANDMARKS), 3), np.nan)
-    process_s = wall_s = 0.0
-    for c in range(c_n):
-        t0 = time.perf_counter()
-        result = run_worker(camera_images(source, c), settings)
-        out[:, c] = result["landmarks"]
-        process_s += float(result["elapsed_s"])
-        wall_s += time.perf_counter() - t0
-    return out, {"process_s": process_s, "wall_s": wall_s, "frames": f_n * c_n}
+    """float[F, C, 33, 3] landmarks of every camera-frame (one worker call, one tracker per camera),
+    and timings (``process_s``: MediaPipe's own time, ``wall_s``: including images and the worker's
+    start)."""
+    t0 = time.perf_counter()
+    c_n = len(source.rig)
+    result = run_worker([camera_images(source, c) for c in range(c_n)], settings)
+    out = np.stack([result[f"landmarks_{c}"] for c in range(c_n)], axis=1)
+    wall_s = time.perf_counter() - t0
+    return out, {"process_s": float(result["elapsed_s"]), "wall_s": wall_s, "frames": out.shape[0] * c_n}
 
 
 # ---- quality against the ground truth ----------------------------------------------------------

@@ -19,6 +19,7 @@ from importlib import metadata
 from pathlib import Path
 
 from ..config import ObserverSpec, parse, parse_observer_spec
+from ..entrypoints import entry_points
 from ..errors import InputError
 from .base import Observer
 
@@ -33,7 +34,7 @@ class ObserverLoadError(InputError):
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    return entry_points(ENTRY_POINT_GROUP)
 
 
 def available_observers() -> dict[str, str]:

@@ -190,7 +190,9 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
                     np.arange(len(methods)) + (k - (len(observers) - 1) / 2) * width,
                     mean,
                     width,
-                    yerr=np.where(np.isfinite(err), err, 0.0),
+                    # >= 0: where every value is the same (a detector's cell), the interval's ends and the
+                    # mean differ in the last bit, and matplotlib rejects a negative error bar
+                    yerr=np.where(np.isfinite(err), np.maximum(err, 0.0), 0.0),
                     capsize=1.5,
                     color=f"C{k}",
                     label=observer,
@@ -201,7 +203,7 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
     axes[0][-1].legend(title="observer", fontsize=6, title_fontsize=6)
     fig.tight_layout()
     return _figure_png(fig), (
-        "artefact metrics per method, one bar per observer (oracle boxes; marker detector on "
+        "artefact metrics per method, one bar per observer (oracle boxes; the detectors on the "
         "rendered frames); bar = mean over clips, rigs, observer settings and replicates, "
         "error bar = 95 % bootstrap interval"
     )

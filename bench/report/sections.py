@@ -175,10 +175,10 @@ def run_tables(df, detector=None) -> list[Table]:
         ]
         out.append(
             Table(
-                "Marker detector vs ground-truth projections",
+                "Detectors vs ground-truth projections",
                 2,
-                ("clip / rig", *cols),
-                tuple((f"{c} / {r}", *_numbers(row)) for (c, r), row in quality.iterrows()),
+                ("observer · clip / rig", *cols),
+                tuple((f"{o} · {c} / {r}", *_numbers(row)) for (o, c, r), row in quality.iterrows()),
                 css="detector",
             )
         )

@@ -66,12 +66,12 @@ def print_leaderboard(df, detector=None) -> None:
             console.print(out)
     quality = detector_quality(detector) if detector is not None else None
     if quality is not None and not quality.empty:
-        out = Table(title="marker detector vs ground-truth projections (mean over replicates)")
-        out.add_column("clip / rig")
+        out = Table(title="detectors vs ground-truth projections (mean over replicates; — = not given)")
+        out.add_column("observer · clip / rig")
         for metric in quality.columns:
             out.add_column(
                 f"{metric.removeprefix('detection_')} {display_unit(MARKER_QUALITY[metric][1])}", justify="right"
             )
-        for (clip, rig), row in quality.iterrows():
-            out.add_row(f"{clip} / {rig}", *[f"{v:.3g}" for v in np.asarray(row, float)])
+        for (observer, clip, rig), row in quality.iterrows():
+            out.add_row(f"{observer} · {clip} / {rig}", *[format_value(v) for v in np.asarray(row, float)])
         console.print(out)
