@@ -29,7 +29,7 @@ fewer than `MIN_COVERAGE_PCT` % of the frames ranks after every method that answ
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -498,9 +498,12 @@ class _Record(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", frozen=True)
 
 
-class JobRecord(_Record):
-    """One method run of run.json's ``jobs`` (`bench.runner.Job`, as written). Paths inside the
-    run folder are relative to it; `load_run` resolves them (`resolve_run_path`)."""
+@dataclass(frozen=True)
+class Job:
+    """One method run: everything a worker process needs, as plain data (`bench.runner` makes
+    them), and one entry of run.json's ``jobs`` as written, checked by `RunInfo` (strict types,
+    no unknown keys). There, paths inside the run folder are relative to it; `read_run_info`
+    resolves them (`resolve_run_path`)."""
 
     job_id: str
     track: str
@@ -518,16 +521,19 @@ class JobRecord(_Record):
     num_frames: int
     observer: str = "oracle"
     memory_limit_gb: float | None = 8.0
-    hidden: tuple[str, ...] = ()
-    box_px: float = float("nan")  # the observer's settings (`SETTING_COLUMNS`), NaN where they do not apply
+    hidden: tuple[str, ...] = ()  # folders the method's sandbox must not see (cache, run folder)
+    # the observer's settings (`SETTING_COLUMNS`; NaN where one does not apply)
+    box_px: float = float("nan")
     noise_px: float = float("nan")
     dropout: float = float("nan")
     focal_error_pct: float = float("nan")
     rotation_error_deg: float = float("nan")
     translation_error_mm: float = float("nan")
-    sweep: str = ""
-    sweep_value: float = float("nan")
-    has_frames: bool = False  # a rendered cell (a run.json from before video methods has no such key)
+    sweep: str = ""  # the sweep this run belongs to ("" for the main matrix)
+    sweep_value: float = float("nan")  # the swept setting's value (NaN for the main matrix)
+    # a rendered cell: dataset_dir holds the frames a video method may see (a run.json from before
+    # video methods has no such key)
+    has_frames: bool = False
 
 
 class RunConfigRecord(BaseModel):
@@ -554,7 +560,7 @@ class RunInfo(_Record):
     config: RunConfigRecord
     config_key: str
     versions: dict[str, str]
-    jobs: tuple[JobRecord, ...]
+    jobs: tuple[Job, ...]
     failures: int
     wall_s: dict[str, float]
     cache: str | None = None
@@ -612,15 +618,16 @@ def read_run_info(run_dir: str | Path) -> RunInfo:
     except ValidationError as exc:
         raise validation_error(path, exc, RunInfo, error=InputError) from None
     jobs = tuple(
-        job.model_copy(
-            update={
+        replace(
+            job,
+            **{
                 k: str(
                     resolve_run_path(
                         run_dir, getattr(job, k), in_run="predictions" if k == "predictions_path" else None
                     )
                 )
                 for k in JOB_PATH_FIELDS
-            }
+            },
         )
         for job in info.jobs
     )

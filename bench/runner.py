@@ -59,6 +59,7 @@ from .results import (
     MARKER_QUALITY,
     SCHEMA_VERSION,
     SETTING_COLUMNS,
+    Job,
     detector_frame,
     results_frame,
     settings_of,
@@ -236,39 +237,6 @@ def _render_request(render: RenderRequestTable, seed: int = 0):
     from .render import RenderRequest
 
     return RenderRequest(scene=render.scene, preset=render.preset, overrides=render.overrides.items(), seed=seed)
-
-
-@dataclass(frozen=True)
-class Job:
-    """One method run: everything a worker process needs, as plain data."""
-
-    job_id: str
-    track: str
-    clip: str
-    rig: str
-    cameras: tuple[int, ...]
-    camera_label: str
-    seed: int
-    method: str
-    dataset_dir: str
-    observations_path: str
-    task_rig_path: str
-    time_limit_s: float
-    predictions_path: str
-    num_frames: int
-    observer: str = "oracle"
-    memory_limit_gb: float | None = 8.0
-    hidden: tuple[str, ...] = ()  # folders the method's sandbox must not see (cache, run folder)
-    # the observer's settings (`bench.results.SETTING_COLUMNS`; NaN where one does not apply)
-    box_px: float = float("nan")
-    noise_px: float = float("nan")
-    dropout: float = float("nan")
-    focal_error_pct: float = float("nan")
-    rotation_error_deg: float = float("nan")
-    translation_error_mm: float = float("nan")
-    sweep: str = ""  # the sweep this run belongs to ("" for the main matrix)
-    sweep_value: float = float("nan")  # the swept setting's value (NaN for the main matrix)
-    has_frames: bool = False  # a rendered cell: dataset_dir holds the frames a video method may see
 
 
 def _base_row(job: Job, version: str) -> dict:
@@ -540,7 +508,8 @@ def prepare(
 
 def _render_cell(clip, rig_spec, requests, cache: Path, verify: bool, client=None) -> list[tuple[Path, dict]]:
     """The rendered datasets of one cell, one per request (replicate): (folder, render timing)
-    each; a pool task (plain data in and out), so it shows no progress bar of its own."""
+    each. Plain data in and out, so it runs as a pool task; there it shows no progress bar of its
+    own (`prepare` shows one for all the pool's renders)."""
     from .render import build_rendered_datasets
 
     built = build_rendered_datasets(
@@ -550,6 +519,7 @@ def _render_cell(clip, rig_spec, requests, cache: Path, verify: bool, client=Non
 
 
 def _in_main_process() -> bool:
+    """Whether this is the process the run started in (not a pool worker)."""
     import multiprocessing
 
     return multiprocessing.parent_process() is None

@@ -1,11 +1,6 @@
 """Observers are plugins: the Observer interface, its registry, specs in presets, the conformance
 check, and an external observer package installed, checked and run through the runner."""
 
-import importlib
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -26,8 +21,7 @@ from bench.observe import (
 )
 from bench.observe.conformance import check_observer, conformance_dataset
 from bench.observe.registry import ObserverLoadError
-
-PLUGIN_SRC = Path(__file__).parent / "plugins" / "example_observer"
+from plugin_packages import installed
 
 
 @pytest.fixture(scope="module")
@@ -350,27 +344,8 @@ def test_unknown_observers_and_settings_fail_when_the_preset_is_expanded(tmp_pat
 @pytest.fixture(scope="module")
 def external_observer(tmp_path_factory):
     """Install the example observer package the way a user would (pip), into a folder on sys.path."""
-    target = tmp_path_factory.mktemp("site")
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "install",
-            "-q",
-            "--no-deps",
-            "--no-build-isolation",
-            "--target",
-            str(target),
-            str(PLUGIN_SRC),
-        ],
-        check=True,
-    )
-    sys.path.insert(0, str(target))
-    importlib.invalidate_caches()
-    yield target
-    sys.path.remove(str(target))
-    sys.modules.pop("mocapbench_example_observer", None)
+    with installed("example_observer", "mocapbench_example_observer", tmp_path_factory.mktemp("site")) as target:
+        yield target
 
 
 def test_external_observer_is_listed_and_passes_the_check(external_observer, cache, tiny, capsys):

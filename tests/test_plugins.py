@@ -1,42 +1,17 @@
-import importlib
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from bench.conformance import check_plugin, conformance_task
 from bench.errors import InputError
 from bench.plugins import Prediction, Reconstructor, Requirements, available_methods, get_method
-
-PLUGIN_SRC = Path(__file__).parent / "plugins" / "example_plugin"
+from plugin_packages import installed
 
 
 @pytest.fixture(scope="module")
 def external_plugin(tmp_path_factory):
     """Install the example package the way a user would (pip), into a folder put on sys.path."""
-    target = tmp_path_factory.mktemp("site")
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "install",
-            "-q",
-            "--no-deps",
-            "--no-build-isolation",
-            "--target",
-            str(target),
-            str(PLUGIN_SRC),
-        ],
-        check=True,
-    )
-    sys.path.insert(0, str(target))
-    importlib.invalidate_caches()
-    yield target
-    sys.path.remove(str(target))
-    sys.modules.pop("mocapbench_example", None)
+    with installed("example_plugin", "mocapbench_example", tmp_path_factory.mktemp("site")) as target:
+        yield target
 
 
 def test_external_plugin_is_found_through_its_entry_point(external_plugin):

@@ -112,7 +112,7 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
 
     from bench.gate import compare
     from bench.results import load_run, results_frame, write_results
-    from bench.runner import Job, run_job
+    from bench.runner import run_job
 
     out, reports, cache = tmp_path / "run", tmp_path / "reports", tmp_path / "cache"
     env = dict(os.environ, OPENBLAS_CORETYPE=_another_blas_kernel())
@@ -169,7 +169,7 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     worse = tmp_path / "worse"
     shutil.copytree(out, worse)
     df, info = load_run(worse)
-    redo = [Job(**j.model_dump()) for j in info.jobs if j.method == "dlt"]
+    redo = [j for j in info.jobs if j.method == "dlt"]
     assert redo
     rows = [
         dict(r, method="dlt")

@@ -9,6 +9,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -78,7 +79,7 @@ def test_a_moved_run_folder_reports_with_its_predictions_from_another_directory(
         monkeypatch.chdir(tmp_path / "elsewhere")
         _, info = load_run("moved-run")
         assert info.jobs and all(Path(j.predictions_path).resolve().is_relative_to(moved) for j in info.jobs)
-        assert all(load_pair(j.model_dump()) is not None for j in info.jobs)  # every prediction found
+        assert all(load_pair(asdict(j)) is not None for j in info.jobs)  # every prediction found
         md_path, html_path = build_report("moved-run", tmp_path / "out")
     finally:
         away.rename(tiny_run)

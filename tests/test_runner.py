@@ -157,13 +157,13 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     from dataclasses import replace
 
     from bench.results import load_run, results_frame, write_results
-    from bench.runner import Job, run_job
+    from bench.runner import run_job
 
     df, info = load_run(tmp / "out")
     worse = tmp_path / "worse"
     worse.mkdir()
     (worse / "run.json").write_text((tmp / "out" / "run.json").read_text())
-    redo = [Job(**j.model_dump()) for j in info.jobs if j.method == "dlt"]
+    redo = [j for j in info.jobs if j.method == "dlt"]
     rows = [
         dict(r, method="dlt")
         for job in redo

@@ -1,5 +1,6 @@
 """Checks a command makes before any work starts: its output folder can be written, its
-Dask scheduler answers. Each raises `InputError` naming the flag and the folder or address."""
+Dask scheduler answers. Each raises `InputError` naming the flag and the folder or address.
+And `print_verdicts`, how the conformance commands print their checks."""
 
 from __future__ import annotations
 
@@ -78,3 +79,15 @@ def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> Non
             (exc.strerror or str(exc)).lower() if not isinstance(exc, socket.gaierror) else f"unknown host {host!r}"
         )
         raise InputError(None, "--scheduler", f"cannot reach {address}: {reason}") from None
+
+
+def print_verdicts(title: str, results) -> int:
+    """Print a conformance check's results (``check``, ``verdict``, ``detail`` each) under `title`,
+    one line per check and the verdict; the exit status: 1 when one failed, else 0."""
+    width = max(len(r.check) for r in results)
+    print(title)
+    for r in results:
+        print(f"  {r.verdict.upper():4}  {r.check:<{width}}  {r.detail}")
+    failed = [r for r in results if r.verdict == "fail"]
+    print("verdict:", "FAIL" if failed else "PASS")
+    return 1 if failed else 0

@@ -15,6 +15,7 @@ from ..plugins import (
     get_method,
     method_target,
 )
+from ._checks import print_verdicts
 from ._types import percent, positive_float
 
 
@@ -69,13 +70,7 @@ def _cmd_check_plugin(args) -> int:
         min_coverage_pct=args.min_coverage,
         limits=Limits(args.time_limit_s, args.memory_limit_gb),
     )
-    width = max(len(r.check) for r in results)
-    print(f"conformance of {method.label} v{method.version}:")
-    for r in results:
-        print(f"  {r.verdict.upper():4}  {r.check:<{width}}  {r.detail}")
-    failed = [r for r in results if r.verdict == "fail"]
-    print("verdict:", "FAIL" if failed else "PASS")
-    return 1 if failed else 0
+    return print_verdicts(f"conformance of {method.label} v{method.version}:", results)
 
 
 def register_cli(subparsers) -> None:

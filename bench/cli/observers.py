@@ -7,6 +7,7 @@ import argparse
 
 from ..errors import InputError
 from ..observe.registry import ENTRY_POINT_GROUP, ObserverLoadError, available_observers, get_observer, observer_class
+from ._checks import print_verdicts
 
 
 def _observer_spec(text: str) -> str:
@@ -53,13 +54,7 @@ def _cmd_check_observer(args) -> int:
         print("verdict: FAIL")
         return 1
     results = check_observer(observer, seed=args.seed, cache=args.cache)
-    width = max(len(r.check) for r in results)
-    print(f"conformance of observer {observer.label} v{observer.version}:")
-    for r in results:
-        print(f"  {r.verdict.upper():4}  {r.check:<{width}}  {r.detail}")
-    failed = [r for r in results if r.verdict == "fail"]
-    print("verdict:", "FAIL" if failed else "PASS")
-    return 1 if failed else 0
+    return print_verdicts(f"conformance of observer {observer.label} v{observer.version}:", results)
 
 
 def register_cli(subparsers) -> None:

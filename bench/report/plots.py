@@ -8,7 +8,7 @@ against the run folder, so a moved or copied run folder plots the same."""
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -48,7 +48,7 @@ def _figure_png(fig) -> bytes:
 def _job_frames(info: RunInfo):
     import pandas as pd
 
-    return pd.DataFrame([job.model_dump() for job in info.jobs])
+    return pd.DataFrame([asdict(job) for job in info.jobs])
 
 
 @lru_cache(maxsize=32)
