@@ -99,3 +99,21 @@ def method_spec(text: str) -> str:
     except InputError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def checkable_spec(load, unloadable: type[Exception]):
+    """The argument type of a conformance command (`check-plugin`, `check-observer`): a spec that
+    `load` accepts, returned as given (exit 2 otherwise); one naming an installed plugin that
+    cannot be loaded (`unloadable`) passes too, for the command to fail it (exit 1)."""
+    from ..errors import InputError
+
+    def spec(text: str) -> str:
+        try:
+            load(text)
+        except unloadable:
+            return text
+        except InputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return text
+
+    return spec

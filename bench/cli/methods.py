@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
 from ..conformance import check_plugin
-from ..errors import InputError
 from ..plugins import (
     ENTRY_POINT_GROUP,
     MIN_COVERAGE_PCT,
@@ -16,19 +13,9 @@ from ..plugins import (
     method_target,
 )
 from ._checks import print_verdicts
-from ._types import percent, positive_float
+from ._types import checkable_spec, percent, positive_float
 
-
-def _plugin_spec(text: str) -> str:
-    """`check-plugin`'s argument: a spec that parses and names a method (exit 2 otherwise); one
-    that names a plugin that cannot be loaded passes, for the command to fail it."""
-    try:
-        get_method(text)
-    except PluginLoadError:
-        return text
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+_plugin_spec = checkable_spec(get_method, PluginLoadError)
 
 
 def _cmd_methods(args) -> int:

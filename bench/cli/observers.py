@@ -3,24 +3,11 @@ conformance check."""
 
 from __future__ import annotations
 
-import argparse
-
-from ..errors import InputError
 from ..observe.registry import ENTRY_POINT_GROUP, ObserverLoadError, available_observers, get_observer, observer_class
 from ._checks import print_verdicts
+from ._types import checkable_spec
 
-
-def _observer_spec(text: str) -> str:
-    """`check-observer`'s argument: a spec that parses and names an observer with valid settings
-    (exit 2 otherwise); one that names an observer that cannot be loaded passes, for the command
-    to fail it."""
-    try:
-        get_observer(text)
-    except ObserverLoadError:
-        return text
-    except InputError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+_observer_spec = checkable_spec(get_observer, ObserverLoadError)
 
 
 def _cmd_observers(args) -> int:
