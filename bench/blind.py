@@ -21,6 +21,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -131,7 +132,7 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     from .plugins import get_method, values_problem
     from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results, write_summary
     from .runner import _failure, _versions, config_record, save_npz_atomic, score_prediction
-    from .sealed import read_prediction
+    from .sealed import prediction_bytes_bound, read_prediction
 
     root, run = Path(task_dir), Path(run_dir)
     _read_index(root)
@@ -146,15 +147,15 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     for job in jobs:
         job = replace(job, predictions_path=str(run / "predictions" / f"{job.job_id}.npz"))
         path = root / "predictions" / f"{task_id(job)}.npz"
-        if not path.exists():
+        if not os.path.lexists(path):
             rows += _failure(job, version, f"no prediction submitted ({path.name})")
             continue
-        try:
-            pos = read_prediction(path)
+        dataset, task = _task_of(job)
+        try:  # a regular file of bounded size only: a submission folder is untrusted input
+            pos = read_prediction(path, prediction_bytes_bound(task.num_frames, task.num_joints))
         except ValueError as exc:
             rows += _failure(job, version, f"wrong output: {exc}")
             continue
-        dataset, task = _task_of(job)
         expected = (task.num_frames, task.num_joints, 3)
         problem = (
             f"positions_m {pos.shape} {pos.dtype}, expected {expected} float"

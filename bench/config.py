@@ -917,8 +917,10 @@ class RunTable:
 
     replicates: Annotated[Int, Field(ge=1, le=MAX_REPLICATES)] | None = None
     seeds: Annotated[tuple[Seed, ...], Field(min_length=1), AfterValidator(_unique)] | None = None
-    time_limit_s: Annotated[Float, Field(gt=0, le=86_400)] = 60.0  # per method run; past it, failure rows
-    memory_limit_gb: Annotated[Float, Field(ge=0.25, le=1024)] = 8.0  # address space of a method's process
+    # CPU s per method run (its whole process tree; a wall-time backstop at 5x); past it, failure rows
+    time_limit_s: Annotated[Float, Field(gt=0, le=86_400)] = 60.0
+    # GB for a method run: its process tree (a cgroup where one can be made), else each process's address space
+    memory_limit_gb: Annotated[Float, Field(ge=0.25, le=1024)] = 8.0
 
     def __post_init__(self):
         if self.replicates is not None and self.seeds is not None:

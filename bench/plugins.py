@@ -351,14 +351,27 @@ def task_from_observer(
 # --------------------------------------------------------------------------- conformance kit
 
 
+#: The largest |coordinate| (m) an answer may hold: a studio is metres across, so anything past
+#: this is not a position (and values like 1e160 would overflow the metrics' sums).
+MAX_ABS_POSITION_M = 1000.0
+
+
 def values_problem(pos: np.ndarray) -> str:
-    """Why a prediction's values break the contract (Inf, a partly-NaN frame), or ""."""
+    """Why a prediction's values break the contract (Inf, a partly-NaN frame, a coordinate past
+    `MAX_ABS_POSITION_M`), or ""."""
     if np.isinf(pos).any():
         return "contains Inf"
     nan = np.isnan(pos)
     partial = nan.any(axis=(1, 2)) & ~nan.all(axis=(1, 2))
     if partial.any():
         return f"frame {int(np.argmax(partial))} is partly NaN (a failed frame must be a whole NaN row)"
+    far = np.abs(np.where(nan, 0.0, pos)) > MAX_ABS_POSITION_M
+    if far.any():
+        f, j, _ = np.argwhere(far)[0]
+        return (
+            f"frame {f} joint {j} is {float(np.abs(pos[f, j]).max()):.3g} m from the origin, "
+            f"past the {MAX_ABS_POSITION_M:g} m bound of any scene"
+        )
     return ""
 
 

@@ -52,8 +52,10 @@ Format 1 (no frames) still reads. The answer:
 from __future__ import annotations
 
 import atexit
+import errno
 import json
 import os
+import secrets
 import select
 import shutil
 import signal
@@ -61,7 +63,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,7 +88,6 @@ PASSED_ENV = (
     "MKL_NUM_THREADS",
     "DRJIT_LIBLLVM_PATH",
 )
-SYSTEM_DIRS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/etc")
 
 
 # --------------------------------------------------------------------------- the task folder
@@ -181,59 +181,313 @@ def read_task(folder: Path):
 
 
 def write_prediction(folder: Path, positions_m: np.ndarray) -> Path:
-    path = Path(folder) / "prediction.npz"
+    path = Path(folder) / PREDICTION
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, positions_m=np.asarray(positions_m))
     return path
 
 
-def read_prediction(path: Path) -> np.ndarray:
-    """positions_m of a prediction file; ValueError naming the file when it is not one."""
+def prediction_bytes_bound(num_frames: int, num_joints: int) -> int:
+    """The most bytes an answer of F x J x 3 float64 needs as an npz (data, headers, slack)."""
+    return num_frames * num_joints * 3 * 8 + 64 * 1024
+
+
+def parse_prediction(data: bytes, where: str, max_bytes: int) -> np.ndarray:
+    """positions_m of an npz's bytes, read without trusting them: no pickle, the array's unpacked
+    size checked (against `max_bytes`) before it is decompressed. ValueError naming `where`."""
+    import io
+    import zipfile
+
     try:
-        with np.load(path, allow_pickle=False) as z:
-            return np.asarray(z["positions_m"])
-    except (OSError, KeyError, ValueError, EOFError) as exc:
-        raise ValueError(f"{path}: not a prediction file ({type(exc).__name__}: {exc})") from None
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:
+            try:
+                info = zf.getinfo("positions_m.npy")
+            except KeyError:
+                raise ValueError(f"no positions_m array (has {', '.join(zf.namelist()[:5]) or 'nothing'})") from None
+            if info.file_size > max_bytes:
+                raise ValueError(f"positions_m unpacks to {info.file_size} bytes, over the {max_bytes} it may take")
+            with zf.open(info) as fh:
+                raw = fh.read(max_bytes + 1)
+        if len(raw) > max_bytes:
+            raise ValueError(f"positions_m unpacks to over {max_bytes} bytes")
+        return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001 - hostile bytes: whatever the parsers raise is the answer's fault
+        raise ValueError(f"{where}: not a prediction file ({type(exc).__name__}: {exc})"[:500]) from None
+
+
+def read_regular_file(path: Path, max_bytes: int) -> bytes:
+    """The bytes of `path` when it is a regular file of at most `max_bytes`: never follows a symlink,
+    never opens a FIFO or a device for reading (OSError/ValueError naming the file otherwise)."""
+    import stat
+
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{path.name} is not a regular file")
+        if info.st_size > max_bytes:
+            raise ValueError(f"{path.name} is {info.st_size} bytes, over the {max_bytes} it may take")
+        chunks, left = [], max_bytes + 1
+        while left > 0:
+            chunk = os.read(fd, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        data = b"".join(chunks)
+        if len(data) > max_bytes:
+            raise ValueError(f"{path.name} grew past {max_bytes} bytes while read")
+        return data
+    finally:
+        os.close(fd)
+
+
+def read_prediction(path: Path, max_bytes: int) -> np.ndarray:
+    """positions_m of a prediction file (a blind submission's); ValueError naming the file when it is
+    not a regular npz file of at most `max_bytes` holding one."""
+    path = Path(path)
+    try:
+        data = read_regular_file(path, max_bytes)
+    except OSError as exc:
+        why = "a symbolic link" if exc.errno == errno.ELOOP else (exc.strerror or str(exc))
+        raise ValueError(f"{path}: not a prediction file ({why})") from None
+    except ValueError as exc:
+        raise ValueError(f"{path}: not a prediction file ({exc})") from None
+    return parse_prediction(data, str(path), max_bytes)
 
 
 # --------------------------------------------------------------------------- the worker side
+#
+# A worker is a zygote: it imports the method, then forks one child per task, so each task runs in
+# a process that has seen no other task. The zygote itself never touches a task's data: the child
+# reads the task and writes its answer and status into the outbox; once the child and everything it
+# started are dead, a second short-lived fork (the courier) reads the outbox, sends it to the
+# runner, and wipes every writable place (outbox, /tmp, /dev/shm, SysV IPC) for the next task. The
+# zygote learns only the child's exit status and CPU time. It is not dumpable (no ptrace, no
+# /proc/<pid>/fd or mem for its children) and a child subreaper, so every orphan is reaped by it and
+# counted in its children's CPU time.
+
+STATUS = ".status.json"
+#: The exit code of a task's process that could not write its status (its output folder full).
+EXIT_NO_STATUS = 70
+PREDICTION = "prediction.npz"
+#: The most bytes of a status file, of a reply line and of a failure reason.
+STATUS_BYTES, LINE_BYTES, REASON_CHARS = 64 * 1024, 256 * 1024, 500
+
+
+def _prctl(option: int, value: int) -> None:
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(option, value, 0, 0, 0)
+
+
+PR_SET_DUMPABLE, PR_SET_CHILD_SUBREAPER = 4, 36
+
+
+def _child(method, folder: Path, outbox: Path, cpu_s: float, reply_fd: int) -> None:
+    """A task's process: limits, the method on the task, its answer and status into the outbox."""
+    import resource
+    import traceback
+
+    os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+    os.close(reply_fd)  # the zygote's pipes to the runner are not the method's
+    os.setsid()  # its own group: the unsealed fallback kills it by group
+    soft = max(1, int(np.ceil(cpu_s)))
+    resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 1))  # SIGXCPU, then SIGKILL
+    status: dict = {"status": "error", "reason": "no answer"}
+    try:
+        task = read_task(folder)
+        t0 = time.perf_counter()
+        prediction = method.reconstruct(task)
+        method_s = time.perf_counter() - t0
+        positions = getattr(prediction, "positions_m", None)
+        if positions is None:
+            raise TypeError(f"reconstruct returned {type(prediction).__name__}, not a Prediction")
+        write_prediction(outbox, positions)
+        status = {"status": "ok", "method_s": method_s}
+    except MemoryError:
+        status = {"status": "error", "reason": "raised MemoryError (memory limit)"}
+    except BaseException as exc:  # noqa: BLE001 - a method's crash is its own result
+        status = {
+            "status": "error",
+            "reason": f"raised {type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc()[-8000:],
+        }
+    try:
+        with open(outbox / STATUS, "w") as fh:
+            json.dump(status, fh, default=str)
+    except BaseException:  # noqa: BLE001 - e.g. the method filled its output folder
+        os._exit(EXIT_NO_STATUS)
+    os._exit(0)
+
+
+def _children_of(pid: int) -> list[int]:
+    out = []
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat_file.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat_file.parent.name))
+    return out
+
+
+def _end_the_tree(child: int, own_pid_namespace: bool) -> None:
+    """Kill the task's child and everything it started, and reap them all (so their CPU time counts)."""
+    try:
+        os.kill(child, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    if own_pid_namespace:
+        try:
+            os.kill(-1, signal.SIGKILL)  # every process here but init and the zygote (it is sandbox-wide)
+        except ProcessLookupError:
+            pass  # nobody else was left
+    else:  # unsealed: orphans come to us (subreaper); kill our children until none is left
+        for _ in range(1000):
+            kids = _children_of(os.getpid())
+            if not kids:
+                break
+            for kid in kids:
+                try:
+                    os.kill(kid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            _reap(block=False)
+    _reap(block=True)
+
+
+def _reap(block: bool) -> None:
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, 0 if block else os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+
+
+def _wipe(folder: Path) -> None:
+    """Empty `folder` without following anything in it (shutil.rmtree is fd-based on Linux)."""
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for entry in entries:
+        path = Path(entry.path)
+        if entry.is_dir(follow_symlinks=False):
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+
+
+def _remove_sysv_ipc() -> None:
+    """Remove the SysV shared memory, semaphores and queues a task left (the IPC namespace is the
+    sandbox's own, so everything there is the method's)."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    for kind, remove in (
+        ("shm", lambda i: libc.shmctl(i, 0, None)),
+        ("sem", lambda i: libc.semctl(i, 0, 0)),
+        ("msg", lambda i: libc.msgctl(i, 0, None)),
+    ):
+        try:
+            lines = Path(f"/proc/sysvipc/{kind}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) > 1 and fields[1].lstrip("-").isdigit():
+                remove(int(fields[1]))
+
+
+def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: bool) -> None:
+    """After the task's tree is dead: send the outbox's status and answer, then wipe."""
+    try:
+        try:
+            status = json.loads(read_regular_file(outbox / STATUS, STATUS_BYTES))
+            if not isinstance(status, dict):
+                raise ValueError("not an object")
+        except FileNotFoundError:
+            status = {"status": "error", "reason": ""}  # the process ended before it said anything
+        except (OSError, ValueError) as exc:
+            status = {"status": "error", "reason": f"unreadable status ({exc})"}
+        data = b""
+        if status.get("status") == "ok":
+            try:
+                data = read_regular_file(outbox / PREDICTION, max_bytes)
+            except FileNotFoundError:
+                status = {"status": "error", "reason": f"wrote no {PREDICTION}"}
+            except (OSError, ValueError) as exc:
+                status = {"status": "error", "reason": f"wrong output: {exc}"}
+        status["bytes"] = len(data)
+        reply.write(json.dumps(status, default=str).encode()[: LINE_BYTES - 1] + b"\n" + data)
+        reply.flush()
+        for folder in (outbox, *scratch):
+            _wipe(folder)
+        if sealed:
+            _remove_sysv_ipc()
+    finally:
+        os._exit(0)
+
+
+def _import_what_a_task_needs() -> None:
+    """Import, once in the zygote, the modules `read_task` and `write_prediction` use, so that no
+    task's fork pays for them (they hold no task data)."""
+    from . import camera, observe, task_frames  # noqa: F401
+    from .motion import core  # noqa: F401
 
 
 def _worker_main() -> int:
-    """``python -m bench.sealed``: serve one method's tasks. Reads the method spec, then one task
-    folder name per line from stdin; answers one JSON line per request on its original stdout."""
-    reply = os.fdopen(os.dup(1), "w", buffering=1)
+    """``python -m bench.sealed``: the zygote. Reads its set-up (JSON: spec, inbox, outbox, scratch
+    folders, sealed), then one request per line ({"task": name, "cpu_s": s, "max_bytes": n}); for
+    each, writes the zygote's line ({"exit": code, "cpu_s": used}) then the courier's (status,
+    reason, method_s, bytes) followed by that many bytes of the answer."""
+    import resource
+
+    reply = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # whatever the method prints (Python or C level) goes to the log, never into the replies
     sys.stdout = sys.stderr
-    spec = sys.stdin.readline().strip()
+    setup = json.loads(sys.stdin.readline())
+    spec, inbox, outbox = setup["spec"], Path(setup["inbox"]), Path(setup["outbox"])
+    scratch, sealed = [Path(p) for p in setup["scratch"]], bool(setup["sealed"])
     try:
         from .plugins import get_method
 
         method = get_method(spec)
     except BaseException as exc:  # noqa: BLE001 - reported to the runner, which makes it the run's failure
-        reply.write(
-            json.dumps({"status": "error", "reason": f"cannot load {spec}: {type(exc).__name__}: {exc}"}) + "\n"
-        )
+        why = f"cannot load {spec}: {type(exc).__name__}: {exc}"[:REASON_CHARS]
+        reply.write(json.dumps({"status": "error", "reason": why}).encode() + b"\n")
+        reply.flush()
         return 1
-    reply.write(json.dumps({"status": "ready"}) + "\n")
+    _import_what_a_task_needs()
+    _prctl(PR_SET_DUMPABLE, 0)
+    _prctl(PR_SET_CHILD_SUBREAPER, 1)
+    reply.write(b'{"status": "ready"}\n')
+    reply.flush()
     for line in sys.stdin:
-        folder = Path(line.strip())
-        try:
-            task = read_task(folder)
-            t0 = time.perf_counter()
-            prediction = method.reconstruct(task)
-            method_s = time.perf_counter() - t0
-            positions = getattr(prediction, "positions_m", None)
-            if positions is None:
-                raise TypeError(f"reconstruct returned {type(prediction).__name__}, not a Prediction")
-            write_prediction(folder, positions)
-            reply.write(json.dumps({"status": "ok", "method_s": method_s}) + "\n")
-        except MemoryError:
-            reply.write(json.dumps({"status": "error", "reason": "raised MemoryError (memory limit)"}) + "\n")
-        except BaseException as exc:  # noqa: BLE001 - a method's crash is its own result
-            reply.write(json.dumps({"status": "error", "reason": f"raised {type(exc).__name__}: {exc}"[:500]}) + "\n")
-            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
-                return 1
+        request = json.loads(line)
+        name = str(request["task"])
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        child = os.fork()
+        if child == 0:
+            _child(method, inbox / name, outbox, float(request["cpu_s"]), reply.fileno())
+        _, code = os.waitpid(child, 0)
+        _end_the_tree(child, sealed and os.getpid() <= 2)  # pid 2: under bwrap's init in its own namespace
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        used = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+        exit_code = -os.WTERMSIG(code) if os.WIFSIGNALED(code) else os.WEXITSTATUS(code)
+        reply.write(json.dumps({"exit": exit_code, "cpu_s": used}).encode() + b"\n")
+        reply.flush()
+        courier = os.fork()
+        if courier == 0:
+            _courier(reply, outbox, scratch, int(request["max_bytes"]), sealed)
+        os.waitpid(courier, 0)
     return 0
 
 
@@ -242,17 +496,24 @@ def _worker_main() -> int:
 
 @dataclass(frozen=True)
 class Limits:
-    """What a method run may use: wall time (s) and address space (GB; None = unlimited)."""
+    """What a method run may use: CPU time (s, the whole process tree's), a wall-time backstop of
+    `wall_factor` x that (against a method that sleeps or blocks), and memory (GB; None =
+    unlimited: the process tree's cgroup where one can be made, else each process's address space)."""
 
     time_s: float = 60.0
     memory_gb: float | None = 8.0
+    wall_factor: float = 5.0
+
+    @property
+    def wall_s(self) -> float:
+        return self.wall_factor * self.time_s
 
 
 @dataclass(frozen=True)
 class SealedResult:
     """A method run's outcome: positions_m (None on failure), the failure reason, the method's own
-    time (s), the isolation overhead around it (s: task I/O and messages) and the time spent
-    starting a worker for this run (s; 0 when the method's worker was reused)."""
+    time (s), the isolation overhead around it (s: task I/O, the fork, messages and the wipe) and
+    the time spent starting a worker for this run (s; 0 when the method's worker was warm)."""
 
     positions_m: np.ndarray | None
     reason: str
@@ -261,7 +522,6 @@ class SealedResult:
     start_s: float = 0.0
 
 
-_WARNED: set[str] = set()
 #: Work folders are named after the process that owns them, so a process that died without
 #: cleaning up (a killed pool or Dask worker) leaves folders the next one can tell are stale.
 ROOT_PREFIX = "mocapbench-sealed-"
@@ -279,19 +539,6 @@ def _sweep_stale_roots() -> None:
             shutil.rmtree(folder, ignore_errors=True)
         except PermissionError:  # another user's live process
             pass
-
-
-def bwrap_path() -> str | None:
-    """The bubblewrap binary, or None (with one warning per process) where there is none."""
-    path = shutil.which("bwrap")
-    if path is None and "bwrap" not in _WARNED:
-        _WARNED.add("bwrap")
-        warnings.warn(
-            "bubblewrap (bwrap) not found: methods run in their own process with a clean environment and "
-            "limits, but the file system is not sealed (install Debian's bubblewrap)",
-            stacklevel=2,
-        )
-    return path
 
 
 def _package_dirs(spec: str) -> tuple[list[Path], list[Path]]:
@@ -323,43 +570,47 @@ def _package_dirs(spec: str) -> tuple[list[Path], list[Path]]:
     return binds, roots
 
 
-def _sandbox_command(root: Path, spec: str, hidden: list[Path], env: dict) -> list[str]:
-    import site
+def _clean(text: object, limit: int = REASON_CHARS) -> str:
+    """A method-made string as one printable line of at most `limit` characters."""
+    return "".join(c if c.isprintable() else " " for c in str(text))[:limit]
 
-    args = [
-        bwrap_path() or "bwrap",
-        "--unshare-all",
-        "--die-with-parent",
-        "--new-session",
-        "--dev",
-        "/dev",
-        "--proc",
-        "/proc",
-        "--tmpfs",
-        "/tmp",
-    ]
-    binds = []
-    for d in map(Path, SYSTEM_DIRS):  # merged-/usr systems: /bin, /lib, ... are symlinks into /usr
-        if d.is_symlink():
-            args += ["--symlink", os.readlink(d), str(d)]
-        elif d.exists():
-            binds.append(d)
-    binds += [Path(sys.base_prefix), Path(sys.prefix), *map(Path, site.getsitepackages())]
-    binds += _package_dirs(spec)[0]
-    binds += [Path(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]  # the user's own entries
-    for path in dict.fromkeys(p.resolve() for p in binds if p.exists()):
-        args += ["--ro-bind", str(path), str(path)]
-    for path in dict.fromkeys(Path(h).resolve() for h in hidden):
-        if any(path.is_relative_to(b.resolve()) for b in binds if b.exists()) and path.is_dir():
-            args += ["--tmpfs", str(path)]  # e.g. the cache inside a bound checkout: seen empty
-    args += ["--bind", str(root), str(root), "--chdir", str(root), "--clearenv"]
-    for key, value in env.items():
-        args += ["--setenv", key, value]
-    return args + [sys.executable, "-m", "bench.sealed"]
+
+class _Channel:
+    """The runner's end of a worker's reply pipe: lines and byte counts read against a deadline,
+    never more than asked for (the worker is untrusted)."""
+
+    def __init__(self, fd: int):
+        self.fd, self.buffer = fd, b""
+
+    def _fill(self, deadline: float) -> bool:
+        ready, _, _ = select.select([self.fd], [], [], max(deadline - time.monotonic(), 0.0))
+        if not ready:
+            raise TimeoutError
+        chunk = os.read(self.fd, 1 << 20)
+        self.buffer += chunk
+        return bool(chunk)
+
+    def line(self, deadline: float) -> bytes | None:
+        """The next line (None at end of file); ValueError past `LINE_BYTES`."""
+        while b"\n" not in self.buffer:
+            if len(self.buffer) > LINE_BYTES:
+                raise ValueError("reply line too long")
+            if not self._fill(deadline):
+                return None
+        line, self.buffer = self.buffer.split(b"\n", 1)
+        return line
+
+    def exact(self, n: int, deadline: float) -> bytes | None:
+        while len(self.buffer) < n:
+            if not self._fill(deadline):
+                return None
+        data, self.buffer = self.buffer[:n], self.buffer[n:]
+        return data
 
 
 class SealedMethod:
-    """One method's worker process, started on demand and reused across its tasks.
+    """One method's worker (a zygote in its sandbox), started on demand and reused across its tasks;
+    each task runs in a fresh fork of it.
 
     hidden: folders the worker must not see (the cache, the run folder) where they lie inside
     a folder it is given (bwrap mode)."""
@@ -367,114 +618,154 @@ class SealedMethod:
     def __init__(
         self, spec: str, limits: Limits = Limits(), hidden: list[Path] | None = None, sandbox: bool | None = None
     ):
+        from .sandbox import bwrap_path
+
         self.spec, self.limits = spec, limits
         self.hidden = [Path(h) for h in (hidden or [])]
         self.sandbox = (bwrap_path() is not None) if sandbox is None else sandbox
         _sweep_stale_roots()
+        # runner-private (its log, never bound); the inbox is bound read-only; out and tmp serve the
+        # unsealed fallback only (sealed, they are the sandbox's own tmpfs mounts)
         self.root = Path(tempfile.mkdtemp(prefix=f"{ROOT_PREFIX}{os.getpid()}-"))
+        self.inbox = self.root / "inbox"
+        for folder in (self.inbox, self.root / "out", self.root / "tmp"):
+            folder.mkdir(mode=0o755)
+        os.chmod(self.root, 0o711)  # an unprivileged sandbox uid may reach the inbox, not list the root
+        self.log = self.root / "worker.log"
+        os.close(os.open(self.log, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
         self._proc: subprocess.Popen | None = None
-        self._reply = None
-        self._count = 0
+        self._channel: _Channel | None = None
+        self._tree = None
         self.start_s = 0.0
 
-    def _env(self) -> dict:
+    def _env(self, home: str) -> dict:
         env = {k: os.environ[k] for k in PASSED_ENV if k in os.environ}
         # the worker starts elsewhere: absolute entries only, plus where the method's own code was found
         entries = [str(Path(p).resolve()) for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
         entries += [str(r) for r in _package_dirs(self.spec)[1]]
         if entries:
             env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(entries))
-        env.update(PATH="/usr/local/bin:/usr/bin:/bin", HOME=str(self.root))
+        env.update(PATH="/usr/local/bin:/usr/bin:/bin", HOME=home, TMPDIR=home)
         env.setdefault("LANG", "C.UTF-8")
         return env
 
-    def _limit(self):  # in the child, before exec: limits the method cannot lift
-        import resource
+    def _binds(self) -> list[Path]:
+        import site
 
-        os.setsid()
-        if self.limits.memory_gb is not None:
-            limit = int(self.limits.memory_gb * 2**30)
-            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+        binds = [Path(sys.base_prefix), Path(sys.prefix), *map(Path, site.getsitepackages())]
+        binds += _package_dirs(self.spec)[0]
+        binds += [Path(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]  # the user's own entries
+        return [p for p in binds if p.exists()]
 
     def _start(self) -> str:
         """Start the worker; '' when it is ready, else why it is not."""
+        from .sandbox import INBOX, OUTBOX, TreeLimits, limit_child, nproc_limit, sandbox_command, sandbox_uid
+
         t0 = time.perf_counter()
-        env = self._env()
-        cmd = (
-            _sandbox_command(self.root, self.spec, self.hidden, env)
-            if self.sandbox
-            else [sys.executable, "-m", "bench.sealed"]
-        )
-        log = open(self.root / "worker.log", "ab")
-        try:
+        memory = None if self.limits.memory_gb is None else int(self.limits.memory_gb * 2**30)
+        self._tree = TreeLimits.create(self.root.name, memory)
+        if self.sandbox:
+            binds = self._binds()
+            uid = sandbox_uid([*binds, self.inbox])
+            env = self._env("/tmp")
+            cmd = sandbox_command(sys.executable, binds, self.hidden, self.inbox, env)
+            setup = {"inbox": INBOX, "outbox": OUTBOX, "scratch": ["/tmp", "/dev/shm"], "sealed": True}
+        else:
+            uid, env = None, self._env(str(self.root / "tmp"))
+            cmd = [sys.executable, "-m", "bench.sealed"]
+            setup = {"inbox": str(self.inbox), "outbox": str(self.root / "out"), "sealed": False}
+            setup["scratch"] = [str(self.root / "tmp")]
+        nproc = nproc_limit(self._tree, uid)
+        tree = self._tree
+        with open(self.log, "ab") as log:
             self._proc = subprocess.Popen(
                 cmd,
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 stderr=log,
-                cwd=self.root,
+                cwd="/",
                 env=env,
-                preexec_fn=self._limit,
-                text=True,
+                preexec_fn=lambda: limit_child(tree, memory, uid, nproc),
                 close_fds=True,
             )
-        finally:
-            log.close()
-        self._reply = self._proc.stdout
-        self._proc.stdin.write(self.spec + "\n")
-        self._proc.stdin.flush()
-        msg, why = self._receive(STARTUP_LIMIT_S)
-        self.start_s += time.perf_counter() - t0
-        if msg is None:
-            return f"worker did not start: {why}"
-        if msg.get("status") != "ready":
+        self._channel = _Channel(self._proc.stdout.fileno())
+        self._send(dict(setup, spec=self.spec))
+        try:
+            line = self._channel.line(time.monotonic() + STARTUP_LIMIT_S)
+            msg = json.loads(line) if line is not None else None
+        except TimeoutError:
             self._kill()
-            return msg.get("reason", "worker did not start")
+            return f"worker did not start: still starting after {STARTUP_LIMIT_S:g} s (killed)"
+        except ValueError:
+            msg = {"reason": "worker did not start: malformed reply"}
+        finally:
+            self.start_s += time.perf_counter() - t0
+        if not isinstance(msg, dict) or msg.get("status") != "ready":
+            why = self._death() if msg is None else _clean(msg.get("reason", "worker did not start"))
+            self._kill()
+            return why
         return ""
 
-    def _receive(self, timeout_s: float) -> tuple[dict | None, str]:
-        ready, _, _ = select.select([self._reply], [], [], max(timeout_s, 0.0))
-        if not ready:
-            self._kill()
-            return None, f"time limit: still running after {timeout_s:g} s (killed)"
-        line = self._reply.readline()
-        if not line:  # the worker died
-            code = self._proc.wait()
-            self._close_pipes()
-            self._proc = None
-            return None, self._death(code)
-        return json.loads(line), ""
+    def _send(self, msg: dict) -> None:
+        self._proc.stdin.write(json.dumps(msg).encode() + b"\n")
+        self._proc.stdin.flush()
 
-    def _death(self, code: int) -> str:
+    def _death(self) -> str:
+        code = self._proc.wait() if self._proc is not None else 0
         what = f"killed by signal {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-        tail = ""
-        log = self.root / "worker.log"
-        if log.exists():
-            lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
-            tail = f" ({lines[-1][:200]})" if lines else ""
-        return f"method process {what}{tail}"
+        return f"method process {what}{self._log_tail()}"
+
+    def _log_tail(self) -> str:
+        """' (the log's last line)', from the runner's own log file (the worker holds only its fd)."""
+        try:
+            with open(self.log, "rb") as fh:
+                fh.seek(max(0, os.fstat(fh.fileno()).st_size - 4096))
+                lines = [ln for ln in fh.read().decode(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            return ""
+        return f" ({_clean(lines[-1], 200)})" if lines else ""
 
     def _kill(self) -> None:
-        if self._proc is not None and self._proc.poll() is None:
+        if self._proc is not None:
             try:
                 os.killpg(self._proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+            except (ProcessLookupError, PermissionError):
+                pass  # it ended on its own meanwhile
             self._proc.wait()
-        self._close_pipes()
-        self._proc = None
-
-    def _close_pipes(self) -> None:
-        for f in (self._proc.stdin, self._proc.stdout) if self._proc else ():
-            if f is not None:
+            for f in (self._proc.stdin, self._proc.stdout):
                 try:
                     f.close()
                 except OSError:
                     pass
-        self._reply = None
+        if self._tree is not None:
+            self._tree.close()
+        self._proc, self._channel, self._tree = None, None, None
+
+    def _exchange(self, name: str, max_bytes: int) -> tuple[dict, dict, bytes]:
+        """Send one task and read the zygote's and the courier's replies (TimeoutError past the wall
+        backstop, EOFError when the worker died, ValueError on a malformed reply)."""
+        self._send({"task": name, "cpu_s": self.limits.time_s, "max_bytes": max_bytes})
+        deadline = time.monotonic() + self.limits.wall_s
+        replies = []
+        for _ in range(2):
+            line = self._channel.line(deadline)
+            if line is None:
+                raise EOFError
+            msg = json.loads(line)
+            if not isinstance(msg, dict):
+                raise ValueError("reply is not an object")
+            replies.append(msg)
+        zygote, status = replies
+        size = status.get("bytes", 0)
+        if not isinstance(size, int) or not 0 <= size <= max_bytes:
+            raise ValueError(f"answer of {size!r} bytes")
+        data = self._channel.exact(size, deadline + 10.0)  # the courier runs after the limit's tree
+        if data is None:
+            raise EOFError
+        return zygote, status, data
 
     def run(self, task) -> SealedResult:
-        """Run the method on `task` in its worker; never raises for the method's fault."""
+        """Run the method on `task` in a fresh fork of its worker; never raises for the method's fault."""
         started = 0.0
         if self._proc is None or self._proc.poll() is not None:
             t_start = time.perf_counter()
@@ -482,31 +773,76 @@ class SealedMethod:
             started = time.perf_counter() - t_start
             if why:
                 return SealedResult(None, why, 0.0, 0.0, started)
-        self._count += 1
         t0 = time.perf_counter()
-        folder = write_task(task, self.root / f"task-{self._count:06d}")
+        name = f"task-{secrets.token_hex(8)}"
+        folder = self.inbox / name
+        folder.mkdir(mode=0o755)  # exclusive; the sandbox sees the inbox read-only
         try:
-            self._proc.stdin.write(folder.name + "\n")
-            self._proc.stdin.flush()
-        except (BrokenPipeError, OSError):
-            self._kill()
-            return SealedResult(None, "method process died before its task", 0.0, 0.0)
-        t_sent = time.perf_counter()
-        msg, why = self._receive(self.limits.time_s)
-        waited = time.perf_counter() - t_sent
-        try:
-            if msg is None:
-                return SealedResult(None, why, waited, 0.0, started)
-            if msg.get("status") != "ok":
-                return SealedResult(None, msg.get("reason", "failed"), waited, 0.0, started)
+            write_task(task, folder)
+            for path in folder.rglob("*"):
+                path.chmod(0o755 if path.is_dir() else 0o644)
+            max_bytes = prediction_bytes_bound(task.num_frames, task.num_joints)
+            oom_before = self._tree.oom_kills()
+            t_sent = time.perf_counter()
             try:
-                positions = read_prediction(folder / "prediction.npz")
+                zygote, status, data = self._exchange(name, max_bytes)
+            except TimeoutError:
+                self._kill()
+                waited = time.perf_counter() - t_sent
+                return SealedResult(None, self._backstop_reason(), waited, 0.0, started)
+            except EOFError:
+                why = self._death()
+                self._kill()
+                return SealedResult(None, why, time.perf_counter() - t_sent, 0.0, started)
+            except ValueError as exc:
+                self._kill()
+                return SealedResult(None, f"malformed reply from the method's worker ({_clean(exc)})", 0.0, 0.0)
+            waited = time.perf_counter() - t_sent
+            why = self._failure(zygote, status, self._tree.oom_kills() > oom_before)
+            if why:
+                return SealedResult(None, why, waited, 0.0, started)
+            try:
+                positions = parse_prediction(data, PREDICTION, max_bytes)
             except ValueError as exc:
                 return SealedResult(None, f"wrong output: {exc}", waited, 0.0, started)
-            method_s = float(msg.get("method_s", waited))
+            method_s = status.get("method_s", waited)
+            method_s = float(method_s) if isinstance(method_s, int | float) and 0 <= method_s <= waited else waited
             return SealedResult(positions, "", method_s, time.perf_counter() - t0 - method_s, started)
         finally:
             shutil.rmtree(folder, ignore_errors=True)
+
+    def _backstop_reason(self) -> str:
+        return (
+            f"time limit: still running after {self.limits.wall_s:g} s of wall time (killed; the limit is "
+            f"{self.limits.time_s:g} s of CPU time, the wall-time backstop {self.limits.wall_factor:g}x that)"
+        )
+
+    def _failure(self, zygote: dict, status: dict, oom: bool) -> str:
+        """Why a finished run failed ('' when it did not), from the zygote's and the courier's replies."""
+        cpu_s, code = zygote.get("cpu_s"), zygote.get("exit")
+        cpu_s = float(cpu_s) if isinstance(cpu_s, int | float) else 0.0
+        if oom:
+            return f"memory limit: the process tree went over {self.limits.memory_gb:g} GB (killed)"
+        killed_at_limit = code == -signal.SIGKILL and cpu_s >= 0.99 * self.limits.time_s  # RLIMIT_CPU's hard limit
+        if code == -signal.SIGXCPU or killed_at_limit:
+            return f"time limit: killed at the CPU-time limit of {self.limits.time_s:g} s"
+        if cpu_s > self.limits.time_s:
+            return f"time limit: its processes used {cpu_s:.1f} s of CPU time, over the limit of {self.limits.time_s:g} s"
+        if code == EXIT_NO_STATUS:
+            from .sandbox import OUT_BYTES
+
+            return f"could not write its answer: its output folder is full ({OUT_BYTES >> 20} MiB) or unwritable"
+        if status.get("status") == "ok" and code == 0:
+            return ""
+        reason = _clean(status.get("reason", ""))
+        if reason:
+            return reason
+        if isinstance(code, int) and code < 0:
+            try:
+                return f"method process killed by signal {signal.Signals(-code).name}{self._log_tail()}"
+            except ValueError:
+                return f"method process killed by signal {-code}"
+        return f"method process exited with code {code}{self._log_tail()}"
 
     def close(self) -> None:
         self._kill()

@@ -65,8 +65,19 @@ def register_cli(subparsers) -> None:
     )
     p.add_argument("dir", help="folder written by `mocapbench export-tasks`")
     p.add_argument("--method", required=True, type=method_spec, help="method spec, e.g. dlt")
-    p.add_argument("--time-limit-s", type=positive_float, default=60.0, help="wall-time limit per task, s (default 60)")
-    p.add_argument("--memory-limit-gb", type=positive_float, default=8.0, help="address-space limit, GB (default 8)")
+    p.add_argument(
+        "--time-limit-s",
+        type=positive_float,
+        default=60.0,
+        help="CPU-time limit per task, s, for the whole process tree (default 60; a wall-time backstop of 5x "
+        "that stops a method that sleeps)",
+    )
+    p.add_argument(
+        "--memory-limit-gb",
+        type=positive_float,
+        default=8.0,
+        help="memory limit, GB: the process tree (cgroup) or else each process (default 8)",
+    )
     p.set_defaults(func=_cmd_solve)
     p = subparsers.add_parser(
         "score",

@@ -76,7 +76,7 @@ def register_cli(subparsers) -> None:
         description="Run a method on small synthetic tasks (the DeepMimic walk, 1-px oracle boxes) and check the "
         "Prediction contract: it runs, shape [F, J, 3], finite values or whole NaN rows, answers at least "
         f"{MIN_COVERAGE_PCT:g} % of the frames, determinism for a fixed seed, missing observations, time per frame. "
-        "The method runs as in a benchmark run: in its own sandboxed process, under the same wall-time and memory "
+        "The method runs as in a benchmark run: in its own sandboxed process, under the same CPU-time and memory "
         "limits. Exit code 0 when every check passes, 1 otherwise (a plugin that cannot be loaded fails with the "
         "reason).",
     )
@@ -100,13 +100,15 @@ def register_cli(subparsers) -> None:
         type=positive_float,
         default=60.0,
         metavar="S",
-        help="wall-time limit per task, enforced from outside the method's process (default 60)",
+        help="CPU-time limit per task, s, for the method's whole process tree (default 60; a wall-time "
+        "backstop of 5x that, enforced from outside, stops a method that sleeps)",
     )
     p.add_argument(
         "--memory-limit-gb",
         type=positive_float,
         default=8.0,
         metavar="GB",
-        help="address-space limit of the method's process, GB (default 8, as a preset's run.memory_limit_gb)",
+        help="memory limit of the method run, GB: its whole process tree where a cgroup can be made, else "
+        "each process's address space (default 8, as a preset's run.memory_limit_gb)",
     )
     p.set_defaults(func=_cmd_check_plugin)
