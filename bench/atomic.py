@@ -15,6 +15,7 @@ a dataset folder. The kernel drops the lock when its holder dies, even by SIGKIL
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import sys
@@ -115,9 +116,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             os.fsync(fh.fileno())
         os.chmod(tmp_path, 0o644)
         os.replace(tmp_path, path)
-    except BaseException:
+    except BaseException as exc:
         tmp_path.unlink(missing_ok=True)
+        if is_disk_full(exc) and getattr(exc, "filename", None) is None:  # a write(2) error names no file
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
         raise
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether `exc` is a full file system or quota (ENOSPC, EDQUOT; pyarrow says it in words only)."""
+    if not isinstance(exc, OSError):
+        return False
+    return exc.errno in (errno.ENOSPC, errno.EDQUOT) or any(
+        words in str(exc) for words in ("No space left on device", "Disk quota exceeded")
+    )
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:

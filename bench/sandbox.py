@@ -89,9 +89,7 @@ def sandbox_uid(binds: list[Path]) -> int | None:
     return SANDBOX_UID if all(_readable_by_others(p) for p in binds) else None
 
 
-def sandbox_command(
-    python: str, binds: list[Path], hidden: list[Path], inbox: Path, env: dict[str, str]
-) -> list[str]:
+def sandbox_command(python: str, binds: list[Path], hidden: list[Path], inbox: Path, env: dict[str, str]) -> list[str]:
     """bwrap's argv for a worker: `python -m bench.sealed` with `binds` read-only, `inbox` read-only at
     `INBOX`, `hidden` folders covered where a bind would show them, and the sized tmpfs mounts."""
     args = [
@@ -189,19 +187,23 @@ class TreeLimits:
                 made = cls._make("v2", [parent / name])
                 if made is not None:
                     made._write(
-                        {"memory.max": memory_bytes, "memory.swap.max": 0 if memory_bytes else None,
-                         "pids.max": max_processes}
+                        {
+                            "memory.max": memory_bytes,
+                            "memory.swap.max": 0 if memory_bytes else None,
+                            "pids.max": max_processes,
+                        }
                     )
                     return made
         v1 = Path("/sys/fs/cgroup")
         if all((v1 / c / "cgroup.procs").exists() for c in ("memory", "pids")) and "memory" in own:
-            made = cls._make(
-                "v1", [v1 / c / own.get(c, "/").lstrip("/") / name for c in ("memory", "pids")]
-            )
+            made = cls._make("v1", [v1 / c / own.get(c, "/").lstrip("/") / name for c in ("memory", "pids")])
             if made is not None:
                 made._write(
-                    {"memory.limit_in_bytes": memory_bytes, "memory.memsw.limit_in_bytes": memory_bytes,
-                     "pids.max": max_processes}
+                    {
+                        "memory.limit_in_bytes": memory_bytes,
+                        "memory.memsw.limit_in_bytes": memory_bytes,
+                        "pids.max": max_processes,
+                    }
                 )
                 return made
         return cls("", ())

@@ -321,15 +321,18 @@ def _child(method, folder: Path, outbox: Path, cpu_s: float, reply_fd: int) -> N
     os._exit(0)
 
 
-def _children_of(pid: int) -> list[int]:
-    out = []
+def _own_children() -> list[int]:
+    """The pids of this process's children (``/proc/self/task/*/children``, else a scan of /proc)."""
+    tasks = list(Path("/proc/self/task").glob("*/children"))
+    if tasks:
+        return [int(pid) for t in tasks for pid in t.read_text().split()]
+    me, out = os.getpid(), []
     for stat_file in Path("/proc").glob("[0-9]*/stat"):
         try:
-            fields = stat_file.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
+            if int(stat_file.read_text().rsplit(")", 1)[1].split()[1]) == me:
+                out.append(int(stat_file.parent.name))
+        except (OSError, IndexError, ValueError):
             continue
-        if int(fields[1]) == pid:
-            out.append(int(stat_file.parent.name))
     return out
 
 
@@ -346,7 +349,7 @@ def _end_the_tree(child: int, own_pid_namespace: bool) -> None:
             pass  # nobody else was left
     else:  # unsealed: orphans come to us (subreaper); kill our children until none is left
         for _ in range(1000):
-            kids = _children_of(os.getpid())
+            kids = _own_children()
             if not kids:
                 break
             for kid in kids:
@@ -354,17 +357,20 @@ def _end_the_tree(child: int, own_pid_namespace: bool) -> None:
                     os.kill(kid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
-            _reap(block=False)
-    _reap(block=True)
+            for kid in kids:  # reaped, they leave the list (and their children come to us)
+                try:
+                    os.waitpid(kid, 0)
+                except ChildProcessError:
+                    pass
+    _reap()
 
 
-def _reap(block: bool) -> None:
+def _reap() -> None:
+    """Wait for every child left (all were killed)."""
     while True:
         try:
-            pid, _ = os.waitpid(-1, 0 if block else os.WNOHANG)
+            os.waitpid(-1, 0)
         except ChildProcessError:
-            return
-        if pid == 0:
             return
 
 
@@ -827,7 +833,9 @@ class SealedMethod:
         if code == -signal.SIGXCPU or killed_at_limit:
             return f"time limit: killed at the CPU-time limit of {self.limits.time_s:g} s"
         if cpu_s > self.limits.time_s:
-            return f"time limit: its processes used {cpu_s:.1f} s of CPU time, over the limit of {self.limits.time_s:g} s"
+            return (
+                f"time limit: its processes used {cpu_s:.1f} s of CPU time, over the limit of {self.limits.time_s:g} s"
+            )
         if code == EXIT_NO_STATUS:
             from .sandbox import OUT_BYTES
 

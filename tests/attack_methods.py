@@ -209,9 +209,7 @@ class RemembersTasks(_Attack):
             found += c.recv(4) == b"seen"
             c.close()
         except OSError:
-            subprocess.Popen(
-                [sys.executable, "-c", _SERVER], start_new_session=True, stderr=subprocess.DEVNULL
-            )
+            subprocess.Popen([sys.executable, "-c", _SERVER], start_new_session=True, stderr=subprocess.DEVNULL)
             time.sleep(0.3)
         return Prediction(self._hold(task) + float(found))
 

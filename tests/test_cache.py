@@ -154,8 +154,9 @@ def test_a_render_killed_7_times_resumes_to_the_uninterrupted_bytes(reference, t
             time.sleep(0.01)
         if mid_render:
             time.sleep(rng.uniform(0.0, 0.15))
-        os.kill(proc.pid, signal.SIGKILL)
-        assert proc.wait() == -signal.SIGKILL, f"attempt {attempt}: the render ended before its kill"
+        proc.kill()  # a no-op when it has ended (and been reaped) meanwhile: no ProcessLookupError race
+        status = proc.wait()
+        assert status == -signal.SIGKILL, f"attempt {attempt}: ended by itself (code {status}) before its kill"
         assert not mid_render or exrs() > before, f"attempt {attempt}: no progress"
     total = long.num_frames * len(long.rig)
     done = exrs()

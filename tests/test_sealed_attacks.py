@@ -91,7 +91,9 @@ def attacked(tmp_path_factory):
     sys.path.insert(0, str(targets))
     try:
         files = [f"attack_methods:{a}" for a in FILE_ATTACKS]
-        df, _ = run(expand_preset(str(_preset(tmp, "files.toml", HONEST + files, "time_limit_s = 60.0"))), tmp / "f", cache)
+        df, _ = run(
+            expand_preset(str(_preset(tmp, "files.toml", HONEST + files, "time_limit_s = 60.0"))), tmp / "f", cache
+        )
         limits = [f"attack_methods:{a}" for a in LIMIT_ATTACKS]
         preset = _preset(tmp, "limits.toml", limits, "time_limit_s = 2.0\nmemory_limit_gb = 1.0")
         limits_df, _ = run(expand_preset(str(preset)), tmp / "l", cache)
@@ -243,10 +245,22 @@ def test_the_attacks_hold_for_an_unprivileged_runner(tmp_path):
         os.setuid(SANDBOX_UID)
 
     out = subprocess.run(
-        [sys.executable, "-m", "bench.cli", "run", "--preset", str(preset), "--out", str(tmp_path / "o"),
-         "--cache", str(tmp_path / "c")],
+        [
+            sys.executable,
+            "-m",
+            "bench.cli",
+            "run",
+            "--preset",
+            str(preset),
+            "--out",
+            str(tmp_path / "o"),
+            "--cache",
+            str(tmp_path / "c"),
+        ],
         env=dict(os.environ, PYTHONPATH=str(Path(__file__).parent), HOME=str(tmp_path)),
-        preexec_fn=drop, capture_output=True, text=True,
+        preexec_fn=drop,
+        capture_output=True,
+        text=True,
     )
     assert out.returncode == 0, out.stderr[-2000:]
     df = pd.read_parquet(tmp_path / "o" / "results.parquet")

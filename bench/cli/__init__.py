@@ -118,6 +118,17 @@ def main(argv: list[str] | None = None) -> int:
         if exc.filename is None:
             raise
         return _error(command, f"{exc.filename}: {exc.strerror or exc}")
+    except OSError as exc:
+        from ..atomic import is_disk_full
+
+        if not is_disk_full(exc):
+            raise
+        where = exc.filename or "a file it was writing"
+        return _error(
+            command,
+            f"{where}: no space left on the device (ENOSPC); nothing half-written was kept: free space and run "
+            "again (what was finished is reused)",
+        )
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
