@@ -9,7 +9,7 @@ import pytest
 from scipy.signal import sosfiltfilt
 
 from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_powers, evaluate
-from bench.metrics.bands import _default_padlen, lowpass_sos, zero_phase_lowpass
+from bench.metrics.bands import _default_padlen, frames_needed, lowpass_sos, zero_phase_lowpass
 from bench.motion.canonical import CANONICAL_JOINTS, FOOT_JOINTS, JOINT_GROUPS
 
 J = len(CANONICAL_JOINTS)
@@ -251,7 +251,8 @@ def test_temporal_windows_do_not_span_frames_without_truth():
     scores = evaluate(gt, pred, MetricContext(fps=30.0), ["pops_per_min", "accel_error", "jitter_error_rms"])
     assert value(scores, "pops_per_min") == 0.0
     assert value(scores, "accel_error") == pytest.approx(0.0)
-    assert value(scores, "jitter_error_rms") == pytest.approx(0.0, abs=1e-9)  # each run is a constant error
+    jitter = [s for s in scores if s.metric == "jitter_error_rms" and s.group == "all"][0]
+    assert np.isnan(jitter.value) and "needs a valid run" in jitter.detail["reason"]  # runs of 5 and 6 frames
 
 
 def test_a_held_failed_frame_then_a_jump_is_a_pop():
@@ -354,7 +355,7 @@ def test_lowpass_matches_sosfiltfilt(n):
     expected = sosfiltfilt(sos, x, axis=0, padlen=min(_default_padlen(sos), n - 1))
     assert np.allclose(zero_phase_lowpass(x, 6.0, 60.0, 6, short_runs="filter"), expected, atol=1e-12)
     banded = zero_phase_lowpass(x, 6.0, 60.0, 6)
-    if n >= 30:  # three periods of 6 Hz at 60 fps
+    if n >= frames_needed(6.0, 60.0, 6):  # two periods of 6 Hz at 60 fps, beyond the 21-frame edge padding
         assert np.allclose(banded, expected, atol=1e-12)
     else:  # too short to resolve 6 Hz: the mean is all that is surely below it
         assert np.allclose(banded, x.mean(axis=0))
@@ -387,7 +388,7 @@ def _pop_clip(fps, pop_frame_time_s=1.0, smooth_speed_m_s=1.0):
 @pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
 def test_pops_per_minute_independent_of_fps(fps):
     gt, pred, k = _pop_clip(fps)
-    ctx = MetricContext(fps=fps, settings=MetricSettings(pop_threshold_m_s=2.0))
+    ctx = MetricContext(fps=fps)
     scores = evaluate(gt, pred, ctx, ["pops_per_min", "pop_max_jump"])
     assert value(scores, "pops_per_min") == pytest.approx(30.0)  # one pop in 2 s
     worst = [s for s in scores if s.metric == "pop_max_jump" and s.group == "all"][0]
@@ -399,12 +400,12 @@ def test_pops_per_minute_independent_of_fps(fps):
     assert score("pops_per_min", gt, pred, ctx) == 0.0
 
 
-def test_pop_threshold_is_a_speed():
-    gt, pred, _ = _pop_clip(60.0, smooth_speed_m_s=3.0)  # a sway faster than the threshold...
-    ctx = MetricContext(fps=60.0, settings=MetricSettings(pop_threshold_m_s=2.0))
-    assert score("pops_per_min", gt, pred, ctx) == pytest.approx(30.0)  # ...is smooth: only the elbow pops
-    ctx = MetricContext(fps=60.0, settings=MetricSettings(pop_threshold_m_s=20.0))
-    assert score("pops_per_min", gt, pred, ctx) == 0.0  # 0.2 m in 1/60 s = 12 m/s < 20 m/s
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_pop_threshold_is_a_size(fps):
+    gt, pred, _ = _pop_clip(fps, smooth_speed_m_s=3.0)  # a fast sway of the error (10 cm a frame at 30 fps)...
+    assert score("pops_per_min", gt, pred, MetricContext(fps=fps)) == pytest.approx(30.0)  # ...is smooth
+    ctx = MetricContext(fps=fps, settings=MetricSettings(pop_min_jump_m=0.25))
+    assert score("pops_per_min", gt, pred, ctx) == 0.0  # the 0.2 m pop is under 0.25 m, at any frame rate
 
 
 def test_pop_max_jump_value_and_step_frame():
@@ -460,7 +461,7 @@ def test_foot_slide_relative_to_a_moving_truth():
 
 def test_registry_declarations():
     units = {m.unit for m in REGISTRY.values()}
-    assert units <= {"mm", "mm/frame^2", "m/s^2", "m/s^3", "mm/s", "mm/frame", "deg", "px", "%", "1/min"}
+    assert units <= {"mm", "mm/frame^2", "m/s^2", "m/s^3", "mm/s", "mm/frame", "deg", "px", "%", "1/min", "ms"}
     assert all(unit.isascii() for unit in units)  # the results table's units are ASCII (display: results.display_unit)
     assert REGISTRY["pck3d_150"].higher_is_better and not REGISTRY["mpjpe"].higher_is_better
     assert REGISTRY["foot_slide"].needs == {"fps", "contacts"}
@@ -519,7 +520,7 @@ def test_selftest_passes_on_the_default_clip():
 def test_selftest_refuses_a_clip_too_short_for_the_bands():
     from bench.metrics.selftest import selftest_result
 
-    with pytest.raises(ValueError, match="at least 3 s"):
+    with pytest.raises(ValueError, match="at least 2 s"):
         selftest_result(_walk120())  # 1.3 s: no resolved drift band
 
 
@@ -716,9 +717,10 @@ def test_valid_windows_are_the_valid_frame_windows():
     np.testing.assert_array_equal(ws.pred, held)
     jumps = np.linalg.norm(np.diff(held - gt, axis=0), axis=-1)  # the error jumps, by their definition
     jumps[~ws.window_valid(2)] = 0.0
-    from bench.metrics.temporal import error_jumps
+    from bench.metrics.temporal import pop_steps
 
-    np.testing.assert_allclose(error_jumps(ws), jumps, rtol=1e-14, atol=0)
+    no_delay = np.arange(0)  # an empty group: no delay removed
+    np.testing.assert_allclose(pop_steps(ws, no_delay)[1], jumps, rtol=1e-14, atol=0)
 
 
 def test_threaded_evaluate_gives_the_same_scores_as_one_thread(monkeypatch):

@@ -8,8 +8,10 @@ import pytest
 from scipy.signal import butter, filtfilt
 
 from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_signals, evaluate
+from bench.metrics.bands import band_power_share
 from bench.metrics.base import Workspace, hold_failed_frames
 from bench.metrics.temporal import follow_split
+from bench.motion.glitches import glitch_frames, repaired
 from test_metrics import IX, J, score, value  # noqa: F401 - shared helpers
 
 
@@ -107,10 +109,13 @@ def test_single_gain_model_by_hand():
     gnorm = np.sqrt(np.einsum("nji,nji->j", g, g))
     added = np.einsum("nji,nji->j", r, r) + (np.maximum(alpha - 1, 0) * gnorm) ** 2
     removed = (np.maximum(1 - alpha, 0) * gnorm) ** 2
+    # the chance loss: the residual's power per degree of freedom of the band (3 n x its power share, less α)
+    chance = np.einsum("nji,nji->j", r, r) / (3 * n * band_power_share("high", fps, 1.0, 6.0, 6) - 1)
     assert (alpha < 1).all() and (alpha > 0).all()
     scores = evaluate(gt, pred, ctx, BANDS)
     assert value(scores, "jitter_rms") == pytest.approx(1000 * np.sqrt(added.sum() / (n * J)), rel=1e-6)
-    assert value(scores, "damping") == pytest.approx(100 * np.sqrt(removed.sum() / (gnorm**2).sum()), rel=1e-6)
+    expected = 100 * np.sqrt((removed.sum() - chance.sum()) / (gnorm**2).sum())
+    assert value(scores, "damping") == pytest.approx(expected, rel=1e-6)
 
 
 def _explicit_split(g, e, taps, spacing):
@@ -157,9 +162,10 @@ def test_band_split_against_an_explicit_least_squares(taps, spacing):
     t = np.arange(m) / 60.0
     g = rng.normal(size=(3, 4, m)).cumsum(axis=-1) * 1e-3 + 0.02 * np.sin(2 * np.pi * 9 * t)
     e = rng.normal(size=g.shape) * 1e-3 - 0.4 * g + 0.1 * np.roll(g, 2, axis=-1)  # lost, shifted, added
-    got = follow_split(g, e, np.array([m]), taps, spacing)
-    np.testing.assert_allclose(got, _explicit_split(g, e, taps, spacing), rtol=1e-7, atol=1e-15)
-    truth, energy, resid, shape, added, removed = got
+    got = follow_split(g, e, np.array([m]), taps, spacing, share=0.5)
+    np.testing.assert_allclose(got[:6], _explicit_split(g, e, taps, spacing), rtol=1e-7, atol=1e-15)
+    truth, energy, resid, shape, added, removed, chance = got
+    np.testing.assert_allclose(chance, resid / (3 * m * 0.5 - taps - 1), rtol=1e-12)  # per degree of freedom
     np.testing.assert_allclose(resid + shape, energy, rtol=1e-12)
     assert np.all(added + removed <= energy * (1 + 1e-9)) and np.all(removed > 0)
 
@@ -169,7 +175,7 @@ def test_band_split_sums_over_runs():
     lengths = np.array([3, 17, 40, 250])
     g = rng.normal(size=(3, 2, lengths.sum())).cumsum(axis=-1) * 1e-3
     e = rng.normal(size=g.shape) * 1e-3 + 0.3 * g
-    got = follow_split(g, e, lengths, 4, 2)
+    got = follow_split(g, e, lengths, 4, 2)[:6]
     expected, off = np.zeros((6, 2)), 0
     for m in lengths:  # runs too short for the kernel (under 4 K Δ frames) use fewer taps
         expected += _explicit_split(g[..., off : off + m], e[..., off : off + m], min(4, m // 8), 2)
@@ -236,10 +242,15 @@ def test_a_smooth_lag_behind_a_fast_truth_is_not_a_pop():
     assert score("pops_per_min", gt, lowpass(gt, 2.0, 30.0), ctx) == 0.0
     old_style = np.linalg.norm(np.diff(lagged - gt, axis=0), axis=-1).max()  # the error does jump a lot
     assert old_style > 2.0 / 30.0
-    motion = kick()  # the real kick, one and two frames late: its fastest steps come later, no pop
+    # the real kick, one and two frames late: its fastest steps come later, no pop. (Its truth has a
+    # one-frame glitch of the left wrist at frame 22, left out of the temporal metrics; a prediction
+    # two frames late repeats it at frame 24, where it is scored: a pop. So the truth here is repaired.)
+    motion = kick()
+    truth = repaired(motion.positions_m)
+    assert glitch_frames(motion.positions_m).tolist() == [22] and glitch_frames(truth).size == 0
     for lag in (1, 2):
-        late = np.concatenate([np.repeat(motion.positions_m[:1], lag, axis=0), motion.positions_m[:-lag]])
-        assert score("pops_per_min", motion.positions_m, late, MetricContext(fps=motion.fps)) == 0.0
+        late = np.concatenate([np.repeat(truth[:1], lag, axis=0), truth[:-lag]])
+        assert score("pops_per_min", truth, late, MetricContext(fps=motion.fps)) == 0.0
 
 
 def test_a_step_a_spike_and_a_fork_flip_pop():
@@ -250,8 +261,7 @@ def test_a_step_a_spike_and_a_fork_flip_pop():
     step[40:, IX("right_knee"), 2] += 0.15  # 0.15 m in one frame = 4.5 m/s
     assert score("pops_per_min", gt, step, ctx) == pytest.approx(1 / minutes)
     spike = gt.copy()
-    # across the path of the fast-moving ankle (0.13 m a frame at frame 50): out and back, one event;
-    # it counts by how much it lengthens the steps, sqrt(0.13² + 0.25²) - 0.13 = 0.15 m > 2 m/s / 30
+    # across the path of the fast-moving ankle (0.13 m a frame at frame 50): out and back, one event
     spike[50, IX("left_ankle")] += [0.0, 0.25, 0.0]
     assert np.linalg.norm(gt[51, IX("left_ankle")] - gt[50, IX("left_ankle")]) > 0.13
     scores = evaluate(gt, spike, ctx, ["pops_per_min", "pop_max_jump"])
@@ -259,8 +269,8 @@ def test_a_step_a_spike_and_a_fork_flip_pop():
     worst = [s for s in scores if s.metric == "pop_max_jump" and s.group == "all"][0]
     assert worst.detail["frame"] == 50 and worst.detail["joint"] == "left_ankle"
     assert worst.value == pytest.approx(250.0)
-    smaller = gt.copy()  # 0.12 m across it lengthens the steps by 0.05 m only: not impossibly far
-    smaller[50, IX("left_ankle")] += [0.0, 0.12, 0.0]
+    smaller = gt.copy()  # a 2 cm spike is under the 3 cm a pop must jump, however fast the joint moves
+    smaller[50, IX("left_ankle")] += [0.0, 0.02, 0.0]
     assert score("pops_per_min", gt, smaller, ctx) == 0.0
     # a fork flip: the forearm's depth mirrors about the elbow for frames 30-59, then flips back
     flip = gt.copy()
@@ -271,18 +281,18 @@ def test_a_step_a_spike_and_a_fork_flip_pop():
     assert score("pops_per_min", gt, flip, ctx) == pytest.approx(2 / minutes)
 
 
-def test_pop_is_judged_against_the_truths_motion_and_its_own():
-    """Hand case: a joint moving 0.10 m in one frame at 30 fps (threshold 2/30 = 0.0667 m) pops when the
-    truth moves 0.02 m there and the prediction is otherwise still; not when the truth moves 0.05 m
-    (0.10 - 0.05 < 0.0667)."""
+def test_a_pop_is_a_jump_of_the_error_and_of_the_prediction():
+    """Hand case at 30 fps: the prediction's head jumps 0.10 m in one frame. The truth jumping 0.08 m
+    there too leaves an error jump of 0.02 m: no pop; 0.05 m leaves 0.05 m: a pop. The truth jumping
+    0.10 m under a still prediction makes the same error jump, but the prediction did not move: no pop."""
     n = 20
     ctx = MetricContext(fps=30.0)
-    for truth_step, pops in ((0.02, True), (0.05, False)):
+    for truth_step, pred_step, pops in ((0.08, 0.10, False), (0.05, 0.10, True), (0.10, 0.0, False)):
         gt = still_pose(n)
         gt[10:, IX("head"), 0] += truth_step
         pred = still_pose(n)
-        pred[10:, IX("head"), 0] += 0.10
-        assert (score("pops_per_min", gt, pred, ctx) > 0) == pops, truth_step
+        pred[10:, IX("head"), 0] += pred_step
+        assert (score("pops_per_min", gt, pred, ctx) > 0) == pops, (truth_step, pred_step)
 
 
 def test_a_pop_at_the_start_of_a_run_is_found():

@@ -19,7 +19,7 @@ of the band signals, ``‖band‖²``, would not add up: at a cut-off each side 
 equals the power of the band-passed signal, i.e. band RMS is the RMS of the error in
 that band.
 
-Short runs: a run shorter than three periods of a cut-off (``MIN_PERIODS``), or than
+Short runs: a run shorter than two periods of a cut-off (``MIN_PERIODS``), or than
 sosfiltfilt's edge padding,
 cannot resolve that cut-off; filtering it anyway lets edge transients dominate, and band
 powers go negative (a 17-frame random walk put -33 % of its power in drift and 129 % in
@@ -50,8 +50,9 @@ except ImportError:  # pragma: no cover - other scipy layouts: the public functi
     _sosfilt_kernel = None
 
 
-#: A run is filtered at a cut-off only when it spans at least this many of its periods.
-MIN_PERIODS = 3.0
+#: A run is filtered at a cut-off only when it spans at least this many of its periods (and more
+#: samples than the filter's edge padding): `frames_needed`. Band metrics need as much (NaN otherwise).
+MIN_PERIODS = 2.0
 
 
 @lru_cache(maxsize=64)
@@ -61,6 +62,33 @@ def lowpass_sos(cutoff_hz: float, fps: float, order: int) -> np.ndarray | None:
     if cutoff_hz >= 0.5 * fps:
         return None
     return butter(order, cutoff_hz, btype="low", fs=fps, output="sos")
+
+
+@lru_cache(maxsize=64)
+def frames_needed(cutoff_hz: float, fps: float, order: int) -> int:
+    """Frames a run needs to be filtered at ``cutoff_hz`` (`zero_phase_lowpass` filters it rather than
+    taking its mean): ``MIN_PERIODS`` periods of the cut-off and more than the edge padding."""
+    sos = lowpass_sos(float(cutoff_hz), float(fps), int(order))
+    pad = _default_padlen(sos) if sos is not None else 0
+    return max(int(np.ceil(MIN_PERIODS * fps / cutoff_hz - 1e-9)), pad + 1)
+
+
+@lru_cache(maxsize=64)
+def band_power_share(band: str, fps: float, drift_cutoff_hz: float, jitter_cutoff_hz: float, order: int) -> float:
+    """The mean power response of a band's zero-phase filter over 0 … Nyquist, mean |H(f)|² (the
+    share of a white noise's power and of its degrees of freedom the band holds): H = 1 - |B_j|²
+    ("high") or |B_j|² - |B_d|² ("mid"), B the Butterworth low-passes at the jitter and drift cut-offs
+    (filtfilt: forward and backward, so the squared magnitude)."""
+    from scipy.signal import sosfreqz
+
+    f = np.linspace(0.0, 0.5 * fps, 4097)
+
+    def passes(cutoff):
+        sos = lowpass_sos(float(cutoff), float(fps), int(order))
+        return np.ones_like(f) if sos is None else np.abs(sosfreqz(sos, worN=f, fs=fps)[1]) ** 2
+
+    h = 1.0 - passes(jitter_cutoff_hz) if band == "high" else passes(jitter_cutoff_hz) - passes(drift_cutoff_hz)
+    return float(np.mean(h**2))
 
 
 @lru_cache(maxsize=64)

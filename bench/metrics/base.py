@@ -32,7 +32,10 @@ is large and isolated, and high-band energy that does not follow the truth (jitt
 
 A frame is *valid* (scored) when its ground truth is finite and the method answered at least
 one frame; frames without a finite truth are excluded (nothing to compare with) and split
-the clip into runs: temporal metrics use only windows of consecutive valid frames.
+the clip into runs: temporal metrics use only windows of consecutive valid frames. The
+temporal families (`TEMPORAL_FAMILIES`) also leave out the truth's one-frame glitches and one
+frame either side (`bench.motion.glitches`; `Workspace.temporal`): there the truth is wrong,
+and a prediction that does not copy its glitch is right.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from bench.motion.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, FOOT_JOINTS, JOINT_GROUPS
+from bench.motion.glitches import excluded_frames, glitch_frames, repaired
 
 #: Inputs a metric may declare it needs.
 NEEDS = frozenset({"fps", "contacts", "cameras", "observations"})
@@ -67,10 +71,11 @@ class MetricSettings:
         ``sosfiltfilt``, so the effective order is twice this). 6, because a 3 Hz wobble is
         only an octave below the 6 Hz edge: order 4 lets 6 % of its amplitude into jitter,
         order 6 1.6 %.
-    pop_threshold_m_s: a frame step of a joint is a pop when its displacement ‖Δpred‖ exceeds
-        both the truth's ‖Δgt‖ around it and the prediction's own local motion by more than
-        ``pop_threshold_m_s / fps`` metres (see `bench.metrics.temporal`), so the count does
-        not depend on the frame rate.
+    pop_min_jump_m: a frame step of a joint is a pop when its error jump ‖Δe‖ stands out from
+        the five steps around it by more than this, m, and (``pop_spread_factor``) exceeds that
+        many times the median error step over ``pop_spread_window_s`` around it (see
+        `bench.metrics.temporal`): physical sizes, so the count does not depend on the frame rate.
+    lag_max_s: the largest delay `lag_ms` looks for (either way), s.
     follow_taps: taps on each side of the zero-phase kernel that models, per band, the part of
         the prediction that follows the truth (see `bench.metrics.temporal`); 0 leaves a single
         gain α per joint and run.
@@ -90,7 +95,10 @@ class MetricSettings:
     jitter_cutoff_hz: float = 6.0
     filter_order: int = 6
     foot_slide_cutoff_hz: float = 2.0
-    pop_threshold_m_s: float = 2.0
+    pop_min_jump_m: float = 0.03
+    pop_spread_factor: float = 6.0
+    pop_spread_window_s: float = 0.5
+    lag_max_s: float = 0.25
     follow_taps: int = 4
     follow_wobble_tap_hz: float = 16.0
     fork_angle_deg: float = 30.0
@@ -104,8 +112,12 @@ class MetricSettings:
             raise ValueError(
                 f"need 0 < drift_cutoff_hz < jitter_cutoff_hz, got {self.drift_cutoff_hz}, {self.jitter_cutoff_hz}"
             )
-        if self.filter_order < 1 or self.pop_threshold_m_s <= 0 or self.auc_steps < 2:
-            raise ValueError("filter_order >= 1, pop_threshold_m_s > 0 and auc_steps >= 2 are required")
+        if self.filter_order < 1 or self.pop_min_jump_m <= 0 or self.pop_spread_window_s <= 0 or self.auc_steps < 2:
+            raise ValueError(
+                "filter_order >= 1, pop_min_jump_m > 0, pop_spread_window_s > 0 and auc_steps >= 2 are required"
+            )
+        if self.pop_spread_factor < 0 or not self.lag_max_s >= 0:
+            raise ValueError("pop_spread_factor >= 0 and lag_max_s >= 0 are required")
         if self.follow_taps < 0 or not self.follow_wobble_tap_hz > 0:
             raise ValueError("follow_taps >= 0 and follow_wobble_tap_hz > 0 are required")
 
@@ -299,6 +311,9 @@ class Workspace:
         self.fps = context.fps
         self.gt_finite = np.isfinite(gt).all(axis=(1, 2))  # bool[F]
         self.valid = self.gt_finite & bool(self.answered.any())
+        #: float[F, J, 3]: the truth a delayed copy of it is drawn from (`bench.metrics.temporal`):
+        #: gt, or for the `temporal` view the whole truth with its glitches repaired.
+        self.delay_source = gt
         self._memo: dict[str, Any] = {}
         self._locks: dict[str, threading.Lock] = {}
         self._locks_guard = threading.Lock()
@@ -320,6 +335,30 @@ class Workspace:
             if key not in self._memo:
                 self._memo[key] = fn()
         return self._memo[key]
+
+    def temporal(self) -> Workspace:
+        """The workspace the temporal families score (`TEMPORAL_FAMILIES`): this one with the
+        truth's one-frame glitches (`bench.motion.glitches`) and one frame either side left out
+        (their truth set to NaN, so they split the valid runs), or this one when the truth has none.
+        A prediction that repairs a glitch of the truth is not charged for it."""
+
+        def fn():
+            if self.fps is None:
+                return self
+            out = excluded_frames(self.gt)
+            if not out.any():
+                return self
+            gt = self.gt.copy()
+            gt[out] = np.nan
+            view = Workspace(gt, self.raw_pred, self.ctx)
+            view.delay_source = repaired(self.gt)  # a delay reaches across the left-out frames
+            return view
+
+        return self.memo("temporal", fn)
+
+    def glitch_frames(self) -> np.ndarray:
+        """int[G]: the truth's glitch frames (`bench.motion.glitches.glitch_frames`)."""
+        return self.memo("glitch_frames", lambda: glitch_frames(self.gt))
 
     def joint_index(self, name: str) -> int | None:
         try:
@@ -422,8 +461,14 @@ def group_mean(per_item_sum: np.ndarray, per_item_count: np.ndarray | int, items
     return total / count if count > 0 else float("nan")
 
 
+#: Metric families scored without the truth's glitch frames (`Workspace.temporal`).
+TEMPORAL_FAMILIES = frozenset({"temporal", "bands", "contact"})
+
+
 def _score(metric: Metric, ws: Workspace, group: str) -> Score:
     joints = np.asarray(ws.ctx.groups[group], dtype=np.int64)
+    if metric.family in TEMPORAL_FAMILIES:
+        ws = ws.temporal()
     out = metric.compute(ws, joints)
     value, detail = out if isinstance(out, tuple) else (out, {})
     return Score(metric.name, group, float(value), metric.unit, metric.higher_is_better, dict(detail))

@@ -8,7 +8,7 @@ corrupted one artefact at a time:
 artefact    injection (`Injection` defaults)                                 own metric
 ==========  ==============================================================  ===============
 pop         right wrist displaced for one frame (mid-clip) by twice the      pops_per_min
-            pop threshold's one-frame jump (2 x 2 m/s / fps)
+            smallest error jump that pops (2 x 3 cm)
 jitter      white noise, 2.5 mm standard deviation per axis, every joint     jitter_rms
 wobble      3 Hz sinusoid of 90 mm amplitude (sideways, x) on both knees,    wobble_rms
             faded in and out over 0.25 s
@@ -161,15 +161,15 @@ def slide_displacement(
     return np.where(in_return, eased, d)
 
 
-def pop_displacement_m(settings: Injection, fps: float, pop_threshold_m_s: float) -> np.ndarray:
-    """float[3]: the pop's displacement, metres: ``pop_jump_factor`` times the jump the pop
-    threshold allows in one frame, so the pop is equally obvious at any frame rate."""
+def pop_displacement_m(settings: Injection, pop_min_jump_m: float) -> np.ndarray:
+    """float[3]: the pop's displacement, metres: ``pop_jump_factor`` times the smallest error jump
+    that pops (a physical size: the pop is equally obvious at any frame rate)."""
     direction = np.asarray(settings.pop_direction, dtype=np.float64)
-    return direction / np.linalg.norm(direction) * settings.pop_jump_factor * pop_threshold_m_s / fps
+    return direction / np.linalg.norm(direction) * settings.pop_jump_factor * pop_min_jump_m
 
 
 def inject(
-    gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection(), pop_threshold_m_s: float = 2.0
+    gt: Motion, contact_feet: np.ndarray, settings: Injection = Injection(), pop_min_jump_m: float = 0.03
 ) -> dict[str, np.ndarray]:
     """One corrupted copy of gt.positions_m (float[N, J, 3], m) per artefact.
 
@@ -181,7 +181,7 @@ def inject(
     out = {}
 
     pop = g.copy()
-    pop[n // 2, ix(settings.pop_joint)] += pop_displacement_m(settings, gt.fps, pop_threshold_m_s)
+    pop[n // 2, ix(settings.pop_joint)] += pop_displacement_m(settings, pop_min_jump_m)
     out["pop"] = pop
 
     rng = np.random.default_rng(settings.seed)
@@ -245,7 +245,7 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
     baseline = {s.metric: s for s in evaluate(g, g, context) if s.group == "all"}
     units = {name: s.unit for name, s in baseline.items()}
     rows, pop_detail = {}, {}
-    for artefact, corrupted in inject(gt, contacts.feet, settings, context.settings.pop_threshold_m_s).items():
+    for artefact, corrupted in inject(gt, contacts.feet, settings, context.settings.pop_min_jump_m).items():
         scores = {s.metric: s for s in evaluate(g, corrupted, context) if s.group == "all"}
         rows[artefact] = {name: scores[name].value - baseline[name].value for name in baseline}
         if artefact == "pop":
@@ -305,7 +305,7 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
         )
     )
     jump = response.loc["pop", "pop_max_jump"]
-    size = float(np.linalg.norm(pop_displacement_m(settings, gt.fps, context.settings.pop_threshold_m_s))) * 1000
+    size = float(np.linalg.norm(pop_displacement_m(settings, context.settings.pop_min_jump_m))) * 1000
     checks.append(
         (f"largest pop jump = injected displacement ({jump:.3f} mm vs {size:.3f} mm)", bool(abs(jump - size) < 1e-6))
     )

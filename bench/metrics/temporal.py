@@ -69,7 +69,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bands import _odd_extend, run_lowpasses
+from .bands import _odd_extend, band_power_share, frames_needed, run_lowpasses
 from .base import Workspace, group_mean, register
 from .position import _norm3
 
@@ -152,6 +152,174 @@ def jerk_excess(ws: Workspace, joints: np.ndarray) -> float:
     return ws.fps**3 * (group_mean(pred_sums, n, joints) - group_mean(gt_sums, n, joints))
 
 
+# --- latency ---------------------------------------------------------------------------------
+#
+# lag_ms: how far the prediction runs behind the truth, per joint group, signed (positive = late).
+# From the normalised velocity cross-correlation C(k) = <Δpred[t], Δgt[t - k]> / (‖Δpred[t]‖ ‖Δgt[t - k]‖)
+# (sums over the group's joints, the three axes and the frame steps t, t - k both between valid
+# consecutive frames), for k within ±``lag_max_s``: the lag is the peak k*,
+# refined to a sub-frame value by the parabola through C(k* - 1), C(k*), C(k* + 1), unless that is
+# within ``LAG_SNAP_FRAMES`` (0.1 frame) of k* or the truth delayed by the whole k* frames
+# correlates at least as well with the prediction: a whole-frame delay is then exactly that (the
+# parabola is off by a few hundredths on short clips). A tie between peaks (a periodic motion
+# peaks at every period) goes to the one nearest to zero. A
+# prediction pred[t] = gt[t - τ] peaks at k = τ. Velocities, not positions: an offset or a drift
+# does not move the peak. No peak (the truth still, or nothing in the prediction correlated with
+# its motion): NaN, the reason in the detail, and no delay is removed.
+
+
+#: A sub-frame lag this close to a whole frame (frames) is that whole frame: a few hundredths of a
+#: frame are the estimate's own scatter on short clips, not a delay anyone sees.
+LAG_SNAP_FRAMES = 0.1
+
+
+def _velocity_xcorr(ws: Workspace) -> tuple[np.ndarray, int]:
+    """Memoised (sums float[3, J, 2K + 1] m²/frame², K): per joint and lag k = -K … K, over the frame
+    steps t, t - k both between valid consecutive frames (steps of the whole clip's frame axis, so
+    a lag never spans a gap): Σ Δpred[t] · Δgt[t - k], Σ ‖Δpred[t]‖² and Σ ‖Δgt[t - k]‖²."""
+
+    def fn():
+        f, j = ws.num_frames, ws.gt.shape[1]
+        k_max = max(1, int(round(ws.settings.lag_max_s * ws.fps)))
+        k_max = min(k_max, max(f - 2, 1))
+        sums = np.zeros((3, j, 2 * k_max + 1))
+        ok = ws.window_valid(2)  # [F - 1]
+        if not ok.any():
+            return sums, k_max
+        vg = np.where(ok, np.diff(ws.gt, axis=0).transpose(2, 1, 0), 0.0)  # [3, J, F - 1], 0 off the valid steps
+        vp = np.where(ok, np.diff(ws.pred, axis=0).transpose(2, 1, 0), 0.0)
+        p = f - 1
+        for i, k in enumerate(range(-k_max, k_max + 1)):  # a loop over lags
+            a, b = (slice(k, p), slice(0, p - k)) if k >= 0 else (slice(0, p + k), slice(-k, p))
+            both = ok[a] & ok[b]
+            sums[0, :, i] = np.einsum("ajt,ajt->j", vp[..., a], vg[..., b])
+            sums[1, :, i] = np.einsum("ajt,ajt,t->j", vp[..., a], vp[..., a], both)
+            sums[2, :, i] = np.einsum("ajt,ajt,t->j", vg[..., b], vg[..., b], both)
+        return sums, k_max
+
+    return ws.memo("velocity_xcorr", fn)
+
+
+def lag_frames(ws: Workspace, joints: np.ndarray) -> tuple[float, dict]:
+    """(delay of the prediction behind the truth in frames, signed, positive = late; detail) of
+    the group (module notes); NaN and a ``reason`` when there is no correlation peak."""
+
+    def fn():
+        sums, k_max = _velocity_xcorr(ws)
+        if len(joints) == 0 or not ws.window_valid(2).any():
+            return float("nan"), {"reason": "no valid frame steps"}
+        cross, own, truth = sums[:, joints].sum(axis=1)  # [2K + 1] each
+        if not truth.max() > NO_MOTION_M**2:
+            return float("nan"), {"reason": "the truth does not move"}
+        c = np.divide(cross, np.sqrt(own * truth), out=np.full_like(cross, -np.inf), where=own * truth > 0)
+        lags = np.arange(-k_max, k_max + 1)
+        near_top = c >= c.max() - 1e-6 * abs(c.max())  # a periodic motion peaks at every period: the nearest
+        i = int(np.flatnonzero(near_top)[np.argmin(np.abs(lags[near_top]))])
+        if not c[i] > 0.0:
+            return float("nan"), {"reason": "no motion of the prediction follows the truth's"}
+        detail = {"correlation": float(c[i])}
+        if 0 < i < 2 * k_max and np.isfinite(c[i - 1]) and np.isfinite(c[i + 1]):
+            curve = c[i - 1] - 2.0 * c[i] + c[i + 1]
+            frac = 0.5 * (c[i - 1] - c[i + 1]) / curve if curve < 0 else 0.0
+        else:
+            frac = 0.0
+            detail["note"] = f"peak at the search limit (±{ws.settings.lag_max_s:g} s)"
+        tau = float(i - k_max + np.clip(frac, -0.5, 0.5))
+        whole = float(i - k_max)
+        if abs(tau - whole) <= LAG_SNAP_FRAMES or _delay_correlation(ws, joints, whole) >= _delay_correlation(
+            ws, joints, tau
+        ):
+            tau = whole  # a whole-frame delay (none, a frame late, a frame dropped) is exactly that
+        return tau, detail
+
+    return ws.memo(f"lag{tuple(np.asarray(joints).tolist())}", fn)
+
+
+def _delay_correlation(ws: Workspace, joints: np.ndarray, tau: float) -> float:
+    """The normalised correlation of the group's prediction velocities with those of the truth
+    delayed by ``tau`` frames (`delayed_truth`), over the valid frame steps."""
+    ok = ws.valid_windows(2)
+    _, pred_c = ws.valid_components()
+    vp = np.diff(pred_c[:, joints], axis=-1)[..., ok]
+    vg = np.diff(delayed_truth(ws, tau)[:, joints], axis=-1)[..., ok]
+    norm = np.sqrt(np.einsum("ajt,ajt->", vp, vp) * np.einsum("ajt,ajt->", vg, vg))
+    return float(np.einsum("ajt,ajt->", vp, vg) / norm) if norm > 0 else 0.0
+
+
+@register(
+    "lag_ms",
+    "ms",
+    family="bands",
+    needs={"fps"},
+    description="latency: delay of the prediction behind the truth (peak of the velocity cross-correlation, "
+    "sub-frame), signed, positive = late, ms; removed before damping, wobble and jitter",
+)
+def lag_ms(ws: Workspace, joints: np.ndarray):
+    frames, detail = lag_frames(ws, joints)
+    return 1000.0 * frames / ws.fps, detail
+
+
+#: Half-width of the windowed-sinc fractional delay (taps each side), frames.
+DELAY_HALF_TAPS = 8
+
+
+def delay_runs(x: np.ndarray, lengths: np.ndarray, tau_frames: float) -> np.ndarray:
+    """float[C, n]: x[C, n] (runs of ``lengths`` concatenated, time last) delayed by ``tau_frames``,
+    y[t] = x(t - τ), run by run: the whole frames exactly, the fraction by a Lanczos-windowed sinc
+    of 2 x `DELAY_HALF_TAPS` taps (flat to about 0.8 x Nyquist; unit gain at 0 Hz), each run
+    odd-extended past its ends (as the band filters extend it)."""
+    whole = int(np.floor(tau_frames))
+    frac = float(tau_frames - whole)
+    if frac < 1e-9:
+        h, w = np.zeros(1, dtype=np.int64), np.ones(1)
+    else:
+        h = np.arange(-DELAY_HALF_TAPS + 1, DELAY_HALF_TAPS + 1)
+        w = np.sinc(h - frac) * np.sinc((h - frac) / DELAY_HALF_TAPS)
+        w /= w.sum()
+    out = np.empty_like(x)
+    off = 0
+    for m in np.asarray(lengths).tolist():  # a loop over runs
+        pad = abs(whole) + DELAY_HALF_TAPS + 1
+        ext = np.pad(x[:, off : off + m], ((0, 0), (pad, pad)), mode="reflect", reflect_type="odd")
+        acc = np.zeros((x.shape[0], m))
+        for hk, wk in zip(h.tolist(), w.tolist()):  # a loop over taps
+            start = pad - whole - hk
+            acc += wk * ext[:, start : start + m]
+        out[:, off : off + m] = acc
+        off += m
+    return out
+
+
+def _source(ws: Workspace, tau_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Memoised (frames int[m], truth float[3, J, m], pred float[3, J, m]) on the frames where
+    ``ws.delay_source`` is finite (the whole truth, its glitches repaired, for the temporal view),
+    the truth delayed by ``tau_frames`` (`delay_runs`) over that source's own runs."""
+
+    def fn():
+        src = ws.delay_source
+        ok = np.isfinite(src).all(axis=(1, 2)) & bool(ws.answered.any())
+        edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        frames = np.flatnonzero(ok)
+        x = np.ascontiguousarray(src[frames].transpose(2, 1, 0))  # [3, J, m]
+        if tau_frames != 0.0:
+            x = delay_runs(x.reshape(-1, x.shape[-1]), stops - starts, tau_frames).reshape(x.shape)
+        return frames, x, np.ascontiguousarray(ws.pred[frames].transpose(2, 1, 0))
+
+    return ws.memo(f"source{tau_frames!r}", fn)
+
+
+def delayed_truth(ws: Workspace, tau_frames: float) -> np.ndarray:
+    """Memoised float[3, J, n]: the truth delayed by ``tau_frames`` on the valid frames (component
+    layout), drawn from `_source` (a delay reaches across the frames the temporal view leaves out)."""
+
+    def fn():
+        frames, late, _ = _source(ws, tau_frames)
+        return np.ascontiguousarray(late[..., np.searchsorted(frames, ws.valid_frames())])
+
+    return ws.memo(f"delayed_truth{tau_frames!r}", fn)
+
+
 # --- spectral bands --------------------------------------------------------------------------
 
 #: Truth band RMS (m) below which a band has no motion to lose (damping 0).
@@ -165,50 +333,159 @@ def _spacing(ws: Workspace, band: str) -> int:
     return max(1, int(round(ws.fps / ws.settings.follow_wobble_tap_hz)))
 
 
-def band_decomposition(ws: Workspace) -> dict:
-    """Memoised per-joint band quantities, summed over every valid run (m² unless noted):
+def band_min_frames(ws: Workspace, band: str) -> int:
+    """Frames a valid run needs for ``band`` ("low" | "mid" | "high" | "all"): two periods of the
+    band's lowest edge (the drift cut-off for "low" and "mid", the jitter cut-off for "high") and
+    more than the filter's edge padding (`bands.frames_needed`); "all" (the total error) needs none."""
+    if band == "all":
+        return 0
+    s = ws.settings
+    cutoff = s.drift_cutoff_hz if band in ("low", "mid") else s.jitter_cutoff_hz
+    return frames_needed(cutoff, ws.fps, s.filter_order)
 
-    ``powers`` float[4, J]: error-band powers (drift, wobble, jitter, total), ``frames``: frames
-    in the runs; for band in ("mid", "high"), ``band`` -> float[6, J]: (‖gt_b‖², ‖e_b‖², ‖r_b‖²,
-    ‖q_b - gt_b‖², added², removed²) (module notes).
 
-    The truth and the error are filtered together: [2 (error, truth) x 3 x J, n] time-last
-    channels through `run_lowpasses` (both cut-offs), then the band signals per run."""
+def _too_short(ws: Workspace, band: str) -> dict | None:
+    """None when some valid run is long enough for ``band``, else the detail of a NaN score (the reason)."""
+    need = band_min_frames(ws, band)
+    longest = int(max(_source_runs(ws)[1], default=0))
+    if longest >= need:
+        return None
+    s = ws.settings
+    edge = s.drift_cutoff_hz if band in ("low", "mid") else s.jitter_cutoff_hz
+    return {
+        "reason": f"needs a valid run of {need / ws.fps:.2f} s ({need} frames: two periods of the "
+        f"{edge:g} Hz band edge, beyond the filter's edge padding); the longest is {longest / ws.fps:.2f} s",
+        "needs_s": need / ws.fps,
+        "longest_run_s": longest / ws.fps,
+    }
+
+
+def _source_runs(ws: Workspace) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """Memoised (runs, lengths int[R]) of `_source`'s frames, (start, stop) in its numbering."""
+
+    def fn():
+        frames = _source(ws, 0.0)[0]
+        cut = np.flatnonzero(np.diff(frames) != 1) + 1
+        starts = np.concatenate([[0], cut]).astype(np.int64) if len(frames) else np.zeros(0, np.int64)
+        stops = np.concatenate([cut, [len(frames)]]).astype(np.int64) if len(frames) else np.zeros(0, np.int64)
+        return list(zip(starts.tolist(), stops.tolist())), stops - starts
+
+    return ws.memo("source_runs", fn)
+
+
+def band_decomposition(ws: Workspace, min_frames: int = 0) -> dict:
+    """Memoised band quantities over `_source`'s runs of at least ``min_frames`` frames (m² unless noted):
+
+    ``powers`` float[4, J]: error-band powers (drift, wobble, jitter, total) summed over the
+    scored frames of those runs, ``frames``: how many, ``runs``: the runs (start, stop) in the
+    source's numbering, ``lengths`` int[R], ``cols`` bool over the source's frames (those runs'),
+    ``weight`` float[n] (1 on a scored frame, 0 on a frame the temporal view leaves out); ``mid``,
+    ``high`` float[2, 3, J, n]: the (error, truth) band signals on those runs' frames.
+
+    For the temporal view the bands are filtered over the whole truth (its glitches repaired)
+    and the prediction, and the frames it leaves out are dropped from the sums only: leaving a
+    frame out does not cut a run into short ones (with their filter edges). Elsewhere the source
+    is the valid frames themselves. The truth and the error are filtered together: [2 (error,
+    truth) x 3 x J, n] time-last channels through `run_lowpasses` (both cut-offs)."""
+    every, lengths_all = _source_runs(ws)
+    kept = [r for r in every if r[1] - r[0] >= min_frames]
 
     def fn():
         s = ws.settings
-        runs = ws.runs()
         j = ws.gt.shape[1]
-        out = {"frames": 0, "powers": np.zeros((4, j)), "mid": np.zeros((6, j)), "high": np.zeros((6, j))}
-        if not runs:
+        out = {"frames": 0, "powers": np.zeros((4, j)), "runs": kept}
+        if not kept:
             return out
-        gt_c, _ = ws.valid_components()
-        err = ws.valid_error_components()  # [3, J, n]: the runs' frames, concatenated in order
+        frames, gt_c, pred_c = _source(ws, 0.0)
+        cols = np.repeat(np.array([b - a >= min_frames for a, b in every]), lengths_all)
+        gt_c, err = np.ascontiguousarray(gt_c[..., cols]), np.ascontiguousarray((pred_c - gt_c)[..., cols])
+        weight = ws.valid[frames[cols]].astype(np.float64)  # [n]
         n = err.shape[2]
         x = np.concatenate([err.reshape(3 * j, n), gt_c.reshape(3 * j, n)])  # [6 J, n]
+        sizes = [b - a for a, b in kept]
+        starts = np.cumsum([0] + sizes)[:-1].tolist()
+        runs = [(a, a + m) for a, m in zip(starts, sizes)]  # the kept runs in their own numbering
         low, below = run_lowpasses(x, runs, ws.fps, s.drift_cutoff_hz, s.jitter_cutoff_hz, s.filter_order)
         low, below, x = low.reshape(2, 3, j, n), below.reshape(2, 3, j, n), x.reshape(2, 3, j, n)
-        total = np.einsum("ajn,ajn->j", err, err)
-        e_dot_low = np.einsum("ajn,ajn->j", err, low[0])
-        e_dot_below = np.einsum("ajn,ajn->j", err, below[0])
+        ew = err * weight
+        total = np.einsum("ajn,ajn->j", ew, err)
+        e_dot_low = np.einsum("ajn,ajn->j", ew, low[0])
+        e_dot_below = np.einsum("ajn,ajn->j", ew, below[0])
         out["powers"] = np.stack([e_dot_low, e_dot_below - e_dot_low, total - e_dot_below, total])
-        out["frames"] = n
-        high = np.subtract(x, below, out=x)  # the band signals, in place (x, low, below are ours)
-        mid = np.subtract(below, low, out=below)
-        lengths = np.array([b - a for a, b in runs], dtype=np.int64)
-        for band, signal in (("mid", mid), ("high", high)):
-            out[band] = follow_split(signal[1], signal[0], lengths, s.follow_taps, _spacing(ws, band))
+        out["frames"] = int(weight.sum())
+        out["cols"] = cols
+        out["weight"] = weight
+        out["high"] = np.subtract(x, below, out=x)  # the band signals, in place (x, low, below are ours)
+        out["mid"] = np.subtract(below, low, out=below)
+        out["lengths"] = np.array([b - a for a, b in kept], dtype=np.int64)
+        out["local_runs"] = runs
         return out
 
-    return ws.memo("band_decomposition", fn)
+    return ws.memo(f"band_decomposition{kept}", fn)
+
+
+def _delayed_truth_bands(ws: Workspace, dec: dict, joints: np.ndarray, tau: float) -> dict:
+    """Memoised {"mid", "high"}: float[3, Jg, n] band signals of the group's truth delayed by ``tau``
+    frames (`_source`) on the decomposition's runs."""
+
+    def fn():
+        s = ws.settings
+        x = _source(ws, tau)[1][:, joints][..., dec["cols"]]
+        jg, n = x.shape[1], x.shape[2]
+        x = x.reshape(3 * jg, n)
+        low, below = run_lowpasses(x, dec["local_runs"], ws.fps, s.drift_cutoff_hz, s.jitter_cutoff_hz, s.filter_order)
+        return {"mid": (below - low).reshape(3, jg, n), "high": (x - below).reshape(3, jg, n)}
+
+    return ws.memo(f"delayed{dec['runs']}{tuple(joints.tolist())}{tau!r}", fn)
+
+
+def band_split(ws: Workspace, joints: np.ndarray, band: str) -> np.ndarray:
+    """float[7]: the group's `follow_split` sums in ``band`` ("mid" | "high") per joint-frame, m², on
+    the runs long enough for the band, after removing the group's delay (`lag_frames`) from the
+    prediction (the truth is delayed by it instead; NaN when nothing is scored)."""
+    dec = band_decomposition(ws, band_min_frames(ws, band))
+    if dec["frames"] == 0 or len(joints) == 0:
+        return np.full(7, np.nan)
+    joints = np.asarray(joints, dtype=np.int64)
+    tau, _ = lag_frames(ws, joints)
+    tau = 0.0 if not np.isfinite(tau) else tau
+
+    def fn():
+        s = ws.settings
+        sig = dec[band][:, :, joints]  # [2 (error, truth), 3, Jg, n]
+        err, truth = sig[0], sig[1]
+        if tau != 0.0:  # pred_b = truth_b + err_b, compared with the delayed truth's band signal
+            late = _delayed_truth_bands(ws, dec, joints, tau)[band]
+            err, truth = err + truth - late, late
+        share = band_power_share(band, ws.fps, s.drift_cutoff_hz, s.jitter_cutoff_hz, s.filter_order)
+        split = follow_split(
+            np.ascontiguousarray(truth),
+            np.ascontiguousarray(err),
+            dec["lengths"],
+            s.follow_taps,
+            _spacing(ws, band),
+            share,
+            dec["weight"],
+        )
+        return split.sum(axis=1) / (dec["frames"] * len(joints))
+
+    return ws.memo(f"band_split{band}{dec['runs']}{tuple(joints.tolist())}", fn)
 
 
 #: Frames per block when `follow_split` accumulates its Gram matrices (bounds the working set).
 _BLOCK = 1024
 
 
-def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, spacing: int) -> np.ndarray:
-    """float[6, J]: per joint, summed over runs, (‖g‖², ‖e‖², ‖r‖², ‖q - g‖², added², removed²) m².
+def follow_split(
+    g: np.ndarray,
+    e: np.ndarray,
+    lengths: np.ndarray,
+    taps: int,
+    spacing: int,
+    share: float = 1.0,
+    weight: np.ndarray | None = None,
+) -> np.ndarray:
+    """float[7, J]: per joint, summed over runs, (‖g‖², ‖e‖², ‖r‖², ‖q - g‖², added², removed², chance²) m².
 
     g, e: float[3, J, n] the truth's and the error's band signal on the runs' frames (time
     last, runs of ``lengths`` concatenated). Per run and joint, the prediction's band signal
@@ -217,9 +494,15 @@ def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, s
     the run's ends), k = 1 … K, K = min(taps, m // (4 spacing)): the module notes give the
     definitions. Fitted on e (e = p - g, so α - δ_k0 is fitted: no cancellation when p ≈ g),
     from one Gram matrix of [u_0 … u_K, e] per joint and run (batched matrix products over
-    blocks of frames: a loop over runs and blocks, not over joints or frames)."""
+    blocks of frames: a loop over runs and blocks, not over joints or frames).
+
+    chance² = ‖r‖² / (3 m ``share`` - K - 1): the residual's power per degree of freedom of the
+    band (``share``: the band filter's mean power response, `band_power_share`), the variance a
+    noise of that level gives ‖q‖ - ‖g‖ by chance correlation with the truth (damping's bias).
+    weight: float[n] 0/1, the frames the sums take (default all; the regressors still reach
+    across the others)."""
     j = g.shape[1]
-    out = np.zeros((6, j))
+    out = np.zeros((7, j))
     offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
     for off, m in zip(offsets.tolist(), np.asarray(lengths).tolist()):  # a loop over runs
         k_run = min(int(taps), m // (4 * spacing))
@@ -244,6 +527,8 @@ def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, s
                     out=zb[:, k].transpose(1, 0, 2),
                 )
             np.copyto(zb[:, -1].transpose(1, 0, 2), e[:, :, off + t0 : off + t1])
+            if weight is not None:
+                zb *= weight[off + t0 : off + t1]
             flat = (zb if t1 - t0 == z.shape[-1] else np.ascontiguousarray(zb)).reshape(j, width, -1)
             # einsum's own loops, not BLAS: the sums must not depend on the BLAS kernel or its thread
             # count (a Dask worker runs BLAS on one thread; scores are the same bytes everywhere)
@@ -264,17 +549,30 @@ def follow_split(g: np.ndarray, e: np.ndarray, lengths: np.ndarray, taps: int, s
         truth = mat[:, 0, 0]
         kept = np.sqrt(np.maximum(truth + 2.0 * m_beta[:, 0] + shape, 0.0))  # ‖q‖ = ‖g + Uβ‖
         gain = kept - np.sqrt(truth)
-        out += np.stack([truth, energy, resid, shape, resid + np.maximum(gain, 0.0) ** 2, np.maximum(-gain, 0.0) ** 2])
+        scored = m if weight is None else float(weight[off : off + m].sum())
+        dof = max(3.0 * scored * share - (k_run + 1), 1.0)
+        out += np.stack(
+            [
+                truth,
+                energy,
+                resid,
+                shape,
+                resid + np.maximum(gain, 0.0) ** 2,
+                np.maximum(-gain, 0.0) ** 2,
+                np.maximum(resid, 0.0) / dof,
+            ]
+        )
     return out
 
 
-def band_mean_squares(ws: Workspace, joints: np.ndarray) -> np.ndarray:
-    """float[4]: (drift², wobble-band error², jitter-band error², MSE) of the group, m² per joint-frame.
+def band_mean_squares(ws: Workspace, joints: np.ndarray, band: str = "all") -> np.ndarray:
+    """float[4]: (drift², wobble-band error², jitter-band error², MSE) of the group, m² per joint-frame,
+    on the valid runs long enough for ``band`` (`band_min_frames`).
 
     Asserts the identity drift² + wobble² + jitter² = MSE within
     ``settings.band_identity_tolerance`` (it is exact by construction up to filter edge
     effects; a band power below zero would be clipped and break it)."""
-    dec = band_decomposition(ws)
+    dec = band_decomposition(ws, band_min_frames(ws, band))
     powers, frames = dec["powers"], dec["frames"]
     if frames == 0 or len(joints) == 0:
         return np.full(4, np.nan)
@@ -287,29 +585,35 @@ def band_mean_squares(ws: Workspace, joints: np.ndarray) -> np.ndarray:
     return ms
 
 
-def band_split(ws: Workspace, joints: np.ndarray, band: str) -> np.ndarray:
-    """float[6]: the group's `follow_split` sums in ``band`` ("mid" | "high") per joint-frame, m²
-    (NaN when nothing is scored)."""
-    dec = band_decomposition(ws)
-    if dec["frames"] == 0 or len(joints) == 0:
-        return np.full(6, np.nan)
-    return dec[band][:, joints].sum(axis=1) / (dec["frames"] * len(joints))
+def _band_value(ws: Workspace, band: str, value):
+    """``value()`` in mm-or-% as a score, or (NaN, the reason) when no valid run is long enough for ``band``."""
+    short = _too_short(ws, band)
+    if short is not None:
+        return float("nan"), short
+    return value()
 
 
-def _damping(ws: Workspace, joints: np.ndarray, band: str) -> float:
-    split = band_split(ws, joints, band)
-    if not np.isfinite(split[0]):
-        return float("nan")
-    if split[0] <= NO_MOTION_M**2:
-        return 0.0  # the truth has no motion in this band: nothing to lose
-    return 100.0 * float(np.sqrt(split[5] / split[0]))
+def _damping(ws: Workspace, joints: np.ndarray, band: str):
+    def value():
+        split = band_split(ws, joints, band)
+        if not np.isfinite(split[0]):
+            return float("nan")
+        if split[0] <= NO_MOTION_M**2:
+            return 0.0  # the truth has no motion in this band: nothing to lose
+        return 100.0 * float(np.sqrt(max(split[5] - split[6], 0.0) / split[0]))
+
+    return _band_value(ws, band, value)
 
 
 @register(
-    "drift_rms", "mm", family="bands", needs={"fps"}, description="RMS of the error below the drift cut-off (1 Hz), mm"
+    "drift_rms",
+    "mm",
+    family="bands",
+    needs={"fps"},
+    description="RMS of the error below the drift cut-off (1 Hz), mm (needs a valid run of 2 s)",
 )
-def drift_rms(ws: Workspace, joints: np.ndarray) -> float:
-    return MM * float(np.sqrt(band_mean_squares(ws, joints)[0]))
+def drift_rms(ws: Workspace, joints: np.ndarray):
+    return _band_value(ws, "low", lambda: MM * float(np.sqrt(band_mean_squares(ws, joints, "low")[0])))
 
 
 @register(
@@ -317,11 +621,11 @@ def drift_rms(ws: Workspace, joints: np.ndarray) -> float:
     "mm",
     family="bands",
     needs={"fps"},
-    description="RMS of the motion the prediction adds in the wobble band (1-6 Hz): the part of its "
-    "band signal no smooth zero-phase filter of the truth's explains, mm",
+    description="RMS of the motion the prediction adds in the wobble band (1-6 Hz), its delay removed: the "
+    "part of its band signal no smooth zero-phase filter of the truth's explains, mm (needs a valid run of 2 s)",
 )
-def wobble_rms(ws: Workspace, joints: np.ndarray) -> float:
-    return MM * float(np.sqrt(band_split(ws, joints, "mid")[4]))
+def wobble_rms(ws: Workspace, joints: np.ndarray):
+    return _band_value(ws, "mid", lambda: MM * float(np.sqrt(band_split(ws, joints, "mid")[4])))
 
 
 @register(
@@ -329,11 +633,11 @@ def wobble_rms(ws: Workspace, joints: np.ndarray) -> float:
     "mm",
     family="bands",
     needs={"fps"},
-    description="RMS of the motion the prediction adds above the jitter cut-off (6 Hz): the part of its "
-    "band signal no smooth zero-phase filter of the truth's explains, mm",
+    description="RMS of the motion the prediction adds above the jitter cut-off (6 Hz), its delay removed: "
+    "the part of its band signal no smooth zero-phase filter of the truth's explains, mm",
 )
-def jitter_rms(ws: Workspace, joints: np.ndarray) -> float:
-    return MM * float(np.sqrt(band_split(ws, joints, "high")[4]))
+def jitter_rms(ws: Workspace, joints: np.ndarray):
+    return _band_value(ws, "high", lambda: MM * float(np.sqrt(band_split(ws, joints, "high")[4])))
 
 
 @register(
@@ -341,9 +645,10 @@ def jitter_rms(ws: Workspace, joints: np.ndarray) -> float:
     "%",
     family="bands",
     needs={"fps"},
-    description="over-filtering: RMS share of the truth's motion above 6 Hz that the prediction lost, %",
+    description="over-filtering: RMS share of the truth's motion above 6 Hz that the prediction lost, its "
+    "delay removed and the chance loss of a noisy prediction subtracted, %",
 )
-def damping(ws: Workspace, joints: np.ndarray) -> float:
+def damping(ws: Workspace, joints: np.ndarray):
     return _damping(ws, joints, "high")
 
 
@@ -352,9 +657,10 @@ def damping(ws: Workspace, joints: np.ndarray) -> float:
     "%",
     family="bands",
     needs={"fps"},
-    description="RMS share of the truth's wobble-band (1-6 Hz) motion that the prediction lost, %",
+    description="RMS share of the truth's wobble-band (1-6 Hz) motion that the prediction lost, its delay "
+    "removed, % (needs a valid run of 2 s)",
 )
-def damping_mid(ws: Workspace, joints: np.ndarray) -> float:
+def damping_mid(ws: Workspace, joints: np.ndarray):
     return _damping(ws, joints, "mid")
 
 
@@ -364,10 +670,10 @@ def damping_mid(ws: Workspace, joints: np.ndarray) -> float:
     family="bands",
     needs={"fps"},
     description="RMS of the error in the wobble band (1-6 Hz), mm (drift² + wobble_error² + "
-    "jitter_error² = error_rms²)",
+    "jitter_error² = error_rms²; needs a valid run of 2 s)",
 )
-def wobble_error_rms(ws: Workspace, joints: np.ndarray) -> float:
-    return MM * float(np.sqrt(band_mean_squares(ws, joints)[1]))
+def wobble_error_rms(ws: Workspace, joints: np.ndarray):
+    return _band_value(ws, "mid", lambda: MM * float(np.sqrt(band_mean_squares(ws, joints, "mid")[1])))
 
 
 @register(
@@ -377,8 +683,8 @@ def wobble_error_rms(ws: Workspace, joints: np.ndarray) -> float:
     needs={"fps"},
     description="RMS of the error above the jitter cut-off (6 Hz), zero-phase Butterworth, mm",
 )
-def jitter_error_rms(ws: Workspace, joints: np.ndarray) -> float:
-    return MM * float(np.sqrt(band_mean_squares(ws, joints)[2]))
+def jitter_error_rms(ws: Workspace, joints: np.ndarray):
+    return _band_value(ws, "high", lambda: MM * float(np.sqrt(band_mean_squares(ws, joints, "high")[2])))
 
 
 @register(
@@ -394,19 +700,30 @@ def error_rms(ws: Workspace, joints: np.ndarray) -> float:
 
 # --- pops ------------------------------------------------------------------------------------
 #
-# A pop (the seed: "a body part moves impossibly far in a single frame") is a frame step t -> t+1
-# of a joint whose displacement ‖Δpred‖ exceeds
-#   - the truth's displacement ‖Δgt‖: the largest of the truth's steps among the five frame steps
-#     of the run nearest to t (centred where the run allows; a run of fewer steps repeats its
-#     last) — it moved further than the body does around then (a prediction one or two frames
-#     late, whose fastest step comes one or two steps after the truth's, does not pop), and
-#   - the prediction's own local motion: the median ‖Δpred‖ of the same five steps,
-# both by more than ``pop_threshold_m_s / fps`` (m). The median ignores up to two outlying steps,
-# so a step (one outlying step) or a one-frame spike or fork flip and back (two) stand out from it,
-# while a smooth motion — however fast, and however far it lags a fast truth — has its own speed
-# as its median and never pops. Step lengths are compared, not directions: a jump across the path
-# of a fast-moving joint counts by how much it lengthens the step (12 cm across a joint moving
-# 13 cm a frame lengthens it by 5 cm). Consecutive popping steps of a group are one pop event.
+# A pop (the seed: "a body part moves impossibly far in a single frame") is an isolated
+# discontinuity of the error signal e = pred - gt: a frame step t -> t+1 of a joint where
+#   - the error jumps: its step Δe[t] departs from the median (per axis) of the five steps of
+#     the run nearest to t (`step_deviation`) by more than ``pop_min_jump_m`` (3 cm). The median
+#     ignores up to two outlying steps, so a step of the error (one outlying step), a one-frame
+#     spike or a fork flip and back (two) stand out, while a smooth error — however fast it grows,
+#     as a lag behind a fast truth or an over-filtered kick — departs by nothing (per axis its
+#     steps are locally monotone, and the median of five monotone steps is the middle one);
+#   - that departure exceeds ``pop_spread_factor`` (6) times its own median over
+#     ``pop_spread_window_s`` (0.5 s) of the run around t, the local robust spread of the error's
+#     steps: a noisy prediction's steps (5 mm white noise: a departure of about 14 mm typical)
+#     do not pop by chance, a 5 cm jump in a clean one does; and
+#   - the prediction itself jumps: its own step departs from its neighbouring steps by more than
+#     ``pop_min_jump_m``. A smooth prediction never pops, even where the truth jumps (mocap
+#     glitches, a clip's seam) and so the error does.
+# Sizes, not speeds: the count is the same at 30, 60 and 120 fps (a jump of 5 cm is a pop at any
+# frame rate; white noise's steps do not grow with the frame rate).
+# Consecutive popping steps of a group are one pop event.
+# The error is taken after removing the group's delay (`lag_frames`): a late prediction keeps the
+# truth's own sudden changes of speed, which are not pops.
+# Both tests are physical sizes (m), not speeds: the count is the same at 30, 60 and 120 fps (a
+# jump of 5 cm is a pop at any frame rate; white noise's steps do not grow with the frame rate).
+# The truth's motion does not enter: a prediction that moves as the truth does has no error steps.
+# Consecutive popping steps of a group are one pop event.
 
 
 #: Frame steps in the local background of a pop test (the median ignores (width - 1) / 2 outliers).
@@ -414,19 +731,20 @@ POP_WINDOW = 5  # `_median5` takes exactly five
 
 
 def _step_windows(ok: np.ndarray) -> np.ndarray:
-    """int[P, POP_WINDOW]: for each of P frame steps, the POP_WINDOW steps of its run of ``ok``
-    steps nearest to it (a run of fewer steps repeats its last; a step outside ``ok`` gets itself)."""
+    """int[P, POP_WINDOW]: for each of P frame steps, the POP_WINDOW steps centred on it, reflected
+    (evenly, about the run's first and last step) into its run of ``ok`` steps and clipped to it
+    (a run of one step repeats it; a step outside ``ok`` gets itself)."""
     p = ok.shape[0]
     steps = np.arange(p)
     edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    run = np.clip(np.searchsorted(starts, steps, side="right") - 1, 0, max(len(starts) - 1, 0))
     if len(starts) == 0:
         return np.repeat(steps[:, None], POP_WINDOW, axis=1)
-    a, b = starts[run], stops[run]
-    half = POP_WINDOW // 2
-    first = np.clip(steps - half, a, np.maximum(a, b - POP_WINDOW))
-    idx = np.minimum(first[:, None] + np.arange(POP_WINDOW), (b - 1)[:, None])
+    run = np.clip(np.searchsorted(starts, steps, side="right") - 1, 0, len(starts) - 1)
+    a, last = starts[run][:, None], (stops[run] - 1)[:, None]
+    idx = steps[:, None] + np.arange(POP_WINDOW) - POP_WINDOW // 2
+    idx = np.where(idx < a, 2 * a - idx, idx)
+    idx = np.clip(np.where(idx > last, 2 * last - idx, idx), a, last)
     idx[~ok] = steps[~ok, None]
     return idx
 
@@ -440,48 +758,79 @@ def _median5(x: list[np.ndarray]) -> np.ndarray:
     return np.maximum(np.minimum(e, lo), np.minimum(np.maximum(e, lo), hi))
 
 
-def pop_steps(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
-    """Memoised (excess, jumps), float[F - 1, J] each, m, per frame step t -> t+1 and joint:
+def _running_median(d: np.ndarray, ok: np.ndarray, width: int) -> np.ndarray:
+    """float[J, P]: the median of d[J, P] over ``width`` steps centred on each step, within its run of
+    ``ok`` steps (edges mirrored; a run shorter than the window uses what it has, mirrored); 0 off ``ok``."""
+    from scipy.ndimage import median_filter
 
-    excess = ‖Δpred‖ - max(largest ‖Δgt‖ nearby, local median ‖Δpred‖) (a pop where > pop_threshold_m_s
-    / fps; "nearby" and "local" are the same five steps),
-    -inf where the step is not between two valid frames; jumps = the error jump ‖Δe‖ (0 there)."""
+    out = np.zeros_like(d)
+    edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
+    for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()):  # a loop over runs
+        w = min(width, 2 * (b - a) - 1) | 1  # odd, and at most what mirroring the run once can fill
+        out[:, a:b] = median_filter(d[:, a:b], size=(1, w), mode="mirror" if b - a > 1 else "nearest")
+    return out
+
+
+def step_deviation(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """float[J, P]: how far each frame step of x[3, J, P + 1] (time last, m) departs from its
+    neighbours' steps: ‖Δx[t] - median5(Δx)[t]‖, the median per axis over the five steps of its run
+    of ``ok`` steps nearest to t (`_step_windows`), m; 0 off ``ok``. A steady or steadily
+    accelerating motion (monotone steps per axis) departs by nothing, however fast; a jump of x
+    by J in one frame (a step, or a spike and back) by about J."""
+    steps = np.diff(x, axis=-1)  # [3, J, P]
+    windows = _step_windows(ok).T  # [5, P]
+    centre = np.stack([_median5([steps[a].take(col, axis=1) for col in windows]) for a in range(3)])
+    return np.where(ok, _norm3(steps - centre), 0.0)
+
+
+def pop_steps(ws: Workspace, joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Memoised (excess, jumps), float[F - 1, J] each, m, per frame step t -> t+1 and joint, the
+    error taken after removing the delay of the group of ``joints`` (default all; `lag_frames`):
+
+    excess = the smaller of (the error's `step_deviation` minus the larger of ``pop_min_jump_m`` and
+    ``pop_spread_factor`` x its local median) and (the prediction's own `step_deviation` minus
+    ``pop_min_jump_m``): a pop where > 0 (module notes), -inf where the step is not between two
+    valid frames; jumps = the error jump ‖Δe‖ (0 there)."""
+    every = np.arange(ws.gt.shape[1])
+    tau, _ = lag_frames(ws, every if joints is None else np.asarray(joints))
+    tau = 0.0 if not np.isfinite(tau) else float(tau)
 
     def fn():
+        s = ws.settings
         f, j = ws.num_frames, ws.gt.shape[1]
         excess = np.full((max(f - 1, 0), j), -np.inf)
-        ok = ws.valid_windows(2)  # [n - 1] steps between valid frames that are consecutive frames
+        jumps = np.zeros((max(f - 1, 0), j))
+        # on the source's frames (for the temporal view: the whole truth, glitches repaired), so that
+        # the frames the view leaves out do not cut the neighbourhoods short; counted where it scores
+        frames, gt_c, pred_c = _source(ws, tau)
+        ok = frames[1:] - frames[:-1] == 1 if len(frames) > 1 else np.zeros(0, dtype=bool)
+        ok = ok & ws.valid[frames[:-1]] & ws.valid[np.minimum(frames[:-1] + 1, f - 1)]
+        if tau != 0.0 and len(frames) > 1:  # frames whose delayed truth lies past their run's ends: not compared
+            runs, lengths = _source_runs(ws)
+            start = np.repeat([a for a, _ in runs], lengths)
+            pos = np.arange(len(frames)) - start
+            edge = int(np.ceil(abs(tau)))
+            outside = pos < edge if tau > 0 else pos > np.repeat(lengths, lengths) - 1 - edge
+            ok &= ~outside[:-1] & ~outside[1:]
         if ok.any():
-            gt_c, pred_c = ws.valid_components()
-            moved = _norm3(np.diff(pred_c, axis=-1))  # [J, n - 1] ‖Δpred‖
-            truth = _norm3(np.diff(gt_c, axis=-1))
-            windows = _step_windows(ok).T  # [5, n - 1]
-            local = _median5([moved.take(col, axis=1) for col in windows])
-            body = truth.take(windows[0], axis=1)
-            for col in windows[1:]:  # the truth's largest step nearby
-                np.maximum(body, truth.take(col, axis=1), out=body)
-            at = ws.valid_frames()[:-1][ok]
-            excess[at] = (moved - np.maximum(body, local))[:, ok].T
-        return excess, error_jumps(ws)
+            near_ok = frames[1:] - frames[:-1] == 1  # the neighbourhoods: every step of the source's runs
+            err = pred_c - gt_c
+            d = np.where(near_ok, _norm3(np.diff(err, axis=-1)), 0.0)  # [J, m - 1] ‖Δe‖
+            dev = step_deviation(err, near_ok)  # the error's jump beyond its neighbouring steps
+            width = max(POP_WINDOW, int(round(s.pop_spread_window_s * ws.fps)) | 1)
+            bar = np.maximum(s.pop_min_jump_m, s.pop_spread_factor * _running_median(dev, near_ok, width))
+            own = step_deviation(pred_c, near_ok) - s.pop_min_jump_m  # the prediction itself jumps
+            at = frames[:-1][ok]
+            excess[at] = np.minimum(dev - bar, own)[:, ok].T
+            jumps[at] = d[:, ok].T
+        return excess, jumps
 
-    return ws.memo("pop_steps", fn)
-
-
-def error_jumps(ws: Workspace) -> np.ndarray:
-    """float[F - 1, J]: ‖e[t+1] - e[t]‖ per consecutive valid frame pair (0 where a frame is invalid), m."""
-
-    def fn():
-        ok = ws.valid_windows(2)  # steps between valid frames that are consecutive frames
-        jumps = np.zeros((max(ws.num_frames - 1, 0), ws.gt.shape[1]))
-        jumps[ws.valid_frames()[:-1][ok]] = _norm3(_error_steps(ws)[:, :, ok]).T
-        return jumps
-
-    return ws.memo("error_jumps", fn)
+    return ws.memo(f"pop_steps{tau!r}", fn)
 
 
-def popping(ws: Workspace) -> np.ndarray:
-    """bool[F - 1, J]: the frame steps that pop, per joint."""
-    return ws.memo("popping", lambda: pop_steps(ws)[0] > ws.settings.pop_threshold_m_s / ws.fps)
+def popping(ws: Workspace, joints: np.ndarray | None = None) -> np.ndarray:
+    """bool[F - 1, J]: the frame steps that pop, per joint (the delay of ``joints``' group removed)."""
+    return pop_steps(ws, joints)[0] > 0.0
 
 
 @register(
@@ -489,15 +838,15 @@ def popping(ws: Workspace) -> np.ndarray:
     "1/min",
     family="temporal",
     needs={"fps"},
-    description="pop events per minute: a joint moving further in one frame than the truth does around "
-    "then and than its own motion around it, by 2 m/s × frame time; consecutive popping frames "
-    "count once",
+    description="pop events per minute: an error jump ‖Δe‖ in one frame that stands out from the "
+    "steps around it by 3 cm and by 6x their local median departure, and the prediction itself jumps; "
+    "consecutive popping frames count once",
 )
 def pops_per_min(ws: Workspace, joints: np.ndarray) -> float:
     pairs = int(ws.window_valid(2).sum())
     if pairs == 0:
         return float("nan")
-    pops = popping(ws)[:, joints].any(axis=1)
+    pops = popping(ws, joints)[:, joints].any(axis=1)
     events = int(np.count_nonzero(pops[1:] & ~pops[:-1]) + (pops[:1].sum() if pops.size else 0))
     minutes = pairs / ws.fps / 60.0  # time spanned by the valid frame pairs
     return events / minutes
@@ -528,8 +877,8 @@ def _popped_frame(ws: Workspace, pair: int, joint: int) -> int:
 def pop_max_jump(ws: Workspace, joints: np.ndarray):
     if not ws.window_valid(2).any():
         return float("nan"), {}
-    _, jumps = pop_steps(ws)
-    sub = np.where(popping(ws)[:, joints], jumps[:, joints], -1.0)
+    excess, jumps = pop_steps(ws, joints)
+    sub = np.where(excess[:, joints] > 0.0, jumps[:, joints], -1.0)
     if not (sub >= 0).any():
         return 0.0, {}
     pair, col = np.unravel_index(int(np.argmax(sub)), sub.shape)

@@ -1,0 +1,96 @@
+"""One-frame glitches of a ground truth: a joint jumps away for a single frame and back.
+
+Real optical mocap has them (a marker swapped or lost for a frame, the solver snapping a joint
+away and back). A prediction that does not copy such a spike is right, but the error spikes
+where the truth does: it would read as a pop, as jitter, as damping. The metrics therefore
+leave the frame of a glitch, and one frame either side, out of every temporal metric
+(`bench.metrics.base`).
+
+A glitch of joint j at frame t: with v̄ = (Δx[t-2] + Δx[t+1]) / 2 the velocity around it
+(Δx[k] = x[k+1] - x[k], m/frame), the step in, Δx[t-1] - v̄, and the step out, Δx[t] - v̄, are
+both longer than ``GLITCH_MIN_M`` (2 cm), point the opposite way (cosine below
+-``GLITCH_REVERSAL``, 0.8), and the velocity before and after agree, ‖Δx[t-2] - Δx[t+1]‖ below
+half the spike ‖Δx[t-1] - Δx[t]‖ / 2: the joint left its path and came back to it, at its speed.
+A fast motion (a kick at 30 fps, a foot striking the floor) changes its velocity and keeps it
+changed: it is not a glitch, however sudden.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Smallest step in and out of a glitch (beyond the motion around it), m.
+GLITCH_MIN_M = 0.02
+#: The steps in and out must point the opposite way: cosine below minus this.
+GLITCH_REVERSAL = 0.8
+
+
+def glitch_mask(positions_m: np.ndarray) -> np.ndarray:
+    """bool[F, J]: the frames (per joint) of positions_m[F, J, 3] (m) that are one-frame glitches
+    (module notes; frames within two of either end, or next to a non-finite frame, never are)."""
+    x = np.asarray(positions_m, dtype=np.float64)
+    f, j = x.shape[0], x.shape[1]
+    out = np.zeros((f, j), dtype=bool)
+    if f < 5:
+        return out
+    step = np.diff(x, axis=0)  # [F - 1, J, 3]
+    before, into, out_of, after = step[:-3], step[1:-2], step[2:-1], step[3:]  # around frames 2 … F - 3
+    around = 0.5 * (before + after)
+    a, b = into - around, out_of - around
+    na, nb = np.linalg.norm(a, axis=2), np.linalg.norm(b, axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.einsum("tja,tja->tj", a, b) / (na * nb)
+    spike = 0.5 * np.linalg.norm(into - out_of, axis=2)
+    keep = np.linalg.norm(before - after, axis=2) < 0.5 * spike
+    hit = (na > GLITCH_MIN_M) & (nb > GLITCH_MIN_M) & (cos < -GLITCH_REVERSAL) & keep
+    out[2 : f - 2] = np.where(np.isfinite(cos), hit, False)
+    return out
+
+
+def glitch_frames(positions_m: np.ndarray) -> np.ndarray:
+    """int[G]: the frames with a glitch of any joint, sorted."""
+    return np.flatnonzero(glitch_mask(positions_m).any(axis=1)).astype(np.int64)
+
+
+def excluded_frames(positions_m: np.ndarray, margin: int = 1) -> np.ndarray:
+    """bool[F]: the frames the temporal metrics leave out: every glitch frame and ``margin`` frames
+    either side."""
+    f = np.asarray(positions_m).shape[0]
+    out = np.zeros(f, dtype=bool)
+    frames = glitch_frames(positions_m)
+    for k in range(-margin, margin + 1):  # a loop over the margin's offsets
+        at = frames + k
+        out[at[(at >= 0) & (at < f)]] = True
+    return out
+
+
+def repaired(positions_m: np.ndarray) -> np.ndarray:
+    """float[F, J, 3]: positions_m with every glitch (per joint) replaced by the mean of its two
+    neighbouring frames (positions_m itself when there is none)."""
+    mask = glitch_mask(positions_m)
+    if not mask.any():
+        return positions_m
+    out = np.array(positions_m, dtype=np.float64)
+    t, j = np.nonzero(mask)
+    out[t, j] = 0.5 * (out[t - 1, j] + out[t + 1, j])
+    return out
+
+
+def glitch_report(positions_m: np.ndarray, fps: float, joint_names: tuple[str, ...]) -> list[dict]:
+    """One entry per glitch frame: frame, time (s), the joints and the largest spike (mm; half the
+    difference of the steps in and out)."""
+    x = np.asarray(positions_m, dtype=np.float64)
+    mask = glitch_mask(x)
+    out = []
+    for t in np.flatnonzero(mask.any(axis=1)).tolist():  # a loop over glitch frames
+        joints = np.flatnonzero(mask[t])
+        spike = 0.5 * np.linalg.norm(2 * x[t, joints] - x[t - 1, joints] - x[t + 1, joints], axis=1)
+        out.append(
+            {
+                "frame": int(t),
+                "time_s": round(t / fps, 4),
+                "joints": [joint_names[k] for k in joints.tolist()],
+                "size_mm": round(1000.0 * float(spike.max()), 1),
+            }
+        )
+    return out
