@@ -56,18 +56,26 @@ def _print_smoothing(console, bvh_paths: list[str]) -> None:
 
 
 def cli_main(args) -> int:
-    """``mocapbench metrics [--list] [--selftest] [--smoothing [BVH ...]]``: exit status 0 on
+    """``mocapbench metrics [--list] [--selftest [BVH ...]] [--smoothing [BVH ...]]``: exit status 0 on
     success, 1 if the selftest fails."""
     from rich.console import Console
 
     console = Console(width=max(150, Console().width))
     smoothing = args.smoothing is not None
-    if args.list or not (args.selftest or smoothing):
+    if args.list or not (args.selftest is not None or smoothing):
         _list_metrics(console)
     if smoothing:
         _print_smoothing(console, args.smoothing)
-    if args.selftest:
+    if args.selftest is not None:
+        from ..metrics.selftest import case_table, format_cases
+
         _, passed = run_selftest(console=console)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            table, checks = case_table(args.selftest)
+        format_cases(table, checks, console)
+        passed = passed and all(ok for _, ok in checks)
+        console.print("[green]artefact cases passed[/green]" if passed else "[red]artefact cases FAILED[/red]")
         return 0 if passed else 1
     return 0
 
@@ -78,9 +86,13 @@ def register_cli(subparsers) -> None:
     parser.add_argument("--list", action="store_true", help="list registered metrics with units")
     parser.add_argument(
         "--selftest",
-        action="store_true",
+        nargs="*",
+        metavar="BVH",
+        default=None,
         help="inject pops, jitter, wobble, foot-slide, an offset and a 3 Hz low-pass into a "
-        "shipped clip and check that each moves its own metric 5x more than any other does",
+        "shipped clip and check that each moves its own metric 5x more than any other does; then, on the "
+        "kick and the walk (and these BVH files) at 30 and 120 fps, a 1-frame delay, a 5 cm pop, 5 mm noise, "
+        "a short ramp, low-passes and truth glitches against their bounds",
     )
     parser.add_argument(
         "--smoothing",

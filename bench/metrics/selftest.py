@@ -396,3 +396,219 @@ def smoothing_table(motions: list[Motion]) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(rows)
+
+
+# --- round 2: latency, pops at any frame rate, bands that need time, truth glitches ----------------
+
+#: The artefact cases' clips (embedded) and frame rates; BVH clips are added by the caller.
+CASE_CLIPS = ("kick", "walk")
+CASE_FPS = (30.0, 120.0)
+CASE_NOISE_M = 0.005
+CASE_NOISE_DRAWS = 5
+CASE_POP_M = 0.05
+CASE_POP_PLACEMENTS = 20
+CASE_RAMP_M = 0.05
+CASE_RAMP_FRAMES = 24
+CASE_GLITCHES = 3
+CASE_GLITCH_M = 0.04
+#: Below this frame rate a truth glitch need not be found (and repairing one may cost): at 30 fps a
+#: 4 cm spike is often within a fast joint's own frame-to-frame change (`bench.motion.glitches`).
+CASE_GLITCH_MIN_FPS = 60.0
+CASE_METRICS = ("lag_ms", "damping", "wobble_rms", "jitter_rms", "pops_per_min", "pop_max_jump")
+
+
+def case_motions(bvh_paths=()) -> list[tuple[str, Motion]]:
+    """(label, canonical motion) per clip and frame rate of the cases: the embedded `CASE_CLIPS` at
+    each of `CASE_FPS` (re-sampled), and per BVH clip its own rate, re-sampled to the others, and
+    (120 fps clips) decimated to 30 fps (every fourth frame: no interpolation, its glitches kept)."""
+    from bench.motion.bvh import read_bvh
+    from bench.motion.catalog import find_clip
+
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sources = [find_clip(name).load() for name in CASE_CLIPS] + [read_bvh(p) for p in bvh_paths]
+        for k, motion in enumerate(sources):
+            for fps in CASE_FPS:
+                m = motion if abs(motion.fps - fps) < 1e-9 else resample(motion, fps)
+                out.append((f"{motion.name} @ {fps:g}", to_canonical(m)))
+            if k >= len(CASE_CLIPS) and abs(motion.fps - 120.0) < 1e-9:
+                m = to_canonical(motion)
+                out.append((f"{motion.name} decimated to 30", _decimated(m, 4)))
+    return out
+
+
+def _decimated(motion: Motion, step: int) -> Motion:
+    """Every ``step``-th frame of a canonical motion, at fps / step."""
+    from dataclasses import replace
+
+    return replace(motion, positions_m=motion.positions_m[::step], fps=motion.fps / step, local=None)
+
+
+def _scores(gt: np.ndarray, pred: np.ndarray, ctx: MetricContext, metrics=CASE_METRICS) -> dict:
+    return {s.metric: s for s in evaluate(gt, pred, ctx, list(metrics), threads=1) if s.group == "all"}
+
+
+def case_row(label: str, motion: Motion, seed: int = 0) -> dict:
+    """The round-2 cases on one clip at its rate (units: ms, %, mm, 1/min): a one-frame delay, a
+    5 cm one-frame pop at `CASE_POP_PLACEMENTS` random frames and joints, 5 mm white noise
+    (`CASE_NOISE_DRAWS` draws), a 0 -> 5 cm ramp over the first 24 frames, the truth low-passed at
+    10, 6 and 3 Hz (2nd-order Butterworth, zero phase), and a truth with `CASE_GLITCHES` injected
+    one-frame glitches of `CASE_GLITCH_M`, scored against the clean truth (a prediction that repairs
+    them) and against itself low-passed at 6 Hz."""
+    from bench.motion.glitches import glitch_frames
+
+    g = motion.positions_m
+    n, j = g.shape[0], g.shape[1]
+    fps = motion.fps
+    ctx = MetricContext.for_motion(motion)
+    rng = np.random.default_rng(seed)
+    row = {"clip": label, "fps": fps, "frames": n, "glitches": int(glitch_frames(g).size)}
+    late = _scores(g, np.concatenate([g[:1], g[:-1]]), ctx)
+    row["delay_lag_ms"] = late["lag_ms"].value
+    row["delay_frame_ms"] = 1000.0 / fps
+    row["delay_damping"] = late["damping"].value
+    row["delay_jitter"] = late["jitter_rms"].value
+    row["delay_pops"] = late["pops_per_min"].value
+    found = 0
+    for _ in range(CASE_POP_PLACEMENTS):
+        frame, joint = int(rng.integers(2, n - 2)), int(rng.integers(j))
+        direction = rng.normal(size=3)
+        pred = g.copy()
+        pred[frame, joint] += CASE_POP_M * direction / np.linalg.norm(direction)
+        worst = _scores(g, pred, ctx, ("pops_per_min", "pop_max_jump"))["pop_max_jump"]
+        found += int(worst.detail.get("frame") == frame and worst.detail.get("joint") == ctx.joint_names[joint])
+    row["pop_found"] = found
+    noisy = [_scores(g, g + rng.normal(0.0, CASE_NOISE_M, g.shape), ctx) for _ in range(CASE_NOISE_DRAWS)]
+    row["noise_pops"] = float(np.mean([s["pops_per_min"].value for s in noisy]))
+    row["noise_damping"] = float(np.mean([s["damping"].value for s in noisy]))
+    row["noise_jitter"] = float(np.mean([s["jitter_rms"].value for s in noisy]))
+    short = g[:CASE_RAMP_FRAMES]
+    ramp = short + np.linspace(0.0, CASE_RAMP_M, short.shape[0])[:, None, None] * np.array([1.0, 0.0, 0.0])
+    wobble = _scores(short, ramp, MetricContext(fps=fps), ("wobble_rms",))["wobble_rms"]
+    row["ramp_wobble"] = wobble.value
+    row["ramp_reason"] = wobble.detail.get("reason", "")
+    for cutoff in SMOOTHING_CUTOFFS_HZ:
+        b, a = butter(2, cutoff, btype="low", fs=fps)
+        sc = _scores(g, filtfilt(b, a, g, axis=0), ctx)
+        row[f"lp{cutoff:g}_pops"] = sc["pops_per_min"].value
+        row[f"lp{cutoff:g}_jitter_pct"] = 100.0 * sc["jitter_rms"].value / row["noise_jitter"]
+        row[f"lp{cutoff:g}_damping"] = sc["damping"].value
+    # a glitchy truth: CASE_GLITCHES one-frame spikes of CASE_GLITCH_M injected into it (held-out
+    # mocap has them); a prediction that repairs them (the clean truth) and one that low-passes them
+    glitchy = g.copy()
+    at = np.sort(rng.choice(np.arange(3, n - 3, 7), size=min(CASE_GLITCHES, max((n - 6) // 7, 1)), replace=False))
+    for frame in at.tolist():  # a loop over injected glitches
+        direction = rng.normal(size=3)
+        glitchy[frame, int(rng.integers(j))] += CASE_GLITCH_M * direction / np.linalg.norm(direction)
+    row["glitches_injected"] = int(at.size)
+    row["glitches_found"] = int(np.isin(at, glitch_frames(glitchy)).sum())
+    fixed = _scores(glitchy, g, ctx)
+    row["repair_jitter"] = fixed["jitter_rms"].value
+    row["repair_damping"] = fixed["damping"].value
+    row["repair_pops"] = fixed["pops_per_min"].value
+    b, a = butter(2, 6.0, btype="low", fs=fps)
+    smooth = _scores(glitchy, filtfilt(b, a, glitchy, axis=0), ctx)
+    row["glitchy_lp6_pops"] = smooth["pops_per_min"].value
+    row["glitchy_lp6_jitter_pct"] = 100.0 * smooth["jitter_rms"].value / row["noise_jitter"]
+    return row
+
+
+def case_checks(row: dict) -> list[tuple[str, bool]]:
+    """The issue's bounds on one `case_row`."""
+    clip = row["clip"]
+    lows = [row[f"lp{c:g}_damping"] for c in SMOOTHING_CUTOFFS_HZ]  # 10, 6, 3 Hz
+    jitters = ", ".join(f"{row[f'lp{c:g}_jitter_pct']:.1f}" for c in SMOOTHING_CUTOFFS_HZ)
+    checks = [
+        (
+            f"{clip}: a 1-frame delay is latency ({row['delay_lag_ms']:.2f} ms, a frame is "
+            f"{row['delay_frame_ms']:.2f} ms), damping {row['delay_damping']:.2f} % < 5 %",
+            abs(row["delay_lag_ms"] - row["delay_frame_ms"]) <= 0.25 * row["delay_frame_ms"]
+            and row["delay_damping"] < 5.0,
+        ),
+        (
+            f"{clip}: a 5 cm one-frame pop found in {row['pop_found']}/{CASE_POP_PLACEMENTS} placements (>= 18)",
+            row["pop_found"] >= 18,
+        ),
+        (
+            f"{clip}: 5 mm white noise scores {row['noise_pops']:.2f} pops/min (<= 1) and damping "
+            f"{row['noise_damping']:.2f} % (< 3 %)",
+            row["noise_pops"] <= 1.0 and row["noise_damping"] < 3.0,
+        ),
+        (
+            f"{clip}: a 0-5 cm ramp over 24 frames has no wobble value or under 2 mm ({row['ramp_wobble']:.3g})",
+            bool(np.isnan(row["ramp_wobble"]) or row["ramp_wobble"] < 2.0),
+        ),
+        (
+            f"{clip}: the truth low-passed at 10/6/3 Hz scores 0 pops, jitter <= 10 % of noise's "
+            f"({jitters} %), damping "
+            f"growing as the cut-off falls ({', '.join(f'{d:.1f}' for d in lows)} %)",
+            all(row[f"lp{c:g}_pops"] == 0.0 and row[f"lp{c:g}_jitter_pct"] <= 10.0 for c in SMOOTHING_CUTOFFS_HZ)
+            and bool(np.all(np.diff(lows) > 0)),
+        ),
+    ]
+    if row["fps"] >= CASE_GLITCH_MIN_FPS:  # below, the table reports them (module `bench.motion.glitches`)
+        checks.append(
+            (
+                f"{clip}: {row['glitches_found']}/{row['glitches_injected']} injected 4 cm truth glitches found; "
+                f"repairing them costs jitter {row['repair_jitter']:.3f} mm, damping {row['repair_damping']:.2f} %, "
+                f"{row['repair_pops']:.2f} pops/min; the glitchy truth low-passed at 6 Hz scores "
+                f"{row['glitchy_lp6_pops']:.2f} pops/min, jitter {row['glitchy_lp6_jitter_pct']:.1f} % of noise's",
+                row["glitches_found"] == row["glitches_injected"]
+                and row["repair_jitter"] <= 0.1 * row["noise_jitter"]
+                and row["repair_damping"] < 3.0
+                and row["repair_pops"] == 0.0
+                and row["glitchy_lp6_pops"] == 0.0
+                and row["glitchy_lp6_jitter_pct"] <= 10.0,
+            )
+        )
+    return checks
+
+
+def case_table(bvh_paths=()) -> tuple[pd.DataFrame, list[tuple[str, bool]]]:
+    """`case_row` per `case_motions` clip and rate, and every `case_checks` check."""
+    rows = [case_row(label, motion) for label, motion in case_motions(bvh_paths)]
+    return pd.DataFrame(rows), [check for row in rows for check in case_checks(row)]
+
+
+def format_cases(table: pd.DataFrame, checks: list[tuple[str, bool]], console=None) -> None:
+    """Print the round-2 case table (one row per clip and rate) and its checks (rich)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = console or Console()
+    out = Table(
+        title="latency, pops, bands that need time, truth glitches: a 1-frame delay, a 5 cm one-frame pop "
+        f"({CASE_POP_PLACEMENTS} placements), 5 mm white noise (mean of {CASE_NOISE_DRAWS}), a 0-5 cm ramp over 24 "
+        "frames, the truth low-passed at 10/6/3 Hz, 3 injected 4 cm truth glitches"
+    )
+    columns = [
+        ("clip", lambda r: r.clip),
+        ("truth glitches", lambda r: f"{r.glitches}"),
+        ("delay: lag ms (1 frame)", lambda r: f"{r.delay_lag_ms:.2f} ({r.delay_frame_ms:.2f})"),
+        ("delay: damping %", lambda r: f"{r.delay_damping:.2f}"),
+        ("pop found", lambda r: f"{r.pop_found}/{CASE_POP_PLACEMENTS}"),
+        ("noise: pops/min", lambda r: f"{r.noise_pops:.2f}"),
+        ("noise: damping %", lambda r: f"{r.noise_damping:.2f}"),
+        ("noise: jitter mm", lambda r: f"{r.noise_jitter:.2f}"),
+        ("ramp: wobble mm", lambda r: "—" if np.isnan(r.ramp_wobble) else f"{r.ramp_wobble:.2f}"),
+        ("low-pass 10/6/3: pops/min", lambda r: "/".join(f"{getattr(r, f'lp{c:g}_pops'):g}" for c in (10, 6, 3))),
+        (
+            "low-pass: jitter % of noise",
+            lambda r: "/".join(f"{getattr(r, f'lp{c:g}_jitter_pct'):.1f}" for c in (10, 6, 3)),
+        ),
+        ("low-pass: damping %", lambda r: "/".join(f"{getattr(r, f'lp{c:g}_damping'):.1f}" for c in (10, 6, 3))),
+        ("glitches found", lambda r: f"{r.glitches_found}/{r.glitches_injected}"),
+        ("repaired: jitter mm, damping %", lambda r: f"{r.repair_jitter:.3f}, {r.repair_damping:.2f}"),
+        ("glitchy low-pass 6: pops, jitter %", lambda r: f"{r.glitchy_lp6_pops:g}, {r.glitchy_lp6_jitter_pct:.1f}"),
+    ]
+    for name, _ in columns:
+        out.add_column(name, justify="left" if name == "clip" else "right")
+    for r in table.itertuples(index=False):
+        out.add_row(*(fn(r) for _, fn in columns))
+    console.print(out)
+    notes = {reason for reason in table.ramp_reason if reason}
+    for reason in sorted(notes):
+        console.print(f"  — wobble: {reason}")
+    for text, ok in checks:
+        console.print(f"  {'[green]PASS[/green]' if ok else '[red]FAIL[/red]'}  {text}")

@@ -712,9 +712,10 @@ def error_rms(ws: Workspace, joints: np.ndarray) -> float:
 #     ``pop_spread_window_s`` (0.5 s) of the run around t, the local robust spread of the error's
 #     steps: a noisy prediction's steps (5 mm white noise: a departure of about 14 mm typical)
 #     do not pop by chance, a 5 cm jump in a clean one does; and
-#   - the prediction itself jumps: its own step departs from its neighbouring steps by more than
-#     ``pop_min_jump_m``. A smooth prediction never pops, even where the truth jumps (mocap
-#     glitches, a clip's seam) and so the error does.
+#   - the prediction itself jumps: its own step departs from its neighbouring steps by
+#     ``pop_min_jump_m`` more than the truth's step departs from the truth's. A smooth prediction
+#     never pops, even where the truth jumps (mocap glitches, a clip's seam) and so the error
+#     does, nor where it smooths over a truth's sudden change of speed (a toe-off at 30 fps).
 # Sizes, not speeds: the count is the same at 30, 60 and 120 fps (a jump of 5 cm is a pop at any
 # frame rate; white noise's steps do not grow with the frame rate).
 # Consecutive popping steps of a group are one pop event.
@@ -788,8 +789,8 @@ def pop_steps(ws: Workspace, joints: np.ndarray | None = None) -> tuple[np.ndarr
     error taken after removing the delay of the group of ``joints`` (default all; `lag_frames`):
 
     excess = the smaller of (the error's `step_deviation` minus the larger of ``pop_min_jump_m`` and
-    ``pop_spread_factor`` x its local median) and (the prediction's own `step_deviation` minus
-    ``pop_min_jump_m``): a pop where > 0 (module notes), -inf where the step is not between two
+    ``pop_spread_factor`` x its local median) and (the prediction's own `step_deviation` minus the
+    truth's, minus ``pop_min_jump_m``): a pop where > 0 (module notes), -inf where the step is not between two
     valid frames; jumps = the error jump ‖Δe‖ (0 there)."""
     every = np.arange(ws.gt.shape[1])
     tau, _ = lag_frames(ws, every if joints is None else np.asarray(joints))
@@ -819,7 +820,8 @@ def pop_steps(ws: Workspace, joints: np.ndarray | None = None) -> tuple[np.ndarr
             dev = step_deviation(err, near_ok)  # the error's jump beyond its neighbouring steps
             width = max(POP_WINDOW, int(round(s.pop_spread_window_s * ws.fps)) | 1)
             bar = np.maximum(s.pop_min_jump_m, s.pop_spread_factor * _running_median(dev, near_ok, width))
-            own = step_deviation(pred_c, near_ok) - s.pop_min_jump_m  # the prediction itself jumps
+            # the prediction itself jumps, by more than the truth does there
+            own = step_deviation(pred_c, near_ok) - step_deviation(gt_c, near_ok) - s.pop_min_jump_m
             at = frames[:-1][ok]
             excess[at] = np.minimum(dev - bar, own)[:, ok].T
             jumps[at] = d[:, ok].T

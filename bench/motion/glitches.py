@@ -6,13 +6,19 @@ where the truth does: it would read as a pop, as jitter, as damping. The metrics
 leave the frame of a glitch, and one frame either side, out of every temporal metric
 (`bench.metrics.base`).
 
-A glitch of joint j at frame t: with v̄ = (Δx[t-2] + Δx[t+1]) / 2 the velocity around it
-(Δx[k] = x[k+1] - x[k], m/frame), the step in, Δx[t-1] - v̄, and the step out, Δx[t] - v̄, are
-both longer than ``GLITCH_MIN_M`` (2 cm), point the opposite way (cosine below
--``GLITCH_REVERSAL``, 0.8), and the velocity before and after agree, ‖Δx[t-2] - Δx[t+1]‖ below
-half the spike ‖Δx[t-1] - Δx[t]‖ / 2: the joint left its path and came back to it, at its speed.
-A fast motion (a kick at 30 fps, a foot striking the floor) changes its velocity and keeps it
-changed: it is not a glitch, however sudden.
+A glitch of joint j at frame t: with v̄ the velocity around it — the mean of the velocity before
+(from the steps Δx[t-3], Δx[t-2], carried to frame t at their steady acceleration) and after
+(from Δx[t+1], Δx[t+2], likewise; Δx[k] = x[k+1] - x[k], m/frame) — the step in, Δx[t-1] - v̄,
+and the step out, Δx[t] - v̄, are both longer than ``GLITCH_MIN_M`` (2 cm), point the opposite
+way (cosine below -``GLITCH_REVERSAL``, 0.6), and the velocities before and after agree to within
+``GLITCH_KEEP`` (1) times the spike ‖Δx[t-1] - Δx[t]‖ / 2: the joint left its path and came back
+to it, at its speed. A fast motion (a kick at 30 fps, a foot striking the floor) changes its
+velocity and keeps it changed: it is not a glitch, however sudden. Frames within three of either
+end are never glitches.
+
+Found (a 4 cm spike on a random joint and frame of the embedded clips and CMU 131_01-03): 176
+of 180 at 120 fps, 120 of 180 at 30 fps (there a 4 cm spike is often within a fast joint's own
+frame-to-frame change); no glitch found on 1 of their 30 fps and 0 of their 120 fps frames.
 """
 
 from __future__ import annotations
@@ -22,28 +28,33 @@ import numpy as np
 #: Smallest step in and out of a glitch (beyond the motion around it), m.
 GLITCH_MIN_M = 0.02
 #: The steps in and out must point the opposite way: cosine below minus this.
-GLITCH_REVERSAL = 0.8
+GLITCH_REVERSAL = 0.6
+#: The velocities before and after must agree to within this multiple of the spike.
+GLITCH_KEEP = 1.0
 
 
 def glitch_mask(positions_m: np.ndarray) -> np.ndarray:
     """bool[F, J]: the frames (per joint) of positions_m[F, J, 3] (m) that are one-frame glitches
-    (module notes; frames within two of either end, or next to a non-finite frame, never are)."""
+    (module notes; frames within three of either end, or near a non-finite frame, never are)."""
     x = np.asarray(positions_m, dtype=np.float64)
     f, j = x.shape[0], x.shape[1]
     out = np.zeros((f, j), dtype=bool)
-    if f < 5:
+    if f < 7:
         return out
-    step = np.diff(x, axis=0)  # [F - 1, J, 3]
-    before, into, out_of, after = step[:-3], step[1:-2], step[2:-1], step[3:]  # around frames 2 … F - 3
+    v = np.diff(x, axis=0)  # [F - 1, J, 3]: v[k] = x[k+1] - x[k]
+    # around frame t (3 … F - 4): v[t-3], v[t-2] before, the steps in and out v[t-1], v[t], then v[t+1], v[t+2]
+    b2, b1, into, out_of, a1, a2 = (v[k : f - 6 + k] for k in range(6))
+    before = b1 + 1.5 * (b1 - b2)  # the velocity before and after, each carried to the frame (steady acceleration)
+    after = a1 - 1.5 * (a2 - a1)
     around = 0.5 * (before + after)
     a, b = into - around, out_of - around
     na, nb = np.linalg.norm(a, axis=2), np.linalg.norm(b, axis=2)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = np.einsum("tja,tja->tj", a, b) / (na * nb)
     spike = 0.5 * np.linalg.norm(into - out_of, axis=2)
-    keep = np.linalg.norm(before - after, axis=2) < 0.5 * spike
+    keep = np.linalg.norm(before - after, axis=2) < GLITCH_KEEP * spike
     hit = (na > GLITCH_MIN_M) & (nb > GLITCH_MIN_M) & (cos < -GLITCH_REVERSAL) & keep
-    out[2 : f - 2] = np.where(np.isfinite(cos), hit, False)
+    out[3 : f - 3] = np.where(np.isfinite(cos), hit, False)
     return out
 
 

@@ -1,0 +1,102 @@
+"""Artefact metrics, round 2 (issue 26): latency apart from damping, pops at any frame rate, bands
+that need enough time, damping of noise near zero, and the truth's own one-frame glitches."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from bench.metrics import MetricContext, evaluate
+from bench.metrics.base import Workspace
+from bench.metrics.temporal import delay_runs, lag_frames
+from bench.motion import resample, to_canonical
+from bench.motion.canonical import CANONICAL_JOINTS
+from bench.motion.catalog import find_clip
+from bench.motion.glitches import excluded_frames, glitch_frames, glitch_report
+from test_metrics import IX, still_pose
+
+
+def clip(name: str, fps: float):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return to_canonical(resample(find_clip(name).load(), fps))
+
+
+def scores(gt, pred, fps, metrics):
+    return {s.metric: s for s in evaluate(gt, pred, MetricContext(fps=fps), metrics) if s.group == "all"}
+
+
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_a_one_frame_delay_is_latency_not_damping(fps):
+    g = clip("spin", fps).positions_m
+    late = np.concatenate([g[:1], g[:-1]])
+    sc = scores(g, late, fps, ["lag_ms", "damping", "jitter_rms", "wobble_rms", "pops_per_min"])
+    assert sc["lag_ms"].value == pytest.approx(1000.0 / fps, rel=0.25)
+    assert sc["damping"].value < 5.0 and sc["pops_per_min"].value == 0.0
+    early = np.concatenate([g[1:], g[-1:]])  # signed: a prediction ahead of the truth is negative
+    assert scores(g, early, fps, ["lag_ms"])["lag_ms"].value == pytest.approx(-1000.0 / fps, rel=0.25)
+
+
+def test_a_sub_frame_delay_is_found_to_a_fraction_of_a_frame():
+    g = clip("spin", 60.0).positions_m
+    x = np.ascontiguousarray(g.transpose(2, 1, 0)).reshape(-1, g.shape[0])
+    late = delay_runs(x, np.array([g.shape[0]]), 0.5).reshape(3, g.shape[1], -1).transpose(2, 1, 0)
+    tau, _ = lag_frames(Workspace(g, late, MetricContext(fps=60.0)), np.arange(g.shape[1]))
+    assert tau == pytest.approx(0.5, abs=0.1)
+
+
+def test_no_lag_without_motion_and_a_reason():
+    gt = still_pose(120)
+    s = scores(gt, gt + 0.01, 60.0, ["lag_ms"])["lag_ms"]
+    assert np.isnan(s.value) and "does not move" in s.detail["reason"]
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0, 120.0])
+def test_a_5_cm_pop_pops_and_5_mm_noise_does_not_at_any_frame_rate(fps):
+    g = clip("walk", fps).positions_m
+    pred = g.copy()
+    frame = g.shape[0] // 2
+    pred[frame, IX("left_wrist")] += [0.03, 0.04, 0.0]  # 5 cm for one frame
+    sc = scores(g, pred, fps, ["pops_per_min", "pop_max_jump"])
+    assert sc["pops_per_min"].value > 0 and sc["pop_max_jump"].detail["frame"] == frame
+    still = still_pose(int(60 * fps))  # a minute of noise: at most one pop
+    noisy = still + np.random.default_rng(1).normal(0.0, 0.005, still.shape)
+    assert scores(still, noisy, fps, ["pops_per_min"])["pops_per_min"].value <= 1.0
+
+
+def test_a_band_needs_two_periods_of_its_lowest_edge():
+    """A 24-frame window (the quick preset's) cannot tell a slow ramp from wobble: no wobble value, a reason."""
+    g = clip("kick", 30.0).positions_m[:24]
+    ramp = g + np.linspace(0.0, 0.05, 24)[:, None, None] * np.array([1.0, 0.0, 0.0])
+    sc = scores(g, ramp, 30.0, ["wobble_rms", "drift_rms", "jitter_rms", "error_rms"])
+    assert np.isnan(sc["wobble_rms"].value) and np.isnan(sc["drift_rms"].value)
+    assert "2.00 s" in sc["wobble_rms"].detail["reason"] and sc["wobble_rms"].detail["longest_run_s"] == 0.8
+    assert np.isfinite(sc["jitter_rms"].value) and np.isfinite(sc["error_rms"].value)  # 24 > 22 frames
+    short = scores(g[:21], ramp[:21], 30.0, ["jitter_rms"])["jitter_rms"]  # inside the filter's edge padding
+    assert np.isnan(short.value)
+
+
+def test_white_noise_damps_nothing():
+    g = clip("spin", 30.0).positions_m
+    rng = np.random.default_rng(0)
+    values = [scores(g, g + rng.normal(0.0, 0.005, g.shape), 30.0, ["damping"])["damping"].value for _ in range(5)]
+    assert np.mean(values) < 3.0
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(2, 6.0, fs=30.0)  # while a real loss still reads as one
+    assert scores(g, filtfilt(b, a, g, axis=0), 30.0, ["damping"])["damping"].value > 50.0
+
+
+def test_a_truth_glitch_is_found_and_repairing_it_costs_nothing():
+    g = clip("spin", 120.0).positions_m
+    glitchy = g.copy()
+    glitchy[200, IX("right_knee")] += [0.0, 0.04, 0.0]  # the solver snaps the knee away for one frame
+    assert glitch_frames(g).size == 0 and glitch_frames(glitchy).tolist() == [200]
+    assert excluded_frames(glitchy).nonzero()[0].tolist() == [199, 200, 201]
+    (entry,) = glitch_report(glitchy, 120.0, CANONICAL_JOINTS)
+    assert (
+        entry["frame"] == 200 and entry["joints"] == ["right_knee"] and entry["size_mm"] == pytest.approx(40, rel=0.15)
+    )
+    sc = scores(glitchy, g, 120.0, ["jitter_rms", "damping", "pops_per_min", "mpjpe"])
+    assert sc["jitter_rms"].value < 0.01 and sc["damping"].value == 0.0 and sc["pops_per_min"].value == 0.0
+    assert sc["mpjpe"].value > 0  # position metrics still score the frame
