@@ -577,7 +577,9 @@ def test_cli_registers_metrics_subcommand(capsys):
     assert args.func(args) == 0
     out = capsys.readouterr().out
     assert "foot_slide" in out and "mm/s" in out
-    assert parser.parse_args(["metrics", "--selftest"]).selftest
+    assert parser.parse_args(["metrics", "--selftest"]).selftest == []  # the shipped clips only
+    assert parser.parse_args(["metrics", "--selftest", "a.bvh"]).selftest == ["a.bvh"]
+    assert parser.parse_args(["metrics", "--list"]).selftest is None
 
 
 def test_band_identity_on_a_real_clip(cmu_dir):
