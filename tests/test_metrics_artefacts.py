@@ -11,7 +11,6 @@ from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_signals,
 from bench.metrics.bands import band_power_share
 from bench.metrics.base import Workspace, hold_failed_frames
 from bench.metrics.temporal import follow_split
-from bench.motion.glitches import glitch_frames, repaired
 from test_metrics import IX, J, score, value  # noqa: F401 - shared helpers
 
 
@@ -242,15 +241,10 @@ def test_a_smooth_lag_behind_a_fast_truth_is_not_a_pop():
     assert score("pops_per_min", gt, lowpass(gt, 2.0, 30.0), ctx) == 0.0
     old_style = np.linalg.norm(np.diff(lagged - gt, axis=0), axis=-1).max()  # the error does jump a lot
     assert old_style > 2.0 / 30.0
-    # the real kick, one and two frames late: its fastest steps come later, no pop. (Its truth has a
-    # one-frame glitch of the left wrist at frame 22, left out of the temporal metrics; a prediction
-    # two frames late repeats it at frame 24, where it is scored: a pop. So the truth here is repaired.)
-    motion = kick()
-    truth = repaired(motion.positions_m)
-    assert glitch_frames(motion.positions_m).tolist() == [22] and glitch_frames(truth).size == 0
+    motion = kick()  # the real kick, one and two frames late: its fastest steps come later, no pop
     for lag in (1, 2):
-        late = np.concatenate([np.repeat(truth[:1], lag, axis=0), truth[:-lag]])
-        assert score("pops_per_min", truth, late, MetricContext(fps=motion.fps)) == 0.0
+        late = np.concatenate([np.repeat(motion.positions_m[:1], lag, axis=0), motion.positions_m[:-lag]])
+        assert score("pops_per_min", motion.positions_m, late, MetricContext(fps=motion.fps)) == 0.0
 
 
 def test_a_step_a_spike_and_a_fork_flip_pop():

@@ -6,19 +6,20 @@ where the truth does: it would read as a pop, as jitter, as damping. The metrics
 leave the frame of a glitch, and one frame either side, out of every temporal metric
 (`bench.metrics.base`).
 
-A glitch of joint j at frame t: with v̄ the velocity around it — the mean of the velocity before
-(from the steps Δx[t-3], Δx[t-2], carried to frame t at their steady acceleration) and after
-(from Δx[t+1], Δx[t+2], likewise; Δx[k] = x[k+1] - x[k], m/frame) — the step in, Δx[t-1] - v̄,
-and the step out, Δx[t] - v̄, are both longer than ``GLITCH_MIN_M`` (2 cm), point the opposite
-way (cosine below -``GLITCH_REVERSAL``, 0.6), and the velocities before and after agree to within
-``GLITCH_KEEP`` (1) times the spike ‖Δx[t-1] - Δx[t]‖ / 2: the joint left its path and came back
-to it, at its speed. A fast motion (a kick at 30 fps, a foot striking the floor) changes its
-velocity and keeps it changed: it is not a glitch, however sudden. Frames within three of either
-end are never glitches.
+A glitch of joint j at frame t: the four steps around it, Δx[t-3], Δx[t-2] before and Δx[t+1],
+Δx[t+2] after (Δx[k] = x[k+1] - x[k], m/frame), lie on a line (a steady acceleration: RMS off it
+below ``GLITCH_KEEP`` (0.25) times the spike) that predicts the steps in and out, Δx[t-1] and
+Δx[t]; both depart from that prediction by more than ``GLITCH_MIN_M`` (2 cm) and the opposite
+way (cosine below -``GLITCH_REVERSAL``, 0.5); the spike is half the difference of the two
+departures. The joint left its path for one frame and came back to it. A steady or steadily
+accelerating motion departs by nothing, however fast; a sudden change of velocity that stays
+changed (a foot striking the floor, the keyframe of an up-sampled clip) leaves the outer steps
+off any line. Frames within three of either end are never glitches.
 
-Found (a 4 cm spike on a random joint and frame of the embedded clips and CMU 131_01-03): 176
-of 180 at 120 fps, 120 of 180 at 30 fps (there a 4 cm spike is often within a fast joint's own
-frame-to-frame change); no glitch found on 1 of their 30 fps and 0 of their 120 fps frames.
+Found (a 4 cm spike on a random joint and frame, 10 per clip, of the embedded DeepMimic clips,
+CMU 131_01-03 and a 4 m/s swing): 189 of 190 at 120 fps, 141 of 190 at 30 fps (there a 4 cm spike
+is often within a fast joint's own frame-to-frame change); on the clips themselves no glitch
+at 120 fps, 2 frames at 30 fps.
 """
 
 from __future__ import annotations
@@ -28,9 +29,10 @@ import numpy as np
 #: Smallest step in and out of a glitch (beyond the motion around it), m.
 GLITCH_MIN_M = 0.02
 #: The steps in and out must point the opposite way: cosine below minus this.
-GLITCH_REVERSAL = 0.6
-#: The velocities before and after must agree to within this multiple of the spike.
-GLITCH_KEEP = 1.0
+GLITCH_REVERSAL = 0.5
+#: The four steps around must lie on their line to within this multiple of the spike (RMS): a
+#: velocity step (a kink, as at the keyframes of an up-sampled clip) is off it by 0.31 spikes.
+GLITCH_KEEP = 0.25
 
 
 def glitch_mask(positions_m: np.ndarray) -> np.ndarray:
@@ -44,15 +46,28 @@ def glitch_mask(positions_m: np.ndarray) -> np.ndarray:
     v = np.diff(x, axis=0)  # [F - 1, J, 3]: v[k] = x[k+1] - x[k]
     # around frame t (3 … F - 4): v[t-3], v[t-2] before, the steps in and out v[t-1], v[t], then v[t+1], v[t+2]
     b2, b1, into, out_of, a1, a2 = (v[k : f - 6 + k] for k in range(6))
-    before = b1 + 1.5 * (b1 - b2)  # the velocity before and after, each carried to the frame (steady acceleration)
-    after = a1 - 1.5 * (a2 - a1)
-    around = 0.5 * (before + after)
-    a, b = into - around, out_of - around
+    # the line through the four outer steps (at -2.5, -1.5, 1.5, 2.5 frames from t): a steady
+    # acceleration, which predicts the steps in and out (at -0.5, +0.5)
+    centre = 0.25 * (b2 + b1 + a1 + a2)
+    slope = (-2.5 * b2 - 1.5 * b1 + 1.5 * a1 + 2.5 * a2) / 17.0
+    a, b = into - (centre - 0.5 * slope), out_of - (centre + 0.5 * slope)
+    off_line = np.sqrt(
+        sum(
+            np.einsum("tja,tja->tj", r, r)
+            for r in (
+                b2 - centre + 2.5 * slope,
+                b1 - centre + 1.5 * slope,
+                a1 - centre - 1.5 * slope,
+                a2 - centre - 2.5 * slope,
+            )
+        )
+        / 4.0
+    )
     na, nb = np.linalg.norm(a, axis=2), np.linalg.norm(b, axis=2)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = np.einsum("tja,tja->tj", a, b) / (na * nb)
-    spike = 0.5 * np.linalg.norm(into - out_of, axis=2)
-    keep = np.linalg.norm(before - after, axis=2) < GLITCH_KEEP * spike
+    spike = 0.5 * np.linalg.norm(a - b, axis=2)
+    keep = off_line < GLITCH_KEEP * spike
     hit = (na > GLITCH_MIN_M) & (nb > GLITCH_MIN_M) & (cos < -GLITCH_REVERSAL) & keep
     out[3 : f - 3] = np.where(np.isfinite(cos), hit, False)
     return out
