@@ -8,7 +8,8 @@ A dataset is one clip filmed by one framed rig. Its folder holds (DESIGN.md):
   the body), ``contacts[F, 4]`` foot contacts (FOOT_JOINTS order), ``offsets_m[J, 3]`` canonical rest
   offsets, ``bone_lengths_m[B]``, ``fps``;
 - ``frames/<cam>/<frame>.exr`` — rendered images, once the renderer writes them;
-- ``manifest.json`` — the settings, package versions and a SHA-256 and size (bytes) per file.
+- ``manifest.json`` — the settings, package versions, the truth's one-frame glitches
+  (``truth_glitches``, `bench.motion.glitches`) and a SHA-256 and size (bytes) per file.
 
 Every dataset lives under the cache (``$MOCAPBENCH_CACHE``, default ``.mocapbench/``) in a folder
 named by the content key of its inputs, and is written to a temporary folder renamed into place,
@@ -47,6 +48,7 @@ from .errors import InputError
 from .motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, frame_times_s, positions_at, to_canonical
 from .motion.catalog import ClipRef
 from .motion.contacts import foot_contacts
+from .motion.glitches import glitch_report
 from .rigs import frame_rig
 
 ENV_CACHE = "MOCAPBENCH_CACHE"
@@ -161,6 +163,9 @@ def build_dataset(clip: ClipRef, rig_spec: RigSpec, cache: str | Path | None = N
                 "rig_path": str(rig_spec.path),
                 "frames": frames,
                 "cameras": list(rig.names),
+                # the truth's one-frame glitches (bench.motion.glitches), on the clip's own frames: the
+                # temporal metrics leave them out, with a frame either side
+                "truth_glitches": glitch_report(motion.positions_m, motion.fps, motion.skeleton.joint_names),
                 "versions": {"mocapbench": __version__, "dataset": DATASET_VERSION},
                 **manifest_entries(tmp, ["calibration.json", "gt.npz"]),
             }

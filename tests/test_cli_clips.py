@@ -50,3 +50,27 @@ def test_bad_input_prints_one_line_and_exits_2(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and cause in lines[0], proc.stderr
     assert not (tmp_path / "x.bvh").exists()
+
+
+def test_clips_check_reports_the_truths_one_frame_glitches(capsys):
+    """The embedded roll has two one-frame glitches (the pelvis chain at frame 51, the head at 60):
+    a count column and one line each, with the frames the temporal metrics leave out."""
+    assert main(["clips", "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "glitches" in out
+    assert "roll: glitch at frame 51" in out and "roll: glitch at frame 60" in out and "(frames 59-61)" in out
+    assert "walk: glitch" not in out and "kick: glitch" not in out
+
+
+def test_a_datasets_manifest_lists_the_truths_glitches(tmp_path):
+    import json
+    from dataclasses import replace
+
+    from bench.config import load_rig
+    from bench.dataset import build_dataset
+    from bench.motion.catalog import find_clip
+
+    clip = replace(find_clip("roll"), window_s=(0.7, 1.1))  # frames 42-66 of the 60 fps roll
+    ds = build_dataset(clip, load_rig("mono-front", overrides={"width_px": 32, "height_px": 24}), tmp_path)
+    manifest = json.loads((ds.path / "manifest.json").read_text())
+    assert [g["frame"] for g in manifest["truth_glitches"]] == [9, 18]  # 51 and 60 of the whole clip

@@ -6,7 +6,9 @@ import argparse
 import sys
 
 from ..motion.bvh import write_bvh
+from ..motion.canonical import to_canonical
 from ..motion.catalog import ENV_CLIPS, catalog, load_clip, summarize
+from ..motion.glitches import glitch_report
 from ._checks import writable_file
 
 
@@ -19,14 +21,38 @@ def _cmd_clips(args: argparse.Namespace) -> int:
         print(f"wrote {out}: {motion.name}, {motion.num_frames} frames at {motion.fps:g} fps, metres")
         return 0
     refs = catalog(args.clips)
-    rows = [summarize(ref, ref.load()) for ref in _progress(refs, "reading clips")]
+    rows, glitches = [], {}
+    for ref in _progress(refs, "reading clips"):
+        motion = ref.load()
+        rows.append(summarize(ref, motion))
+        if args.check:
+            canonical = to_canonical(motion)
+            glitches[ref.name] = glitch_report(canonical.positions_m, canonical.fps, canonical.skeleton.joint_names)
+            rows[-1]["glitches"] = len(glitches[ref.name])
     _print_table(rows)
+    if args.check:
+        _print_glitches(glitches)
     if any(ref.source == "bvh" and "cmu" in (part.lower() for part in ref.path.parts) for ref in refs):
         print(
             "CMU clips: data obtained from mocap.cs.cmu.edu; the database was created with funding from "
             "NSF EIA-0196217."
         )
     return 0
+
+
+def _print_glitches(glitches: dict[str, list[dict]]) -> None:
+    """One line per one-frame glitch of a clip's truth (`bench.motion.glitches`), which the temporal
+    metrics leave out (with one frame either side)."""
+    found = {name: events for name, events in glitches.items() if events}
+    if not found:
+        print(f"no one-frame glitches in the truth of the {len(glitches)} clips")
+        return
+    for name, events in found.items():
+        for e in events:
+            print(
+                f"{name}: glitch at frame {e['frame']} ({e['time_s']:.3f} s), {e['size_mm']:.0f} mm, "
+                f"{', '.join(e['joints'])}: left out of the temporal metrics (frames {e['frame'] - 1}-{e['frame'] + 1})"
+            )
 
 
 def _progress(items, label):
@@ -49,7 +75,7 @@ def _print_table(rows: list[dict]) -> None:
         ("height (m)", "right"),
         ("contact L (%)", "right"),
         ("contact R (%)", "right"),
-    ):
+    ) + ((("glitches", "right"),) if rows and "glitches" in rows[0] else ()):
         table.add_column(col, justify=justify, no_wrap=True)
     for r in rows:
         table.add_row(
@@ -61,8 +87,9 @@ def _print_table(rows: list[dict]) -> None:
             f"{r['height_m']:.2f}",
             f"{100 * r['contact_left']:.0f}",
             f"{100 * r['contact_right']:.0f}",
+            *((str(r["glitches"]),) if "glitches" in r else ()),
         )
-    Console(width=max(110, Console().width)).print(table)
+    Console(width=max(130, Console().width)).print(table)
 
 
 def register_cli(subparsers) -> None:
@@ -74,6 +101,12 @@ def register_cli(subparsers) -> None:
         "(s), performer height (m, rest pose) and the share of frames each foot is on the ground (%).",
     )
     p.add_argument("--clips", action="append", metavar="DIR", help="folder with .bvh clips (repeatable)")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="also find one-frame glitches in each clip's truth (a joint snapping away and back), which the "
+        "temporal metrics leave out: a count column and one line per glitch",
+    )
     p.add_argument(
         "--export",
         nargs=2,
