@@ -55,14 +55,28 @@ power P_b inside a band, not at its edges).
   high-band motion the prediction lost (a prediction keeping a uniform share G of it scores
   100 (1 - G)); ``damping_mid`` (%) the same in the wobble band. 0 when the truth has no
   motion in the band (below 1 µm RMS): nothing to lose.
-- White noise adds and removes nothing of the truth: r_b takes it (jitter, wobble), damping
-  stays near 0 (a finite run's noise correlates with the truth by chance: 2-4 % on clips of
-  1.5-8 s with 5 mm noise, 9 % on the 1.3 s walk at 30 fps).
-- "Follows" means in phase: the kernel is zero-phase, so a prediction *late* by τ keeps only
-  cos(2π f τ) of each band frequency in phase with the truth (the loss counts as removed) and
-  its quadrature part counts as added. A method one frame behind the 30 fps kick scores
-  damping 48 % and wobble 53 mm: late crispness is not the truth's crispness; pops do not
-  flag it (see the pops notes).
+- White noise adds and removes nothing of the truth: r_b takes it (jitter, wobble). A finite
+  run's noise correlates with the truth by chance, which moves ‖q_b‖ by about one noise
+  standard deviation along the truth's direction either way: uncorrected, 5 mm noise scored
+  damping 2.1-7.7 % on average over 20 draws (up to 14.6 %) on the kick, walk and spin at 30 and
+  120 fps. damping subtracts that
+  chance loss, chance² = ‖r_b‖² / (3 m ρ_b - K - 1) per joint and run (the residual's power per
+  degree of freedom of the band; ρ_b the band filter's mean power response), from removed²
+  before the square root (clipped at 0): 5 mm noise then scores 0 %, a 6 Hz low-pass still 64-81 %.
+- "Follows" means in phase: the kernel is zero-phase, so a prediction *late* by τ would keep
+  only cos(2π f τ) of each band frequency in phase with the truth (a method one frame behind the
+  30 fps kick scored damping 48 % and wobble 53 mm). Late crispness is the truth's crispness,
+  late: the split therefore compares the prediction with the truth delayed by the group's lag
+  (`lag_ms`; the truth delayed, run by run, by `delay_runs`), so a pure delay scores lag and
+  nothing else.
+- Bands need time: a band metric needs a valid run of two periods of its band's lowest edge and
+  more frames than the filter's edge padding (`band_min_frames`: wobble, drift and damping_mid
+  2 s; jitter, damping and jitter_error 1/3 s and 22 frames); it is summed over the runs that
+  long, and NaN, with the reason in its detail, when there is none (a 24-frame window cannot tell a
+  slow ramp from wobble).
+- The temporal view (`Workspace.temporal`) leaves the truth's one-frame glitches out: the bands
+  are filtered over the whole truth (its glitches repaired) and the prediction, and the frames
+  left out are dropped from the sums (`follow_split`'s weight), so leaving them out cuts no run.
 """
 
 from __future__ import annotations
@@ -188,16 +202,23 @@ def _velocity_xcorr(ws: Workspace) -> tuple[np.ndarray, int]:
             return sums, k_max
         vg = np.where(ok, np.diff(ws.gt, axis=0).transpose(2, 1, 0), 0.0)  # [3, J, F - 1], 0 off the valid steps
         vp = np.where(ok, np.diff(ws.pred, axis=0).transpose(2, 1, 0), 0.0)
-        p = f - 1
-        for i, k in enumerate(range(-k_max, k_max + 1)):  # a loop over lags
-            a, b = (slice(k, p), slice(0, p - k)) if k >= 0 else (slice(0, p + k), slice(-k, p))
-            both = ok[a] & ok[b]
-            sums[0, :, i] = np.einsum("ajt,ajt->j", vp[..., a], vg[..., b])
-            sums[1, :, i] = np.einsum("ajt,ajt,t->j", vp[..., a], vp[..., a], both)
-            sums[2, :, i] = np.einsum("ajt,ajt,t->j", vg[..., b], vg[..., b], both)
+        okf = ok.astype(np.float64)
+        # correlations at lags -K … K by FFT (one transform per series, not a product per lag)
+        sums[0] = _xcorr(vp, vg, k_max).sum(axis=0)  # Σ_t vp[t] · vg[t - k]
+        sums[1] = _xcorr(np.einsum("ajt,ajt->jt", vp, vp), okf[None], k_max)  # Σ_t ‖vp[t]‖² ok[t - k]
+        sums[2] = _xcorr(np.broadcast_to(okf, vg.shape[1:]), np.einsum("ajt,ajt->jt", vg, vg), k_max)
         return sums, k_max
 
     return ws.memo("velocity_xcorr", fn)
+
+
+def _xcorr(a: np.ndarray, b: np.ndarray, k_max: int) -> np.ndarray:
+    """float[..., 2 k_max + 1]: Σ_t a[..., t] b[..., t - k] for k = -k_max … k_max (b broadcast
+    against a; time last; terms outside either series are 0), by FFT."""
+    n = a.shape[-1]
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    c = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)  # c[k] = Σ_t a[t] b[t - k]
+    return np.concatenate([c[..., size - k_max :], c[..., : k_max + 1]], axis=-1)
 
 
 def lag_frames(ws: Workspace, joints: np.ndarray) -> tuple[float, dict]:
@@ -759,17 +780,24 @@ def _median5(x: list[np.ndarray]) -> np.ndarray:
     return np.maximum(np.minimum(e, lo), np.minimum(np.maximum(e, lo), hi))
 
 
-def _running_median(d: np.ndarray, ok: np.ndarray, width: int) -> np.ndarray:
-    """float[J, P]: the median of d[J, P] over ``width`` steps centred on each step, within its run of
-    ``ok`` steps (edges mirrored; a run shorter than the window uses what it has, mirrored); 0 off ``ok``."""
-    from scipy.ndimage import median_filter
-
-    out = np.zeros_like(d)
+def _local_median(d: np.ndarray, ok: np.ndarray, width: int, at: np.ndarray) -> np.ndarray:
+    """float[K]: for each of the K True entries of at[J, P], the median of d[J, P] over the ``width``
+    steps centred on it within its run of ``ok`` steps (the window slid inside the run at its
+    ends, or the whole run when shorter)."""
+    joint, step = np.nonzero(at)
+    if step.size == 0:
+        return np.zeros(0)
     edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
-    for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()):  # a loop over runs
-        w = min(width, 2 * (b - a) - 1) | 1  # odd, and at most what mirroring the run once can fill
-        out[:, a:b] = median_filter(d[:, a:b], size=(1, w), mode="mirror" if b - a > 1 else "nearest")
-    return out
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    run = np.clip(np.searchsorted(starts, step, side="right") - 1, 0, len(starts) - 1)
+    a, b = starts[run], stops[run]
+    w = np.minimum(width, b - a)  # [K]
+    first = np.clip(step - width // 2, a, b - w)
+    idx = first[:, None] + np.arange(width)  # [K, width], past each window's own width masked
+    inside = np.arange(width)[None, :] < w[:, None]
+    values = np.sort(np.where(inside, d[joint[:, None], np.minimum(idx, d.shape[1] - 1)], np.inf), axis=1)
+    rows = np.arange(step.size)
+    return 0.5 * (values[rows, (w - 1) // 2] + values[rows, w // 2])  # the window's own middle (+inf sort last)
 
 
 def step_deviation(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -818,10 +846,12 @@ def pop_steps(ws: Workspace, joints: np.ndarray | None = None) -> tuple[np.ndarr
             err = pred_c - gt_c
             d = np.where(near_ok, _norm3(np.diff(err, axis=-1)), 0.0)  # [J, m - 1] ‖Δe‖
             dev = step_deviation(err, near_ok)  # the error's jump beyond its neighbouring steps
-            width = max(POP_WINDOW, int(round(s.pop_spread_window_s * ws.fps)) | 1)
-            bar = np.maximum(s.pop_min_jump_m, s.pop_spread_factor * _running_median(dev, near_ok, width))
             # the prediction itself jumps, by more than the truth does there
             own = step_deviation(pred_c, near_ok) - step_deviation(gt_c, near_ok) - s.pop_min_jump_m
+            width = max(POP_WINDOW, int(round(s.pop_spread_window_s * ws.fps)) | 1)
+            bar = np.full_like(dev, s.pop_min_jump_m)
+            hot = (dev > s.pop_min_jump_m) & (own > 0)  # the few steps the local spread can still decide
+            bar[hot] = np.maximum(s.pop_min_jump_m, s.pop_spread_factor * _local_median(dev, near_ok, width, hot))
             at = frames[:-1][ok]
             excess[at] = np.minimum(dev - bar, own)[:, ok].T
             jumps[at] = d[:, ok].T

@@ -248,6 +248,14 @@ def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=N
     )
     notes = [(headers[m], COLUMN_NOTES[m]) for m, _ in COMPACT_COLUMNS if m in COLUMN_NOTES]
     notes.append((STABILITY_HEADER, "median over cells of the replicate standard deviation of MPJPE, mm"))
+    notes.append(
+        (
+            "—",
+            "no value: a band column needs a valid run of two periods of its band's lowest edge (wobble and drift "
+            "2 s, jitter and damping a third of a second, and more frames than the filter's edge padding); each "
+            "score's detail gives the reason",
+        )
+    )
     tables = [t for track in TRACKS for t in track_tables(df, summary, track, higher)] + run_tables(df, detector)
     return Report(
         title=f"mocapbench leaderboard — preset {info.preset}",

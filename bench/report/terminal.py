@@ -22,7 +22,8 @@ BOARD_NOTE = (
     "mean over clips, rigs, observer settings and replicates; MPJPE with its 95 % bootstrap interval, "
     "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
     f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
-    "of MPJPE"
+    "of MPJPE; —: no value (a band column needs a valid run of two periods of its band's lowest edge: "
+    "wobble 2 s, jitter and damping a third of a second; each score's detail says why)"
 )
 
 
