@@ -33,6 +33,10 @@ def test_a_one_frame_delay_is_latency_not_damping(fps):
     sc = scores(g, late, fps, ["lag_ms", "damping", "jitter_rms", "wobble_rms", "pops_per_min"])
     assert sc["lag_ms"].value == pytest.approx(1000.0 / fps, rel=0.25)
     assert sc["damping"].value < 5.0 and sc["pops_per_min"].value == 0.0
+    # and nothing else: the held first frame has no delayed truth to compare with (not jitter); at 30 fps
+    # the spin's truth has a glitch (frame 65), which the late copy repeats a frame after it
+    bound = 0.5 if fps == 30.0 else 0.01
+    assert sc["jitter_rms"].value < bound and sc["wobble_rms"].value < bound
     early = np.concatenate([g[1:], g[-1:]])  # signed: a prediction ahead of the truth is negative
     assert scores(g, early, fps, ["lag_ms"])["lag_ms"].value == pytest.approx(-1000.0 / fps, rel=0.25)
 
@@ -100,3 +104,65 @@ def test_a_truth_glitch_is_found_and_repairing_it_costs_nothing():
     sc = scores(glitchy, g, 120.0, ["jitter_rms", "damping", "pops_per_min", "mpjpe"])
     assert sc["jitter_rms"].value < 0.01 and sc["damping"].value == 0.0 and sc["pops_per_min"].value == 0.0
     assert sc["mpjpe"].value > 0  # position metrics still score the frame
+
+
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_a_5_cm_pop_is_found_in_18_of_20_random_placements(fps):
+    g = clip("walk", fps).positions_m
+    rng = np.random.default_rng(7)
+    found = 0
+    for _ in range(20):
+        frame, joint = int(rng.integers(2, g.shape[0] - 2)), int(rng.integers(g.shape[1]))
+        direction = rng.normal(size=3)
+        pred = g.copy()
+        pred[frame, joint] += 0.05 * direction / np.linalg.norm(direction)
+        worst = scores(g, pred, fps, ["pops_per_min", "pop_max_jump"])["pop_max_jump"]
+        found += worst.detail.get("frame") == frame and worst.detail.get("joint") == CANONICAL_JOINTS[joint]
+    assert found >= 18
+
+
+def test_a_glitchy_truth_low_passed_scores_no_pops_little_jitter_and_growing_damping():
+    from scipy.signal import butter, filtfilt
+
+    g = clip("spin", 120.0).positions_m
+    rng = np.random.default_rng(3)
+    glitchy = g.copy()
+    for frame in (60, 200, 340, 480):  # four 4 cm one-frame glitches, as held-out mocap has
+        glitchy[frame, rng.integers(g.shape[1])] += [0.0, 0.04, 0.0]
+    noise = scores(glitchy, glitchy + rng.normal(0.0, 0.005, g.shape), 120.0, ["jitter_rms"])["jitter_rms"].value
+    damping = []
+    for cutoff in (10.0, 6.0, 3.0):
+        b, a = butter(2, cutoff, fs=120.0)
+        sc = scores(glitchy, filtfilt(b, a, glitchy, axis=0), 120.0, ["pops_per_min", "jitter_rms", "damping"])
+        assert sc["pops_per_min"].value == 0.0 and sc["jitter_rms"].value <= 0.1 * noise, cutoff
+        damping.append(sc["damping"].value)
+    assert damping[0] < damping[1] < damping[2]
+
+
+def test_the_board_leaves_out_a_band_column_no_method_fills():
+    """The quick preset's windows (under 2 s) give wobble no value anywhere: its column is left out,
+    while a band column with a value (jitter) and the others stay."""
+    from bench.results import leaderboard, results_frame, summarize
+    from test_results import _rows
+
+    rows = []
+    for metric, value in (("mpjpe", 50.0), ("jitter_rms", 3.0), ("wobble_rms", float("nan"))):
+        for method in ("a", "b"):
+            rows += _rows(method, {"walk": [value, value], "kick": [value, value]}, metric=metric)
+    board = leaderboard(summarize(results_frame(rows)), "monocular")
+    assert "jitter_rms" in board.mean.columns and "wobble_rms" not in board.mean.columns
+    assert "mpjpe" in board.mean.columns
+
+
+def test_the_selftest_cases_pass_on_the_shipped_clips():
+    """`mocapbench metrics --selftest`'s round-2 cases (delay, pop placements, noise, ramp, low-passes,
+    truth glitches) on the kick and the walk at 30 and 120 fps, each against the issue's bound."""
+    from bench.metrics.selftest import case_table
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        table, checks = case_table()
+    assert list(table["clip"]) == ["kick @ 30", "kick @ 120", "walk @ 30", "walk @ 120"]
+    assert len(checks) == 4 * 6 + 2  # six bounds per clip and rate, glitch finding at 120 fps
+    failed = [text for text, ok in checks if not ok]
+    assert not failed, failed

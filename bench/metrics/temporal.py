@@ -314,7 +314,13 @@ def delay_runs(x: np.ndarray, lengths: np.ndarray, tau_frames: float) -> np.ndar
 def _source(ws: Workspace, tau_frames: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Memoised (frames int[m], truth float[3, J, m], pred float[3, J, m]) on the frames where
     ``ws.delay_source`` is finite (the whole truth, its glitches repaired, for the temporal view),
-    the truth delayed by ``tau_frames`` (`delay_runs`) over that source's own runs."""
+    the truth delayed by ``tau_frames`` (`delay_runs`) over that source's own runs.
+
+    The first ⌈τ⌉ frames of each run (the last ⌈-τ⌉ for a prediction ahead) have no delayed truth:
+    it would lie before the run's start (after its end). There the prediction stands in for it (no
+    error): a late prediction's first frames repeat or guess, and the reflected extension of the
+    truth is no truth to compare them with (a 1-frame delay of the 30 fps walk holding its first
+    frame scored jitter 2.0 mm from that one frame)."""
 
     def fn():
         src = ws.delay_source
@@ -323,9 +329,15 @@ def _source(ws: Workspace, tau_frames: float) -> tuple[np.ndarray, np.ndarray, n
         starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
         frames = np.flatnonzero(ok)
         x = np.ascontiguousarray(src[frames].transpose(2, 1, 0))  # [3, J, m]
+        pred = np.ascontiguousarray(ws.pred[frames].transpose(2, 1, 0))
         if tau_frames != 0.0:
-            x = delay_runs(x.reshape(-1, x.shape[-1]), stops - starts, tau_frames).reshape(x.shape)
-        return frames, x, np.ascontiguousarray(ws.pred[frames].transpose(2, 1, 0))
+            lengths = stops - starts
+            x = delay_runs(x.reshape(-1, x.shape[-1]), lengths, tau_frames).reshape(x.shape)
+            pos = np.arange(len(frames)) - np.repeat(np.cumsum(lengths) - lengths, lengths)  # within its run
+            edge = int(np.ceil(abs(tau_frames)))
+            unknown = pos < edge if tau_frames > 0 else pos >= np.repeat(lengths, lengths) - edge
+            x[..., unknown] = pred[..., unknown]
+        return frames, x, pred
 
     return ws.memo(f"source{tau_frames!r}", fn)
 
@@ -742,10 +754,7 @@ def error_rms(ws: Workspace, joints: np.ndarray) -> float:
 # Consecutive popping steps of a group are one pop event.
 # The error is taken after removing the group's delay (`lag_frames`): a late prediction keeps the
 # truth's own sudden changes of speed, which are not pops.
-# Both tests are physical sizes (m), not speeds: the count is the same at 30, 60 and 120 fps (a
-# jump of 5 cm is a pop at any frame rate; white noise's steps do not grow with the frame rate).
 # The truth's motion does not enter: a prediction that moves as the truth does has no error steps.
-# Consecutive popping steps of a group are one pop event.
 
 
 #: Frame steps in the local background of a pop test (the median ignores (width - 1) / 2 outliers).
