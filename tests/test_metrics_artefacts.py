@@ -373,9 +373,17 @@ def test_smoothing_table_over_filtering_never_pops_and_damps_more_as_the_cut_off
     from bench.metrics.selftest import smoothing_table
     from bench.motion.catalog import find_clip
 
-    table = smoothing_table([find_clip("kick").load()]).set_index("prediction")
-    low = table.loc[["low-pass 10 Hz", "low-pass 6 Hz", "low-pass 3 Hz"]]
-    assert (low["pops_per_min"] == 0).all()
-    assert (low["jitter_vs_noise_pct"] <= 10.0).all()
-    assert low["damping"].is_monotonic_increasing and low["damping"].iloc[0] > 0
-    assert table.loc["noise 5 mm", "damping"] < 0.25 * low["damping"].iloc[0]  # chance correlation only
+    every = smoothing_table([find_clip("kick").load()])
+    assert sorted(set(every["fps"])) == [30.0, 120.0]
+    for fps in (30.0, 120.0):
+        table = every[every["fps"] == fps].set_index("prediction")
+        low = table.loc[["low-pass 10 Hz", "low-pass 6 Hz", "low-pass 3 Hz"]]
+        assert (low["pops_per_min"] == 0).all()
+        assert (low["jitter_vs_noise_pct"] <= 10.0).all()
+        assert low["damping"].is_monotonic_increasing and low["damping"].iloc[0] > 0
+        assert table.loc["noise 5 mm", "damping"] < 3.0  # chance correlation subtracted
+        late = table.loc["1-frame delay"]  # latency, and nothing else
+        assert late["lag_ms"] == pytest.approx(1000.0 / fps) and late["damping"] < 5.0 and late["pops_per_min"] == 0
+        assert late["jitter_vs_noise_pct"] <= 10.0
+        assert np.isnan(table.loc["0-5 cm ramp, 24 frames", "wobble_rms"])  # 24 frames cannot tell a ramp from wobble
+        assert table.loc["truth glitches repaired", "pops_per_min"] == 0

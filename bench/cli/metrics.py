@@ -31,6 +31,7 @@ def _print_smoothing(console, bvh_paths: list[str]) -> None:
     from ..metrics.selftest import SMOOTHING_CLIPS, SMOOTHING_METRICS, SMOOTHING_NOISE_M, smoothing_table
     from ..motion.bvh import read_bvh
     from ..motion.catalog import find_clip
+    from ..results import format_value
 
     motions = [find_clip(name).load() for name in SMOOTHING_CLIPS] + [read_bvh(p) for p in bvh_paths]
     with warnings.catch_warnings():
@@ -38,18 +39,24 @@ def _print_smoothing(console, bvh_paths: list[str]) -> None:
         table = smoothing_table(motions)
     units = {m.name: m.unit for m in REGISTRY.values()}
     out = Table(
-        title="over-filtering vs noise: the truth low-passed (2nd-order Butterworth, zero phase) and "
-        f"with {1000 * SMOOTHING_NOISE_M:g} mm white noise per axis"
+        title="over-filtering vs noise, latency, a short window, the truth's glitches: the truth low-passed "
+        f"(2nd-order Butterworth, zero phase), with {1000 * SMOOTHING_NOISE_M:g} mm white noise per axis, one "
+        "frame late, a slow ramp on 24 frames, and the clean truth against one with injected one-frame glitches, "
+        "at 30 and 120 fps (—: no value, the run is too short for the band)"
     )
     for col in ("clip", "fps", "prediction", *SMOOTHING_METRICS, "jitter_vs_noise_pct"):
         unit = units.get(col, "%" if col == "jitter_vs_noise_pct" else "")
-        out.add_column(f"{col} {unit}".strip(), justify="left" if col in ("clip", "prediction") else "right")
+        out.add_column(
+            f"{col} {unit}".strip(),
+            justify="left" if col in ("clip", "prediction") else "right",
+            no_wrap=col == "prediction",
+        )
     for r in table.itertuples(index=False):
         out.add_row(
             r.clip,
             f"{r.fps:g}",
             r.prediction,
-            *[f"{getattr(r, m):.3g}" for m in SMOOTHING_METRICS],
+            *[format_value(getattr(r, m)) for m in SMOOTHING_METRICS],
             f"{r.jitter_vs_noise_pct:.3g}",
         )
     console.print(out)

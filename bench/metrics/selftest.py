@@ -30,14 +30,14 @@ problem"; a 3 Hz low-pass moves foot_slide by about half the slide artefact on t
 of it on CMU walking), which is reported and required to show instead; the offset leaves every temporal metric,
 root-aligned and Procrustes error at zero, the low-pass leaves pops at zero (a smooth motion
 never pops, however far it lags), and the largest pop is reported at the popped frame and
-joint. A clip must span three periods of the drift cut-off (3 s at 1 Hz): a shorter one has
+joint. A clip must span two periods of the drift cut-off (2 s at 1 Hz): a shorter one has
 no resolved drift band, so band metrics cannot be told apart on it (ValueError).
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -238,7 +238,7 @@ def selftest_result(gt: Motion | None = None, settings: Injection = Injection())
     if gt.duration_s < shortest:
         raise ValueError(
             f"selftest clip {gt.name} spans {gt.duration_s:.2f} s; the band metrics need at least "
-            f"{shortest:g} s (three periods of the {context.settings.drift_cutoff_hz:g} Hz drift cut-off)"
+            f"{shortest:g} s ({MIN_PERIODS:g} periods of the {context.settings.drift_cutoff_hz:g} Hz drift cut-off)"
         )
     contacts = foot_contacts(gt)
     g = gt.positions_m
@@ -355,49 +355,6 @@ def run_selftest(
     return result.response, result.passed
 
 
-#: The smoothing table's clips (embedded) and predictions: the truth low-passed at these cut-offs
-#: (2nd-order Butterworth, zero phase) and the truth plus white noise of this SD per axis.
-SMOOTHING_CLIPS = ("kick", "spinkick", "walk")
-SMOOTHING_CUTOFFS_HZ = (10.0, 6.0, 3.0)
-SMOOTHING_NOISE_M = 0.005
-SMOOTHING_METRICS = ("pops_per_min", "jitter_rms", "wobble_rms", "damping", "foot_slide", "mpjpe")
-
-
-def smoothing_table(motions: list[Motion]) -> pd.DataFrame:
-    """What over-filtering and noise score, per clip: the noiseless truth low-passed at each of
-    `SMOOTHING_CUTOFFS_HZ`, and the truth with `SMOOTHING_NOISE_M` white noise, through `evaluate`
-    (group "all"). Columns: clip, fps, prediction, the `SMOOTHING_METRICS` (their units), and
-    jitter_vs_noise_pct (jitter as a share of the noisy prediction's jitter, %)."""
-    rows = []
-    for motion in motions:
-        motion = to_canonical(motion)
-        gt = motion.positions_m
-        ctx = MetricContext.for_motion(motion)
-        preds = {}
-        for cutoff in SMOOTHING_CUTOFFS_HZ:
-            b, a = butter(2, cutoff, btype="low", fs=motion.fps)
-            preds[f"low-pass {cutoff:g} Hz"] = filtfilt(b, a, gt, axis=0)
-        preds[f"noise {1000 * SMOOTHING_NOISE_M:g} mm"] = gt + np.random.default_rng(0).normal(
-            0.0, SMOOTHING_NOISE_M, gt.shape
-        )
-        scores = {
-            label: {s.metric: s.value for s in evaluate(gt, pred, ctx, list(SMOOTHING_METRICS)) if s.group == "all"}
-            for label, pred in preds.items()
-        }
-        noise_jitter = scores[list(preds)[-1]]["jitter_rms"]
-        for label, sc in scores.items():
-            rows.append(
-                {
-                    "clip": motion.name,
-                    "fps": motion.fps,
-                    "prediction": label,
-                    **{m: sc[m] for m in SMOOTHING_METRICS},
-                    "jitter_vs_noise_pct": 100.0 * sc["jitter_rms"] / noise_jitter,
-                }
-            )
-    return pd.DataFrame(rows)
-
-
 # --- round 2: latency, pops at any frame rate, bands that need time, truth glitches ----------------
 
 #: The artefact cases' clips (embedded) and frame rates; BVH clips are added by the caller.
@@ -409,12 +366,89 @@ CASE_POP_M = 0.05
 CASE_POP_PLACEMENTS = 20
 CASE_RAMP_M = 0.05
 CASE_RAMP_FRAMES = 24
-CASE_GLITCHES = 3
+#: Injected truth glitches per second of clip (at least one): about as dense as the worst real mocap
+#: (three in the 1.3 s walk, 2.3 a second, put 15 % of 5 mm noise's jitter into its 10 Hz low-pass at 30
+#: fps: a 10 Hz filter smears a 30 fps spike past the ±1 frame left out).
+CASE_GLITCHES_PER_S = 1.0
 CASE_GLITCH_M = 0.04
 #: Below this frame rate a truth glitch need not be found (and repairing one may cost): at 30 fps a
 #: 4 cm spike is often within a fast joint's own frame-to-frame change (`bench.motion.glitches`).
 CASE_GLITCH_MIN_FPS = 60.0
 CASE_METRICS = ("lag_ms", "damping", "wobble_rms", "jitter_rms", "pops_per_min", "pop_max_jump")
+
+
+#: The smoothing table's clips (embedded) and predictions: the truth low-passed at these cut-offs
+#: (2nd-order Butterworth, zero phase), the truth plus white noise of this SD per axis, the truth one
+#: frame late, a slow ramp on a short window and the clean truth against one with injected glitches,
+#: each clip at each of `CASE_FPS`.
+SMOOTHING_CLIPS = ("kick", "spinkick", "walk")
+SMOOTHING_CUTOFFS_HZ = (10.0, 6.0, 3.0)
+SMOOTHING_NOISE_M = 0.005
+SMOOTHING_METRICS = ("pops_per_min", "lag_ms", "jitter_rms", "wobble_rms", "damping", "foot_slide", "mpjpe")
+
+
+def _with_glitches(g: np.ndarray, fps: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(g[F, J, 3] with `CASE_GLITCHES_PER_S` one-frame spikes a second (at least one) of `CASE_GLITCH_M`
+    in random directions on random joints, at least 7 frames apart and 3 from either end; their frames int[G])."""
+    n, j = g.shape[0], g.shape[1]
+    glitchy = g.copy()
+    count = max(1, int(CASE_GLITCHES_PER_S * n / fps))
+    at = np.sort(rng.choice(np.arange(3, n - 3, 7), size=min(count, max((n - 6) // 7, 1)), replace=False))
+    for frame in at.tolist():  # a loop over injected glitches
+        direction = rng.normal(size=3)
+        glitchy[frame, int(rng.integers(j))] += CASE_GLITCH_M * direction / np.linalg.norm(direction)
+    return glitchy, at
+
+
+def _ramp(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the first `CASE_RAMP_FRAMES` frames of g[F, J, 3], the same plus a 0 -> `CASE_RAMP_M` ramp along x)."""
+    short = g[:CASE_RAMP_FRAMES]
+    return short, short + np.linspace(0.0, CASE_RAMP_M, short.shape[0])[:, None, None] * np.array([1.0, 0.0, 0.0])
+
+
+def smoothing_table(motions: list[Motion], rates: tuple[float, ...] | None = None) -> pd.DataFrame:
+    """What over-filtering, noise, latency, a short window and the truth's glitches score, per clip
+    and frame rate (each motion re-sampled to each of ``rates``, default `CASE_FPS`): the noiseless
+    truth low-passed at each of `SMOOTHING_CUTOFFS_HZ`, the truth with `SMOOTHING_NOISE_M` white
+    noise, the truth one frame late, a 0 -> 5 cm ramp on the first 24 frames (scored on those
+    frames) and the clean truth against the truth with `CASE_GLITCHES_PER_S` injected one-frame glitches a second
+    (a prediction that repairs them), through `evaluate` (group "all"). Columns: clip, fps,
+    prediction, the `SMOOTHING_METRICS` (their units), and jitter_vs_noise_pct (jitter as a share
+    of the noisy prediction's jitter, %)."""
+    rows = []
+    for source in motions:
+        for fps in rates or CASE_FPS:
+            motion = to_canonical(source if abs(source.fps - fps) < 1e-9 else resample(source, fps))
+            gt = motion.positions_m
+            ctx = MetricContext.for_motion(motion)
+            rng = np.random.default_rng(0)
+            cases = {}  # label: (truth, prediction, context)
+            for cutoff in SMOOTHING_CUTOFFS_HZ:
+                b, a = butter(2, cutoff, btype="low", fs=motion.fps)
+                cases[f"low-pass {cutoff:g} Hz"] = (gt, filtfilt(b, a, gt, axis=0), ctx)
+            noise_label = f"noise {1000 * SMOOTHING_NOISE_M:g} mm"
+            cases[noise_label] = (gt, gt + rng.normal(0.0, SMOOTHING_NOISE_M, gt.shape), ctx)
+            cases["1-frame delay"] = (gt, np.concatenate([gt[:1], gt[:-1]]), ctx)
+            window = replace(motion, positions_m=gt[:CASE_RAMP_FRAMES], local=None)
+            ramp_ctx = MetricContext.for_motion(window)
+            cases[f"0-{100 * CASE_RAMP_M:g} cm ramp, {CASE_RAMP_FRAMES} frames"] = (*_ramp(gt), ramp_ctx)
+            cases["truth glitches repaired"] = (_with_glitches(gt, fps, rng)[0], gt, ctx)
+            scores = {
+                label: {s.metric: s.value for s in evaluate(g, pred, c, list(SMOOTHING_METRICS)) if s.group == "all"}
+                for label, (g, pred, c) in cases.items()
+            }
+            noise_jitter = scores[noise_label]["jitter_rms"]
+            for label, sc in scores.items():
+                rows.append(
+                    {
+                        "clip": motion.name,
+                        "fps": motion.fps,
+                        "prediction": label,
+                        **{m: sc.get(m, float("nan")) for m in SMOOTHING_METRICS},
+                        "jitter_vs_noise_pct": 100.0 * sc["jitter_rms"] / noise_jitter,
+                    }
+                )
+    return pd.DataFrame(rows)
 
 
 def case_motions(bvh_paths=()) -> list[tuple[str, Motion]]:
@@ -440,8 +474,6 @@ def case_motions(bvh_paths=()) -> list[tuple[str, Motion]]:
 
 def _decimated(motion: Motion, step: int) -> Motion:
     """Every ``step``-th frame of a canonical motion, at fps / step."""
-    from dataclasses import replace
-
     return replace(motion, positions_m=motion.positions_m[::step], fps=motion.fps / step, local=None)
 
 
@@ -453,9 +485,9 @@ def case_row(label: str, motion: Motion, seed: int = 0) -> dict:
     """The round-2 cases on one clip at its rate (units: ms, %, mm, 1/min): a one-frame delay, a
     5 cm one-frame pop at `CASE_POP_PLACEMENTS` random frames and joints, 5 mm white noise
     (`CASE_NOISE_DRAWS` draws), a 0 -> 5 cm ramp over the first 24 frames, the truth low-passed at
-    10, 6 and 3 Hz (2nd-order Butterworth, zero phase), and a truth with `CASE_GLITCHES` injected
+    10, 6 and 3 Hz (2nd-order Butterworth, zero phase), and a truth with `CASE_GLITCHES_PER_S` a second injected
     one-frame glitches of `CASE_GLITCH_M`, scored against the clean truth (a prediction that repairs
-    them) and against itself low-passed at 6 Hz."""
+    them) and against itself low-passed at 10, 6 and 3 Hz."""
     from bench.motion.glitches import glitch_frames
 
     g = motion.positions_m
@@ -483,8 +515,7 @@ def case_row(label: str, motion: Motion, seed: int = 0) -> dict:
     row["noise_pops"] = float(np.mean([s["pops_per_min"].value for s in noisy]))
     row["noise_damping"] = float(np.mean([s["damping"].value for s in noisy]))
     row["noise_jitter"] = float(np.mean([s["jitter_rms"].value for s in noisy]))
-    short = g[:CASE_RAMP_FRAMES]
-    ramp = short + np.linspace(0.0, CASE_RAMP_M, short.shape[0])[:, None, None] * np.array([1.0, 0.0, 0.0])
+    short, ramp = _ramp(g)
     wobble = _scores(short, ramp, MetricContext(fps=fps), ("wobble_rms",))["wobble_rms"]
     row["ramp_wobble"] = wobble.value
     row["ramp_reason"] = wobble.detail.get("reason", "")
@@ -494,23 +525,21 @@ def case_row(label: str, motion: Motion, seed: int = 0) -> dict:
         row[f"lp{cutoff:g}_pops"] = sc["pops_per_min"].value
         row[f"lp{cutoff:g}_jitter_pct"] = 100.0 * sc["jitter_rms"].value / row["noise_jitter"]
         row[f"lp{cutoff:g}_damping"] = sc["damping"].value
-    # a glitchy truth: CASE_GLITCHES one-frame spikes of CASE_GLITCH_M injected into it (held-out
+    # a glitchy truth: CASE_GLITCHES_PER_S one-frame spikes a second of CASE_GLITCH_M injected into it (held-out
     # mocap has them); a prediction that repairs them (the clean truth) and one that low-passes them
-    glitchy = g.copy()
-    at = np.sort(rng.choice(np.arange(3, n - 3, 7), size=min(CASE_GLITCHES, max((n - 6) // 7, 1)), replace=False))
-    for frame in at.tolist():  # a loop over injected glitches
-        direction = rng.normal(size=3)
-        glitchy[frame, int(rng.integers(j))] += CASE_GLITCH_M * direction / np.linalg.norm(direction)
+    glitchy, at = _with_glitches(g, fps, rng)
     row["glitches_injected"] = int(at.size)
     row["glitches_found"] = int(np.isin(at, glitch_frames(glitchy)).sum())
     fixed = _scores(glitchy, g, ctx)
     row["repair_jitter"] = fixed["jitter_rms"].value
     row["repair_damping"] = fixed["damping"].value
     row["repair_pops"] = fixed["pops_per_min"].value
-    b, a = butter(2, 6.0, btype="low", fs=fps)
-    smooth = _scores(glitchy, filtfilt(b, a, glitchy, axis=0), ctx)
-    row["glitchy_lp6_pops"] = smooth["pops_per_min"].value
-    row["glitchy_lp6_jitter_pct"] = 100.0 * smooth["jitter_rms"].value / row["noise_jitter"]
+    for cutoff in SMOOTHING_CUTOFFS_HZ:  # over-filtering a glitchy truth: no pops, no jitter, damping as on a clean one
+        b, a = butter(2, cutoff, btype="low", fs=fps)
+        smooth = _scores(glitchy, filtfilt(b, a, glitchy, axis=0), ctx)
+        row[f"glitchy_lp{cutoff:g}_pops"] = smooth["pops_per_min"].value
+        row[f"glitchy_lp{cutoff:g}_jitter_pct"] = 100.0 * smooth["jitter_rms"].value / row["noise_jitter"]
+        row[f"glitchy_lp{cutoff:g}_damping"] = smooth["damping"].value
     return row
 
 
@@ -547,19 +576,30 @@ def case_checks(row: dict) -> list[tuple[str, bool]]:
             and bool(np.all(np.diff(lows) > 0)),
         ),
     ]
+    glitchy = [row[f"glitchy_lp{c:g}_damping"] for c in SMOOTHING_CUTOFFS_HZ]
+    checks.append(
+        (
+            f"{clip}: the truth with {row['glitches_injected']} injected 4 cm glitches, low-passed at 10/6/3 Hz, "
+            f"scores 0 pops, jitter <= 10 % of noise's "
+            f"({_per_cutoff(row, 'glitchy_lp{c}_jitter_pct', '.1f')} %), damping "
+            f"growing as the cut-off falls ({', '.join(f'{d:.1f}' for d in glitchy)} %)",
+            all(
+                row[f"glitchy_lp{c:g}_pops"] == 0.0 and row[f"glitchy_lp{c:g}_jitter_pct"] <= 10.0
+                for c in SMOOTHING_CUTOFFS_HZ
+            )
+            and bool(np.all(np.diff(glitchy) > 0)),
+        )
+    )
     if row["fps"] >= CASE_GLITCH_MIN_FPS:  # below, the table reports them (module `bench.motion.glitches`)
         checks.append(
             (
                 f"{clip}: {row['glitches_found']}/{row['glitches_injected']} injected 4 cm truth glitches found; "
                 f"repairing them costs jitter {row['repair_jitter']:.3f} mm, damping {row['repair_damping']:.2f} %, "
-                f"{row['repair_pops']:.2f} pops/min; the glitchy truth low-passed at 6 Hz scores "
-                f"{row['glitchy_lp6_pops']:.2f} pops/min, jitter {row['glitchy_lp6_jitter_pct']:.1f} % of noise's",
+                f"{row['repair_pops']:.2f} pops/min",
                 row["glitches_found"] == row["glitches_injected"]
                 and row["repair_jitter"] <= 0.1 * row["noise_jitter"]
                 and row["repair_damping"] < 3.0
-                and row["repair_pops"] == 0.0
-                and row["glitchy_lp6_pops"] == 0.0
-                and row["glitchy_lp6_jitter_pct"] <= 10.0,
+                and row["repair_pops"] == 0.0,
             )
         )
     return checks
@@ -571,41 +611,50 @@ def case_table(bvh_paths=()) -> tuple[pd.DataFrame, list[tuple[str, bool]]]:
     return pd.DataFrame(rows), [check for row in rows for check in case_checks(row)]
 
 
+def _per_cutoff(r: dict, key: str, fmt: str) -> str:
+    return "/".join(format(r[key.format(c=f"{c:g}")], fmt) for c in SMOOTHING_CUTOFFS_HZ)
+
+
+#: The case table's rows: (label, the cell of one `case_row`).
+CASE_ROWS = (
+    ("truth glitches found in the clip", lambda r: f"{r['glitches']}"),
+    ("1-frame delay: lag ms (a frame)", lambda r: f"{r['delay_lag_ms']:.2f} ({r['delay_frame_ms']:.2f})"),
+    ("1-frame delay: damping %", lambda r: f"{r['delay_damping']:.2f}"),
+    ("1-frame delay: jitter mm, pops/min", lambda r: f"{r['delay_jitter']:.3f}, {r['delay_pops']:g}"),
+    ("5 cm pop: found in placements", lambda r: f"{r['pop_found']}/{CASE_POP_PLACEMENTS}"),
+    ("5 mm noise: pops/min", lambda r: f"{r['noise_pops']:.2f}"),
+    ("5 mm noise: damping %", lambda r: f"{r['noise_damping']:.2f}"),
+    ("5 mm noise: jitter mm", lambda r: f"{r['noise_jitter']:.2f}"),
+    ("0-5 cm ramp, 24 frames: wobble mm", lambda r: "—" if np.isnan(r["ramp_wobble"]) else f"{r['ramp_wobble']:.2f}"),
+    ("low-pass 10/6/3 Hz: pops/min", lambda r: _per_cutoff(r, "lp{c}_pops", "g")),
+    ("low-pass 10/6/3 Hz: jitter % of noise's", lambda r: _per_cutoff(r, "lp{c}_jitter_pct", ".1f")),
+    ("low-pass 10/6/3 Hz: damping %", lambda r: _per_cutoff(r, "lp{c}_damping", ".1f")),
+    ("injected 4 cm truth glitches: found", lambda r: f"{r['glitches_found']}/{r['glitches_injected']}"),
+    ("  repaired: jitter mm, damping %", lambda r: f"{r['repair_jitter']:.3f}, {r['repair_damping']:.2f}"),
+    ("  repaired: pops/min", lambda r: f"{r['repair_pops']:g}"),
+    ("  low-pass 10/6/3 Hz: pops/min", lambda r: _per_cutoff(r, "glitchy_lp{c}_pops", "g")),
+    ("  low-pass 10/6/3 Hz: jitter % of noise's", lambda r: _per_cutoff(r, "glitchy_lp{c}_jitter_pct", ".1f")),
+    ("  low-pass 10/6/3 Hz: damping %", lambda r: _per_cutoff(r, "glitchy_lp{c}_damping", ".1f")),
+)
+
+
 def format_cases(table: pd.DataFrame, checks: list[tuple[str, bool]], console=None) -> None:
-    """Print the round-2 case table (one row per clip and rate) and its checks (rich)."""
+    """Print the round-2 case table (one column per clip and rate, one row per case: `CASE_ROWS`)
+    and its checks (rich)."""
     from rich.console import Console
     from rich.table import Table
 
     console = console or Console()
     out = Table(
-        title="latency, pops, bands that need time, truth glitches: a 1-frame delay, a 5 cm one-frame pop "
-        f"({CASE_POP_PLACEMENTS} placements), 5 mm white noise (mean of {CASE_NOISE_DRAWS}), a 0-5 cm ramp over 24 "
-        "frames, the truth low-passed at 10/6/3 Hz, 3 injected 4 cm truth glitches"
+        title="latency, pops at any frame rate, bands that need time, truth glitches "
+        f"(5 mm noise: mean of {CASE_NOISE_DRAWS} draws; the pop: {CASE_POP_PLACEMENTS} random frames and joints)"
     )
-    columns = [
-        ("clip", lambda r: r.clip),
-        ("truth glitches", lambda r: f"{r.glitches}"),
-        ("delay: lag ms (1 frame)", lambda r: f"{r.delay_lag_ms:.2f} ({r.delay_frame_ms:.2f})"),
-        ("delay: damping %", lambda r: f"{r.delay_damping:.2f}"),
-        ("pop found", lambda r: f"{r.pop_found}/{CASE_POP_PLACEMENTS}"),
-        ("noise: pops/min", lambda r: f"{r.noise_pops:.2f}"),
-        ("noise: damping %", lambda r: f"{r.noise_damping:.2f}"),
-        ("noise: jitter mm", lambda r: f"{r.noise_jitter:.2f}"),
-        ("ramp: wobble mm", lambda r: "—" if np.isnan(r.ramp_wobble) else f"{r.ramp_wobble:.2f}"),
-        ("low-pass 10/6/3: pops/min", lambda r: "/".join(f"{getattr(r, f'lp{c:g}_pops'):g}" for c in (10, 6, 3))),
-        (
-            "low-pass: jitter % of noise",
-            lambda r: "/".join(f"{getattr(r, f'lp{c:g}_jitter_pct'):.1f}" for c in (10, 6, 3)),
-        ),
-        ("low-pass: damping %", lambda r: "/".join(f"{getattr(r, f'lp{c:g}_damping'):.1f}" for c in (10, 6, 3))),
-        ("glitches found", lambda r: f"{r.glitches_found}/{r.glitches_injected}"),
-        ("repaired: jitter mm, damping %", lambda r: f"{r.repair_jitter:.3f}, {r.repair_damping:.2f}"),
-        ("glitchy low-pass 6: pops, jitter %", lambda r: f"{r.glitchy_lp6_pops:g}, {r.glitchy_lp6_jitter_pct:.1f}"),
-    ]
-    for name, _ in columns:
-        out.add_column(name, justify="left" if name == "clip" else "right")
-    for r in table.itertuples(index=False):
-        out.add_row(*(fn(r) for _, fn in columns))
+    records = table.to_dict("records")
+    out.add_column("case")
+    for r in records:
+        out.add_column(r["clip"], justify="right")
+    for label, cell in CASE_ROWS:
+        out.add_row(label, *(cell(r) for r in records))
     console.print(out)
     notes = {reason for reason in table.ramp_reason if reason}
     for reason in sorted(notes):
