@@ -115,8 +115,8 @@ COLUMN_NOTES = {
     "jitter_rms": "jitter: RMS of the high-band (> 6 Hz) motion the prediction adds beyond following the truth, mm",
     "wobble_rms": "wobble: RMS of the mid-band (1-6 Hz) motion the prediction adds beyond following the truth, mm",
     "damping": "damping (the seed's over-filtering): share of the truth's high-band motion the prediction lost, %",
-    "pops_per_min": "pops: isolated frames where a joint moves impossibly far (its step exceeds the truth's by "
-    "2 m/s x frame time), per minute",
+    "pops_per_min": "pops: isolated one-frame jumps of the error (prediction - truth) over 3 cm and 6x the local "
+    "spread of its steps, where the prediction itself jumps, per minute",
     "foot_slide": "horizontal speed of the predicted foot while the true foot is planted, mm/s",
     "wrong_fork_rate": "bones whose depth order relative to the camera is the wrong fork of the seed's ambiguity, %",
     "reprojection_error": "distance between the prediction's projection and the observations, px",
@@ -851,6 +851,16 @@ def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
         )
         for col in ("value", "ci_low", "ci_high", "replicate_sd")
     }
+    # a band column no method has a value in is left out (every valid run shorter than the band needs:
+    # wobble on the quick preset's windows, under 2 s; `bench.metrics.temporal.band_min_frames`)
+    from .metrics import REGISTRY
+
+    filled = [
+        m
+        for m in wanted
+        if REGISTRY.get(m) is None or REGISTRY[m].family != "bands" or tables["value"][m].notna().any()
+    ]
+    tables = {col: table[filled] for col, table in tables.items()}
     mean = tables["value"]
     # a method that answers too few frames ranks after every one that does the job (MIN_COVERAGE_PCT)
     covered = (mean["coverage"] >= MIN_COVERAGE_PCT) if "coverage" in mean.columns else mean.index.notna()

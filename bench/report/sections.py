@@ -253,7 +253,8 @@ def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=N
             "—",
             "no value: a band column needs a valid run of two periods of its band's lowest edge (wobble and drift "
             "2 s, jitter and damping a third of a second, and more frames than the filter's edge padding); each "
-            "score's detail gives the reason",
+            "score's detail gives the reason; a band column no method has a value in is left out (wobble on runs all "
+            "under 2 s, as the quick preset's windows)",
         )
     )
     tables = [t for track in TRACKS for t in track_tables(df, summary, track, higher)] + run_tables(df, detector)

@@ -23,7 +23,8 @@ BOARD_NOTE = (
     "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
     f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
     "of MPJPE; —: no value (a band column needs a valid run of two periods of its band's lowest edge: "
-    "wobble 2 s, jitter and damping a third of a second; each score's detail says why)"
+    "wobble 2 s, jitter and damping a third of a second; each score's detail says why; a band column no "
+    "method has a value in is left out)"
 )
 
 
