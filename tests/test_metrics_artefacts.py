@@ -384,6 +384,6 @@ def test_smoothing_table_over_filtering_never_pops_and_damps_more_as_the_cut_off
         assert table.loc["noise 5 mm", "damping"] < 3.0  # chance correlation subtracted
         late = table.loc["1-frame delay"]  # latency, and nothing else
         assert late["lag_ms"] == pytest.approx(1000.0 / fps) and late["damping"] < 5.0 and late["pops_per_min"] == 0
-        assert late["jitter_vs_noise_pct"] <= 10.0
+        assert late["jitter_vs_noise_pct"] <= 10.0 and late["foot_slide"] < 1.0
         assert np.isnan(table.loc["0-5 cm ramp, 24 frames", "wobble_rms"])  # 24 frames cannot tell a ramp from wobble
         assert table.loc["truth glitches repaired", "pops_per_min"] == 0

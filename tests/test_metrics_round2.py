@@ -41,6 +41,20 @@ def test_a_one_frame_delay_is_latency_not_damping(fps):
     assert scores(g, early, fps, ["lag_ms"])["lag_ms"].value == pytest.approx(-1000.0 / fps, rel=0.25)
 
 
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_a_late_foot_plants_late_and_does_not_slide(fps):
+    motion = clip("walk", fps)
+    g = motion.positions_m
+    ctx = MetricContext.for_motion(motion)
+    late = np.concatenate([g[:1], g[:-1]])
+    slide = {s.metric: s.value for s in evaluate(g, late, ctx, ["foot_slide"]) if s.group == "all"}["foot_slide"]
+    assert slide < 0.01  # mm/s: the feet's delay removed (without it, 67 mm/s at 30 fps)
+    sliding = late.copy()  # a real slide still counts
+    sliding[:, IX("left_ankle"), 0] += 0.3 * np.arange(len(g)) / fps
+    moved = {s.metric: s.value for s in evaluate(g, sliding, ctx, ["foot_slide"]) if s.group == "all"}["foot_slide"]
+    assert moved > 50.0
+
+
 def test_a_sub_frame_delay_is_found_to_a_fraction_of_a_frame():
     g = clip("spin", 60.0).positions_m
     x = np.ascontiguousarray(g.transpose(2, 1, 0)).reshape(-1, g.shape[0])

@@ -17,6 +17,10 @@ contact frames. Reported over the foot joints (group "all").
 - ``foot_slide_abs`` (mm/s): the absolute horizontal speed of the predicted foot on contact
   frames (same low-pass), the form used where there is no ground truth; a perfect method
   scores the ground truth's own value.
+- Both are taken after removing the feet's delay (`bench.metrics.temporal.lag_frames` of the foot
+  joints): the prediction is compared with the truth delayed by it, on the contact frames delayed
+  by it (whole frames). A late foot plants late, and does not slide (a prediction one frame behind
+  the 30 fps spinkick scored foot_slide 368 mm/s).
 - ``foot_slide_per_frame`` (mm/frame): the literature's form, the mean horizontal
   displacement ‖x_h[t+1] - x_h[t]‖ of the raw prediction between consecutive frames that
   are both contact frames (it depends on the frame rate and includes jitter).
@@ -52,14 +56,21 @@ def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
     (central differences, one-sided at each run's ends) in one vectorised pass."""
 
     def fn():
+        from .temporal import delayed_truth, lag_frames
+
         feet = foot_indices(ws)
         s = ws.settings
-        runs = [(a, b) for a, b in ws.runs() if b - a >= 2 and ws.ctx.contacts[a:b].any()]
+        tau, _ = lag_frames(ws, feet)
+        tau = float(tau) if np.isfinite(tau) else 0.0
+        contacts = _delayed_contacts(ws.ctx.contacts, int(round(tau)))
+        runs = [(a, b) for a, b in ws.runs() if b - a >= 2 and contacts[a:b].any()]
         if not runs:
             return {True: (0.0, 0), False: (0.0, 0)}
         frames = np.concatenate([np.arange(a, b) for a, b in runs])  # [N]
         lengths = np.array([b - a for a, b in runs])
         gt_c, pred_c = ws.valid_components()  # [3, J, n]
+        if tau != 0.0:
+            gt_c = delayed_truth(ws, tau)
         at = np.searchsorted(ws.valid_frames(), frames)  # the runs' frames in the valid numbering
         both = np.empty((2, len(HORIZONTAL), len(feet), len(frames)))  # [2 (relative, absolute), 2 (x, z), K, N]
         rows = np.ix_(HORIZONTAL, feet)
@@ -79,12 +90,24 @@ def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
         grad[:, last] = sm[:, last] - sm[:, last - 1]
         grad = grad.reshape(both.shape)
         speed = np.sqrt(grad[:, 0] * grad[:, 0] + grad[:, 1] * grad[:, 1]) * ws.fps  # [2, K, N]
-        contact = ws.ctx.contacts[frames].T  # [K, N]
+        contact = contacts[frames].T  # [K, N]
         totals = np.where(contact, speed, 0.0).sum(axis=(1, 2))
         count = int(contact.sum())
         return {True: (float(totals[0]), count), False: (float(totals[1]), count)}
 
     return ws.memo("slide_speeds", fn)[relative]
+
+
+def _delayed_contacts(contacts: np.ndarray, shift: int) -> np.ndarray:
+    """bool[F, K]: contacts[F, K] delayed by ``shift`` whole frames (c[t - shift]; none from before the clip)."""
+    if shift == 0:
+        return contacts
+    out = np.zeros_like(contacts)
+    if shift > 0:
+        out[shift:] = contacts[:-shift]
+    else:
+        out[:shift] = contacts[-shift:]
+    return out
 
 
 @register(
@@ -94,7 +117,7 @@ def _slide_speeds(ws: Workspace, relative: bool) -> tuple[float, int]:
     needs={"fps", "contacts"},
     groups=("all",),
     description="horizontal speed of the predicted ankles and toes relative to the ground truth's "
-    "on ground-truth contact frames (low-passed at 2 Hz), mm/s",
+    "on ground-truth contact frames (low-passed at 2 Hz), the feet's delay removed, mm/s",
 )
 def foot_slide(ws: Workspace, joints: np.ndarray) -> float:
     total, count = _slide_speeds(ws, relative=True)
