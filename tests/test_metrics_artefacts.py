@@ -224,7 +224,7 @@ def test_over_filtering_is_damping_and_noise_is_jitter_on_the_kick():
 
 
 def fast_truth(fps=30.0, seconds=3.0, speed_m_s=4.0):
-    """A still pose whose left ankle swings along x at up to `speed_m_s` (faster than the 2 m/s threshold)."""
+    """A still pose whose left ankle swings along x at up to `speed_m_s` (4 m/s: 13 cm a frame at 30 fps)."""
     n = int(fps * seconds)
     t = np.arange(n) / fps
     gt = still_pose(n)
