@@ -2,29 +2,37 @@
 
 One run's number is one draw (another CPU's rounding moves a chaotic monocular solver's MPJPE
 by several per cent), so the gate compares distributions, not values. The baseline
-(``reports/baseline.json``) holds, per (track, observer, method, metric, group), the mean over
-the run's main matrix (rows with ``sweep == ""``; the key's group is the table's
-``joint_group``), its 95 % bootstrap interval, the replicate spread ``sd`` (the replicate
-standard deviation pooled over cells, `bench.results`), the number of cells and replicates, the
-unit and direction, plus the tolerances, and the run it was made from: preset, config key and
-(format 3) the config itself, so that a run made with other settings is refused naming the
-settings that differ (``config.monocular: run has [...], baseline has [...]``). The file is
-schema-checked (`Baseline`): a missing, empty or mistyped field is an InputError naming it.
+(``reports/baseline.json``, format 4) holds, per (track, condition, method, metric, group) of
+the run's main matrix (rows with ``sweep == ""``; the condition is the observer and its
+settings, `bench.results.condition_key`; the group is the table's ``joint_group``): the mean
+over cells and its 95 % interval over cells, the replicate spread ``sd`` (pooled over cells),
+the number of cells and replicates, unit and direction, the metric's ``resolution`` on those
+cells (the smallest step between two of its values: a count per minute moves in steps), and
+**each cell's** replicate mean, SD and count; plus the tolerances and the run it was made from
+(preset, config key and config), so that a run made with other settings is refused naming the
+settings that differ (``config.monocular: run has [...], baseline has [...]``). The replicate
+seeds (``config.seeds``, and so their number) and the report's presentation (``config.report``)
+are not compared: a rerun with fresh seeds is the strongest evidence a user can bring, and the
+gate says which fields it ignored. The file is schema-checked (`Baseline`): a missing, empty or
+mistyped field is an InputError naming it.
 
 A key *regresses* when both hold:
 
-- the change is one the replicate spread does not explain: a one-sided Welch t-test of the two
-  means, whose standard error comes from the pooled replicate variances of the two runs over
-  the same cells (``SE² = sd_b²/n_b + sd_r²/n_r``, n = cells x replicates, Welch-Satterthwaite
-  degrees of freedom with cells x (replicates - 1) per side), at family-wise level ``alpha``
-  (default 0.05) Bonferroni-split over the baseline's keys; with no replicate spread on either
-  side (one replicate, or a deterministic value) any change past the floor counts;
-- the change exceeds the floor ``max(absolute by unit, relative x |baseline|)``: what is too
-  small to matter whatever its significance.
+- the change is one the replicate spread does not explain. Where the run has the baseline's
+  cells, the test is paired per cell: the mean over the common cells of (run cell mean -
+  baseline cell mean), whose variance comes from each cell's replicate variance pooled over
+  the two runs (``s_c^2 (1/n_b + 1/n_r)``, Student t with the pooled degrees of freedom, sum of
+  ``n_b + n_r - 2``); clip and rig differences, which are large, cancel, so a one-cell key is
+  tested against its own replicate spread. Where the cells differ, the two means are compared
+  unpaired (Welch, the pooled replicate variances). A cell SD below the metric's resolution
+  counts as the resolution (three equal pop counts do not make a deterministic value). One-
+  sided, at family-wise level ``alpha`` (default 0.05) Bonferroni-split over the baseline's keys;
+- the change exceeds the floor ``max(absolute by unit, relative x |baseline|)``, and, where the
+  baseline's SD is 0, one resolution step: what is too small to matter whatever its significance.
 
 It *improves* when it moves the good way by as much. Exit codes: 0 pass, 1 regression (or a
 method that now fails), 2 cannot compare (another preset or config, metrics missing, a
-baseline without replicates).
+baseline of another format or without replicates).
 
 Wiring it into a method author's CI::
 
@@ -40,6 +48,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -51,7 +60,17 @@ from pydantic import (
 
 from .config import validation_error
 from .errors import InputError, read_json_file
-from .results import SUMMARY_GROUPS, load_run, main_matrix, summarize
+from .results import (
+    CELL_COLUMNS,
+    SUMMARY_GROUPS,
+    SUMMARY_KEYS,
+    cell_means,
+    condition_key,
+    load_run,
+    main_matrix,
+    run_values,
+    summarize,
+)
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
 DEFAULT_ABS_TOL = {
@@ -70,21 +89,36 @@ DEFAULT_REL_TOL = 0.05
 #: Family-wise false-alarm level of the significance test (split over the keys).
 DEFAULT_ALPHA = 0.05
 GROUPS = SUMMARY_GROUPS
-#: Format 3 stores the run's config beside its key (a mismatch names the settings that differ);
-#: format 2 (the key only) is still read.
-BASELINE_FORMAT = 3
-READS_FORMATS = (2, 3)
+#: Format 4: keys per condition, each cell's replicate mean / SD / count, the metric's resolution
+#: (3 stored the run's config, 2 its key only; both pooled the observer's settings: not read).
+BASELINE_FORMAT = 4
+READS_FORMATS = (4,)
+#: Config fields a comparable run may differ in (the gate names them when they differ).
+IGNORED_CONFIG = ("seeds", "report")
 
 
 class _Record(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-class KeyStats(_Record):
-    """One baseline value: a (track, observer, method, metric, group) key's distribution."""
+class CellStats(_Record):
+    """One cell of a key: its replicates' seeds and values (the same order, seeds ascending)."""
 
-    value: float | None  # the mean over the run's matrix; None: no finite value
-    ci_low: float | None  # its 95 % bootstrap interval (None: one run)
+    seeds: list[int] = Field(min_length=1)
+    values: list[float] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _one_value_per_seed(self):
+        if len(self.seeds) != len(self.values):
+            raise ValueError(f"{len(self.seeds)} seeds but {len(self.values)} values")
+        return self
+
+
+class KeyStats(_Record):
+    """One baseline value: a (track, condition, method, metric, group) key's distribution."""
+
+    value: float | None  # the mean over cells of the cell means; None: no finite value
+    ci_low: float | None  # its 95 % interval over cells (None: fewer than 5 cells)
     ci_high: float | None
     sd: float | None  # replicate standard deviation pooled over cells
     n_runs: int = Field(ge=1)
@@ -92,6 +126,8 @@ class KeyStats(_Record):
     replicates: int = Field(ge=1)
     unit: str
     higher_is_better: bool
+    resolution: float = Field(ge=0)  # the smallest step between two values of the metric on these cells
+    cells: dict[str, CellStats] = Field(min_length=1)  # "clip / rig / cameras" -> its replicates' values
 
 
 class MetricTolerance(_Record):
@@ -109,25 +145,19 @@ class Tolerances(_Record):
 def _check_key(key: str) -> str:
     parts = key.split(" | ")
     if len(parts) != 5 or not all(parts):
-        raise ValueError("expected 'track | observer | method | metric | group'")
+        raise ValueError("expected 'track | condition | method | metric | group'")
     return key
 
 
 class Baseline(_Record):
     """reports/baseline.json: the run it was made from (preset, config and its key) and its values."""
 
-    format: Literal[2, 3]
+    format: Literal[4]
     preset: str
     config_key: str
-    config: dict[str, Any] | None = None  # format 3: the run's config (run.json's), to name what differs
+    config: dict[str, Any]  # the run's config (run.json's), to name what differs
     tolerances: Tolerances = Field(default_factory=Tolerances)
     values: dict[Annotated[str, AfterValidator(_check_key)], KeyStats] = Field(min_length=1)
-
-    @model_validator(mode="after")
-    def _config_from_format_3(self):
-        if self.format >= 3 and self.config is None:
-            raise ValueError("format 3 stores the run's config: 'config' is missing")
-        return self
 
 
 def parse_baseline(doc, path: str | Path | None = None) -> Baseline:
@@ -141,8 +171,9 @@ def parse_baseline(doc, path: str | Path | None = None) -> Baseline:
         raise InputError(
             path,
             "format",
-            f"baseline format {doc.get('format')!r}, this gate reads formats "
-            f"{', '.join(map(str, READS_FORMATS))}; rewrite it with --update from a run with replicates",
+            f"baseline format {doc.get('format')!r}, this gate reads format "
+            f"{', '.join(map(str, READS_FORMATS))} (keys per condition, per-cell replicates); rewrite it with "
+            "--update from a run with replicates",
         )
     if not doc.get("values"):
         raise InputError(
@@ -163,7 +194,7 @@ def load_baseline(path: str | Path) -> dict:
 
 
 def _key(row) -> str:
-    return f"{row['track']} | {row['observer']} | {row['method']} | {row['metric']} | {row['joint_group']}"
+    return f"{row['track']} | {condition_key(row)} | {row['method']} | {row['metric']} | {row['joint_group']}"
 
 
 def _finite_or_none(value) -> float | None:
@@ -171,25 +202,67 @@ def _finite_or_none(value) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _stats(row) -> dict:
-    return {
-        "value": _finite_or_none(row["value"]),
-        "ci_low": _finite_or_none(row["ci_low"]),
-        "ci_high": _finite_or_none(row["ci_high"]),
-        "sd": _finite_or_none(row["within_sd"]),
-        "n_runs": int(row["n_runs"]),
-        "n_cells": int(row["n_cells"]),
-        "replicates": int(row["replicates"]),
-        "unit": row["unit"],
-        "higher_is_better": bool(row["higher_is_better"]),
-    }
+def _cell_id(row) -> str:
+    return " / ".join(str(row[c]) for c in CELL_COLUMNS)
+
+
+def resolutions(df, groups=GROUPS) -> dict:
+    """(metric, joint_group, clip_name) -> the smallest positive step between two distinct values
+    of the metric on that clip, over every run of the main matrix (a count per minute moves in
+    steps of one count; a continuous metric's step is tiny). Steps below 1e-9 of the values'
+    scale are rounding, not steps."""
+    values = run_values(df, groups)
+    out = {}
+    for key, v in values.groupby(["metric", "joint_group", "clip_name"], sort=False)["value"]:
+        u = np.unique(v.to_numpy(float))
+        steps = np.diff(u)
+        steps = steps[steps > 1e-9 * max(float(np.abs(u).max()), 1e-300)]
+        out[key] = float(steps.min()) if steps.size else 0.0
+    return out
+
+
+def key_table(df) -> dict:
+    """Per key (`_key`): the summary's stats, the key's cells (`CellStats` as dicts: each
+    replicate's seed and value) and its metric's resolution on those cells (the coarsest step
+    among them)."""
+    cells = cell_means(df, GROUPS)
+    summary = summarize(df, GROUPS, cells=cells)
+    steps = resolutions(df)
+    runs = run_values(df, GROUPS).sort_values("seed", kind="stable")
+    per_key: dict = {}
+    for group, rows in runs.groupby(SUMMARY_KEYS + CELL_COLUMNS, sort=False, dropna=False):
+        row = dict(zip(SUMMARY_KEYS + CELL_COLUMNS, group))
+        per_key.setdefault(_key(row), {})[_cell_id(row)] = (
+            row["clip_name"],
+            {"seeds": [int(x) for x in rows["seed"]], "values": [float(x) for x in rows["value"]]},
+        )
+    out = {}
+    for _, r in summary.iterrows():
+        key = _key(r)
+        mine = per_key.get(key, {})
+        out[key] = {
+            "value": _finite_or_none(r["value"]),
+            "ci_low": _finite_or_none(r["ci_low"]),
+            "ci_high": _finite_or_none(r["ci_high"]),
+            "sd": _finite_or_none(r["within_sd"]),
+            "n_runs": int(r["n_runs"]),
+            "n_cells": int(r["n_cells"]),
+            "replicates": int(r["replicates"]),
+            "unit": r["unit"],
+            "higher_is_better": bool(r["higher_is_better"]),
+            "resolution": max(
+                (steps.get((r["metric"], r["joint_group"], clip), 0.0) for clip, _ in mine.values()), default=0.0
+            ),
+            "cells": {cell: stats for cell, (_, stats) in sorted(mine.items())},
+        }
+    return out
 
 
 def baseline_from_run(run_dir: str | Path) -> dict:
     """A baseline document from a run folder (its cells must have replicates)."""
     df, info = load_run(run_dir)
-    summary = summarize(df, GROUPS)
-    if summary.empty or int(summary["replicates"].max()) < 2:
+    values = key_table(df)
+    if not values or max(v["replicates"] for v in values.values()) < 2:
         raise InputError(
             run_dir,
             None,
@@ -207,7 +280,7 @@ def baseline_from_run(run_dir: str | Path) -> dict:
             "per_metric": {},
             "alpha": DEFAULT_ALPHA,
         },
-        "values": {_key(r): _stats(r) for _, r in summary.iterrows()},
+        "values": values,
     }
 
 
@@ -232,20 +305,32 @@ def config_differences(run: dict, baseline: dict, prefix: str = "config") -> lis
     return out
 
 
+def _compared(config: dict) -> dict:
+    return {k: v for k, v in config.items() if k not in IGNORED_CONFIG}
+
+
+def ignored_differences(info, baseline: Baseline) -> list[str]:
+    """The config fields the gate does not compare (`IGNORED_CONFIG`) where run and baseline
+    differ: ``config.seeds: run has [3, 4, 5], baseline has [0, 1, 2]``."""
+    run = info.config.model_dump(mode="json")
+    return config_differences(
+        {k: run.get(k, "(not set)") for k in IGNORED_CONFIG},
+        {k: baseline.config.get(k, "(not set)") for k in IGNORED_CONFIG},
+    )
+
+
 def mismatch(info, baseline: Baseline) -> str:
-    """Why the run cannot be compared with the baseline ("" when it can): what differs."""
+    """Why the run cannot be compared with the baseline ("" when it can): what differs, apart
+    from the fields a rerun may change (`IGNORED_CONFIG`)."""
     if baseline.preset == info.preset and baseline.config_key == info.config_key:
+        return ""
+    diffs = config_differences(_compared(info.config.model_dump(mode="json")), _compared(baseline.config))
+    if baseline.preset == info.preset and not diffs:
         return ""
     head = (
         f"different benchmark: baseline is preset {baseline.preset!r} (config {baseline.config_key}), run is "
         f"{info.preset!r} (config {info.config_key})"
     )
-    if baseline.config is None:
-        return (
-            f"{head}; the baseline (format {baseline.format}) stores only the config key, not which settings "
-            "differ (rewrite it with --update)"
-        )
-    diffs = config_differences(info.config.model_dump(mode="json"), baseline.config)
     if not diffs:
         return f"{head}; the settings are equal, only their keys differ (computed by another mocapbench version?)"
     return f"{head}: " + "; ".join(diffs)
@@ -259,13 +344,28 @@ def _floor(baseline: Baseline, metric: str, unit: str, value: float) -> float:
     return max(absolute, relative * abs(value))
 
 
+def _floor(baseline: Baseline, metric: str, stats: dict) -> float:
+    tol = baseline.tolerances
+    per = tol.per_metric.get(metric, MetricTolerance())
+    absolute = per.absolute if per.absolute is not None else tol.absolute_by_unit.get(stats["unit"], 0.0)
+    relative = per.relative if per.relative is not None else tol.relative
+    step = stats["resolution"] if not stats.get("sd") else 0.0  # SD 0: at least one step of the metric
+    return max(absolute, relative * abs(stats["value"]), step)
+
+
 def worse_p_value(worse: float, base: dict, now: dict) -> float:
     """One-sided p-value of a change ``worse`` (> 0: in the bad direction) of the mean under the
-    hypothesis that both runs draw from one distribution (Welch, pooled replicate variances)."""
+    hypothesis that both runs draw from one distribution. Paired per cell where the two share
+    cells (`paired_test`), else Welch on the pooled replicate variances."""
+    common = sorted(set(base.get("cells") or {}) & set(now.get("cells") or {}))
+    if common:
+        return paired_test(base, now, common)[1] if worse == abs(worse) else 1.0
     from scipy.stats import t as student_t
 
+    step = base.get("resolution", 0.0)
+
     def side(stats):  # (variance of the mean, degrees of freedom of that variance)
-        sd = stats.get("sd") or 0.0
+        sd = max(stats.get("sd") or 0.0, step)
         n = max(stats["n_runs"], 1)
         return sd * sd / n, max(stats["n_cells"] * (stats["replicates"] - 1), 0)
 
@@ -276,17 +376,73 @@ def worse_p_value(worse: float, base: dict, now: dict) -> float:
     return float(student_t.sf(worse / math.sqrt(v_b + v_n), max(dof, 1.0)))
 
 
+def paired_test(base: dict, now: dict, common: list[str]) -> tuple[float, float]:
+    """(mean change, one-sided p-value that the run is worse) over the cells both have.
+
+    The change is the mean over the cells of the per-cell change of the replicate mean. Where a
+    cell's replicates share seeds with the baseline's (a rerun of the same configuration, on
+    another machine or with another version of a method), the change is measured per seed: the
+    same seed gives the same observations, so what the observer's draw moves cancels, and the
+    variance is that of the per-seed changes (pooled over the cells, n - 1 degrees of freedom
+    per cell). Otherwise (fresh seeds) the variance is each cell's replicate variance pooled over
+    the two runs (n_b + n_r - 2 degrees of freedom per cell); and with two cells or more, where
+    the spread of the per-cell changes across the cells is larger, that spread (C - 1 degrees of
+    freedom): three replicates that all land in one mode of a chaotic solver do not show its
+    other mode, and a change in one cell that the others do not share is no regression. An SD
+    below the metric's resolution counts as the resolution. Student t (normal without degrees
+    of freedom)."""
+    from scipy.stats import norm
+    from scipy.stats import t as student_t
+
+    step2 = base.get("resolution", 0.0) ** 2
+    per_cell, var_terms, dof = [], [], []
+    paired_seeds = True
+    for cell in common:
+        b, r = base["cells"][cell], now["cells"][cell]
+        b_vals = dict(zip(b["seeds"], b["values"]))
+        r_vals = dict(zip(r["seeds"], r["values"]))
+        shared = sorted(set(b_vals) & set(r_vals))
+        if len(shared) >= 2:
+            d = np.array([r_vals[k] - b_vals[k] for k in shared])
+            per_cell.append(float(d.mean()))
+            var_terms.append((max(float(d.var(ddof=1)), step2), len(shared), 1.0 / len(shared)))
+            dof.append(len(shared) - 1)
+            continue
+        paired_seeds = False
+        bv, rv = np.asarray(b["values"], float), np.asarray(r["values"], float)
+        per_cell.append(float(rv.mean() - bv.mean()))
+        n_dof = len(bv) + len(rv) - 2
+        ss = float(((bv - bv.mean()) ** 2).sum() + ((rv - rv.mean()) ** 2).sum())
+        pooled = max(ss / n_dof if n_dof > 0 else 0.0, step2)
+        var_terms.append((pooled, None, 1.0 / len(bv) + 1.0 / len(rv)))
+        dof.append(n_dof)
+    per_cell_arr = np.asarray(per_cell)
+    change = float(per_cell_arr.mean())
+    var = sum(v * w for v, _, w in var_terms) / len(common) ** 2
+    total = float(sum(dof))
+    if not paired_seeds and len(common) >= 2:
+        across = float(np.var(per_cell_arr, ddof=1)) / len(common)
+        if across > var:
+            var, total = across, float(len(common) - 1)
+    worse = -change if base["higher_is_better"] else change
+    if var == 0.0:
+        return change, 0.0 if worse > 0 else 1.0
+    t = worse / math.sqrt(var)
+    return change, float(student_t.sf(t, total) if total > 0 else norm.sf(t))
+
+
 def compare(
     run_dir: str | Path, baseline: dict | Baseline, path: str | Path | None = None
 ) -> tuple[int, list[dict], str]:
     """(exit code, rows of what changed, reason when the code is 2). `baseline`: a baseline
-    document (checked here; `path` names it in errors) or a `Baseline`."""
+    document (checked here; `path` names it in errors) or a `Baseline`. The rows of what changed
+    are followed by none for the ignored config fields: `ignored_differences` names those."""
     baseline = parse_baseline(baseline, path)
     df, info = load_run(run_dir)
     reason = mismatch(info, baseline)
     if reason:
         return 2, [], f"{path}: {reason}" if path is not None else reason
-    current = {_key(r): _stats(r) for _, r in summarize(df, GROUPS).iterrows()}
+    current = key_table(df)
     df = main_matrix(df)  # the gate reads the main matrix only (sweep "")
     failed_methods = set(df.loc[df["status"] == "failed", "method"])
     alpha = baseline.tolerances.alpha / max(len(baseline.values), 1)
@@ -323,11 +479,22 @@ def compare(
                 }
             )
             continue
-        delta = value - base["value"]
+        common = sorted(set(base["cells"]) & set(now["cells"]))
+        if common:
+            delta, p_worse = paired_test(base, now, common)
+            how = f"paired over {len(common)} cells"
+        else:
+            delta = value - base["value"]
+            p_worse = None
+            how = "unpaired"
         worse = -delta if base["higher_is_better"] else delta
-        floor = _floor(baseline, metric, base["unit"], base["value"])
-        p = worse_p_value(abs(worse), base, now)
-        if abs(worse) > floor and p < alpha:
+        floor = _floor(baseline, metric, base)
+        if p_worse is None:
+            p = worse_p_value(abs(worse), {**base, "cells": {}}, {**now, "cells": {}})
+        else:  # the p-value of the side the change went: "better" is "worse" with the direction flipped
+            flipped = {**base, "higher_is_better": not base["higher_is_better"]}
+            p = p_worse if worse > 0 else paired_test(flipped, now, common)[1]
+        if abs(worse) > floor * (1 + 1e-9) and p < alpha:
             change = "regressed" if worse > 0 else "improved"
             rows.append(
                 {
@@ -337,7 +504,7 @@ def compare(
                     "unit": base["unit"],
                     "change": change,
                     "why": f"{'worse' if worse > 0 else 'better'} by {abs(delta):.4g} > floor {floor:.4g}, "
-                    f"p = {p:.2g} < {alpha:.2g}",
+                    f"p = {p:.2g} < {alpha:.2g} ({how})",
                 }
             )
     if missing:

@@ -79,11 +79,15 @@ RESULT_COLUMNS = [
 #: What identifies one method run (a cell and a replicate seed) and one cell.
 RUN_KEYS = ["track", "clip_name", "rig", "cameras", "observer", *SETTING_COLUMNS, *SWEEP_COLUMNS, "method", "seed"]
 CELL_KEYS = [k for k in RUN_KEYS if k != "seed"]
-#: What tells the cells of one summary key apart (clip, rig, cameras, observer settings, sweep).
-_CELL_WITHIN_KEY = [k for k in CELL_KEYS if k not in ("track", "observer", "method")]
 SORT_KEYS = [*RUN_KEYS, "metric", "joint_group"]
-#: A summary key: one value of the board per (track, observer, method, metric, joint group).
-SUMMARY_KEYS = ["track", "observer", "method", "metric", "joint_group"]
+#: A condition: the observer and its settings (an oracle level of the preset, or a frame observer,
+#: which names the performer it films). Summaries, boards, pairwise comparisons and gate keys are
+#: per condition: a design factor is never averaged as if it were noise.
+CONDITION_COLUMNS = ["observer", *SETTING_COLUMNS]
+#: What tells the cells of one condition apart: the unit the intervals resample.
+CELL_COLUMNS = ["clip_name", "rig", "cameras"]
+#: A summary key: one value per (track, condition, method, metric, joint group).
+SUMMARY_KEYS = ["track", *CONDITION_COLUMNS, "method", "metric", "joint_group"]
 TRACKS = ("monocular", "multi-view")
 #: The metric boards rank by (group "all"); lower is better.
 PRIMARY_METRIC = "mpjpe"
@@ -167,21 +171,11 @@ DETECTOR_COLUMNS = [
     "value",
     "unit",
 ]
-#: The oracle setting the detector is compared with: the seed's 1-pixel boxes, no noise.
-REFERENCE_ORACLE = {"box_px": 1.0, "noise_px": 0.0}
 
 
 def main_matrix(df):
     """The rows of the preset's main matrix (``sweep == ""``): what boards, summaries and the gate read."""
     return df[df["sweep"] == ""] if "sweep" in df.columns else df
-
-
-def reference_oracle(df):
-    """The rows of the reference oracle: observer "oracle", 1-px boxes, no noise, main matrix."""
-    mask = (df["observer"] == "oracle") & (df["sweep"] == "")
-    for col, value in REFERENCE_ORACLE.items():
-        mask &= df[col] == value
-    return df[mask]
 
 
 def observer_label(row) -> str:
@@ -344,13 +338,18 @@ SUMMARY_GROUPS = ("all", "torso", "legs", "arms")
 
 
 def write_summary(df, run_dir: Path):
-    """summary.csv / summary.parquet: `summarize` of the table over every joint group (mean,
-    95 % interval, replicate spread per key), atomically. Returns the summary."""
-    summary = summarize(df, SUMMARY_GROUPS)
-    with atomic_path(run_dir / "summary.parquet") as tmp:
-        summary.to_parquet(tmp, index=False)
-    with atomic_path(run_dir / "summary.csv") as tmp:
-        summary.to_csv(tmp, index=False)
+    """summary.csv / summary.parquet (`summarize` over every joint group: per condition, the mean
+    over cells, its interval over cells, the replicate spread and the ranks) and pairwise.csv /
+    pairwise.parquet (`pairwise`: every pair of methods on their common cells), atomically.
+    Returns the summary."""
+    cells = cell_means(df, SUMMARY_GROUPS)
+    pairs = pairwise(df, SUMMARY_GROUPS, cells=cells)
+    summary = summarize(df, SUMMARY_GROUPS, pairs=pairs, cells=cells)
+    for name, table in (("summary", summary), ("pairwise", pairs)):
+        with atomic_path(run_dir / f"{name}.parquet") as tmp:
+            table.to_parquet(tmp, index=False)
+        with atomic_path(run_dir / f"{name}.csv") as tmp:
+            table.to_csv(tmp, index=False)
     return summary
 
 
@@ -736,32 +735,117 @@ def key_means(values, keys: list[str]):
     return out
 
 
-def summarize(df, groups: tuple[str, ...] = ("all",)):
-    """Per (track, observer, method, metric, joint_group) of the main matrix: mean, 95 % interval
-    and replicate spread of the successful runs, with unit and direction; plus each method's
-    failed-run share. A cell is one (clip, rig, cameras, observer settings); its replicates differ
-    in the seed only.
+#: Fewer cells than this: no interval and no paired test worth printing (the per-cell values are shown).
+MIN_CELLS = 5
+#: Level of the paired tests (after Holm's correction over a family's pairs) that ranks read.
+RANK_ALPHA = 0.05
+#: Largest number of cells whose sign-flip test enumerates every sign pattern (2^n); above it,
+#: `SIGN_FLIPS` random patterns from a fixed seed.
+EXACT_SIGN_FLIP_CELLS = 12
+SIGN_FLIPS = 4096
 
-    Returns a DataFrame with columns track, observer, method, metric, joint_group, value (mean),
-    ci_low, ci_high, within_sd, replicate_sd, n_runs, n_cells, replicates, unit,
-    higher_is_better (see the module docstring)."""
+
+def condition_key(row) -> str:
+    """The condition (observer and its settings) of a row as one text, for keys that must be
+    exact: ``oracle box_px=1 noise_px=0`` (+ ``dropout=``, calibration errors where set),
+    ``markers`` for a frame observer. Settings printed with repr-exact ``%g`` of 12 digits."""
+
+    def get(name):
+        value = getattr(row, name, None) if hasattr(row, "_fields") else row.get(name)
+        return float(value) if value is not None else float("nan")
+
+    parts = [str(getattr(row, "observer", None) if hasattr(row, "_fields") else row.get("observer"))]
+    for k, name in enumerate(SETTING_COLUMNS):
+        value = get(name)
+        if np.isfinite(value) and (k < 2 or value != 0):  # box and noise always, the others where set
+            parts.append(f"{name}={value:.12g}")
+    return " ".join(parts)
+
+
+def condition_of(row) -> dict:
+    """A row's condition as a mapping of `CONDITION_COLUMNS` (settings as floats, NaN kept)."""
+    get = (lambda n: getattr(row, n)) if hasattr(row, "_fields") else (lambda n: row[n])
+    return {"observer": str(get("observer")), **{c: float(get(c)) for c in SETTING_COLUMNS}}
+
+
+def condition_mask(df, condition: dict) -> np.ndarray:
+    """bool[rows]: the rows of `df` in `condition` (a mapping of some `CONDITION_COLUMNS`; NaN
+    matches NaN)."""
+    mask = np.ones(len(df), dtype=bool)
+    for col, want in condition.items():
+        have = df[col].to_numpy()
+        if col == "observer":
+            mask &= have == want
+        elif isinstance(want, float) and np.isnan(want):
+            mask &= np.isnan(have.astype(float))
+        else:
+            mask &= np.isclose(have.astype(float), float(want), rtol=0, atol=1e-12)
+    return mask
+
+
+def cell_means(df, groups: tuple[str, ...] = ("all",)):
+    """One row per cell x metric x joint group of the main matrix: the mean over the cell's
+    successful replicates (``value``), their SD (``sd``, NaN with one) and count (``n``), unit
+    and direction. Columns `SUMMARY_KEYS` + `CELL_COLUMNS` + value, sd, n, unit, higher_is_better."""
     values = run_values(df, groups)
-    out = key_means(values, SUMMARY_KEYS)
     cells = (
-        values.groupby(SUMMARY_KEYS + _CELL_WITHIN_KEY, sort=True, dropna=False)["value"]  # cells of a key
-        .agg(var="var", sd="std", count="size")
+        values.groupby(SUMMARY_KEYS + CELL_COLUMNS, sort=True, dropna=False)
+        .agg(
+            value=("value", "mean"),
+            sd=("value", "std"),
+            n=("value", "size"),
+            unit=("unit", "first"),
+            higher_is_better=("higher_is_better", "first"),
+        )
         .reset_index()
     )
-    spread = cells.groupby(SUMMARY_KEYS, sort=True).agg(
+    cells["n"] = cells["n"].astype("int64")
+    return cells
+
+
+def _cell_intervals(samples: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """`bootstrap_intervals` of each sample of cell values; NaN for a sample of fewer than
+    `MIN_CELLS` cells (too few cells for an interval)."""
+    low, high = np.full(len(samples), np.nan), np.full(len(samples), np.nan)
+    enough = np.flatnonzero([len(s) >= MIN_CELLS for s in samples])
+    if len(enough):
+        low[enough], high[enough] = bootstrap_intervals([samples[k] for k in enough])
+    return low, high
+
+
+def summarize(df, groups: tuple[str, ...] = ("all",), pairs=None, cells=None):
+    """Per (track, condition, method, metric, joint_group) of the main matrix, a condition being
+    the observer and its settings (`CONDITION_COLUMNS`): the mean over its cells (clip x rig x
+    cameras) of the cell means over replicates, the 95 % interval of that mean from a
+    percentile bootstrap over the cells (NaN below `MIN_CELLS` cells), the replicate spread
+    (stability), and the ranks the paired comparisons allow (`pairwise`, `pairwise_ranks`;
+    `pairs`, `cells`: those tables of `df` when already computed). Plus each method's failed-run
+    share.
+
+    Returns a DataFrame with columns `SUMMARY_KEYS`, value (mean of cell means), ci_low,
+    ci_high, within_sd, replicate_sd, n_runs, n_cells, replicates, rank_best, rank_worst, unit,
+    higher_is_better (see the module docstring)."""
+    if cells is None:
+        cells = cell_means(df, groups)
+    keyed = cells.assign(var=np.square(cells["sd"])).groupby(SUMMARY_KEYS, sort=True, dropna=False)
+    out = keyed.agg(
+        value=("value", "mean"),
         within_var=("var", "mean"),
         replicate_sd=("sd", "median"),
-        n_cells=("count", "size"),
-        replicates=("count", "max"),
-    )
-    out = out.merge(spread.reset_index(), on=SUMMARY_KEYS, how="left")
+        n_runs=("n", "sum"),
+        n_cells=("n", "size"),
+        replicates=("n", "max"),
+        unit=("unit", "first"),
+        higher_is_better=("higher_is_better", "first"),
+    ).reset_index()
+    out["ci_low"], out["ci_high"] = _cell_intervals([g.to_numpy(float) for _, g in keyed["value"]])
     out["within_sd"] = np.sqrt(out.pop("within_var"))
-    out["n_cells"] = out["n_cells"].astype("int64")
-    out["replicates"] = out["replicates"].astype("int64")
+    for col in ("n_runs", "n_cells", "replicates"):
+        out[col] = out[col].astype("int64")
+    if pairs is None:
+        pairs = pairwise(df, groups, cells=cells)
+    ranks = pairwise_ranks(out, pairs)
+    out = out.merge(ranks, on=SUMMARY_KEYS, how="left")
     return out[
         SUMMARY_KEYS
         + [
@@ -773,47 +857,216 @@ def summarize(df, groups: tuple[str, ...] = ("all",)):
             "n_runs",
             "n_cells",
             "replicates",
+            "rank_best",
+            "rank_worst",
             "unit",
             "higher_is_better",
         ]
     ].reset_index(drop=True)
 
 
-def rank_ranges(
-    mean: np.ndarray, low: np.ndarray, high: np.ndarray, higher_is_better: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """(best rank, worst rank) int[N] of N methods from their means and intervals.
+def sign_flip_p_values(samples: list[np.ndarray]) -> np.ndarray:
+    """float[K]: the two-sided sign-flip permutation p-value of the mean of each sample of
+    paired differences (H0: each difference is as likely positive as negative). Every sign
+    pattern for up to `EXACT_SIGN_FLIP_CELLS` values (so n = 12 differences of one sign give
+    2 / 4096), else `SIGN_FLIPS` patterns drawn from a fixed seed with the observed one among
+    them. All-zero differences give 1; an empty sample NaN. Samples of one size are tested
+    together (one matrix product)."""
+    p = np.full(len(samples), np.nan)
+    sizes = np.array([len(s) for s in samples])
+    for n in np.unique(sizes[sizes >= 1]):
+        members = np.flatnonzero(sizes == n)
+        data = np.stack([samples[k] for k in members])  # [G, n]
+        if n <= EXACT_SIGN_FLIP_CELLS:
+            signs = 1.0 - 2.0 * ((np.arange(2**n)[:, None] >> np.arange(n)) & 1)  # [2^n, n], row 0 all +1
+        else:
+            rng = np.random.default_rng([BOOTSTRAP_SEED, int(n)])
+            signs = np.vstack([np.ones(n), rng.choice([-1.0, 1.0], size=(SIGN_FLIPS - 1, n))])
+        observed = np.abs(data.sum(axis=1))  # [G]
+        tol = 1e-9 * np.abs(data).sum(axis=1)
+        batch = max(1, 2**22 // len(signs))
+        for lo in range(0, len(members), batch):
+            flipped = np.abs(data[lo : lo + batch] @ signs.T)  # [g, S]
+            p[members[lo : lo + batch]] = (flipped >= (observed[lo : lo + batch] - tol[lo : lo + batch])[:, None]).mean(
+                axis=1
+            )
+        p[members[np.all(data == 0, axis=1)]] = 1.0
+    return p
 
-    A method's best rank is 1 + the number of methods whose interval lies entirely on the
-    better side of its own; its worst rank is N - the number entirely on the worse side.
-    Without an interval (one run) the mean stands for it; a method without a value ranks
-    after every method with one."""
-    sign = -1.0 if higher_is_better else 1.0
-    mean, low, high = (sign * np.asarray(a, float) for a in (mean, low, high))
-    if higher_is_better:
-        low, high = high, low
-    low = np.where(np.isfinite(low), low, mean)
-    high = np.where(np.isfinite(high), high, mean)
-    low, high = np.where(np.isfinite(mean), low, np.inf), np.where(np.isfinite(mean), high, np.inf)
-    better = high[None, :] < low[:, None]  # [i, j]: j is entirely better than i
-    worse = low[None, :] > high[:, None]
-    n = len(mean)
-    return 1 + better.sum(axis=1), n - worse.sum(axis=1)
+
+def holm(p: np.ndarray, family: np.ndarray | None = None) -> np.ndarray:
+    """Holm's step-down correction of p-values float[m], within each family (int[m] labels;
+    default: one family). NaN stays NaN and is not counted."""
+    import pandas as pd
+
+    p = np.asarray(p, float)
+    family = np.zeros(len(p), int) if family is None else np.asarray(family)
+    out = np.full(p.shape, np.nan)
+    finite = np.flatnonzero(np.isfinite(p))
+    if not len(finite):
+        return out
+    order = finite[np.lexsort((p[finite], family[finite]))]  # by family, then p
+    fam, pf = family[order], p[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(fam)) + 1]
+    sizes = np.diff(np.r_[starts, len(fam)])
+    rank = np.arange(len(fam)) - np.repeat(starts, sizes)  # 0 for a family's smallest p
+    scaled = np.minimum(1.0, (np.repeat(sizes, sizes) - rank) * pf)
+    out[order] = pd.Series(scaled).groupby(fam).cummax().to_numpy()  # step-down: never below an earlier one
+    return out
+
+
+#: What one family of paired comparisons shares (its methods are compared on its cells).
+FAMILY_KEYS = [k for k in SUMMARY_KEYS if k != "method"]
+#: Columns of pairwise.parquet / pairwise.csv, in order.
+PAIRWISE_COLUMNS = [
+    "track",
+    *CONDITION_COLUMNS,
+    "metric",
+    "joint_group",
+    "method_a",
+    "method_b",
+    "mean_diff",
+    "ci_low",
+    "ci_high",
+    "wins_a",
+    "wins_b",
+    "n_cells",
+    "p_value",
+    "p_holm",
+]
+
+
+def pairwise(df, groups: tuple[str, ...] = ("all",), cells=None):
+    """Every pair of methods compared on the cells both have, per (track, condition, metric,
+    joint_group) of the main matrix: per-cell differences a - b of the cell means, their mean
+    (``mean_diff``, in the metric's unit) and its 95 % percentile-bootstrap interval over the
+    cells (NaN below `MIN_CELLS`), the cells each method is better in (``wins_a``, ``wins_b``,
+    by the metric's direction), ``n_cells``, the two-sided sign-flip permutation p-value over
+    the cells (``p_value``, `sign_flip_p_values`) and that p Holm-corrected over the family's
+    pairs (``p_holm``). One row per pair with common cells (method_a < method_b by name);
+    columns `PAIRWISE_COLUMNS`. `cells`: `cell_means` of `df` when already computed."""
+    import pandas as pd
+
+    if cells is None:
+        cells = cell_means(df, groups)
+    cells = cells.loc[np.isfinite(cells["value"]), FAMILY_KEYS + CELL_COLUMNS + ["method", "value", "higher_is_better"]]
+    both = cells.merge(cells.drop(columns="higher_is_better"), on=FAMILY_KEYS + CELL_COLUMNS, suffixes=("_a", "_b"))
+    both = both[both["method_a"] < both["method_b"]]
+    if both.empty:
+        return pd.DataFrame(columns=PAIRWISE_COLUMNS)
+    d = both["value_a"].to_numpy(float) - both["value_b"].to_numpy(float)
+    better = np.where(both["higher_is_better"].to_numpy(bool), -d, d)  # < 0: a is better
+    both = both.assign(d=d, win_a=better < 0, win_b=better > 0)
+    keyed = both.groupby(FAMILY_KEYS + ["method_a", "method_b"], sort=True, dropna=False)
+    out = keyed.agg(
+        mean_diff=("d", "mean"), wins_a=("win_a", "sum"), wins_b=("win_b", "sum"), n_cells=("d", "size")
+    ).reset_index()
+    group = keyed.ngroup().to_numpy()  # the rows' group numbers, in `out`'s order
+    order = np.argsort(group, kind="stable")
+    diffs = np.split(d[order], np.cumsum(np.bincount(group, minlength=len(out)))[:-1])
+    out["ci_low"], out["ci_high"] = _cell_intervals(diffs)
+    out["p_value"] = sign_flip_p_values(diffs)
+    family = out.groupby(FAMILY_KEYS, sort=False, dropna=False).ngroup().to_numpy()
+    out["p_holm"] = holm(out["p_value"].to_numpy(), family)
+    for col in ("wins_a", "wins_b", "n_cells"):
+        out[col] = out[col].astype("int64")
+    return out[PAIRWISE_COLUMNS].reset_index(drop=True)
+
+
+def pairwise_ranks(summary, pairs, alpha: float = RANK_ALPHA):
+    """rank_best / rank_worst per row of `summary` (`SUMMARY_KEYS` + the two rank columns): in
+    each (track, condition, metric, joint_group) family, a method ranks above another when the
+    Holm-corrected paired test over their common cells (`pairwise`) says it is better at level
+    `alpha` (better: the larger share of cells won, and the mean difference on its side); a
+    method's best rank is 1 + the number of methods significantly better than it, its worst N -
+    the number significantly worse, so methods the tests cannot tell apart share a range. A
+    method whose coverage is below `MIN_COVERAGE_PCT` ranks after every method that answers
+    more (the tiers are ranked apart)."""
+    keys = ["track", *CONDITION_COLUMNS, "method"]
+    cov = summary.loc[(summary["metric"] == "coverage") & (summary["joint_group"] == "all"), keys + ["value"]]
+    ranked = summary[SUMMARY_KEYS].merge(cov.rename(columns={"value": "_coverage"}), on=keys, how="left")
+    ranked["_short"] = ranked["_coverage"].to_numpy(float) < MIN_COVERAGE_PCT  # NaN coverage: not short
+    family = ranked.groupby(FAMILY_KEYS, sort=False, dropna=False)
+    ranked["_tier_size"] = ranked.groupby([*FAMILY_KEYS, "_short"], sort=False, dropna=False)["method"].transform(
+        "size"
+    )
+    ranked["_offset"] = np.where(ranked["_short"], family["_short"].transform(lambda s: int((~s).sum())), 0)
+    sig = pairs[np.isfinite(pairs["p_holm"].to_numpy(float)) & (pairs["p_holm"].to_numpy(float) < alpha)]
+    hib = sig.merge(
+        summary[[*FAMILY_KEYS, "higher_is_better"]].drop_duplicates(FAMILY_KEYS), on=FAMILY_KEYS, how="left"
+    )
+    good = np.where(hib["higher_is_better"].to_numpy(bool), hib["mean_diff"], -hib["mean_diff"]) > 0
+    a_wins = (hib["wins_a"].to_numpy() > hib["wins_b"].to_numpy()) & good
+    b_wins = (hib["wins_b"].to_numpy() > hib["wins_a"].to_numpy()) & ~good
+    winner = np.where(a_wins, hib["method_a"], np.where(b_wins, hib["method_b"], None))
+    loser = np.where(a_wins, hib["method_b"], np.where(b_wins, hib["method_a"], None))
+    decided = hib.assign(winner=winner, loser=loser)[a_wins | b_wins]
+    tiers = ranked[[*FAMILY_KEYS, "method", "_short"]]
+    for side in ("winner", "loser"):
+        decided = decided.merge(
+            tiers.rename(columns={"method": side, "_short": f"_short_{side}"}), on=[*FAMILY_KEYS, side], how="left"
+        )
+    decided = decided[decided["_short_winner"] == decided["_short_loser"]]  # tiers are ranked apart
+    above = decided.groupby([*FAMILY_KEYS, "loser"], dropna=False).size().rename("_above")
+    below = decided.groupby([*FAMILY_KEYS, "winner"], dropna=False).size().rename("_below")
+    ranked = ranked.merge(
+        above.rename_axis([*FAMILY_KEYS, "method"]).reset_index(),
+        on=keys[:-1] + ["metric", "joint_group", "method"],
+        how="left",
+    )
+    ranked = ranked.merge(
+        below.rename_axis([*FAMILY_KEYS, "method"]).reset_index(),
+        on=keys[:-1] + ["metric", "joint_group", "method"],
+        how="left",
+    )
+    above_n = ranked["_above"].fillna(0).to_numpy(int)
+    below_n = ranked["_below"].fillna(0).to_numpy(int)
+    ranked["rank_best"] = (ranked["_offset"].to_numpy(int) + 1 + above_n).astype("int64")
+    ranked["rank_worst"] = (ranked["_offset"].to_numpy(int) + ranked["_tier_size"].to_numpy(int) - below_n).astype(
+        "int64"
+    )
+    return ranked[SUMMARY_KEYS + ["rank_best", "rank_worst"]]
+
+
+def condition_label(row) -> str:
+    """A display name of a row's condition: the oracle's settings (``box 1px, noise 0px``,
+    `observer_label`) or the frame observer's name (``markers``)."""
+    observer = row.observer if hasattr(row, "_fields") else row["observer"]
+    return observer_label(row) if observer == "oracle" else str(observer)
+
+
+def reference_condition(config) -> dict:
+    """The condition a board's headline table shows (`CONDITION_COLUMNS` -> value): the preset's
+    ``[report] reference`` (run.json's ``config.report.reference``; settings it does not name
+    are the first observer level's), else the first observer level of the preset."""
+    extra = getattr(config, "model_extra", None) or {}
+    report = extra.get("report") if isinstance(extra, dict) else None
+    ref = dict((report or {}).get("reference") or {})
+    observer = ref.pop("observer", "oracle")
+    if observer == "oracle":
+        first = config.observers[0] if config.observers else {}
+        base = {c: float(first.get(c, 0.0)) for c in SETTING_COLUMNS}
+    else:
+        base = settings_of(None)
+    return {"observer": observer, **base, **{k: float(v) for k, v in ref.items()}}
 
 
 @dataclass(frozen=True)
 class Board:
-    """One track's leaderboard for one observer: methods (rows, best mean primary metric first)
-    x `COMPACT_COLUMNS` metrics, each a mean with its interval; rank ranges; stability."""
+    """One track's leaderboard for one condition: methods (rows, best rank first) x
+    `COMPACT_COLUMNS` metrics, each the mean over cells with its interval over cells; ranks
+    from the paired comparisons; stability; the primary metric's per-cell values."""
 
     track: str
-    observer: str
+    condition: dict  # `CONDITION_COLUMNS` -> value
     mean: object  # DataFrame [methods, metrics]
-    low: object  # DataFrame, lower end of the 95 % interval
+    low: object  # DataFrame, lower end of the 95 % interval over cells (NaN: too few cells)
     high: object  # DataFrame, upper end
     rank_best: object  # Series of int
     rank_worst: object  # Series of int
     stability_mm: object  # Series: median over cells of the replicate SD of MPJPE, mm
+    n_cells: object  # Series of int: cells behind each method's primary metric
+    cell_values: dict  # method -> float[cells]: its primary metric per cell
 
     @property
     def empty(self) -> bool:
@@ -823,69 +1076,126 @@ class Board:
     def methods(self) -> list[str]:
         return list(self.mean.index)
 
+    @property
+    def too_few_cells(self) -> bool:
+        """Whether some method's primary metric rests on fewer than `MIN_CELLS` cells."""
+        return bool((self.n_cells.fillna(0) < MIN_CELLS).any())
+
+    @property
+    def label(self) -> str:
+        return condition_label(self.condition)
+
     def rank_label(self, method: str) -> str:
         best, worst = int(self.rank_best[method]), int(self.rank_worst[method])
         return f"{best}" if best == worst else f"{best}–{worst}"
 
     def cell(self, method: str, metric: str) -> str:
-        """``mean [low, high]`` for the primary metric, ``mean ±half-width`` for the others."""
-        return format_interval(
-            self.mean.at[method, metric],
-            self.low.at[method, metric],
-            self.high.at[method, metric],
-            bracket=metric == PRIMARY_METRIC,
-        )
+        """``mean [low, high]`` for the primary metric, ``mean ±half-width`` for the others; with
+        too few cells for an interval the primary metric lists its per-cell values."""
+        mean, low, high = self.mean.at[method, metric], self.low.at[method, metric], self.high.at[method, metric]
+        if metric == PRIMARY_METRIC and not np.isfinite(low) and len(self.cell_values.get(method, ())):
+            per_cell = ", ".join(format_value(v) for v in self.cell_values[method])
+            return f"{format_value(mean)} (cells: {per_cell})"
+        return format_interval(mean, low, high, bracket=metric == PRIMARY_METRIC)
 
 
-def leaderboard(summary, track: str, observer: str = "oracle") -> Board:
-    """The board of one track and observer from `summarize`'s table (group "all"). Methods whose
-    mean coverage is below `MIN_COVERAGE_PCT` rank after all the others (failed frames are held
-    and scored, but giving up must never be a way up the board)."""
+def leaderboard(summary, track: str, condition: dict | None = None, cells=None) -> Board:
+    """The board of one track and condition (`CONDITION_COLUMNS` -> value; default: the
+    summary's first oracle condition) from `summarize`'s table (group "all"). Ranks are the
+    summary's (`pairwise_ranks`); a method without a primary-metric value ranks last. `cells`
+    (`cell_means`) gives the per-cell values printed where there are too few cells."""
     import pandas as pd
 
-    sub = summary[(summary["track"] == track) & (summary["observer"] == observer) & (summary["joint_group"] == "all")]
+    sub = summary[(summary["track"] == track) & (summary["joint_group"] == "all")]
+    if condition is None:
+        oracle = sub[sub["observer"] == "oracle"]
+        condition = condition_of(oracle.iloc[0]) if len(oracle) else {"observer": "oracle"}
+    sub = sub[condition_mask(sub, condition)]
+    if len(sub):  # a condition given by some of its settings: the rows' own
+        condition = condition_of(sub.iloc[0])
     wanted = [m for m, _ in COMPACT_COLUMNS if m in set(sub["metric"])]
     tables = {
         col: sub.pivot_table(index="method", columns="metric", values=col, aggfunc="first", dropna=False).reindex(
             columns=wanted
         )
-        for col in ("value", "ci_low", "ci_high", "replicate_sd")
+        for col in ("value", "ci_low", "ci_high", "replicate_sd", "rank_best", "rank_worst", "n_cells")
     }
     mean = tables["value"]
-    # a method that answers too few frames ranks after every one that does the job (MIN_COVERAGE_PCT)
-    covered = (mean["coverage"] >= MIN_COVERAGE_PCT) if "coverage" in mean.columns else mean.index.notna()
     if PRIMARY_METRIC in mean.columns:
-        mean = (
-            mean.assign(_short=~covered)
-            .sort_values(["_short", PRIMARY_METRIC], na_position="last", kind="stable")
-            .drop(columns="_short")
-        )
+        ranks = tables["rank_best"][PRIMARY_METRIC].fillna(len(mean) + 1)
+        mean = mean.assign(_rank=ranks).sort_values(["_rank", PRIMARY_METRIC], na_position="last", kind="stable")
+        mean = mean.drop(columns="_rank")
     order = mean.index
-    covered = pd.Series(covered, index=tables["value"].index).reindex(order).to_numpy(bool)
     low, high = tables["ci_low"].reindex(order), tables["ci_high"].reindex(order)
     if PRIMARY_METRIC in mean.columns and len(order):
-        best, worst = np.zeros(len(order), int), np.zeros(len(order), int)
-        for group, offset in ((covered, 0), (~covered, int(covered.sum()))):
-            b, w = rank_ranges(
-                mean[PRIMARY_METRIC].to_numpy()[group],
-                low[PRIMARY_METRIC].to_numpy()[group],
-                high[PRIMARY_METRIC].to_numpy()[group],
-            )
-            best[group], worst[group] = b + offset, w + offset
+        best = tables["rank_best"][PRIMARY_METRIC].reindex(order).fillna(len(order)).astype(int)
+        worst = tables["rank_worst"][PRIMARY_METRIC].reindex(order).fillna(len(order)).astype(int)
         stability = tables["replicate_sd"].reindex(order)[PRIMARY_METRIC]
+        n_cells = tables["n_cells"].reindex(order)[PRIMARY_METRIC]
     else:
-        best = worst = np.arange(1, len(order) + 1)
+        best = worst = pd.Series(np.arange(1, len(order) + 1), index=order)
         stability = pd.Series(np.nan, index=order, dtype=float)
+        n_cells = pd.Series(0, index=order)
+    values: dict = {}
+    if cells is not None and len(order):
+        mine = cells[
+            (cells["track"] == track)
+            & (cells["metric"] == PRIMARY_METRIC)
+            & (cells["joint_group"] == "all")
+            & condition_mask(cells, condition)
+        ]
+        values = {m: g["value"].to_numpy(float) for m, g in mine.groupby("method")}
     return Board(
         track=track,
-        observer=observer,
+        condition=dict(condition),
         mean=mean,
         low=low,
         high=high,
-        rank_best=pd.Series(best, index=order),
-        rank_worst=pd.Series(worst, index=order),
+        rank_best=best,
+        rank_worst=worst,
         stability_mm=stability,
+        n_cells=n_cells,
+        cell_values=values,
     )
+
+
+def conditions(summary, track: str) -> list[dict]:
+    """The conditions of a track in `summary`, oracle levels first (by their settings), then the
+    frame observers by name."""
+    sub = summary[summary["track"] == track].drop_duplicates(CONDITION_COLUMNS)
+    sub = sub.assign(_frame=sub["observer"] != "oracle").sort_values(
+        ["_frame", "observer", *SETTING_COLUMNS], kind="stable"
+    )
+    return [condition_of(r) for _, r in sub.iterrows()]
+
+
+def condition_matrix(summary, cells, track: str, reference: dict, metric: str = PRIMARY_METRIC):
+    """Methods x conditions of one track for `metric` (joint group "all"): each the same number
+    as that condition's board (the mean over its cells of the cell means; columns by
+    `condition_label`), and for a condition on other cells than the reference's (a frame
+    observer's rendered cells) a column ``<label> - reference, same cells``: the mean per-cell
+    difference from the reference condition on the cells both have. Empty without rows."""
+    import pandas as pd
+
+    sub = summary[(summary["track"] == track) & (summary["metric"] == metric) & (summary["joint_group"] == "all")]
+    if sub.empty:
+        return pd.DataFrame()
+    mine_all = cells[(cells["track"] == track) & (cells["metric"] == metric) & (cells["joint_group"] == "all")]
+    ref_cells = mine_all[condition_mask(mine_all, reference)]
+    columns = {}
+    for cond in conditions(sub, track):
+        label = condition_label(cond)
+        columns[label] = sub[condition_mask(sub, cond)].set_index("method")["value"]
+        mine = mine_all[condition_mask(mine_all, cond)]
+        shared = mine.merge(ref_cells, on=["method", *CELL_COLUMNS], suffixes=("", "_ref"))
+        if condition_mask(pd.DataFrame([cond]), reference)[0] or len(shared) == len(ref_cells) == len(mine):
+            continue  # the reference itself, or a condition on the reference's own cells
+        columns[f"{label} - reference, same cells"] = (
+            shared.assign(d=shared["value"] - shared["value_ref"]).groupby("method")["d"].mean()
+        )
+    table = pd.DataFrame(columns)
+    first = condition_label(reference)
+    return table.sort_values(first if first in table.columns else table.columns[0], na_position="last")
 
 
 def format_value(value: float) -> str:
@@ -904,26 +1214,6 @@ def format_interval(mean: float, low: float, high: float, bracket: bool = False)
     if bracket:
         return f"{format_value(mean)} [{format_value(low)}, {format_value(high)}]"
     return f"{format_value(mean)} ±{format_value((high - low) / 2)}"
-
-
-def observer_comparison(df, track: str, metric: str = PRIMARY_METRIC):
-    """Methods x observers for `metric` (joint group "all"): the mean over the runs on the (clip,
-    rig) pairs the frame observers (the marker detector, a markerless pose detector, ...) saw, one
-    column per observer; the ``oracle`` column is the seed's 1-px boxes without noise
-    (`reference_oracle`) on those same pairs. The main matrix only; empty without frame observers."""
-    import pandas as pd
-
-    df = main_matrix(df)
-    ok = df[(df["track"] == track) & (df["metric"] == metric) & (df["joint_group"] == "all") & (df["status"] == "ok")]
-    framed = ok[ok["observer"] != "oracle"]
-    if framed.empty:
-        return pd.DataFrame()
-    ok = ok.merge(framed[["clip_name", "rig"]].drop_duplicates(), on=["clip_name", "rig"])
-    columns = {"oracle": reference_oracle(ok).groupby("method")["value"].mean()}
-    for observer in sorted(set(framed["observer"])):
-        columns[observer] = ok[ok["observer"] == observer].groupby("method")["value"].mean()
-    table = pd.DataFrame(columns)
-    return table.sort_values(table.columns[-1], na_position="last")
 
 
 def detector_quality(detector):

@@ -87,23 +87,25 @@ class FrameZeroOnly(_Mono):
 
 
 class NoisyDLT(Reconstructor):
-    """`dlt` made 3 cm noisier (every joint, seeded by the task): a small real regression for the
-    gate tests. Methods run sealed in their own process, so a regression has to be code the worker
-    imports, not a monkeypatch in the test's process."""
+    """`dlt` made `sigma_m` noisier (Gaussian noise of that SD, m, on every coordinate of every
+    joint, seeded by the task; default 3 cm): a small real regression for the gate tests
+    (``methods_for_tests:NoisyDLT(0.005)`` is 5 mm). Methods run sealed in their own process, so a
+    regression has to be code the worker imports, not a monkeypatch in the test's process."""
 
     name = "dlt"
     version = "1"
 
-    def __init__(self):
+    def __init__(self, sigma_m: float = 0.03):
         from reconstructors.dlt import DLT
 
         self._dlt = DLT()
+        self.sigma_m = float(sigma_m)
         self.requirements = self._dlt.requirements
         self.version = self._dlt.version
 
     def reconstruct(self, task):
         pred = self._dlt.reconstruct(task)
-        noise = np.random.default_rng(task.seed).normal(0.0, 0.03, pred.positions_m.shape)
+        noise = np.random.default_rng(task.seed).normal(0.0, self.sigma_m, pred.positions_m.shape)
         return Prediction(pred.positions_m + noise, pred.info)
 
 

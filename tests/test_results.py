@@ -10,7 +10,6 @@ from bench.results import (
     bootstrap_intervals,
     format_interval,
     leaderboard,
-    rank_ranges,
     results_frame,
     summarize,
 )
@@ -34,20 +33,6 @@ def test_bootstrap_interval_of_a_constant_is_the_value_and_one_value_has_none():
     lo, hi = bootstrap_intervals([np.full(6, 3.5), np.array([2.0])])
     assert (lo[0], hi[0]) == (3.5, 3.5)
     assert np.isnan(lo[1]) and np.isnan(hi[1])
-
-
-def test_rank_ranges_share_ranks_where_intervals_overlap():
-    mean = np.array([10.0, 11.0, 30.0, np.nan])
-    low = np.array([8.0, 9.0, 28.0, np.nan])
-    high = np.array([12.0, 13.0, 32.0, np.nan])
-    best, worst = rank_ranges(mean, low, high)
-    assert list(best) == [1, 1, 3, 4] and list(worst) == [2, 2, 3, 4]
-    # the same when higher is better, mirrored
-    best, worst = rank_ranges(-mean, -high, -low, higher_is_better=True)
-    assert list(best) == [1, 1, 3, 4] and list(worst) == [2, 2, 3, 4]
-    # without intervals (one run each) the means decide
-    best, worst = rank_ranges(np.array([2.0, 1.0]), np.full(2, np.nan), np.full(2, np.nan))
-    assert list(best) == [2, 1] and list(worst) == [2, 1]
 
 
 def _rows(
@@ -103,26 +88,27 @@ def test_summary_mean_interval_and_replicate_spread_by_hand():
     assert list(df.columns) == RESULT_COLUMNS
     s = summarize(df).set_index(["method", "metric"])
     row = s.loc[("m", "mpjpe")]
-    assert row["value"] == pytest.approx(15.0)
+    assert row["value"] == pytest.approx(15.0)  # the mean of the cell means
     assert row["n_runs"] == 6 and row["n_cells"] == 2 and row["replicates"] == 3
     assert row["within_sd"] == pytest.approx(np.sqrt((1.0 + 9.0) / 2))  # pooled replicate variance
     assert row["replicate_sd"] == pytest.approx(2.0)  # median of the cells' SDs 1 and 3
-    assert row["ci_low"] < 15.0 < row["ci_high"]
+    assert np.isnan(row["ci_low"]) and np.isnan(row["ci_high"])  # 2 cells: too few for an interval
     assert s.loc[("m", "runs_failed"), "value"] == 0.0
     assert s.loc[("bad", "runs_failed"), "value"] == 100.0
 
 
-def test_board_ranks_by_interval_and_shows_stability():
+def test_board_ranks_by_paired_tests_and_shows_stability():
     rng = np.random.default_rng(0)
-    noisy = {c: list(100 + rng.normal(0, 30, 3)) for c in ("walk", "kick", "run")}
-    close = {c: list(np.array(v) + 1.0) for c, v in noisy.items()}  # within the noise of "noisy"
-    far = {c: [10.0, 10.1, 9.9] for c in ("walk", "kick", "run")}
+    clips = [f"c{k}" for k in range(8)]
+    noisy = {c: list(100 + rng.normal(0, 30) + rng.normal(0, 1, 3)) for c in clips}
+    close = {c: list(np.array(v) + rng.normal(0, 3)) for c, v in noisy.items()}  # no consistent difference
+    far = {c: [10.0, 10.1, 9.9] for c in clips}
     df = results_frame(_rows("noisy", noisy) + _rows("close", close) + _rows("far", far))
     board = leaderboard(summarize(df), "monocular")
-    assert board.methods[0] == "far" and board.rank_label("far") == "1"
+    assert board.methods[0] == "far" and board.rank_label("far") == "1"  # better in all 8 cells
     assert board.rank_label("noisy") == board.rank_label("close") == "2–3"
     assert board.stability_mm["far"] == pytest.approx(0.1)
-    assert board.stability_mm["noisy"] > 5.0
+    assert board.stability_mm["noisy"] > 0.5
     cell = board.cell("far", "mpjpe")
     assert cell.startswith("10 [") and cell.endswith("]")
 
@@ -147,17 +133,18 @@ def test_welch_p_value_reads_the_replicate_spread():
     )
 
 
-def test_a_summary_reads_the_main_matrix_only_and_cells_are_the_numeric_settings():
+def test_a_summary_reads_the_main_matrix_only_and_a_condition_is_the_numeric_settings():
     df = results_frame(
         _rows("m", {"walk": [1.0, 2.0]})
         + _rows("m", {"walk": [5.0, 7.0]}, noise_px=1.0)
         + _rows("m", {"walk": [90.0, 99.0]}, sweep="box", sweep_value=8.0, box_px=8.0)  # a sweep's rows
         + _rows("m", {"walk": [3.0, 3.0]}, observer="markers", box_px=float("nan"), noise_px=float("nan"))
     )
-    s = summarize(df).set_index(["observer", "metric"])
-    oracle = s.loc[("oracle", "mpjpe")]
-    assert oracle["value"] == pytest.approx(15.0 / 4) and oracle["n_cells"] == 2 and oracle["replicates"] == 2
-    assert s.loc[("markers", "mpjpe"), "n_cells"] == 1  # NaN settings still make a cell
+    s = summarize(df)
+    s = s[s.metric == "mpjpe"].set_index(["observer", "noise_px"])
+    assert s.loc[("oracle", 0.0), "value"] == pytest.approx(1.5) and s.loc[("oracle", 1.0), "value"] == 6.0
+    assert (s["n_cells"] == 1).all() and s.loc[("oracle", 0.0), "replicates"] == 2
+    assert s.xs("markers")["value"].tolist() == [3.0]  # NaN settings still make a condition
     assert isinstance(s, pd.DataFrame) and "joint_group" in s.columns and "group" not in s.columns
 
 
@@ -180,24 +167,39 @@ def test_observer_labels_are_built_from_the_numbers():
     assert observer_label({"box_px": float("nan"), "noise_px": float("nan")}) == "detector"
 
 
-def test_the_board_picks_the_reference_observer_by_its_columns():
-    from bench.results import observer_comparison, reference_oracle
+def test_a_method_has_one_number_per_condition_on_every_table():
+    from bench.results import cell_means, condition_matrix, reference_condition
 
     df = results_frame(
-        _rows("m", {"walk": [10.0, 10.0]})  # the reference: oracle, box 1 px, noise 0 px, main matrix
-        + _rows("m", {"walk": [50.0, 50.0]}, noise_px=1.0)
-        + _rows("m", {"walk": [70.0, 70.0]}, box_px=4.0)
+        _rows("m", {"walk": [10.0, 10.0], "kick": [20.0, 20.0]})  # the reference: box 1 px, noise 0 px
+        + _rows("m", {"walk": [50.0, 50.0], "kick": [60.0, 60.0]}, noise_px=1.0)
         + _rows("m", {"walk": [99.0, 99.0]}, sweep="noise", sweep_value=0.0)  # same settings, but a sweep's
         + _rows("m", {"walk": [30.0, 30.0]}, observer="markers", box_px=float("nan"), noise_px=float("nan"))
         + _rows("m", {"walk": [40.0, 40.0]}, observer="mediapipe", box_px=float("nan"), noise_px=float("nan"))
     )
-    ref = reference_oracle(df)
-    assert len(ref) == 2 and (ref.value == 10.0).all()
-    versus = observer_comparison(df, "monocular")  # one column per observer: the three on one board
-    assert list(versus.columns) == ["oracle", "markers", "mediapipe"]
-    assert versus.loc["m"].tolist() == [10.0, 30.0, 40.0]
-    board = leaderboard(summarize(df), "monocular", observer="markers")
-    assert board.mean.at["m", "mpjpe"] == 30.0
+    s, cells = summarize(df), cell_means(df)
+
+    class Config:  # run.json's config: the first observer level is the default reference
+        observers = ({"box_px": 1.0, "noise_px": 0.0, "dropout": 0.0},)
+        model_extra = {}
+
+    reference = reference_condition(Config)
+    board = leaderboard(s, "monocular", reference, cells)
+    assert board.mean.at["m", "mpjpe"] == 15.0 and board.label == "box 1px, noise 0px"
+    matrix = condition_matrix(s, cells, "monocular", reference)
+    assert list(matrix.columns) == [
+        "box 1px, noise 0px",
+        "box 1px, noise 1px",
+        "markers",
+        "markers - reference, same cells",
+        "mediapipe",
+        "mediapipe - reference, same cells",
+    ]
+    # the board's number, the condition's own, and the detectors' paired difference on the walk only
+    assert matrix.loc["m"].tolist() == [15.0, 55.0, 30.0, 20.0, 40.0, 30.0]
+    Config.model_extra = {"report": {"reference": {"noise_px": 1.0}}}  # a preset's [report] reference
+    assert leaderboard(s, "monocular", reference_condition(Config)).mean.at["m", "mpjpe"] == 55.0
+    assert leaderboard(s, "monocular", {"observer": "markers"}).mean.at["m", "mpjpe"] == 30.0
 
 
 def test_units_display_in_one_mapping():

@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 from ..atomic import atomic_write_text
-from ..gate import baseline_from_run, compare, load_baseline
-from ..results import display_unit, format_interval
+from ..gate import baseline_from_run, compare, ignored_differences, load_baseline, parse_baseline
+from ..results import display_unit, format_interval, read_run_info
 from ._checks import writable_file
 
 
@@ -31,9 +31,12 @@ def _cmd_gate(args) -> int:
         return 0
     baseline = load_baseline(path)
     code, rows, reason = compare(args.run, baseline, path)
+    if code != 2:
+        for line in ignored_differences(read_run_info(args.run), parse_baseline(baseline, path)):
+            print(f"gate: not compared (a rerun may change it): {line}")
     if rows:
         table = Table(title=f"gate: {args.run} vs {path} (mean [95 % interval])")
-        for col in ("change", "track | observer | method | metric | group", "baseline", "run", "unit", "why"):
+        for col in ("change", "track | condition | method | metric | group", "baseline", "run", "unit", "why"):
             table.add_column(col)
         for r in sorted(rows, key=lambda r: (r["change"] != "regressed", r["key"])):
             table.add_row(
@@ -53,12 +56,14 @@ def register_cli(subparsers) -> None:
     p = subparsers.add_parser(
         "gate",
         help="compare a run with a baseline; exit 1 on a regression (for CI)",
-        description="Compare RUN (from `mocapbench run`) with a baseline, per (track, observer, method, metric, joint "
-        "group): a change regresses when the replicate spread does not explain it (one-sided Welch t-test on the "
-        "pooled replicate variances, family-wise level alpha Bonferroni-split over the keys) and it exceeds the floor "
-        "(max of absolute-by-unit and relative; both editable in the baseline file). Prints the baseline's and the "
-        "run's mean and 95 %% interval for each flagged key. Exit 0 pass, 1 regression, 2 cannot compare (another "
-        "preset or configuration, metrics missing). --update writes the baseline from RUN, which needs replicates.",
+        description="Compare RUN (from `mocapbench run`) with a baseline, per (track, condition, method, metric, "
+        "joint group): a change regresses when the replicate spread does not explain it (a one-sided t-test paired "
+        "per cell on the replicate variances pooled over both runs, family-wise level alpha Bonferroni-split over the "
+        "keys) and it exceeds the floor (max of absolute-by-unit and relative, and one step of the metric where the "
+        "baseline's SD is 0; editable in the baseline file). A rerun with other seeds or another replicate count is "
+        "comparable; the gate names those fields. Prints the baseline's and the run's mean and 95 %% interval for "
+        "each flagged key. Exit 0 pass, 1 regression, 2 cannot compare (another preset or configuration, metrics "
+        "missing). --update writes the baseline from RUN, which needs replicates.",
     )
     p.add_argument("run", help="run folder")
     p.add_argument("--baseline", default="reports/baseline.json", help="baseline file (default reports/baseline.json)")

@@ -21,9 +21,9 @@ def _cmd_run(args) -> int:
     df, info = run(
         config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, verify=args.verify
     )
-    from ..results import read_detector
+    from ..results import read_detector, read_run_info
 
-    print_leaderboard(df, read_detector(args.out))
+    print_leaderboard(df, read_detector(args.out), read_run_info(args.out).config)
     if config.sweeps:
         from ..report.curves import print_sweeps
 

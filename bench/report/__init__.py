@@ -3,12 +3,15 @@
 `build_report(run_dir, out_dir)` writes ``leaderboard.md`` (figures beside it in
 ``figures/``) and ``leaderboard.html`` (the same, images embedded as data URIs):
 
-- one table per track (monocular, multi-view): methods ranked by the primary metric
-  (MPJPE, mm, mean over clips, rigs, observer settings and replicates) with its 95 %
-  bootstrap interval, ranks as the ranges the intervals allow, every column with its unit
-  and interval, the best mean per column marked, and the stability column (median over
-  cells of the replicate SD of MPJPE, mm);
-- a per-clip breakdown of the primary metric;
+- one headline table per track (monocular, multi-view) for the preset's reference condition
+  (`bench.results.reference_condition`): methods ranked by the primary metric (MPJPE, mm,
+  the mean over cells of the replicate means) with its 95 % interval from a bootstrap over
+  the cells (the per-cell values where there are too few cells), ranks as the ranges the
+  paired comparisons allow, every column with its unit and interval, the best mean per
+  column marked, and the stability column (median over cells of the replicate SD of MPJPE, mm);
+- a per-cell breakdown of the primary metric, and a condition x method matrix of it (every
+  other observer setting and frame observer, each the number of its own board);
+- a heat map per track of the paired comparisons of the primary metric (`pairwise`);
 - plots: a joint coordinate over time for the truth and each method at several box
   sizes d (as the seed's Figure 3), the error spectrum per method (where jitter and
   wobble live), bar charts of the artefact metrics per observer with interval error bars;
@@ -28,7 +31,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..atomic import atomic_path, atomic_write_text
-from ..results import load_run, read_detector, summarize
+from ..results import cell_means, load_run, pairwise, read_detector, reference_condition, summarize
 from .curves import read_sweep_tables, sweep_figures, sweep_tables
 from .html import render_html
 from .markdown import render_markdown
@@ -62,15 +65,17 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
     """Write leaderboard.md (+ figures/) and leaderboard.html into out_dir; returns their paths."""
     df, info = load_run(run_dir)
     out = Path(out_dir)
-    summary = summarize(df)
-    figures = report_figures(info, summary)
+    cells = cell_means(df)
+    pairs = pairwise(df, cells=cells)
+    summary = summarize(df, pairs=pairs, cells=cells)
+    figures = report_figures(info, summary, pairs, reference_condition(info.config))
     curve_table, sweep_summary = read_sweep_tables(run_dir)  # the sweeps' curves and breaking points
     if curve_table is not None:
         figures = list(figures) + sweep_figures(curve_table)
     for fig in figures:
         with atomic_path(out / "figures" / f"{fig.name}.png") as tmp:
             tmp.write_bytes(fig.png)
-    report = report_content(df, info, summary, figures, read_detector(run_dir))
+    report = report_content(df, info, summary, figures, read_detector(run_dir), cells)
     if sweep_summary is not None:
         report = replace(report, tables=report.tables + tuple(sweep_tables(sweep_summary)))
     md_path, html_path = out / "leaderboard.md", out / "leaderboard.html"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results import TRACKS, RunInfo, observer_label
+from ..results import PRIMARY_METRIC, TRACKS, RunInfo, condition_label, condition_mask, observer_label
 
 ARTEFACT_METRICS = (
     ("drift_rms", "drift (mm)"),
@@ -163,14 +163,15 @@ def figure_spectrum(info: RunInfo) -> tuple[bytes, str] | None:
 
 
 def figure_artefacts(summary) -> tuple[bytes, str] | None:
-    """Bars of the artefact metrics per method, one bar per observer (legend), with the 95 %
-    interval as error bars; one row of panels per track."""
+    """Bars of the artefact metrics per method, one bar per condition (legend: the observer and
+    its settings), with the 95 % interval over cells as error bars; one row of panels per track."""
     import matplotlib.pyplot as plt
 
     tracks = [t for t in TRACKS if (summary["track"] == t).any()]
     if not tracks:
         return None
-    observers = sorted(set(summary[summary["track"].isin(tracks)]["observer"]))
+    summary = summary.assign(condition=[condition_label(r) for _, r in summary.iterrows()])
+    observers = list(dict.fromkeys(summary[summary["track"].isin(tracks)]["condition"]))
     width = 0.8 / len(observers)
     fig, axes = plt.subplots(
         len(tracks), len(ARTEFACT_METRICS), figsize=(3.0 * len(ARTEFACT_METRICS), 3.1 * len(tracks)), squeeze=False
@@ -182,7 +183,7 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
             ax = axes[r][c]
             for k, observer in enumerate(observers):
                 vals = (
-                    sub[(sub["metric"] == metric) & (sub["observer"] == observer)].set_index("method").reindex(methods)
+                    sub[(sub["metric"] == metric) & (sub["condition"] == observer)].set_index("method").reindex(methods)
                 )
                 mean = vals["value"].to_numpy(float)
                 err = np.vstack([mean - vals["ci_low"].to_numpy(float), vals["ci_high"].to_numpy(float) - mean])
@@ -200,21 +201,63 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
                 )
             ax.set_xticks(range(len(methods)), methods, rotation=70, ha="right", fontsize=6)
             ax.set_title(f"{track}: {label}", fontsize=8)
-    axes[0][-1].legend(title="observer", fontsize=6, title_fontsize=6)
+    axes[0][-1].legend(title="condition", fontsize=6, title_fontsize=6)
     fig.tight_layout()
     return _figure_png(fig), (
-        "artefact metrics per method, one bar per observer (oracle boxes; the detectors on the "
-        "rendered frames); bar = mean over clips, rigs, observer settings and replicates, "
-        "error bar = 95 % bootstrap interval"
+        "artefact metrics per method, one bar per condition (the oracle's settings; the detectors on the "
+        "rendered frames); bar = mean over cells of the replicate means, error bar = 95 % bootstrap interval "
+        "over cells (none with fewer than 5 cells)"
     )
 
 
-def report_figures(info: RunInfo, summary) -> list[Figure]:
-    """The figures of a run's report (those with something to show)."""
+def figure_pairwise(pairs, track: str, condition: dict, metric: str = PRIMARY_METRIC) -> tuple[bytes, str] | None:
+    """Heat map of the paired comparisons of one track and condition (`bench.results.pairwise`,
+    joint group "all"): cell (row i, column j) = mean over their common cells of (i - j), in the
+    metric's unit (green: the row method is better), annotated with the cells won by each and a
+    star where the Holm-corrected test separates them."""
+    import matplotlib.pyplot as plt
+
+    sub = pairs[(pairs["track"] == track) & (pairs["metric"] == metric) & (pairs["joint_group"] == "all")]
+    sub = sub[condition_mask(sub, condition)]
+    if sub.empty:
+        return None
+    methods = sorted(set(sub["method_a"]) | set(sub["method_b"]))
+    n = len(methods)
+    diff, text = np.full((n, n), np.nan), [["" for _ in range(n)] for _ in range(n)]
+    at = {m: k for k, m in enumerate(methods)}
+    for r in sub.itertuples():
+        i, j = at[r.method_a], at[r.method_b]
+        star = "*" if np.isfinite(r.p_holm) and r.p_holm < 0.05 else ""
+        diff[i, j], diff[j, i] = r.mean_diff, -r.mean_diff
+        text[i][j] = f"{r.mean_diff:+.3g}{star}\n{r.wins_a}:{r.wins_b}"
+        text[j][i] = f"{-r.mean_diff:+.3g}{star}\n{r.wins_b}:{r.wins_a}"
+    limit = float(np.nanmax(np.abs(diff))) or 1.0
+    fig, ax = plt.subplots(figsize=(1.3 * n + 2.5, 1.0 * n + 1.5))
+    image = ax.imshow(diff, cmap="RdYlGn_r", vmin=-limit, vmax=limit)  # lower error is better: green below 0
+    for i in range(n):
+        for j in range(n):
+            ax.text(j, i, text[i][j], ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(n), methods, rotation=40, ha="right", fontsize=7)
+    ax.set_yticks(range(n), methods, fontsize=7)
+    ax.set_title(f"{track}: {condition_label(condition)} — {metric.upper()} row - column (mm)", fontsize=9)
+    fig.colorbar(image, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    return _figure_png(fig), (
+        f"{track}, {condition_label(condition)}: paired comparison of {metric.upper()} — mean over common cells "
+        "of (row - column), mm (green: the row method is better), cells won row:column, * where the sign-flip test "
+        "over cells, Holm-corrected over the pairs, separates them at 5 %"
+    )
+
+
+def report_figures(info: RunInfo, summary, pairs=None, reference: dict | None = None) -> list[Figure]:
+    """The figures of a run's report (those with something to show); with the pairwise table
+    (`bench.results.pairwise`) and the reference condition, one paired-comparison heat map per track."""
     _dataset.cache_clear()  # datasets may have been rebuilt since the last report
-    made = (
+    made = [
         ("trajectories", figure_trajectories(info)),
         ("spectrum", figure_spectrum(info)),
         ("artefacts", figure_artefacts(summary)),
-    )
+    ]
+    if pairs is not None and reference is not None:
+        made += [(f"pairwise-{track}", figure_pairwise(pairs, track, reference)) for track in TRACKS]
     return [Figure(name, png, caption) for name, out in made if out is not None for png, caption in [out]]

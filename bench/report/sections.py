@@ -10,21 +10,25 @@ import numpy as np
 
 from ..plugins import MIN_COVERAGE_PCT
 from ..results import (
+    CELL_COLUMNS,
     COLUMN_NOTES,
     COMPACT_COLUMNS,
     MARKER_QUALITY,
+    MIN_CELLS,
     PRIMARY_METRIC,
     SETTING_COLUMNS,
     STABILITY_HEADER,
     TRACKS,
     RunInfo,
+    condition_mask,
+    condition_matrix,
     detector_quality,
     display_unit,
     format_value,
     leaderboard,
     main_matrix,
-    observer_comparison,
     observer_label,
+    reference_condition,
 )
 from .plots import Figure
 
@@ -99,18 +103,19 @@ def _numbers(values) -> tuple[str, ...]:
     return tuple(format_value(v) for v in np.asarray(values, float))
 
 
-def track_tables(df, summary, track: str, higher: dict) -> list[Table]:
-    """A track's leaderboard, its per-clip breakdown of the primary metric and the oracle vs
-    detector comparison (those with rows)."""
-    board = leaderboard(summary, track)
+def track_tables(summary, cells, track: str, higher: dict, reference: dict | None = None) -> list[Table]:
+    """A track's headline board (the reference condition), its per-cell breakdown of the primary
+    metric, and the condition x method matrix of the primary metric (those with rows)."""
+    board = leaderboard(summary, track, reference, cells)
     if board.empty:
         return []
     headers = dict(COMPACT_COLUMNS)
     table = board.mean
     best = _best_mask(table, higher)
+    few = f"; too few cells for an interval (fewer than {MIN_CELLS}): MPJPE lists its per-cell values"
     out = [
         Table(
-            f"{track} track",
+            f"{track} track — {board.label} (reference condition{few if board.too_few_cells else ''})",
             2,
             ("rank", "method", *(headers[m] for m in table.columns), STABILITY_HEADER),
             tuple(
@@ -128,35 +133,36 @@ def track_tables(df, summary, track: str, higher: dict) -> list[Table]:
             track=track,
         )
     ]
-    main = main_matrix(df)
-    ok = main[
-        (main["track"] == track)
-        & (main["metric"] == PRIMARY_METRIC)
-        & (main["joint_group"] == "all")
-        & (main["status"] == "ok")
+    mine = cells[
+        (cells["track"] == track)
+        & (cells["metric"] == PRIMARY_METRIC)
+        & (cells["joint_group"] == "all")
+        & condition_mask(cells, board.condition)
     ]
-    if not ok.empty:
-        per_clip = ok.pivot_table(index="method", columns="clip_name", values="value", aggfunc="mean").reindex(
+    if not mine.empty:
+        mine = mine.assign(cell=mine[CELL_COLUMNS].astype(str).agg(" / ".join, axis=1))
+        per_cell = mine.pivot_table(index="method", columns="cell", values="value", aggfunc="first").reindex(
             board.methods
         )
         out.append(
             Table(
-                f"{track}: MPJPE (mm) per clip",
+                f"{track}: MPJPE (mm) per cell (clip / rig / cameras), {board.label}: the replicate means",
                 3,
-                ("method", *per_clip.columns),
-                tuple((m, *_numbers(r)) for m, r in per_clip.iterrows()),
-                css="per-clip",
+                ("method", *per_cell.columns),
+                tuple((m, *_numbers(r)) for m, r in per_cell.iterrows()),
+                css="per-cell",
             )
         )
-    versus = observer_comparison(df, track)
-    if not versus.empty:
+    matrix = condition_matrix(summary, cells, track, board.condition)
+    if matrix.shape[1] > 1:
         out.append(
             Table(
-                f"{track}: MPJPE (mm) of each method with each observer (oracle 1-px boxes; the detectors on the "
-                "rendered frames of the same clips and rigs)",
+                f"{track}: MPJPE (mm) per condition — each the mean over that condition's cells, the number on its "
+                "board; '- reference, same cells': the mean per-cell difference from the reference condition on the "
+                "cells both have",
                 3,
-                ("method", *[f"{name} mm" for name in versus.columns]),
-                tuple((m, *_numbers(r)) for m, r in versus.iterrows()),
+                ("method", *[f"{name} mm" for name in matrix.columns]),
+                tuple((m, *_numbers(r)) for m, r in matrix.iterrows()),
                 css="observers",
             )
         )
@@ -228,27 +234,39 @@ def run_tables(df, detector=None) -> list[Table]:
     return out
 
 
-def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=None) -> Report:
-    """The whole report of a run: its results table, run.json, summary, figures and detector table."""
+def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=None, cells=None) -> Report:
+    """The whole report of a run: its results table, run.json, summary (`summarize`), cells
+    (`cell_means`), figures and detector table."""
+    from ..results import cell_means
+
+    if cells is None:
+        cells = cell_means(df)
     higher = dict(zip(summary["metric"], summary["higher_is_better"]))
     headers = dict(COMPACT_COLUMNS)
     config = info.config
     seeds = list(config.seeds)
+    reference = reference_condition(config)
     intro = (
         f"{len(info.jobs)} method runs over clips {', '.join(config.clips)}; rigs {', '.join(config.rigs)}; "
         f"observers ({'; '.join(_observer_labels(main_matrix(df)))}); "
         f"{len(seeds)} replicates (seeds {seeds}) per cell. "
-        f"Ranked by {PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean "
-        f"over clips, rigs, observer settings and replicates of the successful runs, with its 95 % bootstrap "
-        f"interval (MPJPE as [low, high], the other columns as ± half its width). A rank is the range of ranks "
-        f"the intervals allow: methods whose intervals overlap share ranks, and a method that answers fewer than "
-        f"{MIN_COVERAGE_PCT:g} % of the frames ranks after every method that answers more. Stability is the "
-        f"median over cells of the replicate standard deviation of MPJPE (mm): how far an answer moves when only "
+        f"Every table is one condition (the observer and its settings): the headline board is the preset's "
+        f"reference condition, the other conditions are columns of the per-condition matrix. Ranked by "
+        f"{PRIMARY_METRIC.upper()} (mm, world coordinates, lower is better). Every value is the mean over cells "
+        f"(clip x rig x cameras) of the replicate means, with its 95 % interval from a bootstrap over the cells: how "
+        f"the method would do on other clips and rigs like these (MPJPE as [low, high], the other columns as ± half "
+        f"its width; with fewer than {MIN_CELLS} cells, too few cells for an interval, MPJPE lists its per-cell "
+        f"values). A rank is the range of ranks the paired comparisons allow: a method ranks above another when the "
+        f"sign-flip test over their common cells, Holm-corrected over the pairs, says it is better (pairwise.csv in "
+        f"the run folder; the heat map below); a method that answers fewer than {MIN_COVERAGE_PCT:g} % of the "
+        f"frames ranks after every method that answers more. Stability is the median over cells of the replicate "
+        f"standard deviation of MPJPE (mm): how sure we are on these clips, i.e. how far an answer moves when only "
         f"the noise draw or a sub-pixel placement changes. **Bold** marks the best mean per column."
     )
     notes = [(headers[m], COLUMN_NOTES[m]) for m, _ in COMPACT_COLUMNS if m in COLUMN_NOTES]
     notes.append((STABILITY_HEADER, "median over cells of the replicate standard deviation of MPJPE, mm"))
-    tables = [t for track in TRACKS for t in track_tables(df, summary, track, higher)] + run_tables(df, detector)
+    tables = [t for track in TRACKS for t in track_tables(summary, cells, track, higher, reference)]
+    tables += run_tables(df, detector)
     return Report(
         title=f"mocapbench leaderboard — preset {info.preset}",
         intro=intro,

@@ -8,38 +8,53 @@ from ..plugins import MIN_COVERAGE_PCT
 from ..results import (
     COMPACT_COLUMNS,
     MARKER_QUALITY,
+    MIN_CELLS,
     STABILITY_HEADER,
+    SUMMARY_GROUPS,
     TRACKS,
+    cell_means,
+    condition_matrix,
     detector_quality,
     display_unit,
     format_value,
     leaderboard,
-    observer_comparison,
+    pairwise,
+    reference_condition,
     summarize,
 )
 
 BOARD_NOTE = (
-    "mean over clips, rigs, observer settings and replicates; MPJPE with its 95 % bootstrap interval, "
-    "other columns ± half of theirs; rank: the ranks the intervals allow (a method answering under "
-    f"{MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median over cells of the replicate SD "
-    "of MPJPE"
+    "one condition (the observer and its settings); each value: the mean over cells (clip x rig x cameras) of "
+    "the replicate means, MPJPE with its 95 % interval from a bootstrap over the cells (how this method would do "
+    "on other clips and rigs like these), other columns ± half of theirs; rank: the ranks the paired comparisons "
+    "allow (a method ranks above another when the Holm-corrected sign-flip test over their common cells says it "
+    f"is better; a method answering under {MIN_COVERAGE_PCT:g} % of the frames ranks last); stability: median "
+    "over cells of the replicate SD of MPJPE (how sure we are on these clips)"
 )
+TOO_FEW_CELLS = f"too few cells for an interval (fewer than {MIN_CELLS}): MPJPE lists its per-cell values"
 
 
-def print_leaderboard(df, detector=None) -> None:
-    """The boards of a results table (its main matrix) and, given the detector table
-    (`bench.results.read_detector`), the detector's quality."""
+def print_leaderboard(df, detector=None, config=None) -> None:
+    """The boards of a results table (its main matrix): per track, the headline board of the
+    reference condition (`bench.results.reference_condition` of run.json's `config`; without
+    one the first oracle condition) and the condition x method matrix of MPJPE; given the
+    detector table (`bench.results.read_detector`), the detector's quality."""
     from rich.console import Console
     from rich.table import Table
 
-    summary = summarize(df)
+    cells = cell_means(df, SUMMARY_GROUPS[:1])
+    summary = summarize(df, SUMMARY_GROUPS[:1], pairs=pairwise(df, SUMMARY_GROUPS[:1], cells=cells), cells=cells)
+    reference = reference_condition(config) if config is not None else None
     console = Console(width=max(230, Console().width))  # intervals need room; rows never wrap
     headers = dict(COMPACT_COLUMNS)
     for track in TRACKS:
-        board = leaderboard(summary, track)
+        board = leaderboard(summary, track, reference, cells)
         if board.empty:
             continue
-        out = Table(title=f"{track} track — ranked by MPJPE (mm)", caption=BOARD_NOTE)
+        caption = BOARD_NOTE + (f"; {TOO_FEW_CELLS}" if board.too_few_cells else "")
+        out = Table(
+            title=f"{track} track — {board.label} (reference condition) — ranked by MPJPE (mm)", caption=caption
+        )
         out.add_column("rank", justify="right", no_wrap=True)
         out.add_column("method", no_wrap=True)
         for metric in board.mean.columns:
@@ -53,15 +68,16 @@ def print_leaderboard(df, detector=None) -> None:
                 format_value(board.stability_mm[method]),
             )
         console.print(out)
-        versus = observer_comparison(df, track)
-        if not versus.empty:
+        matrix = condition_matrix(summary, cells, track, board.condition)
+        if matrix.shape[1] > 1:
             out = Table(
-                title=f"{track}: MPJPE (mm) of each method with each observer: the oracle's 1-px boxes and the "
-                "detectors on the rendered frames (the same clips and rigs)"
+                title=f"{track}: MPJPE (mm) per condition (each the mean over that condition's cells, as on its board; "
+                "'- reference, same cells': the mean per-cell difference from the reference condition on the cells "
+                "both have)"
             )
-            for col in ("method", *[f"{name} mm" for name in versus.columns]):
+            for col in ("method", *matrix.columns):
                 out.add_column(col, justify="left" if col == "method" else "right")
-            for method, row in versus.iterrows():
+            for method, row in matrix.iterrows():
                 out.add_row(method, *[format_value(v) for v in row.to_numpy(float)])
             console.print(out)
     quality = detector_quality(detector) if detector is not None else None
