@@ -497,6 +497,15 @@ class OracleConfig:
 
 #: Observer settings a preset may list (one observer per combination of their values).
 SWEPT_SETTINGS = ("box_px", "noise_px")
+#: The oracle settings a condition is told apart by (`bench.results.SETTING_COLUMNS`).
+ORACLE_SETTING_NAMES = (
+    "box_px",
+    "noise_px",
+    "dropout",
+    "focal_error_pct",
+    "rotation_error_deg",
+    "translation_error_mm",
+)
 
 SweptPx = Annotated[
     tuple[NonNegativePx, ...], Field(min_length=1), BeforeValidator(_scalar_to_tuple), AfterValidator(_unique)
@@ -950,6 +959,28 @@ ClipWindow = tuple[Annotated[Float, Field(ge=0, le=1e5)], Annotated[Float, Field
 
 
 @dataclass(frozen=True, config=_CONFIG)
+class ReferenceCondition:
+    """A preset's ``[report.reference]``: the condition (observer and settings) of the boards'
+    headline tables. Settings not given are the first observer level's; a frame observer
+    (``observer = "markers"``) takes no oracle settings."""
+
+    observer: Name = "oracle"
+    box_px: Annotated[Float, Field(gt=0)] | None = None
+    noise_px: Annotated[Float, Field(ge=0)] | None = None
+    dropout: Unit | None = None
+    focal_error_pct: Float | None = None
+    rotation_error_deg: Float | None = None
+    translation_error_mm: Float | None = None
+
+
+@dataclass(frozen=True, config=_CONFIG)
+class ReportTable:
+    """A preset's ``[report]``: how the boards present the run (never what it measures)."""
+
+    reference: ReferenceCondition = ReferenceCondition()
+
+
+@dataclass(frozen=True, config=_CONFIG)
 class PresetFile:
     """A preset file as written (``scenes/presets/*.toml``); `bench.rigs.load_preset` checks what
     needs the other files (its rigs, its render scene)."""
@@ -964,8 +995,10 @@ class PresetFile:
     run: RunTable = RunTable()
     render: tuple[RenderRequestTable, ...] = ()  # [render] (one table) or [[render]] (several)
     sweeps: tuple[SweepTable, ...] = ()  # [[sweeps]]: degradation curves (bench.sweeps)
+    report: ReportTable = ReportTable()  # [report]: the boards' reference condition
 
     def __post_init__(self):
+        self._check_reference()
         labels = [sweep.label for sweep in self.sweeps]
         for i, sweep in enumerate(self.sweeps):
             if labels.index(sweep.label) != i:
@@ -994,6 +1027,28 @@ class PresetFile:
                 missing = [n for n in getattr(table, key) if n not in getattr(self, key)]
                 if missing:
                     _fail(f"render[{i}].{key}", f"{missing[0]!r} is not one of the preset's {key}")
+
+    def _check_reference(self) -> None:
+        """The reference condition is one the preset measures: an oracle level of ``[observer]``
+        or a frame observer of a render table."""
+        ref = self.report.reference
+        settings = {k: getattr(ref, k) for k in ORACLE_SETTING_NAMES if getattr(ref, k) is not None}
+        if ref.observer != "oracle":
+            names = {spec.split("(")[0].strip() for table in self.render for spec in table.observers}
+            if ref.observer not in names:
+                have = ", ".join(["oracle", *sorted(names)])
+                _fail("report.reference.observer", f"{ref.observer!r} films no cell of this preset (have: {have})")
+            if settings:
+                _fail(f"report.reference.{next(iter(settings))}", "a frame observer takes no oracle settings")
+            return
+        for name, value in settings.items():
+            have = getattr(self.observer, name)
+            levels = have if isinstance(have, tuple) else (have,)
+            if not any(math.isclose(value, level, rel_tol=0, abs_tol=1e-12) for level in levels):
+                _fail(
+                    f"report.reference.{name}",
+                    f"{value:g} is not one of the preset's [observer] {name} ({', '.join(f'{v:g}' for v in levels)})",
+                )
 
 
 # ---- loading: rigs -------------------------------------------------------------------------------
@@ -1233,6 +1288,7 @@ class Preset:
     renders: tuple[RenderRequestTable, ...]  # its [render] table, or its [[render]] tables: () renders nothing
     sweeps: tuple[SweepTable, ...] = ()
     single_render: bool = True  # written as one [render] table: its fields are named render.<key>
+    report: ReportTable = ReportTable()
 
     def render_field(self, i: int) -> str:
         """The dotted name of render table `i` in the file: ``render`` or ``render[i]``."""
@@ -1280,6 +1336,7 @@ def load_preset(name_or_path: str | Path) -> Preset:
         renders=doc.render,
         sweeps=doc.sweeps,
         single_render=single,
+        report=doc.report,
     )
     rigs = {}
     for i, rig in enumerate(preset.rigs):

@@ -1,30 +1,29 @@
 """Results: a run's tidy table, its summaries with confidence intervals, ranks and boards as data.
 
 The results table has one row per method run x metric x joint group (columns `RESULT_COLUMNS`,
-documented in the README's "Results table"). A *cell* is one (track, clip_name, rig, cameras,
-observer and its numeric settings, sweep, method); its *replicates* are the runs that differ
-only in the seed (the oracle's noise draw and box placement, the renderer's sample seed and
-sensor noise, the method's seed). One run's number is one draw, so every summary is a
-distribution:
+documented in the README's "Results table"). A *condition* is the observer and its settings
+(`CONDITION_COLUMNS`: an oracle level of the preset, or a frame observer by name); a *cell* is one
+(clip_name, rig, cameras) of a condition (`CELL_COLUMNS`); its *replicates* are the runs that
+differ only in the seed (the oracle's noise draw and box placement, the renderer's sample seed
+and sensor noise, the method's seed). One run's number is one draw, and design factors are not
+noise, so every summary is per (track, condition, method, metric, joint group) of the main matrix
+(``sweep == ""``), `summarize`:
 
-- ``value``: the mean over the successful runs of a (track, observer, method, metric,
-  joint_group) key of the main matrix (``sweep == ""``) — over clips, rigs, observer settings
-  and replicates;
-- ``ci_low`` / ``ci_high``: its 95 % percentile-bootstrap interval (`scipy.stats.bootstrap`,
-  resampling the runs, i.e. clips x settings x replicates, `BOOTSTRAP_RESAMPLES` resamples from
-  a fixed seed, so the same table gives the same interval);
+- ``value``: the mean over the key's cells of each cell's mean over its successful replicates;
+- ``ci_low`` / ``ci_high``: its 95 % percentile-bootstrap interval over the cells (a cluster
+  bootstrap on the cell means, `scipy.stats.bootstrap`, `BOOTSTRAP_RESAMPLES` resamples from a
+  fixed seed, so the same table gives the same interval): how the method would do on other clips
+  and rigs like these. None (NaN) with fewer than `MIN_CELLS` cells: too few for an interval;
 - ``within_sd``: the replicate spread, pooled over cells: sqrt(mean over cells of the
-  replicate variance) — the variance that another machine's rounding or another seed moves a
-  run by. The gate tests changes against it;
+  replicate variance);
 - ``replicate_sd``: the median over cells of the replicate standard deviation — the
-  leaderboard's *stability* column for MPJPE (mm): how far a method's answer moves when only
-  the noise draw or a sub-pixel placement changes (the seed's depth forks make monocular
-  solvers chaotic; that is a finding, not noise to hide).
-
-Ranks respect the intervals: a method's rank is a range, from 1 + the number of methods whose
-interval lies entirely better than its own, to N - the number whose interval lies entirely
-worse (`rank_ranges`). Methods whose intervals overlap share a range. A method that answers
-fewer than `MIN_COVERAGE_PCT` % of the frames ranks after every method that answers more.
+  leaderboard's *stability* column for MPJPE (mm): how sure we are on these clips, how far a
+  method's answer moves when only the noise draw or a sub-pixel placement changes;
+- ``rank_best`` / ``rank_worst``: from the paired comparisons (`pairwise`, `pairwise_ranks`):
+  every pair of methods on their common cells, per-cell differences, a sign-flip test over the
+  cells, Holm-corrected over the family's pairs; a method ranks above another when that test
+  says it is better. Methods it cannot tell apart share a range. A method that answers fewer
+  than `MIN_COVERAGE_PCT` % of the frames ranks after every method that answers more.
 """
 
 from __future__ import annotations
@@ -1048,7 +1047,7 @@ def reference_condition(config) -> dict:
         base = {c: float(first.get(c, 0.0)) for c in SETTING_COLUMNS}
     else:
         base = settings_of(None)
-    return {"observer": observer, **base, **{k: float(v) for k, v in ref.items()}}
+    return {"observer": observer, **base, **{k: float(v) for k, v in ref.items() if v is not None}}
 
 
 @dataclass(frozen=True)

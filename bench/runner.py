@@ -18,8 +18,9 @@ Output in the run folder: ``results.parquet`` and ``results.csv`` (one row per j
 joint group, sorted, so the same seed and inputs give byte-identical tables; columns in
 `bench.results.RESULT_COLUMNS`), ``detector.parquet`` and ``detector.csv`` (each frame
 observer's quality per rendered cell and replicate), ``summary.parquet``
-and ``summary.csv`` (per track, observer, method, metric and joint group: mean, 95 % interval,
-replicate spread; `bench.results`), ``run.json``
+and ``summary.csv`` (per track, condition, method, metric and joint group: mean over cells, 95 %
+interval over cells, replicate spread, ranks; `bench.results`), ``pairwise.parquet`` and
+``pairwise.csv`` (every pair of methods on their common cells), ``run.json``
 (expanded config, versions, wall time per stage, the jobs) and ``predictions/<job>.npz``
 (per-frame positions, for the report's plots).
 """
@@ -46,6 +47,7 @@ from .config import (
     CameraPatch,
     OracleConfig,
     RenderRequestTable,
+    ReportTable,
     SweepTable,
     load_preset,
 )
@@ -88,6 +90,7 @@ class RunConfig:
     clip_windows: dict = field(default_factory=dict)  # clip -> (start_s, end_s)
     sweeps: tuple[SweepTable, ...] = ()  # degradation curves (bench.sweeps), beside the main matrix
     main: bool = True  # run the main matrix (False: the sweeps only, `mocapbench sweep`)
+    report: ReportTable = ReportTable()  # how the boards present it (the reference condition); the gate ignores it
 
     def render_tables(self, rig: str, clip: str) -> tuple[RenderRequestTable, ...]:
         """The render tables that also render the (clip, rig) cell (none: an oracle-only cell)."""
@@ -148,6 +151,7 @@ def expand_preset(
         renders=preset.renders,
         clip_windows=dict(preset.clip_windows),
         sweeps=preset.sweeps,
+        report=preset.report,
     )
 
 

@@ -99,7 +99,7 @@ def preset(**sections: str) -> str:
     ``render_overrides`` = ``[render.overrides]``); a section given as None is dropped."""
     parts = dict(PRESET_BASE)
     for key, text in sections.items():
-        key = "" if key == "top" else key.replace("_", ".") if key == "render_overrides" else key
+        key = "" if key == "top" else key.replace("_", ".") if key in ("render_overrides", "report_reference") else key
         if text is None:
             parts.pop(key, None)
         elif key == "" and "clips" in text and "rigs" in text:
@@ -138,6 +138,19 @@ PRESET_CASES = [
     preset_case("zero-replicates", "run.replicates", run="replicates = 0"),
     preset_case("replicates-and-seeds", "run.replicates", run="replicates = 2\nseeds = [0, 1]"),
     preset_case("box_px-empty-list", "observer.box_px", observer="box_px = []"),
+    preset_case(
+        "report-reference-not-an-observer-level",
+        "report.reference.noise_px",
+        "not one of the preset's [observer] noise_px",
+        observer="noise_px = [0.0, 1.0]",
+        report_reference="noise_px = 2.0",
+    ),
+    preset_case(
+        "report-reference-unknown-observer",
+        "report.reference.observer",
+        "films no cell",
+        report_reference='observer = "markerz"',
+    ),
     preset_case("clip-listed-twice", "clips", "twice", top='clips = ["walk", "walk"]\nrigs = ["mono-front"]'),
     preset_case("memory-limit-too-small", "run.memory_limit_gb", run="memory_limit_gb = 0.1"),
     preset_case("camera-fps-1e7", "camera.fps", camera="fps = 1e7"),
@@ -455,7 +468,29 @@ def test_flags(case, tmp_path, capsys, monkeypatch):
 # ---- 7. run folders and baselines (report, gate) --------------------------------------------------
 
 SCHEMA_XFAIL = (pytest.mark.xfail(strict=True, reason="gate/report schema checks in progress"),)
-BASELINE = json.loads((REPO / "reports" / "baseline.json").read_text())
+#: A small valid baseline (format 4; not the committed one, whose format may lag behind).
+BASELINE = {
+    "format": 4,
+    "preset": "quick",
+    "config_key": "0123",
+    "config": {"preset": "quick", "seeds": [0, 1, 2]},
+    "tolerances": {"relative": 0.05, "absolute_by_unit": {"mm": 1.0}, "per_metric": {}, "alpha": 0.05},
+    "values": {
+        "multi-view | oracle box_px=1 noise_px=0 | dlt | mpjpe | all": {
+            "value": 10.9,
+            "ci_low": None,
+            "ci_high": None,
+            "sd": 0.2,
+            "n_runs": 3,
+            "n_cells": 1,
+            "replicates": 3,
+            "unit": "mm",
+            "higher_is_better": False,
+            "resolution": 0.0,
+            "cells": {"walk / stereo / all": {"seeds": [0, 1, 2], "values": [10.7, 10.9, 11.1]}},
+        }
+    },
+}
 
 
 def baseline(**changes) -> str:
@@ -537,9 +572,32 @@ FOLDER_CASES = [
         names="none.json",
     ),
     Case(
+        "gate-baseline-cell-seeds-and-values-differ",
+        GATE,
+        {
+            "base.json": baseline(
+                values={
+                    k: {**v, "cells": {"walk / stereo / all": {"seeds": [0, 1], "values": [1.0]}}}
+                    for k, v in BASELINE["values"].items()
+                }
+            ),
+            "run/run.json": RUN_JSON,
+        },
+        names="base.json",
+        says="2 seeds but 1 values",
+    ),
+    Case(
+        "gate-baseline-an-older-format",
+        GATE,
+        {"base.json": baseline(format=3), "run/run.json": RUN_JSON},
+        names="base.json",
+        field="format",
+        says="rewrite it with --update",
+    ),
+    Case(
         "gate-run-json-not-json",
-        ("gate", "{tmp}/run", "--baseline", str(REPO / "reports" / "baseline.json")),
-        {"run/run.json": "{not json", "run/results.csv": EMPTY_TABLE},
+        GATE,
+        {"base.json": baseline(), "run/run.json": "{not json", "run/results.csv": EMPTY_TABLE},
         names="run.json",
     ),
 ]

@@ -1,4 +1,3 @@
-import json
 import os
 import re
 import shutil
@@ -39,7 +38,7 @@ def report(tmp_path_factory):
 def test_markdown_has_a_ranked_table_per_track_with_units(report):
     tmp, df, (md_path, html_path) = report
     md = md_path.read_text()
-    assert "## monocular track" in md and "## multi-view track" in md
+    assert "## monocular track — box 1px, noise 0px (reference condition" in md and "## multi-view track" in md
     assert "MPJPE mm" in md and "jitter mm" in md and "pops /min" in md
     summary = summarize(df)
     mono = leaderboard(summary, "monocular")
@@ -66,7 +65,7 @@ def test_worst_moments_name_clip_time_and_joint(report):
 
 def test_html_is_self_contained(report):
     html = report[2][1].read_text()
-    assert html.count("data:image/png;base64,") == 3
+    assert html.count("data:image/png;base64,") == 4  # trajectories, spectrum, artefacts, monocular pairwise
     assert not re.search(r'src="(?!data:)', html) and "<link" not in html
 
 
@@ -104,17 +103,26 @@ def _another_blas_kernel() -> str:
 
 
 @pytest.mark.slow
-def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_fails_it(tmp_path):
-    """What `make demo` runs and .ci/run gates, as another machine runs it: the quick preset under
-    another OpenBLAS kernel (the monocular solvers' answers move with its rounding) passes the
-    committed baseline; the same run with dlt made 3 cm noisier fails it, on dlt's keys only."""
+def test_a_rerun_with_fresh_seeds_on_another_cpus_rounding_passes_the_gate_and_a_noisier_dlt_fails_it(tmp_path):
+    """What `make demo` runs and .ci/run gates, as another machine runs it with fresh seeds: the
+    quick preset with seeds [3, 4, 5] under another OpenBLAS kernel (the monocular solvers' answers
+    move with its rounding) passes the committed baseline (seeds 0, 1, 2), the gate naming the
+    seeds it did not compare; the same run with dlt made 5 mm noisier fails a baseline written
+    from that run, on dlt's keys only: its reference-condition MPJPE and its keys on the one cell
+    the marker detector films."""
     from dataclasses import replace
 
-    from bench.gate import compare
+    from bench.gate import baseline_from_run, compare
     from bench.results import load_run, results_frame, write_results
     from bench.runner import run_job
 
     out, reports, cache = tmp_path / "run", tmp_path / "reports", tmp_path / "cache"
+    quick = Path(__file__).resolve().parents[1] / "scenes" / "presets" / "quick.toml"
+    text = quick.read_text()
+    assert "\nreplicates = 3 " in text
+    (tmp_path / "fresh").mkdir()
+    preset = tmp_path / "fresh" / "quick.toml"  # the quick preset, seeds 3, 4, 5
+    preset.write_text(text.replace("\nreplicates = 3 ", "\nseeds = [3, 4, 5] "))
     env = dict(os.environ, OPENBLAS_CORETYPE=_another_blas_kernel())
     proc = subprocess.run(
         [
@@ -123,7 +131,7 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
             "bench.cli",
             "run",
             "--preset",
-            "quick",
+            str(preset),
             "--jobs",
             "2",
             "--out",
@@ -140,10 +148,11 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     printed = proc.stdout
-    assert "monocular track" in printed and "multi-view track" in printed and "stability" in printed
+    assert "monocular track — box 1px, noise 0px (reference condition)" in printed and "stability" in printed
     for method in ("seed-constraint-p0", "seed-constraint-limits", "taylor", "dlt", "skeleton-fit"):
         assert method in printed
     assert (reports / "leaderboard.md").exists() and (reports / "leaderboard.html").exists()
+    assert (out / "pairwise.parquet").exists() and (out / "pairwise.csv").exists()
     # the detector's quality is its own table; the results table holds method rows only, in ASCII units
     from bench.results import read_detector, read_results
 
@@ -151,7 +160,7 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
     assert set(detector.observer) == {"markers", "mediapipe"} and set(detector.clip_name) == {"walk"}
     found = detector[(detector.observer == "mediapipe") & (detector.metric == "detection_person_rate")]
     assert len(found) == 3 and (found.value >= 95.0).all()  # every replicate: the person in >= 95 % of frames
-    assert "mediapipe mm" in printed  # the markerless column of the observer table
+    assert "mediapipe - reference, same cells" in printed  # the markerless column of the condition table
     assert "markers" in set(table.observer) and not table.metric.str.startswith("detection_").any()
     assert table.unit.map(str.isascii).all() and detector.unit.map(str.isascii).all()
     assert table[table.observer == "markers"].box_px.isna().all()
@@ -164,24 +173,29 @@ def test_the_main_job_on_another_cpus_rounding_passes_the_gate_and_a_worse_dlt_f
         timeout=300,
     )
     assert gate.returncode == 0 and "gate PASS" in gate.stdout, gate.stdout[-3000:] + gate.stderr[-2000:]
+    assert "config.seeds: run has [3, 4, 5], baseline has [0, 1, 2]" in gate.stdout
 
-    # dlt's code made 3 cm noisier: its jobs re-run as methods_for_tests:NoisyDLT, rows kept as dlt's
+    # dlt's code made 5 mm noisier: its jobs re-run as methods_for_tests:NoisyDLT(0.005), rows kept as dlt's
     worse = tmp_path / "worse"
     shutil.copytree(out, worse)
     df, info = load_run(worse)
-    redo = [j for j in info.jobs if j.method == "dlt"]
+    redo = [j for j in info.jobs if j.method == "dlt" and j.sweep == ""]
     assert redo
     rows = [
         dict(r, method="dlt")
         for job in redo
         for r in run_job(
-            replace(job, method="methods_for_tests:NoisyDLT", predictions_path=str(worse / "p" / f"{job.job_id}.npz"))
+            replace(
+                job,
+                method="methods_for_tests:NoisyDLT(0.005)",
+                predictions_path=str(worse / "p" / f"{job.job_id}.npz"),
+            )
         )[0]
     ]
-    kept = df[df["method"] != "dlt"]
+    kept = df[~((df["method"] == "dlt") & (df["sweep"] == ""))]
     write_results(results_frame(kept.to_dict("records") + rows), worse)
-    baseline = json.loads(BASELINE.read_text())
-    code, changed, _ = compare(worse, baseline)
+    code, changed, _ = compare(worse, baseline_from_run(out))
     regressed = {r["key"] for r in changed if r["change"] == "regressed"}
-    assert code == 1 and "multi-view | oracle | dlt | mpjpe | all" in regressed
+    assert code == 1 and "multi-view | oracle box_px=1 noise_px=0 | dlt | mpjpe | all" in regressed
+    assert any(key.startswith("multi-view | markers | dlt | ") for key in regressed)  # the one-cell condition
     assert all(" | dlt | " in key for key in regressed)

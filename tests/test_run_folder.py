@@ -336,8 +336,15 @@ def test_the_readme_duckdb_query_runs_as_written_and_agrees_with_pandas(tiny_run
         & (df.noise_px == 0)
         & (df.sweep == "")
     ]
-    want = sel.groupby(["track", "method"]).value.agg(["mean", "size"]).reset_index()
+    cells = sel.groupby(["track", "method", "clip_name", "rig", "cameras"]).value.mean()
+    want = cells.groupby(["track", "method"]).agg(["mean", "size"]).reset_index()
     assert len(got) == len(want) == 2
     got = got.sort_values(["track", "method"]).reset_index(drop=True)
     assert list(got.track) == list(want.track) and list(got.method) == list(want.method)
-    assert np.allclose(got.mpjpe_mm, want["mean"]) and list(got.runs) == list(want["size"])
+    assert np.allclose(got.mpjpe_mm, want["mean"]) and list(got.cells) == list(want["size"])
+    # the board's number: the summary of that condition agrees with the query
+    from bench.results import summarize
+
+    s = summarize(df[list(df.columns)].assign(sweep=df.sweep.astype(object)))
+    s = s[(s.metric == "mpjpe") & (s.observer == "oracle") & (s.box_px == 1) & (s.noise_px == 0)]
+    assert np.allclose(s.sort_values(["track", "method"]).value.to_numpy(), got.mpjpe_mm.to_numpy())
