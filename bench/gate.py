@@ -19,14 +19,20 @@ mistyped field is an InputError naming it.
 A key *regresses* when both hold:
 
 - the change is one the replicate spread does not explain. Where the run has the baseline's
-  cells, the test is paired per cell: the mean over the common cells of (run cell mean -
-  baseline cell mean), whose variance comes from each cell's replicate variance pooled over
-  the two runs (``s_c^2 (1/n_b + 1/n_r)``, Student t with the pooled degrees of freedom, sum of
-  ``n_b + n_r - 2``); clip and rig differences, which are large, cancel, so a one-cell key is
-  tested against its own replicate spread. Where the cells differ, the two means are compared
-  unpaired (Welch, the pooled replicate variances). A cell SD below the metric's resolution
-  counts as the resolution (three equal pop counts do not make a deterministic value). One-
-  sided, at family-wise level ``alpha`` (default 0.05) Bonferroni-split over the baseline's keys;
+  cells, the test is paired per cell (`paired_test`): the mean over the common cells of (run
+  cell mean - baseline cell mean), so clip and rig differences, which are large, cancel and a
+  one-cell key is tested against its own replicate spread. With the baseline's seeds (a rerun of
+  the same configuration: the same seed gives the same observations) the change is taken per
+  seed, its variance moderated by the method's per-seed scatter over all its keys of that
+  condition (`seed_change_ratio`); with fresh seeds, each cell's replicate variance pooled over
+  the two runs; with 3 cells or more, the spread of the per-cell changes where that is larger.
+  Where the cells differ, the two means are compared unpaired (Welch, the pooled replicate
+  variances). A cell SD below the metric's resolution counts as the resolution (three equal pop
+  counts do not make a deterministic value). Two-sided p-values, and which keys are flagged
+  follows Benjamini & Bogomolov's selective procedure over the (track, method) families
+  (`compare_tables`): with no real change anywhere the chance that any key is flagged is at
+  most ``alpha`` (default 0.05), as with Bonferroni over the keys, while a method whose code
+  changed, which moves many of its keys at once, has each of them flagged on less evidence;
 - the change exceeds the floor ``max(absolute by unit, relative x |baseline|)``, and, where the
   baseline's SD is 0, one resolution step: what is too small to matter whatever its significance.
 
@@ -95,6 +101,9 @@ BASELINE_FORMAT = 4
 READS_FORMATS = (4,)
 #: Config fields a comparable run may differ in (the gate names them when they differ).
 IGNORED_CONFIG = ("seeds", "report")
+#: Fewest common cells whose spread of per-cell changes (C - 1 degrees of freedom) the fresh-seed
+#: test reads where it is larger than the replicate spread (below it, too few degrees of freedom).
+ACROSS_MIN_CELLS = 3
 
 
 class _Record(BaseModel):
@@ -336,14 +345,6 @@ def mismatch(info, baseline: Baseline) -> str:
     return f"{head}: " + "; ".join(diffs)
 
 
-def _floor(baseline: Baseline, metric: str, unit: str, value: float) -> float:
-    tol = baseline.tolerances
-    per = tol.per_metric.get(metric, MetricTolerance())
-    absolute = per.absolute if per.absolute is not None else tol.absolute_by_unit.get(unit, 0.0)
-    relative = per.relative if per.relative is not None else tol.relative
-    return max(absolute, relative * abs(value))
-
-
 def _floor(baseline: Baseline, metric: str, stats: dict) -> float:
     tol = baseline.tolerances
     per = tol.per_metric.get(metric, MetricTolerance())
@@ -376,51 +377,78 @@ def worse_p_value(worse: float, base: dict, now: dict) -> float:
     return float(student_t.sf(worse / math.sqrt(v_b + v_n), max(dof, 1.0)))
 
 
-def paired_test(base: dict, now: dict, common: list[str]) -> tuple[float, float]:
+def _seed_pairs(b: dict, r: dict, step2: float):
+    """The per-seed view of one cell of a key (`CellStats` dicts of baseline `b` and run `r`):
+    (per-seed changes d over the shared seeds, the cell's replicate variance pooled over both
+    runs, its degrees of freedom); an SD below the resolution counts as the resolution."""
+    b_vals, r_vals = dict(zip(b["seeds"], b["values"])), dict(zip(r["seeds"], r["values"]))
+    d = np.array([r_vals[k] - b_vals[k] for k in sorted(set(b_vals) & set(r_vals))], float)
+    bv, rv = np.asarray(b["values"], float), np.asarray(r["values"], float)
+    dof = len(bv) + len(rv) - 2
+    ss = float(((bv - bv.mean()) ** 2).sum() + ((rv - rv.mean()) ** 2).sum())
+    return d, max(ss / dof if dof > 0 else 0.0, step2), dof
+
+
+def seed_change_ratio(pairs: list[tuple[dict, dict, float]]) -> float:
+    """How far a method's per-seed changes scatter, relative to its replicate spread: the mean
+    over `pairs` (baseline cell, run cell, resolution) with 2 or more shared seeds and some
+    replicate spread of var(per-seed changes) / replicate variance; NaN with none. About 0 where
+    the same seed gives the same answer up to a shift (a deterministic method whose code
+    changed), about 2 where the seed no longer decides the answer (a chaotic solver under
+    another CPU's rounding)."""
+    ratios = []
+    for b, r, step in pairs:
+        d, v, _ = _seed_pairs(b, r, step * step)
+        if len(d) >= 2 and v > 0:
+            ratios.append(float(d.var(ddof=1)) / v)
+    return float(np.mean(ratios)) if ratios else float("nan")
+
+
+def paired_test(base: dict, now: dict, common: list[str], ratio: float = float("nan")) -> tuple[float, float]:
     """(mean change, one-sided p-value that the run is worse) over the cells both have.
 
     The change is the mean over the cells of the per-cell change of the replicate mean. Where a
     cell's replicates share seeds with the baseline's (a rerun of the same configuration, on
     another machine or with another version of a method), the change is measured per seed: the
-    same seed gives the same observations, so what the observer's draw moves cancels, and the
-    variance is that of the per-seed changes (pooled over the cells, n - 1 degrees of freedom
-    per cell). Otherwise (fresh seeds) the variance is each cell's replicate variance pooled over
-    the two runs (n_b + n_r - 2 degrees of freedom per cell); and with two cells or more, where
-    the spread of the per-cell changes across the cells is larger, that spread (C - 1 degrees of
-    freedom): three replicates that all land in one mode of a chaotic solver do not show its
-    other mode, and a change in one cell that the others do not share is no regression. An SD
-    below the metric's resolution counts as the resolution. Student t (normal without degrees
-    of freedom)."""
+    same seed gives the same observations, so what the observer's draw moves cancels. Two or
+    three seeds estimate the variance of the per-seed changes poorly (1 or 2 degrees of
+    freedom), so where `ratio` (`seed_change_ratio` of the key's method and condition over all
+    its keys) is known the estimate is combined with the cell's replicate variance scaled by it:
+    the weighted mean of the two by their degrees of freedom (n - 1 and n_b + n_r - 2), with their
+    sum — an empirical-Bayes (moderated) variance, as limma's for genes measured in triplicate.
+    Otherwise (fresh seeds) the variance is each cell's replicate variance pooled over the two
+    runs (n_b + n_r - 2 degrees of freedom per cell). Either way, with `ACROSS_MIN_CELLS` cells
+    or more, where the spread of the per-cell changes across the cells
+    is larger, that spread (C - 1 degrees of freedom): three replicates that all land in one
+    mode of a chaotic solver do not show its other mode, and a change in one cell that the
+    others do not share is no regression. An SD below the metric's resolution counts as the
+    resolution. Student t (normal without degrees of freedom)."""
     from scipy.stats import norm
     from scipy.stats import t as student_t
 
     step2 = base.get("resolution", 0.0) ** 2
     per_cell, var_terms, dof = [], [], []
-    paired_seeds = True
     for cell in common:
         b, r = base["cells"][cell], now["cells"][cell]
-        b_vals = dict(zip(b["seeds"], b["values"]))
-        r_vals = dict(zip(r["seeds"], r["values"]))
-        shared = sorted(set(b_vals) & set(r_vals))
-        if len(shared) >= 2:
-            d = np.array([r_vals[k] - b_vals[k] for k in shared])
+        d, pooled, pooled_dof = _seed_pairs(b, r, step2)
+        if len(d) >= 2:
+            own, own_dof = max(float(d.var(ddof=1)), step2), len(d) - 1
             per_cell.append(float(d.mean()))
-            var_terms.append((max(float(d.var(ddof=1)), step2), len(shared), 1.0 / len(shared)))
-            dof.append(len(shared) - 1)
+            if np.isfinite(ratio) and pooled_dof > 0:  # the per-seed estimate moderated by the method's ratio
+                own = (own_dof * own + pooled_dof * ratio * pooled) / (own_dof + pooled_dof)
+                own, own_dof = max(own, step2), own_dof + pooled_dof
+            var_terms.append((own, 1.0 / len(d)))
+            dof.append(own_dof)
             continue
-        paired_seeds = False
         bv, rv = np.asarray(b["values"], float), np.asarray(r["values"], float)
         per_cell.append(float(rv.mean() - bv.mean()))
-        n_dof = len(bv) + len(rv) - 2
-        ss = float(((bv - bv.mean()) ** 2).sum() + ((rv - rv.mean()) ** 2).sum())
-        pooled = max(ss / n_dof if n_dof > 0 else 0.0, step2)
-        var_terms.append((pooled, None, 1.0 / len(bv) + 1.0 / len(rv)))
-        dof.append(n_dof)
+        var_terms.append((pooled, 1.0 / len(bv) + 1.0 / len(rv)))
+        dof.append(pooled_dof)
     per_cell_arr = np.asarray(per_cell)
     change = float(per_cell_arr.mean())
-    var = sum(v * w for v, _, w in var_terms) / len(common) ** 2
+    var = sum(v * w for v, w in var_terms) / len(common) ** 2
     total = float(sum(dof))
-    if not paired_seeds and len(common) >= 2:
+    if len(common) >= ACROSS_MIN_CELLS:
         across = float(np.var(per_cell_arr, ddof=1)) / len(common)
         if across > var:
             var, total = across, float(len(common) - 1)
@@ -429,6 +457,46 @@ def paired_test(base: dict, now: dict, common: list[str]) -> tuple[float, float]
         return change, 0.0 if worse > 0 else 1.0
     t = worse / math.sqrt(var)
     return change, float(student_t.sf(t, total) if total > 0 else norm.sf(t))
+
+
+def _row(key: str, base: dict, now: dict | None, change: str, why: str) -> dict:
+    return {"key": key, "baseline": base, "run": now, "unit": base["unit"], "change": change, "why": why}
+
+
+def benjamini_hochberg(p: np.ndarray) -> np.ndarray:
+    """Benjamini-Hochberg adjusted p-values (q) of float[m] p-values, NaN counted as 1: key i is
+    flagged at level alpha when q[i] < alpha. Under no change anywhere the chance of any flag is
+    at most alpha (as with Bonferroni); with many real changes each needs less evidence."""
+    p = np.where(np.isfinite(p), np.asarray(p, float), 1.0)
+    m = len(p)
+    if not m:
+        return p
+    order = np.argsort(p, kind="stable")
+    scaled = p[order] * m / np.arange(1, m + 1)
+    q = np.minimum.accumulate(scaled[::-1])[::-1]
+    out = np.empty(m)
+    out[order] = np.minimum(q, 1.0)
+    return out
+
+
+def change_p_value(base: dict, now: dict, ratio: float = float("nan")) -> tuple[float, float, str]:
+    """(mean change run - baseline, two-sided p-value, how it was tested) of one key: paired over
+    the cells both have (`paired_test`, both sides), else the two means unpaired
+    (`worse_p_value`, Welch on the pooled replicate variances). `ratio`: `seed_change_ratio`
+    of the key's method and condition."""
+    common = sorted(set(base["cells"]) & set(now["cells"]))
+    if common:
+        delta, p_worse = paired_test(base, now, common, ratio)
+        flipped = {**base, "higher_is_better": not base["higher_is_better"]}
+        p_better = paired_test(flipped, now, common, ratio)[1]
+        how = f"paired over {len(common)} cell{'s' if len(common) > 1 else ''}"
+    else:
+        delta = now["value"] - base["value"]
+        worse = -delta if base["higher_is_better"] else delta
+        p_one = worse_p_value(abs(worse), {**base, "cells": {}}, {**now, "cells": {}})
+        p_worse, p_better = (p_one, 1.0) if worse > 0 else (1.0, p_one)
+        how = "unpaired"
+    return delta, min(1.0, 2.0 * min(p_worse, p_better)), how
 
 
 def compare(
@@ -442,71 +510,109 @@ def compare(
     reason = mismatch(info, baseline)
     if reason:
         return 2, [], f"{path}: {reason}" if path is not None else reason
-    current = key_table(df)
-    df = main_matrix(df)  # the gate reads the main matrix only (sweep "")
-    failed_methods = set(df.loc[df["status"] == "failed", "method"])
-    alpha = baseline.tolerances.alpha / max(len(baseline.values), 1)
-    rows, missing = [], []
+    main = main_matrix(df)  # the gate reads the main matrix only (sweep "")
+    return compare_tables(baseline, key_table(df), set(main.loc[main["status"] == "failed", "method"]))
+
+
+def _family(key: str) -> tuple[str, str]:
+    track, _, method, _, _ = key.split(" | ")
+    return track, method
+
+
+def compare_tables(baseline: Baseline, current: dict, failed_methods=frozenset()) -> tuple[int, list[dict], str]:
+    """`compare` on a run's `key_table` (`failed_methods`: the methods with failed runs).
+
+    Each key gets a two-sided p-value (`change_p_value`). Which keys are flagged follows
+    Benjamini & Bogomolov's selective procedure over families of keys, a family being one
+    (track, method) — the code that a change touches: each family's Simes p-value (the smallest
+    of its keys' p x m / rank), Benjamini-Hochberg over the families at level ``alpha`` (R of F
+    families selected), then Benjamini-Hochberg within each selected family at ``alpha x R / F``.
+    With no real change anywhere (a rerun, fresh seeds or another CPU's rounding) the chance that
+    any key is flagged is at most ``alpha``, as with Bonferroni over the keys; when one method's
+    code changes, many of its keys move together (metrics, joint groups, conditions), and each
+    then needs less evidence — a one-cell key moved as much as its method's other keys is
+    flagged with them — while the other methods' keys stay protected. A flagged key must also
+    exceed the floor (`_floor`)."""
+    baseline = parse_baseline(baseline)
+    ratios = _seed_change_ratios(baseline, current)
+    rows, missing, tested = [], [], []
     for key, stats in baseline.values.items():
         base = stats.model_dump()
         _, _, method, metric, _ = key.split(" | ")
         now = current.get(key)
         if now is None or base["value"] is None:
             if now is None and method in failed_methods:
-                rows.append(
-                    {
-                        "key": key,
-                        "baseline": base,
-                        "run": None,
-                        "unit": base["unit"],
-                        "change": "regressed",
-                        "why": "method runs now fail",
-                    }
-                )
+                rows.append(_row(key, base, None, "regressed", "method runs now fail"))
             elif now is None:
                 missing.append(key)
             continue
-        value = now["value"]
-        if value is None:
-            rows.append(
-                {
-                    "key": key,
-                    "baseline": base,
-                    "run": now,
-                    "unit": base["unit"],
-                    "change": "regressed",
-                    "why": "no finite value now",
-                }
-            )
+        if now["value"] is None:
+            rows.append(_row(key, base, now, "regressed", "no finite value now"))
             continue
-        common = sorted(set(base["cells"]) & set(now["cells"]))
-        if common:
-            delta, p_worse = paired_test(base, now, common)
-            how = f"paired over {len(common)} cells"
-        else:
-            delta = value - base["value"]
-            p_worse = None
-            how = "unpaired"
+        track, condition = key.split(" | ")[:2]
+        delta, p, how = change_p_value(base, now, ratios.get((track, condition, method), float("nan")))
         worse = -delta if base["higher_is_better"] else delta
-        floor = _floor(baseline, metric, base)
-        if p_worse is None:
-            p = worse_p_value(abs(worse), {**base, "cells": {}}, {**now, "cells": {}})
-        else:  # the p-value of the side the change went: "better" is "worse" with the direction flipped
-            flipped = {**base, "higher_is_better": not base["higher_is_better"]}
-            p = p_worse if worse > 0 else paired_test(flipped, now, common)[1]
-        if abs(worse) > floor * (1 + 1e-9) and p < alpha:
+        tested.append((key, base, now, delta, worse, p, _floor(baseline, metric, base), how))
+    alpha = baseline.tolerances.alpha
+    q = selective_q_values([_family(t[0]) for t in tested], np.array([t[5] for t in tested], float))
+    for (key, base, now, delta, worse, p, floor, how), q_key in zip(tested, q):
+        if abs(worse) > floor * (1 + 1e-9) and q_key < alpha:
             change = "regressed" if worse > 0 else "improved"
-            rows.append(
-                {
-                    "key": key,
-                    "baseline": base,
-                    "run": now,
-                    "unit": base["unit"],
-                    "change": change,
-                    "why": f"{'worse' if worse > 0 else 'better'} by {abs(delta):.4g} > floor {floor:.4g}, "
-                    f"p = {p:.2g} < {alpha:.2g} ({how})",
-                }
+            why = (
+                f"{'worse' if worse > 0 else 'better'} by {abs(delta):.4g} > floor {floor:.4g}, "
+                f"p = {p:.2g}, q = {q_key:.2g} < {alpha:.2g} ({how})"
             )
+            rows.append(_row(key, base, now, change, why))
     if missing:
         return 2, rows, f"{len(missing)} baseline metrics missing from the run, e.g. {missing[0]}"
     return (1 if any(r["change"] == "regressed" for r in rows) else 0), rows, ""
+
+
+def _seed_change_ratios(baseline: Baseline, current: dict) -> dict:
+    """(track, condition, method) -> `seed_change_ratio` over all the keys of that method and
+    condition present in both `baseline` and `current`."""
+    pairs: dict = {}
+    for key, stats in baseline.values.items():
+        now = current.get(key)
+        if now is None or not now.get("cells"):
+            continue
+        track, condition, method, _, _ = key.split(" | ")
+        mine = pairs.setdefault((track, condition, method), [])
+        for cell, b in stats.cells.items():
+            if cell in now["cells"]:
+                mine.append((b.model_dump(), now["cells"][cell], stats.resolution))
+    return {family: seed_change_ratio(cells) for family, cells in pairs.items()}
+
+
+def selective_q_values(families: list, p: np.ndarray) -> np.ndarray:
+    """float[m]: for p-values `p` grouped in `families` (one label per p), the smallest level at
+    which Benjamini & Bogomolov's procedure rejects each (flagged at level alpha when q < alpha):
+    families selected by Benjamini-Hochberg on their Simes p-values, keys by Benjamini-Hochberg
+    within a selected family at alpha x R / F (R selected of F families). NaN counts as 1."""
+    p = np.where(np.isfinite(p), np.asarray(p, float), 1.0)
+    names = list(dict.fromkeys(families))
+    if not names:
+        return p
+    at = {name: k for k, name in enumerate(names)}
+    member = np.array([at[f] for f in families], int)
+    within = np.empty(len(p))
+    simes = np.empty(len(names))
+    for k in range(len(names)):
+        mine = np.flatnonzero(member == k)
+        within[mine] = benjamini_hochberg(p[mine])
+        simes[k] = within[mine].min()  # Simes' p of the family: the smallest BH-adjusted p in it
+    # a key is rejected at level a when its family is selected at a (BH over the families) and its
+    # within-family q is below a x R(a) / F, R(a) the number of families selected at a; the smallest
+    # such a: over the candidate levels (the families' BH-adjusted Simes p-values), in order
+    family_q = benjamini_hochberg(simes)
+    F = len(names)
+    out = np.ones(len(p))
+    for level in np.unique(family_q):
+        selected = family_q <= level
+        R = int(selected.sum())
+        # a key of a selected family is rejected at any a >= level with q_within <= a R(a) / F;
+        # R(a) = R for a in [level, next level): the smallest a there is max(level, q_within F / R)
+        need = np.maximum(level, within * F / R)
+        ok = selected[member]
+        out[ok] = np.minimum(out[ok], need[ok])
+    return np.minimum(out, 1.0)

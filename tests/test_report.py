@@ -48,7 +48,14 @@ def test_markdown_has_a_ranked_table_per_track_with_units(report):
     first = mono.rank_label(order[0])
     rows = [line for line in md.splitlines() if line.startswith(f"| {first} | {order[0]} |")]
     assert rows and "**" in rows[0]  # the best value is marked
-    assert re.search(r"\| \**[\d.]+ \[[\d.]+, [\d.]+\]\** \|", rows[0])  # MPJPE with its interval
+    # 2 cells: too few for an interval, so MPJPE lists its per-cell values and the title says so
+    assert re.search(r"\| \**[\d.]+ \(cells: [\d.]+, [\d.]+\)\** \|", rows[0])
+    assert "## monocular track — box 1px, noise 0px (reference condition; too few cells for an interval" in md
+    # one number per (method, condition) on the page: the board's MPJPE is the per-condition table's
+    matrix = md[md.index("### monocular: MPJPE (mm) per condition") :].split("\n## ")[0]
+    for method in ("seed-constraint-p0", "taylor"):
+        board_cell = re.search(rf"\| [\d–]+ \| {method} \| \**([\d.]+) \(cells", md).group(1)
+        assert re.search(rf"\| {method} \| {board_cell} \| [\d.]+ \|", matrix), (method, board_cell)
     assert "stability mm" in md
     assert "## Failed runs" in md and "RuntimeError: boom" in md
     for fig in ("trajectories", "spectrum", "artefacts"):

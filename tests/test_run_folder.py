@@ -179,7 +179,7 @@ def test_a_truncated_run_json_or_table_is_one_line_not_a_traceback(tiny_run, tmp
 
 # --------------------------------------------------------------------------- the baseline is schema-checked
 
-KEY = "multi-view | oracle | dlt | mpjpe | all"
+KEY = "multi-view | oracle box_px=1 noise_px=0 | dlt | mpjpe | all"
 
 
 @pytest.fixture
@@ -195,9 +195,10 @@ def _edit(path: Path, edit) -> None:
     path.write_text(json.dumps(doc))
 
 
-def test_update_writes_format_3_with_the_runs_config_and_a_rerun_passes(tiny_run, baseline, capsys):
+def test_update_writes_format_4_with_the_runs_config_and_cells_and_a_rerun_passes(tiny_run, baseline, capsys):
     doc = json.loads(baseline.read_text())
-    assert doc["format"] == 3 and doc["config"]["monocular"] == ["taylor"] and KEY in doc["values"]
+    assert doc["format"] == 4 and doc["config"]["monocular"] == ["taylor"] and KEY in doc["values"]
+    assert doc["values"][KEY]["cells"]["walk / stereo / all"]["seeds"] == [0, 1]
     assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 0
     assert "gate PASS" in capsys.readouterr().out
 
@@ -207,7 +208,9 @@ def test_update_writes_format_3_with_the_runs_config_and_a_rerun_passes(tiny_run
     [
         (lambda d: d.__setitem__("values", {}), "values", "no values"),
         (lambda d: d.pop("values"), "values", "no values"),
-        (lambda d: d.__setitem__("format", 1), "format", "reads formats 2, 3"),
+        (lambda d: d.__setitem__("format", 1), "format", "this gate reads format 4"),
+        (lambda d: d.__setitem__("format", 3), "format", "rewrite it with --update"),
+        (lambda d: d["values"][KEY].pop("cells"), f"values['{KEY}'].cells", "missing"),
         (lambda d: d["values"][KEY].__setitem__("sd", "wide"), f"values['{KEY}'].sd", "expected a number"),
         (lambda d: d["values"][KEY].pop("n_cells"), f"values['{KEY}'].n_cells", "missing"),
         (lambda d: d["values"][KEY].__setitem__("replicates", 0), f"values['{KEY}'].replicates", "greater than"),
@@ -223,7 +226,7 @@ def test_update_writes_format_3_with_the_runs_config_and_a_rerun_passes(tiny_run
             "tolerances.per_metric.mpjpe.absolut",
             "unknown key",
         ),
-        (lambda d: d.pop("config"), None, "format 3 stores the run's config"),
+        (lambda d: d.pop("config"), "config", "missing"),
     ],
 )
 def test_a_damaged_baseline_is_exit_2_naming_the_file_and_field(tiny_run, baseline, capsys, edit, field, words):
@@ -247,17 +250,19 @@ def test_another_config_is_exit_2_naming_the_settings_that_differ(tiny_run, base
     assert "config.observers[0].box_px: run has 1.0, baseline has 4.0" in out
 
 
-def test_a_format_2_baseline_still_gates_and_says_only_the_keys_differ(tiny_run, baseline, capsys):
-    def format_2(doc):
-        doc["format"] = 2
-        doc.pop("config")
+def test_a_rerun_with_other_seeds_is_compared_and_the_gate_names_the_seeds(tiny_run, baseline, capsys):
+    def fresh(doc):  # the baseline was made with seeds 7 and 8 (another config key, the same settings)
+        doc["config_key"] = "0123456789abcdef"
+        doc["config"]["seeds"] = [7, 8]
+        for stats in doc["values"].values():
+            for cell in stats["cells"].values():
+                cell["seeds"] = [7, 8]
 
-    _edit(baseline, format_2)
+    _edit(baseline, fresh)
     assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 0
-    capsys.readouterr()
-    _edit(baseline, lambda d: d.__setitem__("config_key", "0123456789abcdef"))
-    assert main(["gate", str(tiny_run), "--baseline", str(baseline)]) == 2
-    assert "stores only the config key" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "not compared (a rerun may change it): config.seeds: run has [0, 1], baseline has [7, 8]" in out
+    assert "gate PASS" in out
 
 
 def test_the_committed_baseline_reads():

@@ -110,7 +110,7 @@ def test_failed_runs_show_in_the_summary(tmp_path, small_run):
     config = expand_preset(str(write_preset(tmp_path, ["methods_for_tests:Raises", "methods_for_tests:Hold"])))
     df, _ = run(config, tmp_path / "out", tmp / "cache")
     s = summarize(df)
-    fail = s[(s.metric == "runs_failed")].set_index("method")["value"]
+    fail = s[(s.metric == "runs_failed") & (s.box_px == 1)].set_index("method")["value"]
     assert fail["methods_for_tests:Raises"] == 100.0 and fail["methods_for_tests:Hold"] == 0.0
 
 
@@ -128,7 +128,8 @@ def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run)
     board = leaderboard(summarize(df), "monocular")
     assert board.methods[-1] == "methods_for_tests:FrameZeroOnly"
     assert board.rank_worst["methods_for_tests:FrameZeroOnly"] == len(board.methods)
-    s = summarize(df).set_index(["method", "metric"])
+    s = summarize(df)
+    s = s[s.box_px == 1].set_index(["method", "metric"])  # the board's condition: 1-px boxes
     assert s.loc[("methods_for_tests:FrameZeroOnly", "mpjpe_answered"), "value"] == pytest.approx(0.0, abs=1e-9)
     assert s.loc[("methods_for_tests:FrameZeroOnly", "coverage"), "value"] < 5.0
     # the held pose is scored: far from the 0 mm of its one answered frame, worse than seed-constraint-p0
@@ -175,7 +176,8 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     code, rows, _ = compare(tmp_path / "worse", baseline)
     assert code == 1
     regressed = {r["key"] for r in rows if r["change"] == "regressed"}
-    assert "multi-view | oracle | dlt | mpjpe | all" in regressed
+    assert "multi-view | oracle box_px=1 noise_px=0 | dlt | mpjpe | all" in regressed
+    assert "multi-view | oracle box_px=4 noise_px=0 | dlt | mpjpe | all" in regressed  # each condition its own key
     assert not [k for k in regressed if "| dlt |" not in k]
 
 
@@ -185,8 +187,8 @@ def test_gate_cannot_compare_another_preset(small_run, tmp_path):
     baseline["preset"] = "standard"
     assert compare(tmp / "out", baseline)[0] == 2
     baseline = baseline_from_run(tmp / "out")
-    baseline["values"]["multi-view | oracle | dlt | no_such_metric | all"] = dict(
-        baseline["values"]["multi-view | oracle | dlt | mpjpe | all"]
+    baseline["values"]["multi-view | oracle box_px=1 noise_px=0 | dlt | no_such_metric | all"] = dict(
+        baseline["values"]["multi-view | oracle box_px=1 noise_px=0 | dlt | mpjpe | all"]
     )
     code, _, reason = compare(tmp / "out", baseline)
     assert code == 2 and "missing" in reason
@@ -199,7 +201,10 @@ def test_gate_cli_exit_codes_and_update(small_run, tmp_path, capsys):
     assert main(["gate", str(tmp / "out"), "--baseline", str(base)]) == 0
     assert "PASS" in capsys.readouterr().out
     doc = json.loads(base.read_text())
-    doc["values"]["multi-view | oracle | dlt | mpjpe | all"]["value"] /= 2  # the baseline was twice as good
+    key = "multi-view | oracle box_px=1 noise_px=0 | dlt | mpjpe | all"
+    doc["values"][key]["value"] /= 2  # the baseline was twice as good
+    for cell in doc["values"][key]["cells"].values():
+        cell["values"] = [v / 2 for v in cell["values"]]
     base.write_text(json.dumps(doc))
     assert main(["gate", str(tmp / "out"), "--baseline", str(base)]) == 1
     assert "regressed" in capsys.readouterr().out

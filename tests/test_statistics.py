@@ -197,7 +197,7 @@ def test_the_gate_passes_a_rerun_with_fresh_seeds_and_fails_a_small_change_on_a_
     worse.loc[(worse.observer == "markers") & (worse.metric == "mpjpe"), "value"] += 2.0
     code, changed, _ = compare(_run_folder(tmp_path / "worse", worse, (0, 1, 2)), base)
     assert code == 1 and {r["key"] for r in changed if r["change"] == "regressed"} == {key}
-    assert "paired over 1 cells" in changed[0]["why"]
+    assert "paired over 1 cell)" in changed[0]["why"]
     # fresh seeds and 5 mm worse: 3 + 3 replicates with a 0.4 mm spread tell, on their own cell
     worse_fresh = rerun.copy()
     worse_fresh.loc[(worse_fresh.observer == "markers") & (worse_fresh.metric == "mpjpe"), "value"] += 5.0
