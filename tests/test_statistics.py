@@ -223,3 +223,17 @@ def test_the_gate_refuses_another_configuration_but_names_the_seeds_it_ignored(t
     with pytest.raises(Exception, match="format 3, this gate reads format 4"):
         compare(fresh, old)
     assert RESULT_COLUMNS[0] == "track"
+
+
+def test_benjamini_hochberg_and_the_family_selection_by_hand():
+    from bench.gate import benjamini_hochberg, selective_q_values
+
+    # BH: sorted 0.01, 0.02, 0.03, 0.5 -> x 4 / rank = 0.04, 0.04, 0.04, 0.5
+    assert np.allclose(benjamini_hochberg(np.array([0.03, 0.01, 0.5, 0.02])), [0.04, 0.04, 0.5, 0.04])
+    # a method whose keys all moved is selected and each of its keys passes on less evidence than
+    # Bonferroni over the 6 keys would allow (0.05 / 6 = 0.0083); the other method's 0.03 (Simes 0.09) stays
+    families = ["dlt"] * 3 + ["taylor"] * 3
+    q = selective_q_values(families, np.array([0.001, 0.012, 0.015, 0.03, 0.6, 0.9]))
+    assert (q[:3] < 0.05).all() and q[1] > 0.0083 and q[3] > 0.05
+    # no change anywhere: nothing selected
+    assert (selective_q_values(families, np.array([0.2, 0.5, 0.9, 0.3, 0.6, 0.04])) >= 0.05).all()

@@ -57,13 +57,14 @@ def register_cli(subparsers) -> None:
         "gate",
         help="compare a run with a baseline; exit 1 on a regression (for CI)",
         description="Compare RUN (from `mocapbench run`) with a baseline, per (track, condition, method, metric, "
-        "joint group): a change regresses when the replicate spread does not explain it (a one-sided t-test paired "
-        "per cell on the replicate variances pooled over both runs, family-wise level alpha Bonferroni-split over the "
-        "keys) and it exceeds the floor (max of absolute-by-unit and relative, and one step of the metric where the "
-        "baseline's SD is 0; editable in the baseline file). A rerun with other seeds or another replicate count is "
-        "comparable; the gate names those fields. Prints the baseline's and the run's mean and 95 %% interval for "
-        "each flagged key. Exit 0 pass, 1 regression, 2 cannot compare (another preset or configuration, metrics "
-        "missing). --update writes the baseline from RUN, which needs replicates.",
+        "joint group): a change is flagged when the replicate spread does not explain it (a t-test paired per cell, "
+        "and per seed where the seeds are the baseline's; false alarms controlled over all keys at level alpha by "
+        "Benjamini-Bogomolov selection over the (track, method) families) and it exceeds the floor (max of "
+        "absolute-by-unit and relative, and one step of the metric where the baseline's SD is 0; editable in the "
+        "baseline file). A rerun with other seeds or another replicate count is comparable; the gate names those "
+        "fields. Prints the baseline's and the run's mean and 95 %% interval for each flagged key. Exit 0 pass, 1 "
+        "regression, 2 cannot compare (another preset or configuration, metrics missing). --update writes the "
+        "baseline from RUN, which needs replicates. Details: docs/statistics.md.",
     )
     p.add_argument("run", help="run folder")
     p.add_argument("--baseline", default="reports/baseline.json", help="baseline file (default reports/baseline.json)")
