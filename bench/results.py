@@ -991,6 +991,7 @@ def pairwise_ranks(summary, pairs, alpha: float = RANK_ALPHA):
     )
     ranked["_offset"] = np.where(ranked["_short"], family["_short"].transform(lambda s: int((~s).sum())), 0)
     sig = pairs[np.isfinite(pairs["p_holm"].to_numpy(float)) & (pairs["p_holm"].to_numpy(float) < alpha)]
+    sig = sig.astype({c: summary[c].dtype for c in FAMILY_KEYS})  # an empty table's columns are objects
     hib = sig.merge(
         summary[[*FAMILY_KEYS, "higher_is_better"]].drop_duplicates(FAMILY_KEYS), on=FAMILY_KEYS, how="left"
     )
