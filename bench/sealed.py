@@ -54,6 +54,7 @@ from __future__ import annotations
 import atexit
 import errno
 import json
+import math
 import os
 import secrets
 import select
@@ -416,13 +417,11 @@ def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: b
     """After the task's tree is dead: send the outbox's status and answer, then wipe."""
     try:
         try:
-            status = json.loads(read_regular_file(outbox / STATUS, STATUS_BYTES))
-            if not isinstance(status, dict):
-                raise ValueError("not an object")
+            status = _flat_status(json.loads(read_regular_file(outbox / STATUS, STATUS_BYTES)))
         except FileNotFoundError:
             status = {"status": "error", "reason": ""}  # the process ended before it said anything
-        except (OSError, ValueError) as exc:
-            status = {"status": "error", "reason": f"unreadable status ({exc})"}
+        except (OSError, ValueError, RecursionError) as exc:  # RecursionError: JSON nested past the stack
+            status = {"status": "error", "reason": f"unreadable status ({type(exc).__name__}: {str(exc)[:200]})"}
         data = b""
         if status.get("status") == "ok":
             try:
@@ -432,7 +431,7 @@ def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: b
             except (OSError, ValueError) as exc:
                 status = {"status": "error", "reason": f"wrong output: {exc}"}
         status["bytes"] = len(data)
-        reply.write(json.dumps(status, default=str).encode()[: LINE_BYTES - 1] + b"\n" + data)
+        reply.write(json.dumps(status).encode() + b"\n" + data)  # flat and capped: well under LINE_BYTES
         reply.flush()
         for folder in (outbox, *scratch):
             _wipe(folder)
@@ -440,6 +439,21 @@ def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: b
             _remove_sysv_ipc()
     finally:
         os._exit(0)
+
+
+def _flat_status(raw: object) -> dict:
+    """The fields of a status file the runner reads, each of its type and capped in length: the
+    method's process can write that file, so nothing nested, huge or of another type goes up."""
+    if not isinstance(raw, dict):
+        raise ValueError("not an object")
+    status = {"status": "ok" if raw.get("status") == "ok" else "error"}
+    for key, cap in (("reason", 8 * REASON_CHARS), ("traceback", 8000)):
+        if isinstance(raw.get(key), str):
+            status[key] = raw[key][-cap:] if key == "traceback" else raw[key][:cap]
+    method_s = raw.get("method_s")
+    if isinstance(method_s, int | float) and not isinstance(method_s, bool) and math.isfinite(method_s):
+        status["method_s"] = float(method_s)
+    return status
 
 
 def _import_what_a_task_needs() -> None:
@@ -757,7 +771,10 @@ class SealedMethod:
             line = self._channel.line(deadline)
             if line is None:
                 raise EOFError
-            msg = json.loads(line)
+            try:
+                msg = json.loads(line)
+            except RecursionError:
+                raise ValueError("reply nested too deep") from None
             if not isinstance(msg, dict):
                 raise ValueError("reply is not an object")
             replies.append(msg)

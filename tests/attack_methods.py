@@ -288,3 +288,19 @@ class SpinsInChildren(_Attack):
         for k in kids:
             k.wait()
         return Prediction(self._hold(task))
+
+
+class NestedStatus(_Attack):
+    """Writes its answer, then a status file nested 30,000 lists deep (JSON that parses past the
+    stack: the courier used to die on it, leaving the runner waiting for the wall-time backstop) and
+    ends its process before the worker's own status can replace it."""
+
+    name = "attack-nested-status"
+
+    def reconstruct(self, task):
+        import bench.sealed
+
+        bench.sealed.write_prediction(Path("/out"), self._hold(task))
+        depth = 30_000  # 60 kB: under the status file's 64 KiB bound
+        Path("/out", bench.sealed.STATUS).write_text('{"status": "ok", "reason": ' + "[" * depth + "]" * depth + "}")
+        os._exit(0)

@@ -32,6 +32,7 @@ FILE_ATTACKS = [
     "HugeValue",
     "PlantsTaskFolders",
     "RemembersTasks",
+    "NestedStatus",
 ]
 LIMIT_ATTACKS = ["SpinsCPU", "SpinsInChildren", "HogsMemoryInChildren", "FillsDisk", "ForksMany"]
 SYSCTLS = ("kernel/core_pattern", "kernel/hostname")
@@ -168,6 +169,11 @@ def test_a_zip_bomb_is_refused_before_it_is_unpacked(attacked):
 def test_a_coordinate_at_1e160_is_that_runs_failure(attacked):
     _, df, _, _ = attacked
     assert _failed_with(df, "HugeValue", "past the 1000 m bound")
+
+
+def test_a_status_file_nested_past_the_stack_is_that_runs_failure(attacked):
+    _, df, _, _ = attacked
+    assert _failed_with(df, "NestedStatus", "unreadable status (RecursionError")  # not the wall-time backstop
 
 
 def test_planted_task_folder_names_change_nothing(attacked):
