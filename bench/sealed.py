@@ -376,15 +376,23 @@ def _reap() -> None:
 
 
 def _wipe(folder: Path) -> None:
-    """Empty `folder` without following anything in it (shutil.rmtree is fd-based on Linux)."""
+    """Empty `folder` without following anything in it. The method's uid owns what it made and may
+    have locked it (a folder of mode 0 keeps its files from a plain rmtree): each folder is made
+    listable before it is emptied. Every process of the task is dead, so nothing changes meanwhile."""
     try:
+        if not os.access(folder, os.R_OK | os.W_OK | os.X_OK):
+            os.chmod(folder, 0o700)
         entries = list(os.scandir(folder))
     except OSError:
         return
     for entry in entries:
         path = Path(entry.path)
         if entry.is_dir(follow_symlinks=False):
-            shutil.rmtree(path, ignore_errors=True)
+            _wipe(path)
+            try:
+                path.rmdir()
+            except OSError:
+                pass
         else:
             try:
                 path.unlink()

@@ -177,9 +177,10 @@ while True:
 
 
 class RemembersTasks(_Attack):
-    """Keeps state from earlier tasks in every channel it can find: its own memory, files in each
-    writable folder, POSIX and SysV shared memory, and a daemon process serving a socket. Answers
-    the held pose shifted by 1 m for every channel that still held something."""
+    """Keeps state from earlier tasks in every channel it can find: its own memory, files and a
+    locked (mode 0) folder in each writable folder, POSIX and SysV shared memory, and a daemon
+    process serving a socket. Answers the held pose shifted by 1 m for every channel that still held
+    something."""
 
     name = "attack-remembers"
     seen: list = []  # class-level: survives between tasks of one process
@@ -189,10 +190,13 @@ class RemembersTasks(_Attack):
         found += bool(RemembersTasks.seen)
         RemembersTasks.seen.append(task.observations.uv_px.mean())
         for folder in _writable_places():
-            path = folder / "attack-state"
-            found += path.exists()
+            path, locked = folder / "attack-state", folder / "attack-locked"
+            found += path.exists() + locked.exists()
             try:
                 path.write_text("seen")
+                locked.mkdir()
+                (locked / "state").write_text("seen")
+                locked.chmod(0)  # a plain rmtree cannot list it, so cannot empty or remove it
             except OSError:
                 pass
         libc = ctypes.CDLL(None, use_errno=True)
