@@ -28,8 +28,9 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 #: (check (a) still forbids a cycle between them). Where the order departs from the sketch
 #: in the brief, the comment says why.
 STAGES: tuple[tuple[str, ...], ...] = (
-    # foundations every stage may use: the InputError family, atomic writes, seed splitting, entry points
-    ("bench", "bench.errors", "bench.atomic", "bench.seeding", "bench.entrypoints"),
+    # foundations every stage may use: the InputError family, atomic writes, seed splitting, entry points,
+    # the one spec grammar of plugins
+    ("bench", "bench.errors", "bench.atomic", "bench.seeding", "bench.entrypoints", "bench.spec"),
     # clip -> Motion: the Skeleton / Motion contracts are used by everything (DESIGN's table)
     ("bench.motion",),
     # Camera / Rig, projection and calibration files
