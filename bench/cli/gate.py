@@ -62,7 +62,7 @@ def register_cli(subparsers) -> None:
         "Benjamini-Bogomolov selection over the (track, method) families) and it exceeds the floor (max of "
         "absolute-by-unit and relative, and one step of the metric where the baseline's SD is 0; editable in the "
         "baseline file). A rerun with other seeds or another replicate count is comparable; the gate names those "
-        "fields. Prints the baseline's and the run's mean and 95 %% interval for each flagged key. Exit 0 pass, 1 "
+        "fields. Prints the baseline's and the run's mean and 95 % interval for each flagged key. Exit 0 pass, 1 "
         "regression, 2 cannot compare (another preset or configuration, metrics missing). --update writes the "
         "baseline from RUN, which needs replicates. Details: docs/statistics.md.",
     )
