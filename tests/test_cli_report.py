@@ -32,5 +32,6 @@ def test_the_terminal_gets_each_tracks_board_and_nothing_else():
     text = headlines(MARKDOWN)
     assert text.splitlines()[0] == "## monocular track — box 1px"
     assert "| 1 | a | 10 |" in text and "| 1 | b | 5 |" in text
-    assert "per cell" not in text and "| a | 10 |" not in text  # the per-cell table stays in the file
+    lines = text.splitlines()
+    assert "per cell" not in text and "| method | walk |" not in lines  # the per-cell table stays in the file
     assert "Some notes" not in text and "figure" not in text
