@@ -14,26 +14,25 @@ in mocapbench's own pyproject.toml) and any installed package's::
     [project.entry-points."mocapbench.reconstructors"]
     my-method = "my_package.module:MyMethod"
 
-Entries load lazily (on first use). A method spec may take arguments:
-``lowpass(dlt, 6)`` is the factory ``lowpass`` called with ("dlt", 6); a spec may also
-name an unregistered class directly, ``my_package.module:MyMethod``.
+Entries load lazily (on first use), through the one `bench.registry.Registry` (`METHODS`).
+A method spec (`bench.spec`) may take arguments: ``lowpass(dlt, 6)`` is the factory ``lowpass``
+called with ("dlt", 6), ``lowpass(dlt, hz=6)`` with "dlt" and hz=6; a spec may also name an
+unregistered class directly, ``my_package.module:MyMethod``.
 """
 
 from __future__ import annotations
 
-import ast
-import importlib
-import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from .entrypoints import entry_points
-from .errors import InputError
 from .motion.core import Skeleton
+from .registry import PluginLoadError, Registry  # noqa: F401 - PluginLoadError re-exported for callers
+from .spec import Spec
 from .task_frames import TaskFrames
 
 if TYPE_CHECKING:  # imported for annotations only: plugins must not pull in later stages
@@ -168,92 +167,33 @@ class Reconstructor:
 # --------------------------------------------------------------------------- registry
 
 
-class PluginLoadError(InputError):
-    """A method that is registered (or named ``package.module:Class``) but cannot be loaded: its
-    module or class is missing or its import fails. ``field`` is ``method '<name>'`` and ``cause``
-    is ``cannot load: <reason>``; `mocapbench methods` lists such a method with the reason and
-    `check-plugin` fails it, while `run` rejects it as any bad method spec."""
-
-
 def _entry_points() -> dict[str, metadata.EntryPoint]:
     return entry_points(ENTRY_POINT_GROUP)
 
 
+#: The methods: `Reconstructor` subclasses and factories returning one (``lowpass``). Entry points are
+#: read through the module-level `_entry_points` at each call, so a test can fake an installed plugin.
+METHODS: Registry[Reconstructor] = Registry(
+    "method", ENTRY_POINT_GROUP, Reconstructor, factories=True, scan=lambda: _entry_points()
+)
+
+
 def available_methods() -> dict[str, str]:
     """Registry name -> the distribution that provides it ("mocapbench" for the shipped ones)."""
-    return {name: (ep.dist.name if ep.dist else ep.value) for name, ep in sorted(_entry_points().items())}
+    return METHODS.available()
 
 
 def method_target(name: str) -> Callable[..., Reconstructor] | type[Reconstructor]:
     """The class or factory registered as `name` (or ``package.module:Class``), not called:
     what `mocapbench methods` lists (a factory's requirements depend on its arguments)."""
-    return _load_target(name)
+    return METHODS.target(name)
 
 
-def _load_target(name: str) -> Callable[..., Reconstructor] | type[Reconstructor]:
-    eps = _entry_points()
-    if name in eps:
-        try:
-            return eps[name].load()
-        except Exception as exc:  # a broken plugin (missing module or class, an error at import) is reported
-            raise PluginLoadError(
-                None, f"method '{name}'", f"cannot load: entry point {eps[name].value!r}: {_load_reason(exc)}"
-            ) from None
-    if ":" in name:  # "package.module:Class", for a method not (yet) registered
-        module, _, attr = name.partition(":")
-        try:
-            return getattr(importlib.import_module(module), attr)
-        except Exception as exc:
-            raise PluginLoadError(None, f"method '{name}'", f"cannot load: {_load_reason(exc)}") from None
-    raise InputError(None, f"method '{name}'", f"unknown method (available: {', '.join(available_methods())})")
-
-
-def _load_reason(exc: Exception) -> str:
-    """What loading a plugin failed with, in one line."""
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
-
-
-_SPEC = re.compile(r"^\s*([A-Za-z0-9_.:\-]+)\s*(?:\((.*)\))?\s*$")
-
-
-def _split_args(text: str) -> list[str]:
-    """Top-level comma split, so ``lowpass(lowpass(dlt, 6), 3)`` nests."""
-    parts, depth, cur = [], 0, ""
-    for ch in text:
-        depth += (ch == "(") - (ch == ")")
-        if ch == "," and depth == 0:
-            parts.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    if cur.strip():
-        parts.append(cur)
-    return [p.strip() for p in parts]
-
-
-def _arg(text: str) -> Any:
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text  # a bare method name such as dlt or seed-constraint-p1
-
-
-def get_method(spec: str) -> Reconstructor:
-    """An instance of the method named by `spec` (``dlt``, ``lowpass(dlt, 6)``)."""
-    match = _SPEC.match(spec)
-    if not match:
-        raise InputError(None, f"method '{spec}'", "cannot parse the spec (expected NAME or NAME(ARG, ...))")
-    name, args = match.group(1), match.group(2)
-    target = _load_target(name)
-    params = [_arg(a) for a in _split_args(args)] if args is not None else []
-    try:
-        method = target(*params)
-    except TypeError as exc:
-        raise InputError(None, f"method '{spec}'", str(exc)) from exc
-    if not isinstance(method, Reconstructor):
-        raise InputError(None, f"method '{name}'", f"not a Reconstructor (got {type(method).__name__})")
-    return method
+def get_method(spec: str | Spec) -> Reconstructor:
+    """An instance of the method named by `spec` (``dlt``, ``lowpass(dlt, 6)``, ``lowpass(dlt, hz=6)``):
+    positional and keyword arguments passed as written, a nested spec as its text. `PluginLoadError`
+    for a method that cannot be loaded, `InputError` for any other bad spec."""
+    return METHODS.build(spec)
 
 
 # --------------------------------------------------------------------------- tasks

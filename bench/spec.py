@@ -4,7 +4,8 @@ On the command line and in presets a spec is text::
 
     dlt                                   a registered name
     markers(circle_fit=false)             keyword arguments (TOML spelling: true/false, "strings")
-    lowpass(dlt, cutoff_hz=6)             positional arguments are sugar, kept in order
+    lowpass(dlt, hz=6)                    positional arguments are sugar, kept in order; a bare name
+                                          (dlt) is positional only, a keyword's string is quoted
     lowpass(lowpass(dlt, 6), 3)           an argument may itself be a spec
     my_package.module:MyMethod            an unregistered class
 
@@ -107,8 +108,10 @@ def _split(inner: str, text: str) -> list[str]:
 
 
 def _value(text: str, spec: str = "", key: str | None = None) -> Any:
-    """An argument: a literal (number, quoted string, true/false, list), a nested spec, or a bare
-    registry name (``dlt``, ``seed-constraint-p1``), which stays a string."""
+    """An argument: a literal (number, quoted string, true/false, list), a nested spec, or, as a
+    positional argument, a bare registry name (``dlt``, ``seed-constraint-p1``), which stays a string.
+    A keyword's value (`key`) is TOML-spelled, as `str(spec)` writes it: ``min_chroma=nope`` is refused,
+    not read as the string "nope" (a setting would then fail with a less exact cause)."""
     try:
         node = ast.parse(text, mode="eval").body
         return _freeze(_literal(node))
@@ -117,10 +120,13 @@ def _value(text: str, spec: str = "", key: str | None = None) -> Any:
     match = _CALL.match(text)
     if match and match.group(2) is not None:
         return parse_spec(text)
-    if NAME.fullmatch(text):
+    if key is None and NAME.fullmatch(text):
         return text
     where = f"{spec!r}: {key}" if key else repr(spec)
-    raise ValueError(f"{where}: cannot read {text!r} (expected a number, a quoted string, true/false, a list, a spec)")
+    bare = "; a bare name is positional only: quote it" if key and NAME.fullmatch(text) else ""
+    raise ValueError(
+        f"{where}: cannot read {text!r} (expected a number, a quoted string, true/false, a list, a spec{bare})"
+    )
 
 
 def _literal(node: ast.expr) -> Any:

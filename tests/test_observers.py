@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.config import ConfigError, OracleConfig, load_preset, parse_observer_spec
+from bench.config import ConfigError, OracleConfig, load_preset
 from bench.errors import InputError
 from bench.observe import (
     FrameSource,
@@ -21,6 +21,7 @@ from bench.observe import (
 )
 from bench.observe.conformance import check_observer, conformance_dataset
 from bench.observe.registry import ObserverLoadError
+from bench.spec import parse_spec
 from plugin_packages import installed
 
 
@@ -52,7 +53,7 @@ def test_specs_carry_typed_settings_and_canonical_labels():
     assert observer.label == "markers(min_chroma=0.3, circle_fit=false)"  # field order, defaults left out
     assert get_observer("markers(min_chroma=0.2)").label == "markers"  # the default value
     assert get_observer("oracle(box_px=2, noise_px=1.0)").settings == OracleConfig(box_px=2.0, noise_px=1.0)
-    assert str(parse_observer_spec(' x ( a = 1 , b = "s", c = [1, 2] ) ')) == 'x(a=1, b="s", c=[1, 2])'
+    assert str(parse_spec(' x ( a = 1 , b = "s", c = [1, 2] ) ')) == 'x(a=1, b="s", c=[1, 2])'
     assert get_observer("bench.observe.base:MarkerObserver").name == "markers"  # an unregistered class path
 
 

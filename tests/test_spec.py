@@ -11,6 +11,7 @@ from bench.spec import Spec, parse_spec
         ("dlt", Spec("dlt")),
         ("markers(circle_fit=false)", Spec("markers", (), (("circle_fit", False),))),
         ("lowpass(dlt, 6)", Spec("lowpass", ("dlt", 6))),
+        ('lowpass(dlt, hz=6, inner="dlt")', Spec("lowpass", ("dlt",), (("hz", 6), ("inner", "dlt")))),
         ("lowpass(seed-constraint-p1, 6)", Spec("lowpass", ("seed-constraint-p1", 6))),
         ("lowpass(lowpass(dlt, 6), 3)", Spec("lowpass", (Spec("lowpass", ("dlt", 6)), 3))),
         (
@@ -44,6 +45,7 @@ def test_a_table_is_the_same_spec_as_its_text():
         ("a(k=1, k=2)", "k is given twice"),
         ("a(k=foo bar)", "k: cannot read 'foo bar'"),
         ('a(k="x)', "unbalanced"),
+        ("a(k=dlt)", "k: cannot read 'dlt' .*; a bare name is positional only: quote it"),
     ],
 )
 def test_bad_specs_name_the_cause(text, cause):

@@ -3,15 +3,8 @@
 from __future__ import annotations
 
 from ..conformance import check_plugin
-from ..plugins import (
-    ENTRY_POINT_GROUP,
-    MIN_COVERAGE_PCT,
-    PluginLoadError,
-    Requirements,
-    available_methods,
-    get_method,
-    method_target,
-)
+from ..plugins import METHODS, MIN_COVERAGE_PCT, Requirements, get_method
+from ..registry import PluginLoadError
 from ._checks import print_verdicts
 from ._types import checkable_spec, percent, positive_float
 
@@ -25,9 +18,9 @@ def _cmd_methods(args) -> int:
     table = Table(title="reconstruction methods")
     for col in ("name", "version", "requirements", "package"):
         table.add_column(col, no_wrap=col != "requirements")
-    for name, origin in available_methods().items():
+    for name, origin in METHODS.available().items():
         try:
-            target = method_target(name)
+            target = METHODS.target(name)
         except PluginLoadError as exc:  # a broken plugin: listed with the reason, the others still listed
             table.add_row(name, "", exc.cause, origin)
             continue
@@ -65,7 +58,7 @@ def register_cli(subparsers) -> None:
         "methods",
         help="list the reconstruction methods and their requirements",
         description="List every registered reconstruction method: the shipped baselines and "
-        f"those installed packages expose in the entry-point group '{ENTRY_POINT_GROUP}', with version and "
+        f"those installed packages expose in the entry-point group '{METHODS.group}', with version and "
         "requirements. A plugin that cannot be loaded (its module or class missing, its import failing) is listed "
         "as 'cannot load: <reason>'.",
     )

@@ -3,11 +3,12 @@ conformance check."""
 
 from __future__ import annotations
 
-from ..observe.registry import ENTRY_POINT_GROUP, ObserverLoadError, available_observers, get_observer, observer_class
+from ..observe.registry import OBSERVERS, get_observer
+from ..registry import PluginLoadError
 from ._checks import print_verdicts
 from ._types import checkable_spec
 
-_observer_spec = checkable_spec(get_observer, ObserverLoadError)
+_observer_spec = checkable_spec(get_observer, PluginLoadError)
 
 
 def _cmd_observers(args) -> int:
@@ -19,10 +20,10 @@ def _cmd_observers(args) -> int:
     table = Table(title="observers")
     for col in ("name", "version", "needs", "settings", "package"):
         table.add_column(col, no_wrap=col != "settings")
-    for name, origin in available_observers().items():
+    for name, origin in OBSERVERS.available().items():
         try:
-            cls = observer_class(name)
-        except ObserverLoadError as exc:  # a broken plugin: listed with the reason, the others still listed
+            cls = OBSERVERS.target(name)
+        except PluginLoadError as exc:  # a broken plugin: listed with the reason, the others still listed
             table.add_row(name, "", "", exc.cause, origin)
             continue
         settings = ", ".join(f.name for f in fields(cls.Settings)) or "(none)"
@@ -36,7 +37,7 @@ def _cmd_check_observer(args) -> int:
 
     try:
         observer = get_observer(args.observer)
-    except ObserverLoadError as exc:  # installed but broken: the observer fails the check (exit 1)
+    except PluginLoadError as exc:  # installed but broken: the observer fails the check (exit 1)
         print(f"  FAIL  loads  {exc.cause}")
         print("verdict: FAIL")
         return 1
@@ -49,7 +50,7 @@ def register_cli(subparsers) -> None:
         "observers",
         help="list the observers (oracle, detectors) and their settings",
         description="List every registered observer: the shipped ones and those installed packages expose in the "
-        f"entry-point group '{ENTRY_POINT_GROUP}', with version, what it needs (the ground truth for an oracle, "
+        f"entry-point group '{OBSERVERS.group}', with version, what it needs (the ground truth for an oracle, "
         "the rendered frames for a detector) and its settings. A plugin that cannot be loaded is listed as "
         "'cannot load: <reason>'.",
     )
