@@ -98,8 +98,11 @@ def test_a_broken_method_entry_point_is_listed_with_its_reason(fake_plugins, mon
     with pytest.raises(PluginLoadError, match="method 'broken': cannot load: entry point"):
         get_method("broken")
     assert main(["methods"]) == 0
-    (row,) = [line for line in capsys.readouterr().out.splitlines() if " broken " in line]
+    lines = capsys.readouterr().out.splitlines()
+    (row,) = [line for line in lines if " broken " in line]
     assert "cannot load: entry point 'explodes_at_import:X': RuntimeError: boom on two lines" in row
+    (row,) = [line for line in lines if " lowpass " in line]
+    assert "(factory: lowpass(method, hz))" in row  # a factory is listed with how it is called
 
 
 def test_a_broken_observer_entry_point_is_listed_and_fails_its_check(fake_plugins, monkeypatch, capsys):

@@ -27,13 +27,21 @@ def _cmd_methods(args) -> int:
         req = getattr(target, "requirements", None)
         version = getattr(target, "version", "")
         table.add_row(
-            name,
-            str(version),
-            req.describe() if isinstance(req, Requirements) else "(factory: takes arguments)",
-            origin,
+            name, str(version), req.describe() if isinstance(req, Requirements) else _factory(name, target), origin
         )
     Console(width=max(100, Console().width)).print(table)
     return 0
+
+
+def _factory(name: str, target) -> str:
+    """A factory's row: how it is called (its requirements depend on its arguments)."""
+    import inspect
+
+    try:
+        params = ", ".join(inspect.signature(target).parameters)
+    except (TypeError, ValueError):  # a callable without a signature: nothing more to say
+        return "(factory: takes arguments)"
+    return f"(factory: {name}({params}))"
 
 
 def _cmd_check_plugin(args) -> int:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..config import parse
 from ..errors import InputError
-from ..registry import PluginLoadError, Registry
+from ..registry import PluginLoadError, Registry, plain_arguments
 from ..spec import Spec
 from .base import Observer
 
@@ -34,11 +34,12 @@ ObserverLoadError = PluginLoadError
 def _with_settings(cls: type[Observer], spec: Spec, path: str | Path | None, where: str) -> Observer:
     """The observer with the spec's keywords as its settings (unknown keys with a "did you mean",
     strict types); a positional argument has no setting to name, so it is refused."""
-    if spec.args:
-        plural = "s" if len(spec.args) > 1 else ""
-        cause = f"an observer's settings are named, as key=value (got {len(spec.args)} positional argument{plural})"
+    args, settings = plain_arguments(spec)
+    if args:
+        plural = "s" if len(args) > 1 else ""
+        cause = f"an observer's settings are named, as key=value (got {len(args)} positional argument{plural})"
         raise InputError(path, where, cause)
-    return cls(parse(cls.Settings, dict(spec.kwargs), path, where))
+    return cls(parse(cls.Settings, settings, path, where))
 
 
 #: The observers: `Observer` subclasses only (a listing reads each class's Settings, version, needs).
