@@ -11,7 +11,10 @@ On the command line and in presets a spec is text::
 
 In a preset a spec may also be data, a TOML inline table: ``{ name = "markers", circle_fit = false }``,
 with positional arguments under ``args = [...]`` (`Spec.from_table`). Both forms give the same `Spec`,
-and ``str(spec)`` writes it back in the canonical text form, which is also its label in result tables.
+and ``str(spec)`` writes it back in the canonical text form. (Result tables label a method by its spec
+as the preset writes it, and an observer by the observer's own `label`: neither is rewritten.)
+
+`bench.registry.Registry.build` parses a spec with this grammar and instantiates the plugin it names.
 """
 
 from __future__ import annotations
