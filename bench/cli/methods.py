@@ -3,15 +3,8 @@
 from __future__ import annotations
 
 from ..conformance import check_plugin
-from ..plugins import (
-    ENTRY_POINT_GROUP,
-    MIN_COVERAGE_PCT,
-    PluginLoadError,
-    Requirements,
-    available_methods,
-    get_method,
-    method_target,
-)
+from ..plugins import METHODS, MIN_COVERAGE_PCT, Requirements, get_method
+from ..registry import PluginLoadError
 from ._checks import print_verdicts
 from ._types import checkable_spec, percent, positive_float
 
@@ -25,22 +18,30 @@ def _cmd_methods(args) -> int:
     table = Table(title="reconstruction methods")
     for col in ("name", "version", "requirements", "package"):
         table.add_column(col, no_wrap=col != "requirements")
-    for name, origin in available_methods().items():
+    for name, origin in METHODS.available().items():
         try:
-            target = method_target(name)
+            target = METHODS.target(name)
         except PluginLoadError as exc:  # a broken plugin: listed with the reason, the others still listed
             table.add_row(name, "", exc.cause, origin)
             continue
         req = getattr(target, "requirements", None)
         version = getattr(target, "version", "")
         table.add_row(
-            name,
-            str(version),
-            req.describe() if isinstance(req, Requirements) else "(factory: takes arguments)",
-            origin,
+            name, str(version), req.describe() if isinstance(req, Requirements) else _factory(name, target), origin
         )
     Console(width=max(100, Console().width)).print(table)
     return 0
+
+
+def _factory(name: str, target) -> str:
+    """A factory's row: how it is called (its requirements depend on its arguments)."""
+    import inspect
+
+    try:
+        params = ", ".join(inspect.signature(target).parameters)
+    except (TypeError, ValueError):  # a callable without a signature: nothing more to say
+        return "(factory: takes arguments)"
+    return f"(factory: {name}({params}))"
 
 
 def _cmd_check_plugin(args) -> int:
@@ -65,7 +66,7 @@ def register_cli(subparsers) -> None:
         "methods",
         help="list the reconstruction methods and their requirements",
         description="List every registered reconstruction method: the shipped baselines and "
-        f"those installed packages expose in the entry-point group '{ENTRY_POINT_GROUP}', with version and "
+        f"those installed packages expose in the entry-point group '{METHODS.group}', with version and "
         "requirements. A plugin that cannot be loaded (its module or class missing, its import failing) is listed "
         "as 'cannot load: <reason>'.",
     )
