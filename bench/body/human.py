@@ -668,12 +668,33 @@ def _topological(rig: dict) -> list[str]:
 @lru_cache(maxsize=1)
 def load_human() -> HumanBody:
     """The MakeHuman body in the CMU rig's T-pose (read from the anny wheel once, cached)."""
+    return build_human()
+
+
+@lru_cache(maxsize=1)
+def _rig_files() -> tuple[dict, dict, dict]:
+    """The rig, its weights and the T-pose as read (JSON, once): every body shape shares them."""
     data = anny_data_dir()
-    obj = read_obj(data / "3dobjs" / "base.obj")
     rig = json.loads((data / "rigs" / "standard" / "rig.cmu_mb.json").read_text())
-    rig = rig.get("bones", rig)
     weights_json = json.loads((data / "rigs" / "standard" / "weights.cmu_mb.json").read_text())["weights"]
     tpose = json.loads((data / "poses" / "cmu_mb_fk" / "t-pose.json").read_text())["bone_rotations"]
+    return rig.get("bones", rig), weights_json, tpose
+
+
+def build_human(obj_vertices_m: np.ndarray | None = None) -> HumanBody:
+    """The body in the CMU rig's T-pose for base.obj's vertices moved to obj_vertices_m
+    (float[19158, 3], m, A-pose, base.obj's order; None: base.obj as stored), e.g. a MakeHuman
+    macro shape (`bench.body.shape`). The rig's joints are the shaped joint cubes and vertex
+    means, so bones, skinning and the T-pose follow the shape; faces, weights and regions do not
+    change."""
+    data = anny_data_dir()
+    obj = read_obj(data / "3dobjs" / "base.obj")
+    if obj_vertices_m is not None:
+        obj_vertices_m = np.asarray(obj_vertices_m, dtype=np.float64)
+        if obj_vertices_m.shape != obj.vertices_m.shape or not np.all(np.isfinite(obj_vertices_m)):
+            raise ValueError(f"expected finite vertices float{list(obj.vertices_m.shape)}, got {obj_vertices_m.shape}")
+        obj = ObjMesh(obj_vertices_m, obj.quads, obj.quad_group, obj.groups)
+    rig, weights_json, tpose = _rig_files()
 
     names = _topological(rig)
     parents = np.array([names.index(rig[n]["parent"]) if rig[n].get("parent") else -1 for n in names])
