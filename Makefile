@@ -27,7 +27,13 @@ $(STAMP): pyproject.toml
 	  "import os, numpy, scipy; print(*(os.path.dirname(m.__file__) for m in (numpy, scipy)))") >/dev/null
 	touch $(STAMP)
 
-$(DEV_STAMP): $(STAMP)
+# anny's COCO-17 keypoint regressor (a torch zip) as a small npz, read without torch
+# (bench/body/keypoints.py): converted once here, beside the anny install it comes from.
+COCO_NPZ := $(VENV)/share/mocapbench/coco17.npz
+$(COCO_NPZ): $(STAMP)
+	$(VENV)/bin/python -m bench.body.keypoints $(COCO_NPZ)
+
+$(DEV_STAMP): $(STAMP) $(COCO_NPZ)
 	if [ -x $(VENV)/bin/uv ]; then \
 	  $(VENV)/bin/uv pip install --python $(VENV)/bin/python -q -e '.[dev]'; \
 	else \
@@ -78,7 +84,7 @@ mediapipe: $(STAMP)
 
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
 # Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment.
-demo: $(STAMP) llvm sandbox mediapipe
+demo: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
 test: $(DEV_STAMP) llvm sandbox mediapipe

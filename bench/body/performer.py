@@ -27,12 +27,15 @@ followed by the 18 joints for the human.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from ..motion.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, canonical_skeleton
 from ..motion.core import Motion, Skeleton
 from .capsules import bone_radii_m
 from .human import DEFAULT_ALBEDO, HumanBody, load_human
+from .keypoints import coco_keypoints_m
 from .markers import marker_colors
 from .model import BodyModel, Part, _sphere_template
 
@@ -63,7 +66,7 @@ class HumanModel:
     def __init__(
         self,
         human: HumanBody | None = None,
-        albedo: str = DEFAULT_ALBEDO,
+        albedo: str | Mapping[str, tuple[float, float, float]] = DEFAULT_ALBEDO,
         *,
         markers: bool = False,
         marker_radius_factor: float | None = None,
@@ -138,36 +141,78 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.where(length > 1e-20, n / np.maximum(length, 1e-20), np.array([0.0, 1.0, 0.0]))
 
 
-def make_body(body: str, skeleton: Skeleton, *, albedo: str, marker_radius_factor: float):
-    """The render parts of a `BODY_MODELS` body for a canonical clip skeleton."""
+def _human(performer: str | None) -> HumanBody:
+    """The performer's body (`bench.body.performers`); None: the base.obj body (`load_human`)."""
+    if performer is None:
+        return load_human()
+    from .performers import performer_body
+
+    return performer_body(performer)
+
+
+def make_body(
+    body: str,
+    skeleton: Skeleton,
+    *,
+    albedo: str | Mapping[str, tuple[float, float, float]],
+    marker_radius_factor: float,
+    performer: str | None = None,
+):
+    """The render parts of a `BODY_MODELS` body for a canonical clip skeleton.
+
+    performer: a human body's performer (`bench.body.performers`): its shaped body and its own
+    albedo_rgb (``albedo`` is then not used); None: the base.obj body in the ``albedo`` set.
+    The capsule body has no performer (ValueError if one is named).
+    """
     if not is_human(body):
+        if performer is not None:
+            raise ValueError(f"the {body} body has no performer (got {performer!r}); performers film a human body")
         return BodyModel(skeleton, bone_radii_m(skeleton), marker_radius_factor=marker_radius_factor)
-    return HumanModel(albedo=albedo, markers=body == "human+markers", marker_radius_factor=marker_radius_factor)
+    if performer is not None:
+        from .performers import load_performer
+
+        albedo = load_performer(performer).albedo
+    return HumanModel(
+        _human(performer), albedo=albedo, markers=body == "human+markers", marker_radius_factor=marker_radius_factor
+    )
 
 
-def filmed_joints(motion: Motion, body: str, times_s: np.ndarray) -> np.ndarray:
+def filmed_joints(motion: Motion, body: str, times_s: np.ndarray, performer: str | None = None) -> np.ndarray:
     """float[F, 18, 3], m: the canonical joints the body shows at times_s (human: the skinned
-    rig's, exactly `HumanBody.pose_from_motion`'s joints; capsules: the clip's)."""
+    rig's, exactly `HumanBody.pose_from_motion`'s joints, of the performer's body; capsules: the
+    clip's)."""
     from ..motion import positions_at
 
     times_s = np.atleast_1d(np.asarray(times_s, dtype=np.float64))
     if not is_human(body):
         return positions_at(motion, times_s)
-    human = load_human()
+    human = _human(performer)
     return human.canonical_joints(human.pose_bones(motion, times_s))
 
 
-def filmed_motion(motion: Motion, body: str) -> Motion:
+def filmed_coco_keypoints(motion: Motion, times_s: np.ndarray, performer: str | None = None) -> np.ndarray:
+    """float[F, 17, 3], m: the COCO-17 keypoints (`bench.body.keypoints.COCO_KEYPOINTS`) of the
+    performer's skinned mesh at times_s: the surface landmarks a 2D detector reports, on the body
+    the pixels show (human bodies only)."""
+    human = _human(performer)
+    vertices, _ = human.pose_from_motion(motion, np.atleast_1d(np.asarray(times_s, dtype=np.float64)))
+    return coco_keypoints_m(human, vertices)
+
+
+def filmed_motion(motion: Motion, body: str, performer: str | None = None) -> Motion:
     """The canonical motion the body shows at the clip's frames: `motion` itself for the capsule
-    body; for a human, the skinned rig's joints (skeleton offsets: the rig's rest T-pose), to
-    frame the rig, centre the studio and find the contacts on."""
+    body; for a human, the performer's skinned rig's joints (skeleton offsets: the rig's rest
+    T-pose), to frame the rig, centre the studio and find the contacts on."""
     if not is_human(body):
         return motion
-    rest = load_human().rest_canonical_joints()
+    rest = _human(performer).rest_canonical_joints()
     offsets = rest - np.where(CANONICAL_PARENTS[:, None] >= 0, rest[np.maximum(CANONICAL_PARENTS, 0)], 0.0)
+    source = dict(motion.source, body=body)
+    if performer is not None:
+        source["performer"] = performer
     return Motion(
-        positions_m=filmed_joints(motion, body, motion.times_s),
+        positions_m=filmed_joints(motion, body, motion.times_s, performer),
         fps=motion.fps,
         skeleton=Skeleton(CANONICAL_JOINTS, CANONICAL_PARENTS, offsets),
-        source=dict(motion.source, body=body),
+        source=source,
     )
