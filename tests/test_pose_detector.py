@@ -100,8 +100,40 @@ def test_quality_counts_left_right_swaps():
     swapped_uv[..., [J["left_wrist"], J["right_wrist"]], :] = gt[..., [J["right_wrist"], J["left_wrist"]], :]
     bad = type(obs)(**{**obs.__dict__, "uv_px": swapped_uv, "d_px": np.full(gt.shape[:3], 2.0)})
     q = P.pose_quality(bad, gt, np.ones(gt.shape[:3], bool), rig)
-    assert q["detection_left_right_swaps"] == 10  # both wrists, 5 frames
-    assert q["left_right_swap_pct"] == pytest.approx(100 * 10 / (14 * 5))
+    apart = np.linalg.norm(gt[..., [4, 5, 6, 7, 12, 13, 14], :] - gt[..., [8, 9, 10, 11, 15, 16, 17], :], axis=-1)
+    wrists_apart = int((apart[..., -1] > P.SWAP_MIN_SEPARATION_PX).sum())
+    assert wrists_apart >= 4
+    assert q["detection_left_right_swaps"] == wrists_apart  # the wrist pair, once a frame where apart
+    assert q["left_right_swap_pct"] == pytest.approx(100 * wrists_apart / (apart > P.SWAP_MIN_SEPARATION_PX).sum())
+
+
+def test_a_swap_needs_both_joints_crossed_and_the_truths_apart():
+    names = ("left_knee", "right_knee")
+    gt = np.array([[[0.0, 0.0], [10.0, 0.0]]])  # [F=1, J=2, 2], 10 px apart
+    assert P.left_right_swaps(gt[:, ::-1], gt, names) == (1, 1)  # both crossed
+    one_crossed = np.array([[[9.0, 0.0], [10.0, 0.0]]])  # the left knee drawn on the right one
+    assert P.left_right_swaps(one_crossed, gt, names) == (0, 1)
+    close = np.array([[[0.0, 0.0], [3.0, 0.0]]])  # truths 3 px apart: cannot be told apart
+    assert P.left_right_swaps(close[:, ::-1], close, names) == (0, 0)
+    missing = gt[:, ::-1].copy()
+    missing[0, 1] = np.nan
+    assert P.left_right_swaps(missing, gt, names) == (0, 0)
+    assert P.left_right_swaps(gt[:, ::-1], gt, names, min_separation_px=12.0) == (0, 0)
+
+
+def test_observers_declare_their_keypoint_sets():
+    from bench.body.keypoints import COCO_KEYPOINTS
+    from bench.motion import CANONICAL_JOINTS
+    from bench.observe.base import MarkerObserver, OracleObserver
+
+    assert (P.MediaPipeObserver.keypoint_set, P.MediaPipeObserver.keypoints) == ("coco17", COCO_KEYPOINTS)
+    assert (MarkerObserver.keypoint_set, MarkerObserver.keypoints) == ("led", CANONICAL_JOINTS)
+    assert (OracleObserver.keypoint_set, OracleObserver.keypoints) == ("canonical", CANONICAL_JOINTS)
+    lm = np.zeros((2, 1, 33, 3))
+    lm[..., 0] = np.arange(33)  # u = the BlazePose index
+    uv, vis = P.coco_from_landmarks(lm)
+    assert uv.shape == (2, 1, 17, 2) and vis.shape == (2, 1, 17)
+    assert [P.LANDMARKS[int(u)] for u in uv[0, 0, :, 0]] == list(COCO_KEYPOINTS)
 
 
 class _Cam:

@@ -10,6 +10,13 @@ bench.motion and bench.camera.
   `marker_colors`, `MARKER_HUES_DEG`).
 - `bench.body.model`: `BodyModel`, the triangle meshes of those capsules, head, feet and
   markers for a pose (what the render backends draw), and its `Part` list.
+- `bench.body.human`: MakeHuman's skinned body on the CMU rig (`load_human`, `build_human`).
+- `bench.body.shape`: MakeHuman macro shapes (`MacroShape`) applied to base.obj.
+- `bench.body.performers`: the performers of ``scenes/performers.toml`` (`load_performer`,
+  `performer_body`, `measured_height_m`).
+- `bench.body.keypoints`: COCO-17 keypoints regressed from the skinned mesh (`coco_keypoints_m`).
+- `bench.body.performer`: the human as render parts (`HumanModel`, `make_body`) and the joints it
+  shows (`filmed_joints`, `filmed_motion`, `filmed_coco_keypoints`).
 """
 
 from .capsules import DEFAULT_CAPSULE_RADII_M, bone_radii_m, occluded_by_capsules, segment_segment_distance

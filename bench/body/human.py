@@ -267,10 +267,14 @@ class ObjMesh:
         return np.unique(self.quads[np.isin(self.quad_group, gid)])
 
 
-@lru_cache(maxsize=2)
 def read_obj(path: str | Path | None = None) -> ObjMesh:
-    """Parse MakeHuman's base.obj (vectorised; quads only, as the file has). Cached."""
-    path = Path(path) if path else anny_data_dir() / "3dobjs" / "base.obj"
+    """Parse MakeHuman's base.obj (default anny's; vectorised; quads only, as the file has). Cached."""
+    return _read_obj(str(Path(path) if path else anny_data_dir() / "3dobjs" / "base.obj"))
+
+
+@lru_cache(maxsize=2)
+def _read_obj(path: str) -> ObjMesh:
+    path = Path(path)
     lines = np.array(path.read_text().splitlines())
     head = np.char.ljust(np.char.partition(lines, " ")[:, 0], 1)
     v_lines = lines[head == "v"]

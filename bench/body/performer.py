@@ -16,9 +16,16 @@
   the joint (the median distance from the rest joint to its 50 nearest rest vertices), so it
   shows through the skin as a capsule body's marker shows through its capsule.
 
+Performers (`bench.body.performers`, ``scenes/performers.toml``): `make_body`, `filmed_joints`,
+`filmed_motion` and `filmed_coco_keypoints` take ``performer=`` (a name), which picks the shaped
+body (MakeHuman macro shape, rig refitted to it) and, in `make_body`, its albedo_rgb; None is the
+base.obj body (performer ``base`` gives the same body), as before performers.
+
 For a human body the filmed joints are the skinned rig's (`filmed_motion`, `filmed_joints`):
 the rig is framed on them, the studio is centred on them, and gt.npz holds them at the frames'
-mid-exposure times, so the ground truth agrees with the pixels.
+mid-exposure times, so the ground truth agrees with the pixels. `filmed_coco_keypoints` gives the
+COCO-17 surface keypoints of the same skinned mesh (`bench.body.keypoints`), the truth a 2D
+detector's COCO-style landmarks should be scored against.
 
 A body's pose is one float[N, 3] point array (`poses_at`), so a renderer can shift it into
 the studio frame by subtracting one offset: the joints for the capsule body, the mesh vertices

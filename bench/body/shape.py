@@ -29,6 +29,7 @@ base.obj: its young-average targets are carried by the race files).
 from __future__ import annotations
 
 import gzip
+import re
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from itertools import product
@@ -43,6 +44,7 @@ RACES = ("african", "asian", "caucasian")
 MACROS = ("gender", "age", "muscle", "weight", "height", "proportions")
 #: Target offsets below this weight are not read (they move a vertex by < 1e-4 of their size).
 _MIN_WEIGHT = 1e-4
+_COMMENT_LINE = re.compile(r"^#.*$", re.MULTILINE)
 
 
 @dataclass(frozen=True)
@@ -143,7 +145,7 @@ def read_target(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """One ``.target.gz``: (vertex indices int64[K], offsets float[K, 3], m). Cached."""
     path = Path(path)
     with gzip.open(path, "rt") as fh:
-        text = "".join(line for line in fh if not line.startswith("#"))
+        text = _COMMENT_LINE.sub("", fh.read())
     values = np.array(text.split(), dtype=np.float64)
     if values.size % 4:
         raise ValueError(f"{path}: expected lines 'index dx dy dz', got {values.size} numbers")

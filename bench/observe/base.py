@@ -10,6 +10,12 @@ An observer author subclasses `Observer`, sets its class attributes and implemen
   never ``gt.npz``; ``"truth"`` for an oracle, which observes the ground truth (a `TruthSource`);
 - ``Settings``: its settings, a frozen dataclass (`bench.config.settings_dataclass`: unknown keys
   are errors, types strict); an instance is ``observer.settings``.
+- ``keypoint_set`` / ``keypoints``: what its 2D points are defined as, so each is scored against
+  the truth of the same definition: ``"canonical"`` (the rig's joint centres,
+  `bench.motion.CANONICAL_JOINTS`; the oracle), ``"led"`` (the LED marker centres, one per
+  canonical joint; the marker detector) or ``"coco17"`` (COCO-17 surface keypoints,
+  `bench.body.keypoints.COCO_KEYPOINTS`, e.g. MediaPipe's landmarks: truth from
+  `bench.body.performer.filmed_coco_keypoints`). ``keypoints`` lists the names in that set.
 
 ``observe(source, seed)`` returns `Observations` in the canonical joint order
 (`bench.motion.CANONICAL_JOINTS`) and the calibration's camera order: ``uv_px[F, C, J, 2]`` px,
@@ -35,6 +41,7 @@ import numpy as np
 from ..camera import Rig, load_calibration_json
 from ..config import MarkerDetectorSettings, OracleConfig, observer_label, settings_dataclass
 from ..errors import InputError
+from ..motion.canonical import CANONICAL_JOINTS
 from ..motion.core import Skeleton
 from .oracle import Observations
 
@@ -43,6 +50,8 @@ if TYPE_CHECKING:
     from ..render.exr import ExrFrame
 
 Needs = Literal["frames", "truth"]
+#: What an observer's 2D points are defined as (module docstring).
+KeypointSet = Literal["canonical", "led", "coco17"]
 
 
 @settings_dataclass
@@ -123,6 +132,8 @@ class Observer:
     version: ClassVar[str] = "1"
     needs: ClassVar[Needs] = "frames"
     Settings: ClassVar[type] = NoSettings
+    keypoint_set: ClassVar[KeypointSet] = "canonical"
+    keypoints: ClassVar[tuple[str, ...]] = CANONICAL_JOINTS
 
     def __init__(self, settings: Any = None):
         if settings is None:
@@ -176,6 +187,7 @@ class OracleObserver(Observer):
     version = "1"
     needs = "truth"
     Settings = OracleConfig
+    keypoint_set = "canonical"  # the truth's own joints
 
     def observe(self, source: TruthSource, seed: int) -> Observations:
         from .oracle import observe_positions
@@ -200,6 +212,7 @@ class MarkerObserver(Observer):
     version = "1"
     needs = "frames"
     Settings = MarkerDetectorSettings
+    keypoint_set = "led"  # one LED centred on each canonical joint
 
     def observe(self, source: FrameSource, seed: int) -> Observations:
         from .markers import detect_dataset

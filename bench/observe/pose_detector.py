@@ -71,6 +71,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..body.keypoints import COCO_KEYPOINTS
 from ..config import Bool, NonNegative, Positive, Str, Unit, settings_dataclass
 from ..motion import CANONICAL_JOINTS
 from .base import FrameSource, Observer
@@ -141,6 +142,9 @@ DIRECT: dict[str, str] = {
     "right_elbow": "right_elbow",
     "right_wrist": "right_wrist",
 }
+#: BlazePose landmark of each COCO-17 keypoint (`bench.body.keypoints.COCO_KEYPOINTS` order): the
+#: first 33 BlazePose landmarks extend COCO's 17, by the same names.
+BLAZEPOSE_OF_COCO: tuple[int, ...] = tuple(_L[name] for name in COCO_KEYPOINTS)
 #: spine = mid-hips + SPINE_FRACTION (mid-shoulders - mid-hips) (measured, module docstring).
 SPINE_FRACTION = 0.40
 #: head = ears' mid-point + HEAD_EXTENSION (ears' mid-point - mid-shoulders): from the neck
@@ -277,6 +281,14 @@ def landmarks_to_canonical(landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return uv, v
 
 
+def coco_from_landmarks(landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """MediaPipe's COCO-17 keypoints: (uv_px float[..., 17, 2], visibility float[..., 17]) from
+    landmarks float[..., 33, 3] (u px, v px, visibility), `COCO_KEYPOINTS` order — the points to
+    score against COCO truth (`bench.body.performer.filmed_coco_keypoints` projected)."""
+    lm = np.asarray(landmarks, dtype=np.float64)[..., BLAZEPOSE_OF_COCO, :]
+    return lm[..., :2], lm[..., 2]
+
+
 def observations_from_landmarks(
     landmarks: np.ndarray, times_s: np.ndarray, camera_names, settings: MediaPipeSettings = MediaPipeSettings()
 ) -> Observations:
@@ -325,6 +337,39 @@ def detect_landmarks(source: FrameSource, settings: MediaPipeSettings = MediaPip
 # ---- quality against the ground truth ----------------------------------------------------------
 
 
+#: Truths of a left/right pair closer than this (px) cannot be told apart: no swap is counted.
+SWAP_MIN_SEPARATION_PX = 4.0
+
+
+def left_right_swaps(
+    uv_px: np.ndarray, uv_gt_px: np.ndarray, names, min_separation_px: float = SWAP_MIN_SEPARATION_PX
+) -> tuple[int, int]:
+    """(swapped pairs, eligible pairs) of detections uv_px float[..., J, 2] against the truth
+    uv_gt_px float[..., J, 2] (NaN: not detected / not known), joints named ``names``
+    (``left_x`` pairs with ``right_x``).
+
+    A pair (one frame and camera, e.g. both wrists) is eligible when both joints are detected,
+    both truths are known and the truths lie more than ``min_separation_px`` apart; it is swapped
+    when *each* detection is nearer the other side's truth than its own. One joint landing
+    near the other side's (a knee drawn on the crossing leg) is an error, not a swap.
+    """
+    uv, gt = np.asarray(uv_px, dtype=np.float64), np.asarray(uv_gt_px, dtype=np.float64)
+    index = {name: k for k, name in enumerate(names)}
+    pairs = [
+        (k, index["right_" + n[5:]]) for n, k in index.items() if n.startswith("left_") and "right_" + n[5:] in index
+    ]
+    if not pairs:
+        return 0, 0
+    left, right = (np.array(side) for side in zip(*pairs, strict=True))
+    ul, ur, gl, gr = uv[..., left, :], uv[..., right, :], gt[..., left, :], gt[..., right, :]
+    eligible = np.isfinite(ul).all(-1) & np.isfinite(ur).all(-1) & np.isfinite(gl).all(-1) & np.isfinite(gr).all(-1)
+    with np.errstate(invalid="ignore"):
+        eligible &= np.linalg.norm(gl - gr, axis=-1) > min_separation_px
+        left_crossed = np.linalg.norm(ul - gr, axis=-1) < np.linalg.norm(ul - gl, axis=-1)
+        right_crossed = np.linalg.norm(ur - gl, axis=-1) < np.linalg.norm(ur - gr, axis=-1)
+    return int(np.count_nonzero(eligible & left_crossed & right_crossed)), int(np.count_nonzero(eligible))
+
+
 def pose_quality(observations: Observations, uv_gt_px: np.ndarray, visible: np.ndarray, rig) -> dict:
     """Detector-quality figures of a markerless detector (units in the keys).
 
@@ -338,9 +383,9 @@ def pose_quality(observations: Observations, uv_gt_px: np.ndarray, visible: np.n
       truth) of the hips and shoulders, u outward from the body's midline (positive = wider),
       v down the image;
     - ``detection_rate_pct``: camera-frames with any joint reported;
-    - ``detection_left_right_swaps``: detections of a left/right joint nearer the truth's
-      opposite-side joint than its own (count), and ``left_right_swap_pct`` of the paired
-      detections.
+    - ``detection_left_right_swaps``: left/right pairs seen swapped (`left_right_swaps`: both
+      joints nearer the other side's truth, truths more than ``SWAP_MIN_SEPARATION_PX`` apart),
+      and ``left_right_swap_pct`` of the pairs that could be (both detected, truths apart).
     """
     from types import SimpleNamespace
 
@@ -376,17 +421,7 @@ def pose_quality(observations: Observations, uv_gt_px: np.ndarray, visible: np.n
 
     any_seen = detected.any(axis=-1)
     out["detection_rate_pct"] = float(100.0 * any_seen.mean()) if any_seen.size else float("nan")
-    swaps = paired = 0
-    for name, k in index.items():
-        if not name.startswith("left_"):
-            continue
-        k_other = index["right_" + name.removeprefix("left_")]
-        for own, other in ((k, k_other), (k_other, k)):
-            ok = detected[..., own] & np.isfinite(gt[..., own, 0]) & np.isfinite(gt[..., other, 0])
-            near_own = np.linalg.norm(uv[..., own, :] - gt[..., own, :], axis=-1)
-            near_other = np.linalg.norm(uv[..., own, :] - gt[..., other, :], axis=-1)
-            swaps += int(np.count_nonzero(ok & (near_other < near_own)))
-            paired += int(np.count_nonzero(ok))
+    swaps, paired = left_right_swaps(uv, gt, CANONICAL_JOINTS)
     out["detection_left_right_swaps"] = swaps
     out["left_right_swap_pct"] = float(100.0 * swaps / paired) if paired else float("nan")
     return out
@@ -399,6 +434,9 @@ class MediaPipeObserver(Observer):
     version = "1"
     needs = "frames"
     Settings = MediaPipeSettings
+    # BlazePose's landmarks are COCO-style surface points, not joint centres (`coco_from_landmarks`)
+    keypoint_set = "coco17"
+    keypoints = COCO_KEYPOINTS
 
     def observe(self, source: FrameSource, seed: int) -> Observations:  # deterministic: no random draws
         landmarks, _ = detect_landmarks(source, self.settings)
