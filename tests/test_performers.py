@@ -2,6 +2,7 @@
 mesh, the performers file's errors, and ``mocapbench performers``."""
 
 import gzip
+import json
 import pickle
 import re
 import subprocess
@@ -21,7 +22,14 @@ from bench.body.keypoints import (
     coco_weights,
     read_torch_zip,
 )
-from bench.body.performer import HUMAN_PART_ID, HumanModel, filmed_coco_keypoints, filmed_joints, make_body
+from bench.body.performer import (
+    HUMAN_PART_ID,
+    HumanModel,
+    filmed_coco_keypoints,
+    filmed_joints,
+    filmed_motion,
+    make_body,
+)
 from bench.body.performers import (
     BASE_PERFORMER,
     PerformerError,
@@ -117,6 +125,11 @@ def test_a_taller_performer_has_a_longer_femur_and_the_truth_follows_the_shape()
     np.testing.assert_allclose(dirs[tall.name], dirs[short.name], atol=1e-9)  # thigh direction: the clip's
     _, joints = performer_body(tall).pose_from_motion(walk, times)
     np.testing.assert_array_equal(joints, truth[tall.name])  # the truth is the skinned rig's
+    filmed = {p.name: filmed_motion(walk, "human", performer=p.name) for p in (short, tall)}
+    assert filmed[tall.name].source["performer"] == tall.name
+    rest_height = {k: float(np.ptp(m.skeleton.rest_positions_m()[:, 1])) for k, m in filmed.items()}
+    assert rest_height[tall.name] > rest_height[short.name] + 0.2
+    assert tall.key_dict() != short.key_dict() and json.dumps(tall.key_dict())
 
 
 def test_the_base_performer_is_the_unshaped_body():

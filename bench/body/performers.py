@@ -56,6 +56,12 @@ class Performer:
     shape: MacroShape | None
     albedo_rgb: tuple[tuple[float, float, float], ...]
 
+    def key_dict(self) -> dict:
+        """Everything that changes the pixels and the truth (name, shape, albedo), JSON-able: for a
+        render cache key, so editing a performer's entry re-renders it."""
+        shape = None if self.shape is None else {f.name: getattr(self.shape, f.name) for f in fields(self.shape)}
+        return {"name": self.name, "shape": shape, "albedo_rgb": self.albedo}
+
     @property
     def albedo(self) -> dict[str, tuple[float, float, float]]:
         """Region -> linear RGB (what `HumanBody.vertex_colors` takes)."""
