@@ -213,3 +213,23 @@ def test_observe_cli_runs_mediapipe_on_a_path_traced_human(mediapipe_python, tmp
     assert quality["detection_rate_pct"] == 100.0
     assert quality["limb_median_px"] < 3.0  # 160x120; measured in the quick preset: 2.2 px (stereo)
     assert "mediapipe:" in printed and out.exists()
+
+
+def test_coco_quality_scores_the_shared_keypoints_against_coco_truth():
+    from bench.body.keypoints import COCO_KEYPOINTS
+
+    rng = np.random.default_rng(3)
+    coco = rng.uniform(20, 100, (4, 1, 17, 2))
+    coco[..., COCO_KEYPOINTS.index("left_hip"), 0] = 70.0  # performer's left on the image right
+    coco[..., COCO_KEYPOINTS.index("right_hip"), 0] = 50.0
+    obs = P.observations_from_landmarks(np.full((4, 1, 33, 3), np.nan), np.arange(4) / 30.0, ("front",))
+    uv = np.full(obs.uv_px.shape, np.nan)
+    for name in P.COCO_SHARED:
+        uv[..., J[name], :] = coco[..., COCO_KEYPOINTS.index(name), :]
+    uv[..., [J["left_knee"], J["right_knee"]], 1] -= 3.0  # knees drawn 3 px high
+    uv[..., J["left_hip"], 0] += 1.0  # the left hip 1 px outward
+    q = P.coco_quality(type(obs)(**{**obs.__dict__, "uv_px": uv}), coco)
+    assert q["coco_bias_v_px_knee"] == pytest.approx(-3.0) and q["coco_median_px_left_knee"] == pytest.approx(3.0)
+    assert q["coco_bias_u_px_hip"] == pytest.approx(0.5) and q["coco_bias_v_px_hip"] == pytest.approx(0.0)
+    assert q["coco_median_px_left_wrist"] == 0.0 and q["coco_left_right_swaps"] == 0
+    assert q["coco_limb_median_px"] == 0.0  # 2 of the 8 limb joints off by 3 px

@@ -427,6 +427,56 @@ def pose_quality(observations: Observations, uv_gt_px: np.ndarray, visible: np.n
     return out
 
 
+#: The canonical joints MediaPipe reports straight from a COCO-named landmark (`DIRECT`, less the
+#: toes, which COCO-17 lacks): for these, its canonical observations are its COCO-17 keypoints.
+COCO_SHARED: tuple[str, ...] = tuple(j for j in DIRECT if j in COCO_KEYPOINTS)
+
+
+def coco_quality(observations: Observations, coco_uv_gt_px: np.ndarray) -> dict:
+    """MediaPipe's error against COCO-17 truth (the mesh's surface keypoints, as BlazePose defines
+    its landmarks; `bench.body.performer.filmed_coco_keypoints` projected through the dataset's
+    rig: float[F, C, 17, 2] px, NaN where unknown), over the `COCO_SHARED` joints:
+
+    - ``coco_median_px``, ``coco_limb_median_px`` (knees, ankles, elbows, wrists) and
+      ``coco_median_px_<keypoint>``: median px error where detected;
+    - ``coco_bias_u_px_<part>`` / ``coco_bias_v_px_<part>`` (hip, knee, ankle, shoulder, elbow,
+      wrist): mean signed error (detected - truth), u outward from the truth hips' midline
+      (positive = wider), v down the image;
+    - ``coco_left_right_swaps`` / ``coco_left_right_swap_pct``: `left_right_swaps` against it.
+    """
+    gt_all = np.asarray(coco_uv_gt_px, dtype=np.float64)
+    if gt_all.shape[-2:] != (len(COCO_KEYPOINTS), 2) or gt_all.shape[:2] != observations.uv_px.shape[:2]:
+        raise ValueError(f"COCO truth must be [F, C, 17, 2] for {observations.uv_px.shape[:2]}, got {gt_all.shape}")
+    canon = [CANONICAL_JOINTS.index(j) for j in COCO_SHARED]
+    uv = observations.uv_px[..., canon, :]
+    gt = gt_all[..., [COCO_KEYPOINTS.index(j) for j in COCO_SHARED], :]
+    err = np.linalg.norm(uv - gt, axis=-1)  # NaN where either is missing
+    ok = np.isfinite(err)
+    out: dict = {"coco_median_px": float(np.median(err[ok])) if ok.any() else float("nan")}
+    limbs = [COCO_SHARED.index(j) for j in LIMB_JOINTS]
+    e = err[..., limbs][ok[..., limbs]]
+    out["coco_limb_median_px"] = float(np.median(e)) if e.size else float("nan")
+    for k, name in enumerate(COCO_SHARED):
+        e = err[..., k][ok[..., k]]
+        out[f"coco_median_px_{name}"] = float(np.median(e)) if e.size else float("nan")
+    mid_u = 0.5 * (gt_all[..., COCO_KEYPOINTS.index("left_hip"), 0] + gt_all[..., COCO_KEYPOINTS.index("right_hip"), 0])
+    for part in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist"):
+        du, dv = [], []
+        for side in ("left", "right"):
+            k = COCO_SHARED.index(f"{side}_{part}")
+            good = ok[..., k]
+            outward = np.sign(gt[..., k, 0] - mid_u)
+            du.append(((uv[..., k, 0] - gt[..., k, 0]) * outward)[good])
+            dv.append((uv[..., k, 1] - gt[..., k, 1])[good])
+        du, dv = np.concatenate(du), np.concatenate(dv)
+        out[f"coco_bias_u_px_{part}"] = float(np.mean(du)) if du.size else float("nan")
+        out[f"coco_bias_v_px_{part}"] = float(np.mean(dv)) if dv.size else float("nan")
+    swaps, paired = left_right_swaps(uv, gt, COCO_SHARED)
+    out["coco_left_right_swaps"] = swaps
+    out["coco_left_right_swap_pct"] = float(100.0 * swaps / paired) if paired else float("nan")
+    return out
+
+
 class MediaPipeObserver(Observer):
     """MediaPipe Pose (BlazePose full, 0.10.21) on each camera's frames (module docstring)."""
 
