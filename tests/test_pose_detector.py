@@ -100,8 +100,40 @@ def test_quality_counts_left_right_swaps():
     swapped_uv[..., [J["left_wrist"], J["right_wrist"]], :] = gt[..., [J["right_wrist"], J["left_wrist"]], :]
     bad = type(obs)(**{**obs.__dict__, "uv_px": swapped_uv, "d_px": np.full(gt.shape[:3], 2.0)})
     q = P.pose_quality(bad, gt, np.ones(gt.shape[:3], bool), rig)
-    assert q["detection_left_right_swaps"] == 10  # both wrists, 5 frames
-    assert q["left_right_swap_pct"] == pytest.approx(100 * 10 / (14 * 5))
+    apart = np.linalg.norm(gt[..., [4, 5, 6, 7, 12, 13, 14], :] - gt[..., [8, 9, 10, 11, 15, 16, 17], :], axis=-1)
+    wrists_apart = int((apart[..., -1] > P.SWAP_MIN_SEPARATION_PX).sum())
+    assert wrists_apart >= 4
+    assert q["detection_left_right_swaps"] == wrists_apart  # the wrist pair, once a frame where apart
+    assert q["left_right_swap_pct"] == pytest.approx(100 * wrists_apart / (apart > P.SWAP_MIN_SEPARATION_PX).sum())
+
+
+def test_a_swap_needs_both_joints_crossed_and_the_truths_apart():
+    names = ("left_knee", "right_knee")
+    gt = np.array([[[0.0, 0.0], [10.0, 0.0]]])  # [F=1, J=2, 2], 10 px apart
+    assert P.left_right_swaps(gt[:, ::-1], gt, names) == (1, 1)  # both crossed
+    one_crossed = np.array([[[9.0, 0.0], [10.0, 0.0]]])  # the left knee drawn on the right one
+    assert P.left_right_swaps(one_crossed, gt, names) == (0, 1)
+    close = np.array([[[0.0, 0.0], [3.0, 0.0]]])  # truths 3 px apart: cannot be told apart
+    assert P.left_right_swaps(close[:, ::-1], close, names) == (0, 0)
+    missing = gt[:, ::-1].copy()
+    missing[0, 1] = np.nan
+    assert P.left_right_swaps(missing, gt, names) == (0, 0)
+    assert P.left_right_swaps(gt[:, ::-1], gt, names, min_separation_px=12.0) == (0, 0)
+
+
+def test_observers_declare_their_keypoint_sets():
+    from bench.body.keypoints import COCO_KEYPOINTS
+    from bench.motion import CANONICAL_JOINTS
+    from bench.observe.base import MarkerObserver, OracleObserver
+
+    assert (P.MediaPipeObserver.keypoint_set, P.MediaPipeObserver.keypoints) == ("coco17", COCO_KEYPOINTS)
+    assert (MarkerObserver.keypoint_set, MarkerObserver.keypoints) == ("led", CANONICAL_JOINTS)
+    assert (OracleObserver.keypoint_set, OracleObserver.keypoints) == ("canonical", CANONICAL_JOINTS)
+    lm = np.zeros((2, 1, 33, 3))
+    lm[..., 0] = np.arange(33)  # u = the BlazePose index
+    uv, vis = P.coco_from_landmarks(lm)
+    assert uv.shape == (2, 1, 17, 2) and vis.shape == (2, 1, 17)
+    assert [P.LANDMARKS[int(u)] for u in uv[0, 0, :, 0]] == list(COCO_KEYPOINTS)
 
 
 class _Cam:
@@ -181,3 +213,23 @@ def test_observe_cli_runs_mediapipe_on_a_path_traced_human(mediapipe_python, tmp
     assert quality["detection_rate_pct"] == 100.0
     assert quality["limb_median_px"] < 3.0  # 160x120; measured in the quick preset: 2.2 px (stereo)
     assert "mediapipe:" in printed and out.exists()
+
+
+def test_coco_quality_scores_the_shared_keypoints_against_coco_truth():
+    from bench.body.keypoints import COCO_KEYPOINTS
+
+    rng = np.random.default_rng(3)
+    coco = rng.uniform(20, 100, (4, 1, 17, 2))
+    coco[..., COCO_KEYPOINTS.index("left_hip"), 0] = 70.0  # performer's left on the image right
+    coco[..., COCO_KEYPOINTS.index("right_hip"), 0] = 50.0
+    obs = P.observations_from_landmarks(np.full((4, 1, 33, 3), np.nan), np.arange(4) / 30.0, ("front",))
+    uv = np.full(obs.uv_px.shape, np.nan)
+    for name in P.COCO_SHARED:
+        uv[..., J[name], :] = coco[..., COCO_KEYPOINTS.index(name), :]
+    uv[..., [J["left_knee"], J["right_knee"]], 1] -= 3.0  # knees drawn 3 px high
+    uv[..., J["left_hip"], 0] += 1.0  # the left hip 1 px outward
+    q = P.coco_quality(type(obs)(**{**obs.__dict__, "uv_px": uv}), coco)
+    assert q["coco_bias_v_px_knee"] == pytest.approx(-3.0) and q["coco_median_px_left_knee"] == pytest.approx(3.0)
+    assert q["coco_bias_u_px_hip"] == pytest.approx(0.5) and q["coco_bias_v_px_hip"] == pytest.approx(0.0)
+    assert q["coco_median_px_left_wrist"] == 0.0 and q["coco_left_right_swaps"] == 0
+    assert q["coco_limb_median_px"] == 0.0  # 2 of the 8 limb joints off by 3 px
