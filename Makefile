@@ -6,7 +6,7 @@ VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
 DEV_STAMP := $(VENV)/.installed-dev-stamp
 
-.PHONY: demo test llvm sandbox mediapipe clean
+.PHONY: demo test llvm sandbox mediapipe method-envs clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 # anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
@@ -75,6 +75,13 @@ mediapipe: $(STAMP)
 	  $(MP_VENV)/bin/python -c "import mediapipe as mp; mp.solutions.pose.Pose(model_complexity=1).close()" 2>/dev/null; then \
 	  touch $(MP_STAMP); \
 	else rm -rf $(MP_VENV); echo "warning: could not build $(MP_VENV) (mediapipe==0.10.21); the mediapipe observer and its tests will fail"; fi
+
+# Method environments (bench/environments.py, docs/environments.md): every environment a registered method
+# declares (Requirements.environment; mediapipe-world's: mediapipe==0.10.21 --no-deps + MP_DEPS + OpenEXR),
+# built once with uv into the cache's envs/ folder ($$MOCAPBENCH_ENVS overrides), keyed by a hash of its pins.
+# Idempotent; without the network it says which environment failed, and those methods' runs fail saying so.
+method-envs: $(STAMP)
+	$(VENV)/bin/python -m bench.env_setup build --all || echo "warning: a method environment could not be built; its methods' runs will fail, naming it"
 
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
 # Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment.

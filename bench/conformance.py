@@ -67,7 +67,10 @@ def check_plugin(
     Checks: it runs; output shape [F, J, 3] and float dtype; values finite or whole
     NaN rows; it answers (gives a finite pose for) at least `min_coverage_pct` % of the
     frames ("coverage"); identical output for the same task and seed; missing observations
-    (30 % dropout) handled; time per frame within `max_ms_per_frame`.
+    (30 % dropout) handled; bone lengths in metres (not ~1000x or 0.001x the task's, ``values``);
+    time per frame within `max_ms_per_frame`. Time is measured twice on the same task: the first
+    call (cold: a sealed worker's start, imports, caches warming) and the second (warm, the
+    determinism check's call); the limit applies to the warm figure, the cold one is reported.
 
     limits: a `bench.sealed.Limits` to run the method as a benchmark run does — in its own
     sandboxed process under those wall-time and memory limits (needs a method spec, not an
@@ -126,7 +129,7 @@ def _checks(method: Reconstructor, call, max_ms_per_frame: float, min_coverage_p
     )
     if not shape_ok:
         return results
-    problem = values_problem(pos)
+    problem = values_problem(pos, task)
     failed = int(np.isnan(pos).all(axis=(1, 2)).sum())
     err_mm = 1000 * np.nanmean(np.linalg.norm(pos - gt, axis=-1)) if failed < task.num_frames else float("nan")
     results.append(
@@ -144,7 +147,9 @@ def _checks(method: Reconstructor, call, max_ms_per_frame: float, min_coverage_p
             f"answered {answered:.1f} % of {task.num_frames} frames (at least {min_coverage_pct:g} % required)",
         )
     )
+    t0 = time.perf_counter()
     second = call(task).positions_m
+    warm_elapsed = time.perf_counter() - t0
     same = np.array_equal(np.asarray(second), pos, equal_nan=True)
     results.append(
         CheckResult(
@@ -157,23 +162,23 @@ def _checks(method: Reconstructor, call, max_ms_per_frame: float, min_coverage_p
         holey, _ = conformance_task(method, dropout=0.3, seed=1)
         try:
             out = np.asarray(call(holey).positions_m)
-            ok = out.shape == pos.shape and not values_problem(out)
+            ok = out.shape == pos.shape and not values_problem(out, holey)
             detail = (
                 f"30 % of observations missing: {int(np.isnan(out).all(axis=(1, 2)).sum())} failed frame(s)"
                 if ok
-                else f"bad output with missing observations: {out.shape}, {values_problem(out)}"
+                else f"bad output with missing observations: {out.shape}, {values_problem(out, holey)}"
             )
         except Exception as exc:
             ok, detail = False, f"raised {type(exc).__name__}: {exc}"
         results.append(CheckResult("missing observations", "pass" if ok else "fail", detail))
     else:
         results.append(CheckResult("missing observations", "skip", "method declares supports_missing=False"))
-    ms = 1000 * elapsed / task.num_frames
+    cold_ms, ms = 1000 * elapsed / task.num_frames, 1000 * warm_elapsed / task.num_frames
     results.append(
         CheckResult(
             "time per frame",
             "pass" if ms <= max_ms_per_frame else "fail",
-            f"{ms:.2f} ms/frame (limit {max_ms_per_frame:g} ms/frame)",
+            f"warm {ms:.2f} ms/frame (limit {max_ms_per_frame:g} ms/frame), cold {cold_ms:.2f} ms/frame (first call)",
         )
     )
     return results

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from .entrypoints import entry_points
+from .environments import Environment
 from .errors import InputError
 from .motion.core import Skeleton
 from .task_frames import TaskFrames
@@ -102,13 +103,16 @@ class Prediction:
 class Requirements:
     """What a method needs: camera count range, an initial pose, whether it copes with
     missing observations (NaN uv), and whether it needs the cameras' frames (``Task.frames``:
-    an end-to-end video method; it runs only on rendered cells, never on the oracle's)."""
+    an end-to-end video method; it runs only on rendered cells, never on the oracle's), and
+    the environment it runs in (``environment``: a `bench.environments.Environment`, its own venv
+    built at set-up; None = the project's; docs/environments.md)."""
 
     min_cameras: int = 1
     max_cameras: int | None = None
     needs_initial_pose: bool = False
     supports_missing: bool = True
     needs_frames: bool = False
+    environment: Environment | None = None
 
     def fits(self, num_cameras: int, has_initial_pose: bool, has_frames: bool = False) -> tuple[bool, str]:
         """(True, "") when a task with this many cameras, pose and frames (rendered video) can
@@ -139,6 +143,8 @@ class Requirements:
         if self.needs_frames:
             bits.append("frames")
         bits.append("missing obs ok" if self.supports_missing else "no missing obs")
+        if self.environment is not None:
+            bits.append(f"environment {self.environment.name}")
         return ", ".join(bits)
 
 
@@ -356,9 +362,56 @@ def task_from_observer(
 MAX_ABS_POSITION_M = 1000.0
 
 
-def values_problem(pos: np.ndarray) -> str:
+#: A prediction whose median bone length is this many times the task's (or its inverse) is in
+#: another unit: 1000x is millimetres, 100x centimetres, 0.001x kilometres.
+UNIT_RATIO = 30.0
+
+
+def task_bone_lengths_m(task) -> np.ndarray | None:
+    """float[B] the bone lengths (m) a task gives for its skeleton's bones: ``bone_lengths_m``, else
+    the initial pose's, else the skeleton's rest offsets'; None when none is finite and positive."""
+    bones = np.asarray(task.skeleton.bones) if task is not None else np.zeros((0, 2), int)
+    candidates = [np.asarray(task.bone_lengths_m, dtype=np.float64)] if task is not None else []
+    if task is not None and task.initial_pose_m is not None and len(bones):
+        pose = np.asarray(task.initial_pose_m, dtype=np.float64)
+        candidates.append(np.linalg.norm(pose[bones[:, 1]] - pose[bones[:, 0]], axis=-1))
+    if task is not None:
+        candidates.append(np.linalg.norm(np.asarray(task.skeleton.offsets_m, dtype=np.float64), axis=-1)[bones[:, 1]])
+    for lengths in candidates:
+        good = lengths[np.isfinite(lengths) & (lengths > 0)]
+        if good.size:
+            return lengths
+    return None
+
+
+def _unit_problem(pos: np.ndarray, task) -> str:
+    """Why the prediction's size says it is in another unit than metres ('' when it is not)."""
+    reference = task_bone_lengths_m(task)
+    if reference is None:
+        return ""
+    bones = np.asarray(task.skeleton.bones)
+    if pos.ndim != 3 or pos.shape[1] != task.num_joints or not len(bones):
+        return ""
+    lengths = np.linalg.norm(pos[:, bones[:, 1]] - pos[:, bones[:, 0]], axis=-1)  # [F, B]
+    ratios = lengths / reference
+    ratios = ratios[np.isfinite(ratios) & (ratios > 0)]
+    if not ratios.size:
+        return ""
+    ratio = float(np.median(ratios))
+    if ratio > UNIT_RATIO:
+        unit = "millimetres" if ratio > 300 else "centimetres"
+    elif ratio < 1 / UNIT_RATIO:
+        unit = "kilometres" if ratio < 1 / 300 else "some other unit"
+    else:
+        return ""
+    shown = f"{ratio:.0f}" if ratio >= 10 else f"{ratio:.2g}"
+    return f"bone lengths are ~{shown}x the task's: {unit}? predictions are in metres"
+
+
+def values_problem(pos: np.ndarray, task=None) -> str:
     """Why a prediction's values break the contract (Inf, a partly-NaN frame, a coordinate past
-    `MAX_ABS_POSITION_M`), or ""."""
+    `MAX_ABS_POSITION_M`, and, given its `task`, bone lengths ~1000x or 0.001x the task's, i.e.
+    another unit than metres; off by more than `UNIT_RATIO` either way), or ""."""
     if np.isinf(pos).any():
         return "contains Inf"
     nan = np.isnan(pos)
@@ -368,11 +421,12 @@ def values_problem(pos: np.ndarray) -> str:
     far = np.abs(np.where(nan, 0.0, pos)) > MAX_ABS_POSITION_M
     if far.any():
         f, j, _ = np.argwhere(far)[0]
+        unit = _unit_problem(pos, task) if task is not None else ""
         return (
             f"frame {f} joint {j} is {float(np.abs(pos[f, j]).max()):.3g} m from the origin, "
-            f"past the {MAX_ABS_POSITION_M:g} m bound of any scene"
+            f"past the {MAX_ABS_POSITION_M:g} m bound of any scene" + (f" ({unit})" if unit else "")
         )
-    return ""
+    return _unit_problem(pos, task) if task is not None else ""
 
 
 #: The least share of frames (%) a method must answer to do the job. `check-plugin` fails a method

@@ -89,9 +89,20 @@ def sandbox_uid(binds: list[Path]) -> int | None:
     return SANDBOX_UID if all(_readable_by_others(p) for p in binds) else None
 
 
-def sandbox_command(python: str, binds: list[Path], hidden: list[Path], inbox: Path, env: dict[str, str]) -> list[str]:
+def sandbox_command(
+    python: str,
+    binds: list[Path],
+    hidden: list[Path],
+    inbox: Path,
+    env: dict[str, str],
+    late_binds: list[Path] | None = None,
+) -> list[str]:
     """bwrap's argv for a worker: `python -m bench.sealed` with `binds` read-only, `inbox` read-only at
-    `INBOX`, `hidden` folders covered where a bind would show them, and the sized tmpfs mounts."""
+    `INBOX`, `hidden` folders covered where a bind would show them, and the sized tmpfs mounts.
+
+    late_binds: folders bound read-only *after* the hidden folders are covered, so that one inside a
+    hidden folder shows (a method environment built in the cache, `bench.environments`): only that
+    folder of the hidden one is seen, read-only."""
     args = [
         bwrap_path() or "bwrap",
         "--unshare-all",
@@ -132,6 +143,9 @@ def sandbox_command(python: str, binds: list[Path], hidden: list[Path], inbox: P
     for path in dict.fromkeys(Path(h).resolve() for h in hidden):
         if path.is_dir() and any(path.is_relative_to(b) for b in bound):
             args += ["--tmpfs", str(path)]  # e.g. the cache inside a bound checkout: seen empty
+    for path in dict.fromkeys(p.resolve() for p in late_binds or [] if p.exists()):
+        if path not in bound:
+            args += ["--ro-bind", str(path), str(path)]
     args += ["--ro-bind", str(inbox), INBOX]
     args += ["--remount-ro", "/dev", "--remount-ro", "/", "--chdir", OUTBOX, "--clearenv"]
     for key, value in env.items():

@@ -285,8 +285,9 @@ def _prctl(option: int, value: int) -> None:
 PR_SET_DUMPABLE, PR_SET_CHILD_SUBREAPER = 4, 36
 
 
-def _child(method, folder: Path, outbox: Path, cpu_s: float, reply_fd: int) -> None:
-    """A task's process: limits, the method on the task, its answer and status into the outbox."""
+def _child(method, folder: Path, outbox: Path, cpu_s: float, reply_fd: int, reader=None) -> None:
+    """A task's process: limits, the method on the task, its answer and status into the outbox.
+    reader: the task folder's reader (`read_task`; a light worker's `bench.env_task.read_task_light`)."""
     import resource
     import traceback
 
@@ -297,7 +298,7 @@ def _child(method, folder: Path, outbox: Path, cpu_s: float, reply_fd: int) -> N
     resource.setrlimit(resource.RLIMIT_CPU, (soft, soft + 1))  # SIGXCPU, then SIGKILL
     status: dict = {"status": "error", "reason": "no answer"}
     try:
-        task = read_task(folder)
+        task = (reader or read_task)(folder)
         t0 = time.perf_counter()
         prediction = method.reconstruct(task)
         method_s = time.perf_counter() - t0
@@ -473,7 +474,7 @@ def _import_what_a_task_needs() -> None:
 
 def _worker_main() -> int:
     """``python -m bench.sealed``: the zygote. Reads its set-up (JSON: spec, inbox, outbox, scratch
-    folders, sealed), then one request per line ({"task": name, "cpu_s": s, "max_bytes": n}); for
+    folders, sealed, light), then one request per line ({"task": name, "cpu_s": s, "max_bytes": n}); for
     each, writes the zygote's line ({"exit": code, "cpu_s": used}) then the courier's (status,
     reason, method_s, bytes) followed by that many bytes of the answer."""
     import resource
@@ -484,16 +485,23 @@ def _worker_main() -> int:
     setup = json.loads(sys.stdin.readline())
     spec, inbox, outbox = setup["spec"], Path(setup["inbox"]), Path(setup["outbox"])
     scratch, sealed = [Path(p) for p in setup["scratch"]], bool(setup["sealed"])
+    # light: the method's own environment (`bench.environments`), numpy and the standard library only;
+    # the spec names the method's class by module (no entry points there) and the task is read lightly
+    light = bool(setup.get("light", False))
+    reader = None
     try:
         from .plugins import get_method
 
         method = get_method(spec)
+        if light:
+            from .env_task import read_task_light as reader
     except BaseException as exc:  # noqa: BLE001 - reported to the runner, which makes it the run's failure
         why = f"cannot load {spec}: {type(exc).__name__}: {exc}"[:REASON_CHARS]
         reply.write(json.dumps({"status": "error", "reason": why}).encode() + b"\n")
         reply.flush()
         return 1
-    _import_what_a_task_needs()
+    if not light:
+        _import_what_a_task_needs()
     _prctl(PR_SET_DUMPABLE, 0)
     _prctl(PR_SET_CHILD_SUBREAPER, 1)
     reply.write(b'{"status": "ready"}\n')
@@ -504,7 +512,7 @@ def _worker_main() -> int:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         child = os.fork()
         if child == 0:
-            _child(method, inbox / name, outbox, float(request["cpu_s"]), reply.fileno())
+            _child(method, inbox / name, outbox, float(request["cpu_s"]), reply.fileno(), reader)
         _, code = os.waitpid(child, 0)
         _end_the_tree(child, sealed and os.getpid() <= 2)  # pid 2: under bwrap's init in its own namespace
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -598,6 +606,19 @@ def _package_dirs(spec: str) -> tuple[list[Path], list[Path]]:
     return binds, roots
 
 
+def light_spec(spec: str) -> str:
+    """The spec a light worker loads (`bench.environments`: no entry points there): the registered
+    name replaced by the ``module:Class`` of the class it names, the arguments kept."""
+    import re
+
+    from .plugins import get_method
+
+    match = re.match(r"^\s*([A-Za-z0-9_.:\-]+)\s*(\(.*\))?\s*$", spec, re.S)
+    cls = type(get_method(spec))
+    args = match.group(2) if match and match.group(2) else ""
+    return f"{cls.__module__}:{cls.__qualname__}{args}"
+
+
 def _clean(text: object, limit: int = REASON_CHARS) -> str:
     """A method-made string as one printable line of at most `limit` characters."""
     return "".join(c if c.isprintable() else " " for c in str(text))[:limit]
@@ -666,20 +687,37 @@ class SealedMethod:
         self._tree = None
         self.start_s = 0.0
 
-    def _env(self, home: str) -> dict:
+    def _environment(self):
+        """The method's own built environment (`bench.environments.BuiltEnvironment`), None when it
+        runs in the runner's; InputError when it declares one that is not built."""
+        from .environments import locate
+        from .plugins import get_method
+
+        declared = get_method(self.spec).requirements.environment
+        return None if declared is None else locate(declared)
+
+    def _env(self, home: str, built=None) -> dict:
         env = {k: os.environ[k] for k in PASSED_ENV if k in os.environ}
-        # the worker starts elsewhere: absolute entries only, plus where the method's own code was found
-        entries = [str(Path(p).resolve()) for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
-        entries += [str(r) for r in _package_dirs(self.spec)[1]]
+        if built is not None:
+            # the method's own environment: none of the runner's import paths (its numpy is not the
+            # method's), only the folders holding mocapbench's and the method's packages
+            env.pop("PYTHONPATH", None)
+            entries = [str(p.parent) for p in _package_dirs(self.spec)[0]]
+        else:
+            # the worker starts elsewhere: absolute entries only, plus where the method's own code was found
+            entries = [str(Path(p).resolve()) for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+            entries += [str(r) for r in _package_dirs(self.spec)[1]]
         if entries:
             env["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(entries))
         env.update(PATH="/usr/local/bin:/usr/bin:/bin", HOME=home, TMPDIR=home)
         env.setdefault("LANG", "C.UTF-8")
         return env
 
-    def _binds(self) -> list[Path]:
+    def _binds(self, built=None) -> list[Path]:
         import site
 
+        if built is not None:  # the environment's folders are bound late (they may lie in the hidden cache)
+            return [p for p in _package_dirs(self.spec)[0] if p.exists()]
         binds = [Path(sys.base_prefix), Path(sys.prefix), *map(Path, site.getsitepackages())]
         binds += _package_dirs(self.spec)[0]
         binds += [Path(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]  # the user's own entries
@@ -687,22 +725,31 @@ class SealedMethod:
 
     def _start(self) -> str:
         """Start the worker; '' when it is ready, else why it is not."""
+        from .errors import InputError
         from .sandbox import INBOX, OUTBOX, TreeLimits, limit_child, nproc_limit, sandbox_command, sandbox_uid
 
         t0 = time.perf_counter()
+        try:
+            built = self._environment()
+        except InputError as exc:
+            return f"cannot start: {exc}"
+        python = sys.executable if built is None else str(built.python)
+        spec = self.spec if built is None else light_spec(self.spec)
         memory = None if self.limits.memory_gb is None else int(self.limits.memory_gb * 2**30)
         self._tree = TreeLimits.create(self.root.name, memory)
         if self.sandbox:
-            binds = self._binds()
-            uid = sandbox_uid([*binds, self.inbox])
-            env = self._env("/tmp")
-            cmd = sandbox_command(sys.executable, binds, self.hidden, self.inbox, env)
+            binds = self._binds(built)
+            late = [] if built is None else built.binds
+            uid = sandbox_uid([*binds, *late, self.inbox])
+            env = self._env("/tmp", built)
+            cmd = sandbox_command(python, binds, self.hidden, self.inbox, env, late)
             setup = {"inbox": INBOX, "outbox": OUTBOX, "scratch": ["/tmp", "/dev/shm"], "sealed": True}
         else:
-            uid, env = None, self._env(str(self.root / "tmp"))
-            cmd = [sys.executable, "-m", "bench.sealed"]
+            uid, env = None, self._env(str(self.root / "tmp"), built)
+            cmd = [python, "-m", "bench.sealed"]
             setup = {"inbox": str(self.inbox), "outbox": str(self.root / "out"), "sealed": False}
             setup["scratch"] = [str(self.root / "tmp")]
+        setup["light"] = built is not None
         nproc = nproc_limit(self._tree, uid)
         tree = self._tree
         with open(self.log, "ab") as log:
@@ -717,7 +764,7 @@ class SealedMethod:
                 close_fds=True,
             )
         self._channel = _Channel(self._proc.stdout.fileno())
-        self._send(dict(setup, spec=self.spec))
+        self._send(dict(setup, spec=spec))
         try:
             line = self._channel.line(time.monotonic() + STARTUP_LIMIT_S)
             msg = json.loads(line) if line is not None else None

@@ -47,13 +47,16 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.dataset",),
     ("bench.render",),
     ("bench.observe",),
+    # method environments (their venvs, built at set-up), named in a method's Requirements
+    ("bench.environments",),
     # the frames a video method may read (RGB only), part of the Task
     ("bench.task_frames",),
     # the Task / Reconstructor contract (built from observations) and the sealed process running a method,
     # in its sandbox (bwrap's command line and the process tree's limits)
-    ("bench.plugins", "bench.sealed", "bench.sandbox"),
+    # ... and the light task reader of a method environment's worker
+    ("bench.plugins", "bench.sealed", "bench.sandbox", "bench.env_task"),
     # the conformance check drives a plugin, in this process or sealed
-    ("bench.conformance",),
+    ("bench.conformance", "bench.env_setup"),
     ("bench.metrics",),
     ("bench.results",),
     # degradation curves from the results table's sweep rows (bench.sweeps)
