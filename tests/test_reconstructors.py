@@ -395,3 +395,68 @@ def test_joint_order_mismatch_raises(method):
     task, _ = _walk_task(2, source_order=True)
     with pytest.raises(ValueError, match="skeleton"):
         get_method(method).reconstruct(task)
+
+
+# ---- mediapipe-world: a video method in its own environment (make method-envs) ----------------------
+
+
+def test_mediapipe_world_maps_landmarks_as_the_observer_does():
+    """The method's 33 -> 18 table is the mediapipe observer's (2D landmarks, the same joints)."""
+    from bench.motion import CANONICAL_JOINTS
+    from bench.observe.pose_detector import landmarks_to_canonical
+    from reconstructors.mediapipe_world import to_canonical as mp_to_canonical
+
+    rng = np.random.default_rng(3)
+    lm = np.concatenate([rng.uniform(0, 160, (4, 33, 2)), rng.uniform(0.2, 1.0, (4, 33, 1))], axis=-1)
+    uv, vis = landmarks_to_canonical(lm)
+    uv2, vis2 = mp_to_canonical(lm[..., :2], lm[..., 2], CANONICAL_JOINTS)
+    np.testing.assert_array_equal(uv2, uv)
+    np.testing.assert_array_equal(vis2, vis)
+    xyz, _ = mp_to_canonical(rng.normal(size=(4, 33, 3)), lm[..., 2], CANONICAL_JOINTS[::-1])  # any order, 3D
+    assert xyz.shape == (4, 18, 3) and np.isfinite(xyz).all()
+
+
+def test_mediapipe_world_on_a_rendered_human(tmp_path):
+    """Sealed, in the mediapipe environment, on 19 frames of the walk on the skinned human at 160x120
+    (pyrender): every frame answered, MPJPE 126 mm measured (the bound leaves room for another CPU's
+    floats and the tracker's), in metres (the unit check passes)."""
+    from bench.environments import locate
+    from bench.errors import InputError
+    from bench.motion import CANONICAL_JOINTS
+    from bench.observe import Observations
+    from bench.plugins import make_task, values_problem
+    from bench.sealed import Limits, SealedMethod
+    from bench.task_frames import TaskFrames
+    from human_frames import render_human_dataset
+    from reconstructors.mediapipe_world import MEDIAPIPE_ENV
+
+    try:
+        locate(MEDIAPIPE_ENV)
+    except InputError as exc:
+        pytest.fail(f"the mediapipe environment is not built: {exc}")
+    human = render_human_dataset(tmp_path / "human", 160, 120)
+    skeleton = to_canonical(read_deepmimic(clip_paths()["walk"])).skeleton
+    f, joints = human.joints_m.shape[0], tuple(CANONICAL_JOINTS)
+    none = Observations(
+        np.full((f, 1, 18, 2), np.nan),
+        np.full((f, 1, 18), np.nan),
+        np.zeros((f, 1, 18)),
+        np.zeros((f, 1, 18), bool),
+        human.times_s,
+        (human.rig[0].name,),
+        joints,
+    )  # a video method reads the frames, not the observations
+    bones = skeleton.bones
+    lengths = np.median(np.linalg.norm(human.joints_m[:, bones[:, 1]] - human.joints_m[:, bones[:, 0]], axis=-1), 0)
+    frames = TaskFrames.from_dataset(human.folder)
+    task = make_task(none, human.rig, skeleton, lengths, human.rig[0].fps, 0, human.joints_m[0], frames=frames)
+    method = SealedMethod("mediapipe-world", Limits(120.0, 4.0))
+    try:
+        result = method.run(task)
+    finally:
+        method.close()
+    assert result.positions_m is not None, result.reason
+    assert np.isfinite(result.positions_m).all()
+    assert values_problem(result.positions_m, task) == ""
+    mpjpe_mm = 1000 * np.linalg.norm(result.positions_m - human.joints_m, axis=-1).mean()
+    assert mpjpe_mm < 200.0, mpjpe_mm
