@@ -88,7 +88,7 @@ method-envs: $(STAMP)
 demo: $(STAMP) llvm sandbox mediapipe
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
-test: $(DEV_STAMP) llvm sandbox mediapipe
+test: $(DEV_STAMP) llvm sandbox mediapipe method-envs
 	$(VENV)/bin/python -m pytest -q
 
 clean:

@@ -108,11 +108,15 @@ class Probe(Reconstructor):
             wrong.append(f"imported {heavy}")
         if self.hidden and os.path.exists(self.hidden):
             wrong.append(f"sees {self.hidden}")
-        try:
-            open(os.path.join(self.env_dir, "planted.py"), "w").close()
-            wrong.append("wrote into its environment")
-        except OSError:
-            pass
+        if self.env_dir:
+            try:
+                open(os.path.join(self.env_dir, "planted.py"), "w").close()
+                wrong.append("wrote into its environment")
+            except OSError:
+                pass
+            beside = os.listdir(os.path.dirname(self.env_dir))
+            if beside != [os.path.basename(self.env_dir)]:
+                wrong.append(f"sees {beside} beside its environment")
         if type(task.rig[0]).__name__ != "LightCamera" or task.rig[0].K.shape != (3, 3):
             wrong.append(f"rig of {type(task.rig[0]).__name__}")
         if wrong:
@@ -141,6 +145,8 @@ def test_a_method_runs_sealed_in_its_own_environment(mediapipe_env, probe_module
     spec = f"{probe_module}({project_site!r}, {str(mediapipe_env.folder)!r})"
     assert light_spec(spec) == spec  # already module:Class
     method = SealedMethod(spec, Limits(60.0, 4.0))
+    decoy = mediapipe_env.folder.parent / "decoy-0000000000000000"  # another environment: not to be seen
+    decoy.mkdir(exist_ok=True)
     try:
         task, _ = conformance_task(Probe())
         result = method.run(task)
@@ -150,6 +156,19 @@ def test_a_method_runs_sealed_in_its_own_environment(mediapipe_env, probe_module
         assert again.reason == "" and again.start_s == 0.0
     finally:
         method.close()
+        decoy.rmdir()
+
+
+def test_the_unsealed_fallback_also_runs_the_environments_interpreter(mediapipe_env, probe_module):
+    """Without bwrap the worker is still the environment's interpreter with the light reader (the file
+    system is not sealed there: docs/sealed.md)."""
+    method = SealedMethod(probe_module, Limits(60.0, 4.0), sandbox=False)
+    try:
+        task, _ = conformance_task(Probe())
+        result = method.run(task)
+    finally:
+        method.close()
+    assert result.reason == "" and result.positions_m is not None, result.reason
 
 
 class Probe(Reconstructor):  # only its requirements are read here (the conformance task's size)
