@@ -1,5 +1,6 @@
-"""``python -m bench.env_setup build NAME ... | --all`` and ``... list``: the set-up step that builds
-the method environments the registered methods declare (`bench.environments`; ``make method-envs``)."""
+"""``python -m bench.env_setup build NAME ... | --all`` and ``... list`` (also ``mocapbench env``): the
+set-up step that builds the method environments the registered methods declare (`bench.environments`;
+``make method-envs``)."""
 
 from __future__ import annotations
 
@@ -28,44 +29,64 @@ def declared_environments() -> dict[str, Environment]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command (module docstring)."""
-    import argparse
+def list_environments() -> int:
+    """Print each declared environment: name, lock, its folder or "not built"."""
+    for name, env in declared_environments().items():
+        try:
+            state = str(locate(env).folder)
+        except InputError:
+            state = "not built"
+        print(f"{name}  lock {env.lock}  {state}")
+    return 0
 
-    parser = argparse.ArgumentParser(prog="python -m bench.env_setup", description="method environments")
-    sub = parser.add_subparsers(dest="command", required=True)
-    b = sub.add_parser("build", help="build the named environments (once; cached by lock)")
-    b.add_argument("names", nargs="*")
-    b.add_argument("--all", action="store_true", help="every environment a registered method declares")
-    b.add_argument("--force", action="store_true", help="rebuild even when built")
-    sub.add_parser("list", help="the declared environments, their locks and whether they are built")
-    args = parser.parse_args(argv)
+
+def build_environments(names: list[str], every: bool = False, force: bool = False) -> int:
+    """Build the named (or, `every`, all declared) environments; 0, or 1 when a build failed (said
+    on stderr). InputError for a name no registered method declares."""
     declared = declared_environments()
-    if args.command == "list":
-        for name, env in declared.items():
-            try:
-                state = str(locate(env).folder)
-            except InputError:
-                state = "not built"
-            print(f"{name}  lock {env.lock}  {state}")
-        return 0
-    names = list(declared) if args.all else args.names
-    unknown = [n for n in names if n not in declared]
-    if unknown or not names:
-        print(
-            f"error: environment {unknown[0] if unknown else '(none given)'}: unknown "
-            f"(declared: {', '.join(declared) or 'none'})",
-            file=sys.stderr,
-        )
-        return 2
+    names = list(declared) if every else list(names)
+    if not names:
+        raise InputError(None, "environment", f"none named (declared: {', '.join(declared) or 'none'})")
+    for name in names:
+        if name not in declared:
+            raise InputError(None, f"environment '{name}'", f"unknown (declared: {', '.join(declared) or 'none'})")
     for name in names:
         try:
-            built = build(declared[name], force=args.force)
+            built = build(declared[name], force=force)
         except RuntimeError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
         print(f"{name}: {built.python} (lock {declared[name].lock})")
     return 0
+
+
+def add_arguments(sub) -> None:
+    """The ``build`` and ``list`` subcommands on an argparse sub-parsers object."""
+    b = sub.add_parser("build", help="build the named environments (once; cached by lock)")
+    b.add_argument("names", nargs="*", metavar="NAME")
+    b.add_argument("--all", action="store_true", help="every environment a registered method declares")
+    b.add_argument("--force", action="store_true", help="rebuild even when built")
+    sub.add_parser("list", help="the declared environments, their locks and whether they are built")
+
+
+def run(args) -> int:
+    if args.env_command == "list":
+        return list_environments()
+    return build_environments(args.names, args.all, args.force)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bench.env_setup`` (module docstring); a bad name is one line on stderr, exit 2."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m bench.env_setup", description="method environments")
+    add_arguments(parser.add_subparsers(dest="env_command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

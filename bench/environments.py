@@ -9,7 +9,7 @@ project runs numpy 2) declares an `Environment` in its requirements::
         requirements = Requirements(needs_frames=True, environment=MY_ENV)
 
 The environment is built once, at set-up (``make method-envs`` or
-``python -m bench.env_setup build NAME``), with uv (plain ``venv`` + pip as the fallback), into
+``mocapbench env build NAME``), with uv (plain ``venv`` + pip as the fallback), into
 ``<envs folder>/<name>-<lock>``: the envs folder is ``$MOCAPBENCH_ENVS``, else ``envs/`` in the
 cache (``$MOCAPBENCH_CACHE``, default ``.mocapbench/``), and ``lock`` is a hash of the pinned
 requirements, the ``--no-deps`` ones and the Python version (`Environment.lock`): change a pin and
@@ -121,7 +121,7 @@ def locate(env: Environment, root: Path | None = None) -> BuiltEnvironment:
     command that builds it where it is not built (or its manifest is not this lock's)."""
     folder = Path(root or envs_dir()).resolve() / env.folder_name
     manifest = folder / MANIFEST
-    how = f"build it at set-up: `make method-envs` or `python -m bench.env_setup build {env.name}`"
+    how = f"build it at set-up: `make method-envs` or `mocapbench env build {env.name}`"
     try:
         doc = json.loads(manifest.read_text())
     except FileNotFoundError:

@@ -268,3 +268,13 @@ def test_the_time_limit_applies_to_the_warm_call():
     assert timing.verdict == "pass", timing.detail
     cold = float(re.search(r"cold (\d+\.\d+)", timing.detail).group(1))
     assert cold >= 20.0
+
+
+def test_env_command_lists_and_refuses_unknown_names(capsys):
+    from bench.cli import main
+
+    assert main(["env", "list"]) == 0
+    assert re.search(r"^mediapipe  lock [0-9a-f]{16}  ", capsys.readouterr().out, re.M)
+    assert main(["env", "build", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["mocapbench env: error: environment 'nope': unknown (declared: mediapipe)"]

@@ -40,6 +40,7 @@ COMMANDS = {
     "report": "bench.cli.report",
     "gate": "bench.cli.gate",
     "perf": "bench.cli.perf",
+    "env": "bench.cli.env",
 }
 
 #: OS errors that name a file the user can fix (reported in one line, exit 2).
