@@ -126,7 +126,13 @@ def _srgb_u8(rgb: np.ndarray) -> np.ndarray:
 def detect(frames, camera: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """MediaPipe Pose on one camera's frames in order: (image landmarks float[F, 33, 3] (x px, y px,
     visibility), world landmarks float[F, 33, 4] (x, y, z m, visibility)); NaN where nobody was found."""
-    import mediapipe as mp
+    try:
+        import mediapipe as mp
+    except ImportError:
+        raise RuntimeError(
+            "mediapipe-world runs in its own environment 'mediapipe' (a sealed run: `mocapbench run`, "
+            "`check-plugin`, `solve-tasks`; built by `make method-envs`), not in this interpreter"
+        ) from None
 
     n, w, h = frames.num_frames, frames.width_px, frames.height_px
     image = np.full((n, 33, 3), np.nan)

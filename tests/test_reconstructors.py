@@ -460,3 +460,13 @@ def test_mediapipe_world_on_a_rendered_human(tmp_path):
     assert values_problem(result.positions_m, task) == ""
     mpjpe_mm = 1000 * np.linalg.norm(result.positions_m - human.joints_m, axis=-1).mean()
     assert mpjpe_mm < 200.0, mpjpe_mm
+
+
+def test_mediapipe_world_in_the_runners_interpreter_says_where_it_runs():
+    """The project's venv has no mediapipe (numpy 2): called in process, it names its environment."""
+    from types import SimpleNamespace
+
+    from reconstructors.mediapipe_world import detect
+
+    with pytest.raises(RuntimeError, match="own environment 'mediapipe'.*make method-envs"):
+        detect(SimpleNamespace(num_frames=1, width_px=4, height_px=4, read=lambda c, f: np.zeros((4, 4, 3))))
