@@ -608,15 +608,15 @@ def _package_dirs(spec: str) -> tuple[list[Path], list[Path]]:
 
 def light_spec(spec: str) -> str:
     """The spec a light worker loads (`bench.environments`: no entry points there): the registered
-    name replaced by the ``module:Class`` of the class it names, the arguments kept."""
-    import re
+    name replaced by the ``module:Class`` of the class it names, the arguments kept
+    (`bench.spec`'s canonical text)."""
+    import dataclasses
 
     from .plugins import get_method
+    from .spec import parse_spec
 
-    match = re.match(r"^\s*([A-Za-z0-9_.:\-]+)\s*(\(.*\))?\s*$", spec, re.S)
     cls = type(get_method(spec))
-    args = match.group(2) if match and match.group(2) else ""
-    return f"{cls.__module__}:{cls.__qualname__}{args}"
+    return str(dataclasses.replace(parse_spec(spec), name=f"{cls.__module__}:{cls.__qualname__}"))
 
 
 def _clean(text: object, limit: int = REASON_CHARS) -> str:
@@ -731,10 +731,10 @@ class SealedMethod:
         t0 = time.perf_counter()
         try:
             built = self._environment()
-        except InputError as exc:
+            spec = self.spec if built is None else light_spec(self.spec)
+        except (InputError, ValueError) as exc:
             return f"cannot start: {exc}"
         python = sys.executable if built is None else str(built.python)
-        spec = self.spec if built is None else light_spec(self.spec)
         memory = None if self.limits.memory_gb is None else int(self.limits.memory_gb * 2**30)
         self._tree = TreeLimits.create(self.root.name, memory)
         if self.sandbox:

@@ -143,7 +143,9 @@ def test_a_method_runs_sealed_in_its_own_environment(mediapipe_env, probe_module
     assert np.__version__.startswith("2.")
     project_site = next(p for p in site.getsitepackages() if Path(p).is_dir())
     spec = f"{probe_module}({project_site!r}, {str(mediapipe_env.folder)!r})"
-    assert light_spec(spec) == spec  # already module:Class
+    from bench.spec import parse_spec
+
+    assert parse_spec(light_spec(spec)) == parse_spec(spec)  # already module:Class
     method = SealedMethod(spec, Limits(60.0, 4.0))
     decoy = mediapipe_env.folder.parent / "decoy-0000000000000000"  # another environment: not to be seen
     decoy.mkdir(exist_ok=True)
