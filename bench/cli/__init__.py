@@ -41,6 +41,7 @@ COMMANDS = {
     "gate": "bench.cli.gate",
     "perf": "bench.cli.perf",
     "performers": "bench.cli.performers",
+    "env": "bench.cli.env",
 }
 
 #: OS errors that name a file the user can fix (reported in one line, exit 2).
