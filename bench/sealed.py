@@ -274,6 +274,8 @@ EXIT_NO_STATUS = 70
 PREDICTION = "prediction.npz"
 #: The most bytes of a status file, of a reply line and of a failure reason.
 STATUS_BYTES, LINE_BYTES, REASON_CHARS = 64 * 1024, 256 * 1024, 500
+#: The most of a failed run's worker stderr kept in its failure log (the end of it).
+FAILURE_LOG_BYTES = 64 * 1024
 
 
 def _prctl(option: int, value: int) -> None:
@@ -556,6 +558,9 @@ class SealedResult:
     method_s: float
     overhead_s: float
     start_s: float = 0.0
+    #: On failure, what to debug it with: the reason, the method's traceback (when it raised) and
+    #: what its worker wrote to stderr during this task (`SealedMethod.failure_log`); '' on success.
+    log: str = ""
 
 
 #: Work folders are named after the process that owns them, so a process that died without
@@ -790,6 +795,33 @@ class SealedMethod:
         what = f"killed by signal {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
         return f"method process {what}{self._log_tail()}"
 
+    def _log_size(self) -> int:
+        try:
+            return os.stat(self.log).st_size
+        except OSError:
+            return 0
+
+    def failure_log(self, reason: str, status: dict, log_start: int) -> str:
+        """A failed run's full story, for ``failures/<task>.log`` in the run folder: the reason, the
+        method's traceback when it raised (capped by `_flat_status`) and what the worker wrote to its
+        stderr since byte `log_start` of its log (the last `FAILURE_LOG_BYTES`). The log is the runner's
+        own file (the worker holds only its fd), opened without following links and read bounded."""
+        parts = [f"reason: {reason}"]
+        trace = status.get("traceback")
+        if isinstance(trace, str) and trace.strip():
+            parts.append("traceback (in the method's process):\n" + trace.rstrip())
+        try:
+            fd = os.open(self.log, os.O_RDONLY | os.O_NOFOLLOW)
+            with os.fdopen(fd, "rb") as fh:
+                size = os.fstat(fh.fileno()).st_size
+                fh.seek(max(log_start, size - FAILURE_LOG_BYTES))
+                text = fh.read(FAILURE_LOG_BYTES).decode(errors="replace")
+        except OSError:
+            text = ""
+        if text.strip():
+            parts.append("worker stderr during this task:\n" + text.rstrip())
+        return "\n\n".join(parts) + "\n"
+
     def _log_tail(self) -> str:
         """' (the log's last line)', from the runner's own log file (the worker holds only its fd)."""
         try:
@@ -850,7 +882,7 @@ class SealedMethod:
             why = self._start()
             started = time.perf_counter() - t_start
             if why:
-                return SealedResult(None, why, 0.0, 0.0, started)
+                return SealedResult(None, why, 0.0, 0.0, started, self.failure_log(why, {}, 0))
         t0 = time.perf_counter()
         name = f"task-{secrets.token_hex(8)}"
         folder = self.inbox / name
@@ -861,28 +893,32 @@ class SealedMethod:
                 path.chmod(0o755 if path.is_dir() else 0o644)
             max_bytes = prediction_bytes_bound(task.num_frames, task.num_joints)
             oom_before = self._tree.oom_kills()
+            log_start = self._log_size()
             t_sent = time.perf_counter()
             try:
                 zygote, status, data = self._exchange(name, max_bytes)
             except TimeoutError:
                 self._kill()
-                waited = time.perf_counter() - t_sent
-                return SealedResult(None, self._backstop_reason(), waited, 0.0, started)
+                waited, why = time.perf_counter() - t_sent, self._backstop_reason()
+                return SealedResult(None, why, waited, 0.0, started, self.failure_log(why, {}, log_start))
             except EOFError:
                 why = self._death()
                 self._kill()
-                return SealedResult(None, why, time.perf_counter() - t_sent, 0.0, started)
+                log = self.failure_log(why, {}, log_start)
+                return SealedResult(None, why, time.perf_counter() - t_sent, 0.0, started, log)
             except ValueError as exc:
                 self._kill()
-                return SealedResult(None, f"malformed reply from the method's worker ({_clean(exc)})", 0.0, 0.0)
+                why = f"malformed reply from the method's worker ({_clean(exc)})"
+                return SealedResult(None, why, 0.0, 0.0, 0.0, self.failure_log(why, {}, log_start))
             waited = time.perf_counter() - t_sent
             why = self._failure(zygote, status, self._tree.oom_kills() > oom_before)
             if why:
-                return SealedResult(None, why, waited, 0.0, started)
+                return SealedResult(None, why, waited, 0.0, started, self.failure_log(why, status, log_start))
             try:
                 positions = parse_prediction(data, PREDICTION, max_bytes)
             except ValueError as exc:
-                return SealedResult(None, f"wrong output: {exc}", waited, 0.0, started)
+                why = f"wrong output: {exc}"
+                return SealedResult(None, why, waited, 0.0, started, self.failure_log(why, status, log_start))
             method_s = status.get("method_s", waited)
             method_s = float(method_s) if isinstance(method_s, int | float) and 0 <= method_s <= waited else waited
             return SealedResult(positions, "", method_s, time.perf_counter() - t0 - method_s, started)

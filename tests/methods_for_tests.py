@@ -22,6 +22,24 @@ class Raises(_Mono):
         raise RuntimeError("boom")
 
 
+class RaisesDeepInside(_Mono):
+    """Writes a diagnostic line to stderr, then fails three calls deep: what a failure log must keep."""
+
+    name = "test-raises-deep-inside"
+
+    def reconstruct(self, task):
+        import sys
+
+        print("diagnostic: solving 1 camera", file=sys.stderr, flush=True)
+        return self._solve(task)
+
+    def _solve(self, task):
+        return self._stack_frames([])
+
+    def _stack_frames(self, frames):
+        return np.stack(frames)  # ValueError: need at least one array to stack
+
+
 class WrongShape(_Mono):
     name = "test-wrong-shape"
 
