@@ -130,9 +130,10 @@ def _read_index(root: Path) -> dict:
 def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, cache=None):
     """Score ``task_dir/predictions`` as method `method` of `preset` into run_dir; returns the table."""
     from .plugins import get_method, values_problem
-    from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results, write_summary
+    from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results
     from .runner import _failure, _versions, config_record, save_npz_atomic, score_prediction
     from .sealed import prediction_bytes_bound, read_prediction
+    from .statistics import write_summary
 
     root, run = Path(task_dir), Path(run_dir)
     _read_index(root)

@@ -4,7 +4,7 @@ One run's number is one draw (another CPU's rounding moves a chaotic monocular s
 by several per cent), so the gate compares distributions, not values. The baseline
 (``reports/baseline.json``, format 4) holds, per (track, condition, method, metric, group) of
 the run's main matrix (rows with ``sweep == ""``; the condition is the observer and its
-settings, `bench.results.condition_key`; the group is the table's ``joint_group``): the mean
+settings, `bench.statistics.condition_key`; the group is the table's ``joint_group``): the mean
 over cells and its 95 % interval over cells, the replicate spread ``sd`` (pooled over cells),
 the number of cells and replicates, unit and direction, the metric's ``resolution`` on those
 cells (the smallest step between two of its values: a count per minute moves in steps), and
@@ -66,17 +66,8 @@ from pydantic import (
 
 from .config import validation_error
 from .errors import InputError, read_json_file
-from .results import (
-    CELL_COLUMNS,
-    SUMMARY_GROUPS,
-    SUMMARY_KEYS,
-    cell_means,
-    condition_key,
-    load_run,
-    main_matrix,
-    run_values,
-    summarize,
-)
+from .results import load_run, main_matrix
+from .statistics import CELL_COLUMNS, SUMMARY_GROUPS, SUMMARY_KEYS, cell_means, condition_key, run_values, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
 DEFAULT_ABS_TOL = {

@@ -67,8 +67,8 @@ from .results import (
     settings_of,
     write_detector,
     write_results,
-    write_summary,
 )
+from .statistics import write_summary
 
 
 @dataclass(frozen=True)

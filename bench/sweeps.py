@@ -78,7 +78,7 @@ def curves(df, sweeps: tuple[SweepTable, ...], references: dict[str, float], met
     ``references``: sweep name -> the factor's value at the preset's reference setting."""
     import pandas as pd
 
-    from .results import key_means
+    from .statistics import key_means
 
     by_label = {s.label: s for s in sweeps}
     rows = df[

@@ -56,6 +56,10 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.conformance",),
     ("bench.metrics",),
     ("bench.results",),
+    # summaries, paired comparisons and ranks computed from the results table (and written beside it)
+    ("bench.statistics",),
+    # boards built from the summaries, and how their values print: read by the report and the gate command
+    ("bench.board",),
     # degradation curves from the results table's sweep rows (bench.sweeps)
     ("bench.sweeps",),
     # orchestrators: the benchmark matrix and the blind export may import every earlier stage

@@ -156,7 +156,9 @@ def test_a_glitchy_truth_low_passed_scores_no_pops_little_jitter_and_growing_dam
 def test_the_board_leaves_out_a_band_column_no_method_fills():
     """The quick preset's windows (under 2 s) give wobble no value anywhere: its column is left out,
     while a band column with a value (jitter) and the others stay."""
-    from bench.results import leaderboard, results_frame, summarize
+    from bench.board import leaderboard
+    from bench.results import results_frame
+    from bench.statistics import summarize
     from test_results import _rows
 
     rows = []

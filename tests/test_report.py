@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.board import leaderboard
 from bench.motion import CANONICAL_JOINTS
 from bench.report import build_report, worst_moments
-from bench.results import leaderboard, summarize
 from bench.runner import expand_preset, run
+from bench.statistics import summarize
 from test_runner import write_preset
 
 BASELINE = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"

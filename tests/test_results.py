@@ -4,15 +4,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from bench.board import format_interval, leaderboard
 from bench.gate import worse_p_value
-from bench.results import (
-    RESULT_COLUMNS,
-    bootstrap_intervals,
-    format_interval,
-    leaderboard,
-    results_frame,
-    summarize,
-)
+from bench.results import RESULT_COLUMNS, results_frame
+from bench.statistics import bootstrap_intervals, summarize
 
 
 def test_bootstrap_interval_brackets_the_mean_is_deterministic_and_per_sample():
@@ -159,7 +154,7 @@ def test_clip_name_works_as_an_attribute_and_no_column_clashes_with_pandas_or_sq
 
 
 def test_observer_labels_are_built_from_the_numbers():
-    from bench.results import observer_label
+    from bench.board import observer_label
 
     assert observer_label({"box_px": 1.0, "noise_px": 0.0, "dropout": 0.0}) == "box 1px, noise 0px"
     row = {"box_px": 4.0, "noise_px": 0.5, "dropout": 0.1, "focal_error_pct": 2.0, "rotation_error_deg": 0.0}
@@ -168,7 +163,8 @@ def test_observer_labels_are_built_from_the_numbers():
 
 
 def test_a_method_has_one_number_per_condition_on_every_table():
-    from bench.results import cell_means, condition_matrix, reference_condition
+    from bench.board import condition_matrix, reference_condition
+    from bench.statistics import cell_means
 
     df = results_frame(
         _rows("m", {"walk": [10.0, 10.0], "kick": [20.0, 20.0]})  # the reference: box 1 px, noise 0 px
@@ -203,22 +199,16 @@ def test_a_method_has_one_number_per_condition_on_every_table():
 
 
 def test_units_display_in_one_mapping():
-    from bench.results import DISPLAY_UNITS, display_unit
+    from bench.board import DISPLAY_UNITS, display_unit
 
     assert display_unit("m/s^2") == "m/s²" and display_unit("mm") == "mm"
     assert all(unit.isascii() for unit in DISPLAY_UNITS)
 
 
 def test_detector_rows_go_to_their_own_table(tmp_path):
+    from bench.board import detector_quality
     from bench.report.sections import run_tables
-    from bench.results import (
-        DETECTOR_COLUMNS,
-        MARKER_QUALITY,
-        detector_frame,
-        detector_quality,
-        read_detector,
-        write_detector,
-    )
+    from bench.results import DETECTOR_COLUMNS, MARKER_QUALITY, detector_frame, read_detector, write_detector
     from bench.runner import _quality_rows
 
     class _Ds:  # what `_quality_rows` reads of a `bench.dataset.Dataset`

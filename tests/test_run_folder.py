@@ -348,7 +348,7 @@ def test_the_readme_duckdb_query_runs_as_written_and_agrees_with_pandas(tiny_run
     assert list(got.track) == list(want.track) and list(got.method) == list(want.method)
     assert np.allclose(got.mpjpe_mm, want["mean"]) and list(got.cells) == list(want["size"])
     # the board's number: the summary of that condition agrees with the query
-    from bench.results import summarize
+    from bench.statistics import summarize
 
     s = summarize(df[list(df.columns)].assign(sweep=df.sweep.astype(object)))
     s = s[(s.metric == "mpjpe") & (s.observer == "oracle") & (s.box_px == 1) & (s.noise_px == 0)]

@@ -6,8 +6,9 @@ import pytest
 from bench.cli import main
 from bench.errors import InputError
 from bench.gate import baseline_from_run, compare
-from bench.results import RESULT_COLUMNS, summarize
+from bench.results import RESULT_COLUMNS
 from bench.runner import expand_preset, run
+from bench.statistics import summarize
 
 PRESET = """
 description = "test: one clip, a mono and a stereo rig, tiny images"
@@ -118,7 +119,7 @@ def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run)
     """Failed frames are never free: held at the last answered pose, they are scored; and a method
     below the coverage threshold ranks after every method above it (taylor's extrapolation is worse
     than standing still, yet it answers every frame)."""
-    from bench.results import leaderboard
+    from bench.board import leaderboard
 
     tmp = small_run[0]
     config = expand_preset(

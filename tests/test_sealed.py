@@ -8,9 +8,10 @@ import pytest
 
 from bench.conformance import conformance_task
 from bench.plugins import get_method
-from bench.results import RUN_KEYS, summarize
+from bench.results import RUN_KEYS
 from bench.runner import expand_preset, run
 from bench.sealed import Limits, SealedMethod, read_task, write_task
+from bench.statistics import summarize
 from test_runner import write_preset
 
 needs_bwrap = pytest.mark.skipif(

@@ -12,9 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bench.results import summarize
 from bench.runner import expand_preset, run
 from bench.sandbox import TreeLimits
+from bench.statistics import summarize
 from test_runner import write_preset
 
 pytestmark = [

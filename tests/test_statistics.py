@@ -6,21 +6,10 @@ import json
 import numpy as np
 import pytest
 
+from bench.board import leaderboard
 from bench.gate import baseline_from_run, compare
-from bench.results import (
-    MIN_CELLS,
-    RESULT_COLUMNS,
-    SCHEMA_VERSION,
-    bootstrap_intervals,
-    cell_means,
-    holm,
-    leaderboard,
-    pairwise,
-    results_frame,
-    sign_flip_p_values,
-    summarize,
-    write_results,
-)
+from bench.results import RESULT_COLUMNS, SCHEMA_VERSION, results_frame, write_results
+from bench.statistics import MIN_CELLS, bootstrap_intervals, cell_means, holm, pairwise, sign_flip_p_values, summarize
 
 CLIPS = ("walk", "kick", "run", "jump", "punch", "dance_a")
 RIGS = ("stereo", "quad")

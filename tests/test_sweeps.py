@@ -154,7 +154,7 @@ def test_a_preset_sweep_runs_beside_the_main_matrix_and_writes_curves(tiny_sweep
 
 
 def test_the_board_is_the_main_matrix_only(tiny_sweep):
-    from bench.results import summarize
+    from bench.statistics import summarize
 
     _, df, _ = tiny_sweep
     assert summarize(df).equals(summarize(df[df["sweep"] == ""]))

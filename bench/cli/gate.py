@@ -6,8 +6,9 @@ import json
 from pathlib import Path
 
 from ..atomic import atomic_write_text
+from ..board import display_unit, format_interval
 from ..gate import baseline_from_run, compare, ignored_differences, load_baseline, parse_baseline
-from ..results import display_unit, format_interval, read_run_info
+from ..results import read_run_info
 from ._checks import writable_file
 
 

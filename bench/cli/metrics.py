@@ -28,10 +28,10 @@ def _list_metrics(console) -> None:
 def _print_smoothing(console, bvh_paths: list[str]) -> None:
     from rich.table import Table
 
+    from ..board import format_value
     from ..metrics.selftest import SMOOTHING_CLIPS, SMOOTHING_METRICS, SMOOTHING_NOISE_M, smoothing_table
     from ..motion.bvh import read_bvh
     from ..motion.catalog import find_clip
-    from ..results import format_value
 
     motions = [find_clip(name).load() for name in SMOOTHING_CLIPS] + [read_bvh(p) for p in bvh_paths]
     with warnings.catch_warnings():

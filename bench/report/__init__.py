@@ -4,7 +4,7 @@
 ``figures/``) and ``leaderboard.html`` (the same, images embedded as data URIs):
 
 - one headline table per track (monocular, multi-view) for the preset's reference condition
-  (`bench.results.reference_condition`): methods ranked by the primary metric (MPJPE, mm,
+  (`bench.board.reference_condition`): methods ranked by the primary metric (MPJPE, mm,
   the mean over cells of the replicate means) with its 95 % interval from a bootstrap over
   the cells (the per-cell values where there are too few cells), ranks as the ranges the
   paired comparisons allow, every column with its unit and interval, the best mean per
@@ -31,7 +31,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..atomic import atomic_path, atomic_write_text
-from ..results import cell_means, load_run, pairwise, read_detector, reference_condition, summarize
+from ..board import reference_condition
+from ..results import load_run, read_detector
+from ..statistics import cell_means, pairwise, summarize
 from .curves import read_sweep_tables, sweep_figures, sweep_tables
 from .html import render_html
 from .markdown import render_markdown

@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results import PRIMARY_METRIC, TRACKS, RunInfo, condition_label, condition_mask, observer_label
+from ..board import PRIMARY_METRIC, condition_label, observer_label
+from ..results import TRACKS, RunInfo
+from ..statistics import condition_mask
 
 ARTEFACT_METRICS = (
     ("drift_rms", "drift (mm)"),
@@ -211,7 +213,7 @@ def figure_artefacts(summary) -> tuple[bytes, str] | None:
 
 
 def figure_pairwise(pairs, track: str, condition: dict, metric: str = PRIMARY_METRIC) -> tuple[bytes, str] | None:
-    """Heat map of the paired comparisons of one track and condition (`bench.results.pairwise`,
+    """Heat map of the paired comparisons of one track and condition (`bench.statistics.pairwise`,
     joint group "all"): cell (row i, column j) = mean over their common cells of (i - j), in the
     metric's unit (green: the row method is better), annotated with the cells won by each and a
     star where the Holm-corrected test separates them."""
@@ -251,7 +253,7 @@ def figure_pairwise(pairs, track: str, condition: dict, metric: str = PRIMARY_ME
 
 def report_figures(info: RunInfo, summary, pairs=None, reference: dict | None = None) -> list[Figure]:
     """The figures of a run's report (those with something to show); with the pairwise table
-    (`bench.results.pairwise`) and the reference condition, one paired-comparison heat map per track."""
+    (`bench.statistics.pairwise`) and the reference condition, one paired-comparison heat map per track."""
     _dataset.cache_clear()  # datasets may have been rebuilt since the last report
     made = [
         ("trajectories", figure_trajectories(info)),

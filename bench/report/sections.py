@@ -8,28 +8,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..plugins import MIN_COVERAGE_PCT
-from ..results import (
-    CELL_COLUMNS,
+from ..board import (
     COLUMN_NOTES,
     COMPACT_COLUMNS,
-    MARKER_QUALITY,
-    MIN_CELLS,
     PRIMARY_METRIC,
-    SETTING_COLUMNS,
     STABILITY_HEADER,
-    TRACKS,
-    RunInfo,
-    condition_mask,
     condition_matrix,
     detector_quality,
     display_unit,
     format_value,
     leaderboard,
-    main_matrix,
     observer_label,
     reference_condition,
 )
+from ..plugins import MIN_COVERAGE_PCT
+from ..results import MARKER_QUALITY, SETTING_COLUMNS, TRACKS, RunInfo, main_matrix
+from ..statistics import CELL_COLUMNS, MIN_CELLS, condition_mask
 from .plots import Figure
 
 
@@ -237,7 +231,7 @@ def run_tables(df, detector=None) -> list[Table]:
 def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=None, cells=None) -> Report:
     """The whole report of a run: its results table, run.json, summary (`summarize`), cells
     (`cell_means`), figures and detector table."""
-    from ..results import cell_means
+    from ..statistics import cell_means
 
     if cells is None:
         cells = cell_means(df)

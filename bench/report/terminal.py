@@ -4,24 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..plugins import MIN_COVERAGE_PCT
-from ..results import (
+from ..board import (
     COMPACT_COLUMNS,
-    MARKER_QUALITY,
-    MIN_CELLS,
     STABILITY_HEADER,
-    SUMMARY_GROUPS,
-    TRACKS,
-    cell_means,
     condition_matrix,
     detector_quality,
     display_unit,
     format_value,
     leaderboard,
-    pairwise,
     reference_condition,
-    summarize,
 )
+from ..plugins import MIN_COVERAGE_PCT
+from ..results import MARKER_QUALITY, TRACKS
+from ..statistics import MIN_CELLS, SUMMARY_GROUPS, cell_means, pairwise, summarize
 
 BOARD_NOTE = (
     "one condition (the observer and its settings); each value: the mean over cells (clip x rig x cameras) of "
@@ -38,7 +33,7 @@ TOO_FEW_CELLS = f"too few cells for an interval (fewer than {MIN_CELLS}): MPJPE 
 
 def print_leaderboard(df, detector=None, config=None) -> None:
     """The boards of a results table (its main matrix): per track, the headline board of the
-    reference condition (`bench.results.reference_condition` of run.json's `config`; without
+    reference condition (`bench.board.reference_condition` of run.json's `config`; without
     one the first oracle condition) and the condition x method matrix of MPJPE; given the
     detector table (`bench.results.read_detector`), the detector's quality."""
     from rich.console import Console
