@@ -3,7 +3,7 @@
 1. ``mocapbench export-tasks --preset P DIR`` builds the preset's datasets and observations
    (the maintainer's cache keeps the truth) and writes every task a method of the preset
    would get — once per (observations, cameras, seed), whatever the method — into
-   ``DIR/tasks/<task_id>/`` in the task-folder format of `bench.sealed` (``task.json``,
+   ``DIR/tasks/<task_id>/`` in the task-folder format of `bench.taskformat` (``task.json``,
    ``observations.npz``, ``calibration.json``, ``initial_pose.npz``; for a rendered cell also
    its cameras' RGB-only frames, ``frames/`` and ``frames.json``, for video methods), with
    ``DIR/index.json`` listing them (task id, track, cameras, frames, fps, whether it has video;
@@ -58,7 +58,7 @@ def _jobs(preset: str, methods: list[str] | None, out: Path, cache):
 
 def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
     """Write every task of `preset` (no truth) into out_dir; returns the index document."""
-    from .sealed import write_task
+    from .taskformat import write_task
 
     out = Path(out_dir)
     try:
@@ -94,7 +94,8 @@ def solve_tasks(task_dir: str | Path, method: str, time_limit_s: float = 60.0, m
     """Run `method` on every exported task (sealed), writing ``predictions/<task_id>.npz``;
     returns {task_id: failure reason} for the tasks it did not answer."""
     from .plugins import get_method
-    from .sealed import Limits, SealedMethod, read_task, write_prediction
+    from .sealed import Limits, SealedMethod
+    from .taskformat import read_task, write_prediction
 
     root = Path(task_dir)
     index = _read_index(root)
@@ -132,8 +133,8 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
     from .plugins import get_method, values_problem
     from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results
     from .runner import _failure, _versions, config_record, save_npz_atomic, score_prediction
-    from .sealed import prediction_bytes_bound, read_prediction
     from .statistics import write_summary
+    from .taskformat import prediction_bytes_bound, read_prediction
 
     root, run = Path(task_dir), Path(run_dir)
     _read_index(root)

@@ -49,9 +49,10 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.observe",),
     # the frames a video method may read (RGB only), part of the Task
     ("bench.task_frames",),
-    # the Task / Reconstructor contract (built from observations) and the sealed process running a method,
-    # in its sandbox (bwrap's command line and the process tree's limits)
-    ("bench.plugins", "bench.sealed", "bench.sandbox"),
+    # the Task / Reconstructor contract (built from observations), the task folder a Task crosses a process
+    # boundary as, and the sealed process running a method, in its sandbox (bwrap's command line and the
+    # process tree's limits)
+    ("bench.plugins", "bench.taskformat", "bench.sealed", "bench.sandbox"),
     # the conformance check drives a plugin, in this process or sealed
     ("bench.conformance",),
     ("bench.metrics",),

@@ -10,8 +10,9 @@ from bench.conformance import conformance_task
 from bench.plugins import get_method
 from bench.results import RUN_KEYS
 from bench.runner import expand_preset, run
-from bench.sealed import Limits, SealedMethod, read_task, write_task
+from bench.sealed import Limits, SealedMethod
 from bench.statistics import summarize
+from bench.taskformat import read_task, write_task
 from test_runner import write_preset
 
 needs_bwrap = pytest.mark.skipif(

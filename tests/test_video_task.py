@@ -15,8 +15,8 @@ from bench.conformance import conformance_task
 from bench.plugins import Requirements, get_method, make_task
 from bench.render.exr import write_exr
 from bench.runner import expand_preset, run
-from bench.sealed import read_task, write_task
 from bench.task_frames import TaskFrames
+from bench.taskformat import read_task, write_task
 
 PRESET = """
 description = "test: video methods on a tiny rendered stereo cell"
