@@ -17,15 +17,10 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 from bench.errors import InputError
+from bench.motion.series import filtfilt_padlen, true_runs
 from bench.plugins import Prediction, Reconstructor, Task, get_method
 
 ORDER = 4
-
-
-def valid_runs(valid: np.ndarray) -> list[tuple[int, int]]:
-    """[(start, stop)) half-open index ranges of the True runs of bool[F]."""
-    edges = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
 def lowpass_positions(positions_m: np.ndarray, fps: float, hz: float) -> np.ndarray:
@@ -33,10 +28,10 @@ def lowpass_positions(positions_m: np.ndarray, fps: float, hz: float) -> np.ndar
     if not 0 < hz < fps / 2:
         raise ValueError(f"lowpass cut-off must be in (0, {fps / 2}) Hz (Nyquist at {fps} fps), got {hz}")
     sos = butter(ORDER, hz, btype="low", fs=fps, output="sos")
-    default_padlen = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+    default_padlen = filtfilt_padlen(sos)
     out = positions_m.copy()
     valid = np.all(np.isfinite(positions_m), axis=tuple(range(1, positions_m.ndim)))
-    for start, stop in valid_runs(valid):
+    for start, stop in zip(*true_runs(valid)):
         n = stop - start
         if n < 2:
             continue

@@ -9,8 +9,9 @@ import pytest
 from scipy.signal import sosfiltfilt
 
 from bench.metrics import REGISTRY, MetricContext, MetricSettings, band_powers, evaluate
-from bench.metrics.bands import _default_padlen, frames_needed, lowpass_sos, zero_phase_lowpass
+from bench.metrics.bands import frames_needed, lowpass_sos, zero_phase_lowpass
 from bench.motion.canonical import CANONICAL_JOINTS, FOOT_JOINTS, JOINT_GROUPS
+from bench.motion.series import filtfilt_padlen, true_runs
 
 J = len(CANONICAL_JOINTS)
 IX = CANONICAL_JOINTS.index
@@ -348,11 +349,34 @@ def test_constant_error_is_pure_drift():
     assert np.abs(p[1:3]).max() < 1e-9 * p[3].max()
 
 
+def test_true_runs_are_the_maximal_runs_of_true():
+    import itertools
+
+    rng = np.random.default_rng(7)
+    for mask in (np.zeros(0, bool), np.ones(5, bool), np.zeros(5, bool), rng.random(200) < 0.7):
+        at, expected = 0, []
+        for value, group in itertools.groupby(mask.tolist()):
+            size = len(list(group))
+            if value:
+                expected.append((at, at + size))
+            at += size
+        starts, stops = true_runs(mask)
+        assert list(zip(starts.tolist(), stops.tolist())) == expected
+
+
+@pytest.mark.parametrize("order", [2, 4, 6])
+def test_filtfilt_padlen_is_sosfiltfilts_default(order):
+    x = np.random.default_rng(order).normal(size=(300, 3))
+    sos = lowpass_sos(6.0, 60.0, order)
+    assert np.array_equal(sosfiltfilt(sos, x, axis=0), sosfiltfilt(sos, x, axis=0, padlen=filtfilt_padlen(sos)))
+    assert not np.array_equal(sosfiltfilt(sos, x, axis=0), sosfiltfilt(sos, x, axis=0, padlen=filtfilt_padlen(sos) - 1))
+
+
 @pytest.mark.parametrize("n", [3, 8, 29, 30, 100])
 def test_lowpass_matches_sosfiltfilt(n):
     x = np.random.default_rng(n).normal(size=(n, 6))
     sos = lowpass_sos(6.0, 60.0, 6)
-    expected = sosfiltfilt(sos, x, axis=0, padlen=min(_default_padlen(sos), n - 1))
+    expected = sosfiltfilt(sos, x, axis=0, padlen=min(filtfilt_padlen(sos), n - 1))
     assert np.allclose(zero_phase_lowpass(x, 6.0, 60.0, 6, short_runs="filter"), expected, atol=1e-12)
     banded = zero_phase_lowpass(x, 6.0, 60.0, 6)
     if n >= frames_needed(6.0, 60.0, 6):  # two periods of 6 Hz at 60 fps, beyond the 21-frame edge padding

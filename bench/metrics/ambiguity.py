@@ -10,10 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Workspace, group_mean, register
+from .base import MM, Workspace, group_mean, register
 from .position import _dot3, _norm3
-
-MM = 1000.0
 
 
 def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:

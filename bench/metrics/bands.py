@@ -44,6 +44,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.signal import butter, sosfilt, sosfilt_zi
 
+from bench.motion.series import filtfilt_padlen
+
 try:  # sosfilt's own compiled kernel (in place on C-contiguous float64 [M, L], zi [M, S, 2]): no copies
     from scipy.signal._sosfilt import _sosfilt as _sosfilt_kernel
 except ImportError:  # pragma: no cover - other scipy layouts: the public function
@@ -69,7 +71,7 @@ def frames_needed(cutoff_hz: float, fps: float, order: int) -> int:
     """Frames a run needs to be filtered at ``cutoff_hz`` (`zero_phase_lowpass` filters it rather than
     taking its mean): ``MIN_PERIODS`` periods of the cut-off and more than the edge padding."""
     sos = lowpass_sos(float(cutoff_hz), float(fps), int(order))
-    pad = _default_padlen(sos) if sos is not None else 0
+    pad = filtfilt_padlen(sos) if sos is not None else 0
     return max(int(np.ceil(MIN_PERIODS * fps / cutoff_hz - 1e-9)), pad + 1)
 
 
@@ -115,11 +117,6 @@ def _filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, padlen: int) -> np
     return y[padlen : y.shape[0] - padlen] if padlen > 0 else y
 
 
-def _default_padlen(sos: np.ndarray) -> int:
-    # sosfiltfilt's own default (scipy.signal._filter_design / _signaltools)
-    return 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
-
-
 def zero_phase_lowpass(
     signal: np.ndarray, cutoff_hz: float, fps: float, order: int, short_runs: str = "mean"
 ) -> np.ndarray:
@@ -140,12 +137,12 @@ def zero_phase_lowpass(
     if short_runs == "filter":  # smoothing only (foot-slide): shrink the padding, keep filtering
         if n < 3:
             return signal.copy()
-        return _filtfilt(sos, _steady_state(*key), signal, min(_default_padlen(sos), n - 1))
-    if n <= _default_padlen(sos) or n < MIN_PERIODS * fps / cutoff_hz:
+        return _filtfilt(sos, _steady_state(*key), signal, min(filtfilt_padlen(sos), n - 1))
+    if n <= filtfilt_padlen(sos) or n < MIN_PERIODS * fps / cutoff_hz:
         # Too short to resolve the cut-off: filtfilt's edge transients would dominate (and make
         # band powers negative). The only part of the signal surely below the cut-off is its mean.
         return np.broadcast_to(signal.mean(axis=0, keepdims=True), signal.shape).copy()
-    return _filtfilt(sos, _steady_state(*key), signal, _default_padlen(sos))
+    return _filtfilt(sos, _steady_state(*key), signal, filtfilt_padlen(sos))
 
 
 def band_signals(
@@ -227,18 +224,18 @@ def lowpass_runs(
         elif short_runs == "filter":
             if n < 3:
                 out[r] = x.copy()
-            elif min(_default_padlen(sos), n - 1) < _default_padlen(sos):
+            elif min(filtfilt_padlen(sos), n - 1) < filtfilt_padlen(sos):
                 out[r] = _filtfilt(sos, _steady_state(*key), x, n - 1)  # rare: shrunk padding
             else:
                 todo.append(r)
                 segs.append(x)
-        elif n <= _default_padlen(sos) or n < MIN_PERIODS * fps / cutoff_hz:
+        elif n <= filtfilt_padlen(sos) or n < MIN_PERIODS * fps / cutoff_hz:
             out[r] = np.broadcast_to(x.mean(axis=0, keepdims=True), x.shape)
         else:
             todo.append(r)
             segs.append(x)
     if todo:
-        for r, y in zip(todo, _filtfilt_batched(sos, _steady_state(*key), segs, _default_padlen(sos))):
+        for r, y in zip(todo, _filtfilt_batched(sos, _steady_state(*key), segs, filtfilt_padlen(sos))):
             out[r] = y
     return out
 
@@ -304,7 +301,7 @@ def smooth_runs(x: np.ndarray, lengths: np.ndarray, cutoff_hz: float, fps: float
     sos = lowpass_sos(*key)
     if sos is None:
         return x.copy()
-    zi, pad = _steady_state(*key), _default_padlen(sos)
+    zi, pad = _steady_state(*key), filtfilt_padlen(sos)
     lengths = np.asarray(lengths, dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     out = x.copy()  # runs under 3 samples stay as they are
@@ -370,8 +367,8 @@ def run_lowpasses(
             low[:, off : off + m] = zero_phase_lowpass(seg, drift_cutoff_hz, fps, order).T
             below[:, off : off + m] = zero_phase_lowpass(seg, jitter_cutoff_hz, fps, order).T
         return low, below
-    pad = _default_padlen(sos_lo)
-    assert pad == _default_padlen(sos_hi)  # same order: same padding for both cut-offs
+    pad = filtfilt_padlen(sos_lo)
+    assert pad == filtfilt_padlen(sos_hi)  # same order: same padding for both cut-offs
     filt_lo = (lengths > pad) & (lengths >= MIN_PERIODS * fps / drift_cutoff_hz)
     filt_hi = (lengths > pad) & (lengths >= MIN_PERIODS * fps / jitter_cutoff_hz)
     for r in np.flatnonzero(~filt_lo).tolist():  # the mean where a run is too short for a cut-off

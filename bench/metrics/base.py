@@ -52,7 +52,10 @@ import numpy as np
 
 from bench.motion.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, FOOT_JOINTS, JOINT_GROUPS
 from bench.motion.glitches import excluded_frames, glitch_frames, repaired
+from bench.motion.series import true_runs
 
+#: Millimetres per metre: positions are metres, the position metrics report millimetres.
+MM = 1000.0
 #: Inputs a metric may declare it needs.
 NEEDS = frozenset({"fps", "contacts", "cameras", "observations"})
 ALL_GROUPS: tuple[str, ...] = ("all", "torso", "legs", "arms")
@@ -384,8 +387,8 @@ class Workspace:
         """Maximal runs of consecutive valid frames as (start, stop) half-open ranges."""
 
         def fn():
-            edges = np.diff(np.concatenate([[0], self.valid.astype(np.int8), [0]]))
-            return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+            starts, stops = true_runs(self.valid)
+            return list(zip(starts.tolist(), stops.tolist()))
 
         return self.memo("runs", fn)
 

@@ -31,10 +31,9 @@ from __future__ import annotations
 import numpy as np
 
 from .bands import smooth_runs
-from .base import Workspace, register
+from .base import MM, Workspace, register
 from .position import _norm
 
-MM = 1000.0
 HORIZONTAL = [0, 2]  # x and z: Y is up
 
 

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Workspace, group_mean, register
+from .base import MM, Workspace, group_mean, register
 
-MM = 1000.0
 TOL_MM = 1e-9  # threshold comparisons: errors this close to a threshold count as within it
 
 

@@ -44,6 +44,7 @@ import pandas as pd
 from scipy.signal import butter, filtfilt
 
 from bench.motion import Motion, resample, to_canonical
+from bench.motion.series import true_runs
 
 from .bands import MIN_PERIODS
 from .base import MetricContext, evaluate
@@ -121,12 +122,6 @@ def selftest_clip() -> Motion:
         return to_canonical(resample(find_clip(SELFTEST_CLIP).load(), SELFTEST_FPS))
 
 
-def _segments(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(starts, stops) of the True runs of bool[N] (half-open)."""
-    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-
-
 def slide_displacement(
     contact: np.ndarray, fps: float, speed_m_s: float, duration_s: float, min_gap_s: float
 ) -> np.ndarray:
@@ -137,7 +132,7 @@ def slide_displacement(
     contacts it eases back with a half-cosine, slowly enough to stay far below a pop.
     """
     n = contact.shape[0]
-    starts, stops = _segments(contact)
+    starts, stops = true_runs(contact)
     if starts.size == 0:
         return np.zeros(n)
     real_gap = (starts[1:] - stops[:-1]) >= min_gap_s * fps  # shorter gaps are label flicker: bridged

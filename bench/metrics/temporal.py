@@ -83,11 +83,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .bands import _odd_extend, band_power_share, frames_needed, run_lowpasses
-from .base import Workspace, group_mean, register
-from .position import _norm3
+from bench.motion.series import true_runs
 
-MM = 1000.0
+from .bands import _odd_extend, band_power_share, frames_needed, run_lowpasses
+from .base import MM, Workspace, group_mean, register
+from .position import _norm3
 
 
 def _windowed_norm_sums(ws: Workspace, x: np.ndarray, order: int, diffed: int = 0) -> tuple[np.ndarray, int]:
@@ -325,8 +325,7 @@ def _source(ws: Workspace, tau_frames: float) -> tuple[np.ndarray, np.ndarray, n
     def fn():
         src = ws.delay_source
         ok = np.isfinite(src).all(axis=(1, 2)) & bool(ws.answered.any())
-        edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
-        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        starts, stops = true_runs(ok)
         frames = np.flatnonzero(ok)
         x = np.ascontiguousarray(src[frames].transpose(2, 1, 0))  # [3, J, m]
         pred = np.ascontiguousarray(ws.pred[frames].transpose(2, 1, 0))
@@ -767,8 +766,7 @@ def _step_windows(ok: np.ndarray) -> np.ndarray:
     (a run of one step repeats it; a step outside ``ok`` gets itself)."""
     p = ok.shape[0]
     steps = np.arange(p)
-    edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    starts, stops = true_runs(ok)
     if len(starts) == 0:
         return np.repeat(steps[:, None], POP_WINDOW, axis=1)
     run = np.clip(np.searchsorted(starts, steps, side="right") - 1, 0, len(starts) - 1)
@@ -796,8 +794,7 @@ def _local_median(d: np.ndarray, ok: np.ndarray, width: int, at: np.ndarray) -> 
     joint, step = np.nonzero(at)
     if step.size == 0:
         return np.zeros(0)
-    edges = np.diff(np.concatenate([[0], ok.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    starts, stops = true_runs(ok)
     run = np.clip(np.searchsorted(starts, step, side="right") - 1, 0, len(starts) - 1)
     a, b = starts[run], stops[run]
     w = np.minimum(width, b - a)  # [K]
