@@ -26,7 +26,8 @@ monocular = {mono}
 multiview = ["dlt"]
 [run]
 replicates = 2
-time_limit_s = 2.0
+# honest methods use up to ~0.1 s of CPU per task: room for a loaded machine (the limit tests set their own)
+time_limit_s = 10.0
 """
 
 
@@ -92,7 +93,10 @@ def test_broken_methods_cost_only_their_own_rows(small_run, tmp_path):
         "methods_for_tests:Garbage",
         "methods_for_tests:Sleeps",
     ]
-    config = expand_preset(str(write_preset(tmp_path, ["seed-constraint-p0", *broken])))
+    preset = write_preset(tmp_path, ["seed-constraint-p0", *broken])
+    # a limit test: Sleeps (30 s) must outlast the wall-time backstop, 5x a 2 s limit
+    preset.write_text(preset.read_text().replace("time_limit_s = 10.0", "time_limit_s = 2.0"))
+    config = expand_preset(str(preset))
     df, info = run(config, tmp_path / "out", tmp / "cache", jobs=2)
     failed = df[df.status == "failed"]
     assert set(failed.method) == set(broken)
@@ -220,7 +224,7 @@ def test_ctrl_c_leaves_no_half_written_file(tmp_path):
     import time
 
     preset = write_preset(tmp_path, ["methods_for_tests:Sleeps"])
-    preset.write_text(preset.read_text().replace("time_limit_s = 2.0", "time_limit_s = 60.0"))
+    preset.write_text(preset.read_text().replace("time_limit_s = 10.0", "time_limit_s = 60.0"))
     env = dict(os.environ, PYTHONPATH=str(os.path.dirname(__file__)))
     out, cache = tmp_path / "out", tmp_path / "cache"
     proc = subprocess.Popen(

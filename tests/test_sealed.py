@@ -72,7 +72,7 @@ def misbehaving_run(tmp_path_factory):
         preset.read_text()
         .replace('rigs = ["mono-front", "stereo"]', 'rigs = ["mono-front"]')
         .replace("box_px = [1.0, 4.0]", "box_px = 1.0")
-        .replace("time_limit_s = 2.0", "time_limit_s = 4.0")
+        .replace("time_limit_s = 10.0", "time_limit_s = 4.0")
     )
     df, info = run(expand_preset(str(preset)), tmp / "out", tmp / "cache")
     return tmp, df, info

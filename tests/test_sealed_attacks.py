@@ -44,7 +44,7 @@ def _preset(tmp: Path, name: str, methods: list[str], limits: str) -> Path:
         preset.read_text()
         .replace('rigs = ["mono-front", "stereo"]', 'rigs = ["mono-front"]')
         .replace("box_px = [1.0, 4.0]", "box_px = 1.0")
-        .replace("time_limit_s = 2.0", limits)
+        .replace("time_limit_s = 10.0", limits)
     )
     return preset
 
