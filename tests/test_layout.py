@@ -51,14 +51,18 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.environments",),
     # the frames a video method may read (RGB only), part of the Task
     ("bench.task_frames",),
-    # the Task / Reconstructor contract (built from observations) and the sealed process running a method,
-    # in its sandbox (bwrap's command line and the process tree's limits)
-    # ... and the light task reader of a method environment's worker
-    ("bench.plugins", "bench.sealed", "bench.sandbox", "bench.env_task"),
+    # the Task / Reconstructor contract (built from observations), the task folder a Task crosses a process
+    # boundary as, the sealed process running a method, in its sandbox (bwrap's command line and the
+    # process tree's limits), and the light task reader of a method environment's worker
+    ("bench.plugins", "bench.taskformat", "bench.sealed", "bench.sandbox", "bench.env_task"),
     # the conformance check drives a plugin, in this process or sealed
     ("bench.conformance", "bench.env_setup"),
     ("bench.metrics",),
     ("bench.results",),
+    # summaries, paired comparisons and ranks computed from the results table (and written beside it)
+    ("bench.statistics",),
+    # boards built from the summaries, and how their values print: read by the report and the gate command
+    ("bench.board",),
     # degradation curves from the results table's sweep rows (bench.sweeps)
     ("bench.sweeps",),
     # orchestrators: the benchmark matrix and the blind export may import every earlier stage

@@ -8,9 +8,11 @@ import pytest
 
 from bench.conformance import conformance_task
 from bench.plugins import get_method
-from bench.results import RUN_KEYS, summarize
+from bench.results import RUN_KEYS
 from bench.runner import expand_preset, run
-from bench.sealed import Limits, SealedMethod, read_task, write_task
+from bench.sealed import Limits, SealedMethod
+from bench.statistics import summarize
+from bench.taskformat import read_task, write_task
 from test_runner import write_preset
 
 needs_bwrap = pytest.mark.skipif(
@@ -70,7 +72,7 @@ def misbehaving_run(tmp_path_factory):
         preset.read_text()
         .replace('rigs = ["mono-front", "stereo"]', 'rigs = ["mono-front"]')
         .replace("box_px = [1.0, 4.0]", "box_px = 1.0")
-        .replace("time_limit_s = 2.0", "time_limit_s = 4.0")
+        .replace("time_limit_s = 10.0", "time_limit_s = 4.0")
     )
     df, info = run(expand_preset(str(preset)), tmp / "out", tmp / "cache")
     return tmp, df, info
