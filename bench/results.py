@@ -36,7 +36,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from .atomic import atomic_path
-from .config import validation_error
+from .config import ORACLE_SETTING_NAMES, condition_settings, validation_error
 from .errors import InputError, read_json_file
 from .plugins import MIN_COVERAGE_PCT
 
@@ -51,7 +51,7 @@ SCHEMA_VERSION = 2
 SCHEMA_METADATA_KEY = b"mocapbench.schema_version"
 #: The observer's settings, one float column each (NaN where a setting does not apply: the
 #: marker detector has no box size, noise or dropout). Units in the names.
-SETTING_COLUMNS = ["box_px", "noise_px", "dropout", "focal_error_pct", "rotation_error_deg", "translation_error_mm"]
+SETTING_COLUMNS = list(ORACLE_SETTING_NAMES)  # the oracle settings a condition is told apart by (OracleConfig's fields)
 #: A sweep's name ("" for the main matrix) and the swept setting's value there (NaN for the main matrix).
 SWEEP_COLUMNS = ["sweep", "sweep_value"]
 #: Columns of the results table, in order (README "Results table" documents each).
@@ -203,16 +203,7 @@ def observer_label(row) -> str:
 def settings_of(oracle=None) -> dict[str, float]:
     """The settings columns of an oracle observer (`bench.config.OracleConfig`), or of the marker
     detector (None: no box size, noise or dropout; the method is handed the true calibration)."""
-    if oracle is None:
-        return {
-            "box_px": float("nan"),
-            "noise_px": float("nan"),
-            "dropout": float("nan"),
-            "focal_error_pct": 0.0,
-            "rotation_error_deg": 0.0,
-            "translation_error_mm": 0.0,
-        }
-    return {c: float(getattr(oracle, c)) for c in SETTING_COLUMNS}
+    return condition_settings(oracle)
 
 
 # --------------------------------------------------------------------------- the table on disk

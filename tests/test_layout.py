@@ -29,8 +29,9 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 #: in the brief, the comment says why.
 STAGES: tuple[tuple[str, ...], ...] = (
     # foundations every stage may use: the InputError family, atomic writes, seed splitting, entry points,
-    # the one spec grammar of plugins
-    ("bench", "bench.errors", "bench.atomic", "bench.seeding", "bench.entrypoints", "bench.spec"),
+    # the one spec grammar of plugins, the strict value types and one-line validation errors (bench.validation:
+    # camera, calibration, config and the command line check values with the same types)
+    ("bench", "bench.errors", "bench.atomic", "bench.seeding", "bench.entrypoints", "bench.spec", "bench.validation"),
     # clip -> Motion: the Skeleton / Motion contracts are used by everything (DESIGN's table)
     ("bench.motion",),
     # Camera / Rig, projection and calibration files

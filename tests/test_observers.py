@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.config import ConfigError, OracleConfig, load_preset, parse_observer_spec
+from bench.config import ConfigError, OracleConfig, load_preset
 from bench.errors import InputError
 from bench.observe import (
     FrameSource,
@@ -21,6 +21,7 @@ from bench.observe import (
 )
 from bench.observe.conformance import check_observer, conformance_dataset
 from bench.observe.registry import ObserverLoadError
+from bench.spec import parse_spec as parse_observer_spec
 from plugin_packages import installed
 
 
@@ -63,7 +64,7 @@ def test_specs_carry_typed_settings_and_canonical_labels():
         ("markers(min_chroma='x')", "expected a number"),
         ("markers(fit_iterations=1.5)", "expected an integer"),
         ("markers(1)", "settings are named"),
-        ("markers(min_chroma=nope)", "expected a number, a quoted string"),
+        ("markers(min_chroma=nope)", "expected a number, got 'nope'"),  # a bare word is a name (bench.spec)
         ("markers(", "cannot parse"),
         ("no-such-observer", "unknown observer (available: markers, mediapipe, oracle"),
     ],

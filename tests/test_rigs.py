@@ -171,3 +171,118 @@ def test_rigs_cli_lists_rigs_and_presets(capsys):
     for name in ("mono-front", "mono-side", "stereo", "quad", "ring8", "quick", "standard"):
         assert name in out
     assert "1280x1024" in out and "100" in out
+
+
+# ---- one source per setting; specs as data --------------------------------------------------------
+
+SPEC_PRESET = """
+clips = ["walk"]
+rigs = ["stereo"]
+[methods]
+multiview = [{multiview}]
+[render]
+rigs = ["stereo"]
+observers = [{observers}]
+"""
+
+
+def _spec_preset(tmp_path, name, multiview, observers):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(SPEC_PRESET.format(multiview=multiview, observers=observers))
+    return path
+
+
+def test_a_spec_table_and_its_text_give_the_same_run(tmp_path):
+    from dataclasses import asdict
+
+    from bench.runner import expand_preset
+
+    text = _spec_preset(tmp_path, "text", '"dlt", "lowpass(dlt, 6)"', '"markers(circle_fit=false)"')
+    table = _spec_preset(
+        tmp_path,
+        "table",
+        '{ name = "dlt" }, { name = "lowpass", args = ["dlt", 6] }',
+        '{ name = "markers", circle_fit = false }',
+    )
+    assert load_preset(table).methods.multiview == ("dlt", "lowpass(dlt, 6)")
+    assert load_preset(table).renders[0].observers == ("markers(circle_fit=false)",)
+    a, b = asdict(expand_preset(str(text))), asdict(expand_preset(str(table)))
+    assert a.pop("preset") == "text" and b.pop("preset") == "table"
+    assert a == b
+
+
+@pytest.mark.parametrize(
+    "multiview, observers, field, cause",
+    [
+        ('"dlt", { name = "dlt" }', '"markers"', "methods.multiview[1]", "'dlt' is listed twice"),
+        ('"dlt"', '{ name = "markers", args = [1] }', "render.observers[0]", "settings are named"),
+        ('"dlt"', '"markers(true)"', "render.observers[0]", "settings are named"),
+        ('{ args = ["dlt"] }', '"markers"', "methods.multiview[0]", "a spec table needs name"),
+    ],
+)
+def test_bad_spec_tables_name_the_file_and_field(tmp_path, multiview, observers, field, cause):
+    with pytest.raises(RigError) as info:
+        load_preset(_spec_preset(tmp_path, "p", multiview, observers))
+    assert info.value.field == field and cause in info.value.cause and "\n" not in str(info.value)
+
+
+def test_shipped_preset_specs_are_canonical_text():
+    from bench.spec import parse_spec
+
+    for name in ("quick", "standard"):
+        preset = load_preset(name)
+        specs = [*preset.methods.monocular, *preset.methods.multiview]
+        specs += [spec for table in preset.renders for spec in table.observers]
+        assert specs and all(str(parse_spec(spec)) == spec for spec in specs)
+
+
+@pytest.mark.parametrize("spec", ["markers", "markers(circle_fit=false)", "markers(min_chroma=0.3, merge_radius_px=2)"])
+def test_an_observer_label_is_its_spec_text_in_config_and_in_results(spec):
+    from bench.config import observer_label
+    from bench.observe import get_observer
+    from bench.results import condition_label, settings_of
+    from bench.spec import parse_spec
+
+    parsed = parse_spec(spec)
+    label = get_observer(spec).label
+    assert label == observer_label(parsed.name, dict(parsed.kwargs)) == str(parsed) == spec
+    assert condition_label({"observer": label, **settings_of(None)}) == spec
+
+
+def test_the_oracle_settings_are_written_once():
+    from dataclasses import fields
+
+    from bench.config import ORACLE_FACTORS, ORACLE_SETTING_NAMES, SWEPT_SETTINGS, ObserverTable, OracleConfig, parse
+    from bench.results import SETTING_COLUMNS, settings_of
+
+    # the results columns (and the baseline's keys) depend on this order
+    names = ["box_px", "noise_px", "dropout", "focal_error_pct", "rotation_error_deg", "translation_error_mm"]
+    assert SETTING_COLUMNS == list(ORACLE_SETTING_NAMES) == list(ORACLE_FACTORS) == names
+    assert SWEPT_SETTINGS == ("box_px", "noise_px")
+    assert [f.name for f in fields(ObserverTable)] == [f.name for f in fields(OracleConfig)]
+    oracle = OracleConfig(box_px=4.0, noise_px=0.5, dropout=0.1, focal_error_pct=2.0)
+    assert settings_of(oracle) == {
+        **dict.fromkeys(names, 0.0),
+        "box_px": 4.0,
+        "noise_px": 0.5,
+        "dropout": 0.1,
+        "focal_error_pct": 2.0,
+    }
+    detector = settings_of(None)
+    assert all(np.isnan(detector[n]) for n in names[:3]) and all(detector[n] == 0.0 for n in names[3:])
+    table = ObserverTable(box_px=(1.0, 4.0), noise_px=0.5, dropout=0.2)
+    assert [(c.box_px, c.noise_px, c.dropout) for c in table.configs()] == [(1.0, 0.5, 0.2), (4.0, 0.5, 0.2)]
+    with pytest.raises(RigError, match=r"p\.toml: observer\.noise_px\[1\]: "):  # a level has its level's range
+        parse(ObserverTable, {"noise_px": [0.0, -1.0]}, "p.toml", "observer")
+
+
+def test_render_names_come_from_their_owners():
+    import typing
+
+    from bench.body.human import ALBEDO_SETS
+    from bench.body.performer import BODY_MODELS
+    from bench.config import RenderSettings
+
+    hints = typing.get_type_hints(RenderSettings)
+    assert typing.get_args(hints["body"]) == BODY_MODELS
+    assert typing.get_args(hints["albedo"]) == tuple(ALBEDO_SETS)

@@ -18,9 +18,11 @@ import importlib
 from importlib import metadata
 from pathlib import Path
 
-from ..config import ObserverSpec, parse, parse_observer_spec
+from ..config import parse
 from ..entrypoints import entry_points
 from ..errors import InputError
+from ..spec import Spec as ObserverSpec
+from ..spec import parse_spec as parse_observer_spec
 from .base import Observer
 
 ENTRY_POINT_GROUP = "mocapbench.observers"
@@ -85,11 +87,13 @@ def get_observer(spec: str | ObserverSpec, path: str | Path | None = None, field
             spec = parse_observer_spec(spec)
         except ValueError as exc:
             raise InputError(path, where, str(exc)) from None
+    if spec.args:  # an observer's settings are keywords of its settings class
+        raise InputError(path, where, f"{text!r}: an observer's settings are named, as key=value")
     try:
         cls = observer_class(spec.name)
     except ObserverLoadError as exc:
         raise ObserverLoadError(path, field or exc.field, exc.cause) from None
     except InputError as exc:
         raise InputError(path, where, exc.cause) from None
-    settings = parse(cls.Settings, dict(spec.settings), path, where)
+    settings = parse(cls.Settings, dict(spec.kwargs), path, where)
     return cls(settings)

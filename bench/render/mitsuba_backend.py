@@ -55,6 +55,7 @@ import numpy as np
 
 from ..body import BodyModel
 from ..camera import Camera
+from ..config import LIGHT_SAMPLING  # the render setting light_sampling: the settings own its names
 from .errors import RenderError
 
 if TYPE_CHECKING:
@@ -563,10 +564,6 @@ class MitsubaRenderer:
                 depth[rows], part[rows] = d_k[rows], p_k[rows]
         outs = [RenderOutput(x.astype(np.float32), depth, part) for x in rgb]
         return outs[0] if single else outs
-
-
-#: How a render picks the emitter a light sample goes to (the render setting ``light_sampling``).
-LIGHT_SAMPLING = ("uniform", "flux")
 
 
 def _flux(radiance_rgb, area_m2: float) -> float:
