@@ -42,7 +42,8 @@ from . import __version__
 from .atomic import LOCK_SUFFIX, CorruptFileError, atomic_path, atomic_write_text, discard_entry, is_temp_name, locked
 from .body.capsules import bone_radii_m, occluded_by_capsules
 from .body.performer import DEFAULT_BODY, filmed_joints, filmed_motion
-from .camera import Rig, load_calibration_json, save_calibration_json
+from .calibration import load_calibration_json, save_calibration_json
+from .camera import Rig
 from .config import RigSpec
 from .errors import InputError
 from .motion import CANONICAL_JOINTS, CANONICAL_PARENTS, Skeleton, frame_times_s, positions_at, to_canonical

@@ -40,7 +40,7 @@ import numpy as np
 
 from . import __version__
 from .atomic import atomic_write_text, check_writable_dir
-from .camera import load_calibration_json, save_calibration_json
+from .calibration import load_calibration_json, save_calibration_json
 from .config import (
     CALIBRATION_PER_UNIT,
     ORACLE_FACTORS,

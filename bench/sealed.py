@@ -96,7 +96,7 @@ PASSED_ENV = (
 
 def write_task(task, folder: Path) -> Path:
     """Write `task` (a `bench.plugins.Task`) into `folder` in the documented format; returns it."""
-    from .camera import save_calibration_json
+    from .calibration import save_calibration_json
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -147,7 +147,7 @@ def write_task(task, folder: Path) -> Path:
 
 def read_task(folder: Path):
     """The `Task` of a task folder written by `write_task`."""
-    from .camera import load_calibration_json
+    from .calibration import load_calibration_json
     from .errors import InputError, read_json_file
     from .motion.core import Skeleton
     from .observe import Observations
@@ -467,7 +467,7 @@ def _flat_status(raw: object) -> dict:
 def _import_what_a_task_needs() -> None:
     """Import, once in the zygote, the modules `read_task` and `write_prediction` use, so that no
     task's fork pays for them (they hold no task data)."""
-    from . import camera, observe, task_frames  # noqa: F401
+    from . import calibration, camera, observe, task_frames  # noqa: F401
     from .motion import core  # noqa: F401
 
 

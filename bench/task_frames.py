@@ -65,7 +65,7 @@ class TaskFrames:
         ``calibration.json`` orders them) for the task's `cameras` (indices; all by default).
         Reads every file's header (times, size); raises ValueError when a camera has no frames
         or the cameras' frame counts differ."""
-        from .camera import load_calibration_json
+        from .calibration import load_calibration_json
 
         folder = Path(folder)
         rig = load_calibration_json(folder / "calibration.json")

@@ -200,7 +200,7 @@ def _child(tp: Any, name: str) -> Any:
 def _element(tp: Any) -> Any:
     tp = _unwrap(tp)
     args = typing.get_args(tp)
-    if typing.get_origin(tp) is tuple and args:
+    if typing.get_origin(tp) in (tuple, list) and args:
         return args[0]
     return None
 

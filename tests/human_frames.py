@@ -37,7 +37,7 @@ def render_human_dataset(
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     from bench.body.human import load_human
-    from bench.camera import save_calibration_json
+    from bench.calibration import save_calibration_json
     from bench.config import load_rig
     from bench.motion.canonical import to_canonical
     from bench.motion.deepmimic import clip_paths, read_deepmimic

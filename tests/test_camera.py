@@ -5,12 +5,9 @@ import tomllib
 
 import numpy as np
 import pytest
+import tomli_w
 
-from bench.camera import (
-    CalibrationError,
-    Camera,
-    Rig,
-    intrinsics_from_fov,
+from bench.calibration import (
     load_anipose_toml,
     load_calibration,
     load_calibration_json,
@@ -20,6 +17,7 @@ from bench.camera import (
     save_anipose_toml,
     save_calibration_json,
 )
+from bench.camera import CalibrationError, Camera, Rig, intrinsics_from_fov
 
 
 def simple_camera(dist=(0, 0, 0, 0, 0)):
@@ -248,11 +246,10 @@ def test_bad_anipose_calibration_names_file_and_field(tmp_path, old, new, field,
 
 
 def test_non_orthonormal_rotation_matrix_in_toml_is_rejected(tmp_path):
-    text = rig_to_anipose_toml(make_rig())
-    first = text.index("rotation_matrix = [[") + len("rotation_matrix = [[")
-    text = text[:first] + "2.0" + text[first + text[first:].index(",") :]
+    doc = tomllib.loads(rig_to_anipose_toml(make_rig()))
+    doc["cam_0"]["rotation_matrix"][0][0] = 2.0
     path = tmp_path / "r.toml"
-    path.write_text(text)
+    path.write_text(tomli_w.dumps(doc))
     with pytest.raises(CalibrationError, match=r"r\.toml: cam_0\.rotation_matrix: R is not orthonormal"):
         load_anipose_toml(path)
 
@@ -262,3 +259,31 @@ def test_camera_constructor_validates():
         simple_camera().replaced(K=np.diag([-1.0, 1.0, 1.0]))
     with pytest.raises(CalibrationError, match="image size"):
         simple_camera().replaced(width_px=0)
+
+
+def ring_rig(count: int) -> Rig:
+    """`count` cameras on a circle around the origin, named so that text order is not camera order."""
+    K = intrinsics_from_fov(60, 320, 240)
+    cams = []
+    for i in range(count):
+        angle = 2 * np.pi * i / count
+        eye = [3 * np.sin(angle), 1.5, 3 * np.cos(angle)]
+        cams.append(Camera.look_at(f"c{i}", eye, [0, 1, 0], K, 320, 240, fps=30.0, exposure_s=0.01))
+    return Rig(tuple(cams))
+
+
+def test_anipose_keys_are_padded_from_ten_cameras_and_the_order_survives(tmp_path):
+    from bench.calibration import anipose_keys
+
+    assert anipose_keys(3) == ["cam_0", "cam_1", "cam_2"]
+    assert anipose_keys(12)[:3] == ["cam_00", "cam_01", "cam_02"] and anipose_keys(12)[-1] == "cam_11"
+    rig = ring_rig(12)
+    path = save_anipose_toml(rig, tmp_path / "ring12.toml")
+    doc = tomllib.loads(path.read_text())
+    assert [k for k in doc if k != "metadata"] == anipose_keys(12)
+    assert sorted(k for k in doc if k != "metadata") == anipose_keys(12)  # text order is camera order
+    assert load_anipose_toml(path) == rig
+    # a file written before the keys were padded (cam_0 .. cam_11) is read in numeric order still
+    old = {f"cam_{i}": doc[key] for i, key in enumerate(anipose_keys(12))} | {"metadata": {}}
+    (tmp_path / "old.toml").write_text(tomli_w.dumps(old))
+    assert load_anipose_toml(tmp_path / "old.toml").names == rig.names

@@ -18,7 +18,8 @@ import importlib
 import numpy as np
 import pytest
 
-from bench.camera import save_calibration
+from bench.calibration import save_calibration
+from bench.camera import Camera, Rig, intrinsics_from_fov
 from bench.motion import to_canonical
 from bench.motion.bvh import read_bvh, write_bvh
 from bench.motion.deepmimic import clip_paths, read_deepmimic
@@ -222,3 +223,16 @@ def test_openimageio_reads_our_exr_bit_exactly(tmp_path):
         assert attrs["compression"] == ("string", "zip")
     finally:
         inp.close()
+
+
+@pytest.mark.slow  # importing aniposelib (OpenCV, numba, jax) takes 5-10 s
+def test_aniposelib_keeps_the_order_of_twelve_cameras(tmp_path):
+    """aniposelib orders cameras by their table's name as text: the keys are padded (cam_00 ..)."""
+    K = intrinsics_from_fov(60, 320, 240)
+    cams = [
+        Camera.look_at(f"c{i}", [3 * np.sin(i / 2), 1.5, 3 * np.cos(i / 2)], [0, 1, 0], K, 320, 240) for i in range(12)
+    ]
+    rig = Rig(tuple(cams))
+    X = np.array([[0.0, 1.0, 0.0], [0.2, 1.3, -0.1]])
+    projected = _aniposelib(rig, tmp_path / "ring12.toml", {"X": X})["projected"]  # checks the names' order
+    np.testing.assert_allclose(projected, rig.project(X), atol=1e-6)

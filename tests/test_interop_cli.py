@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from bench import plugins
-from bench.camera import (
-    CalibrationError,
+from bench.calibration import (
     load_anipose_toml,
     load_calibration,
     load_calibration_json,
     rig_from_anipose_toml,
     save_anipose_toml,
 )
+from bench.camera import CalibrationError
 from bench.cli import main
 from bench.config import load_rig
 from bench.errors import InputError

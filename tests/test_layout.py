@@ -34,8 +34,10 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench", "bench.errors", "bench.atomic", "bench.seeding", "bench.entrypoints", "bench.spec", "bench.validation"),
     # clip -> Motion: the Skeleton / Motion contracts are used by everything (DESIGN's table)
     ("bench.motion",),
-    # Camera / Rig, projection and calibration files
+    # the camera model: Camera / Rig, projection
     ("bench.camera",),
+    # calibration files (mocapbench JSON, anipose TOML) of a Rig
+    ("bench.calibration",),
     # what is filmed, "below render and observe" (DESIGN's layout): geometry only, no settings files
     ("bench.body",),
     # typed settings parsed once: the rig is made by "config via bench.camera"; the oracle's

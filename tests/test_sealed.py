@@ -95,7 +95,7 @@ def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbeh
         assert s[(cheat, "mpjpe")] == pytest.approx(hold, rel=1e-9), cheat  # found nothing: held the first pose
     assert hold > 100.0
     # ... while in the runner's own process both cheats would have won: the truth is there to find
-    from bench.camera import load_calibration_json
+    from bench.calibration import load_calibration_json
     from bench.dataset import load_dataset
     from bench.observe import Observations
     from bench.plugins import make_task

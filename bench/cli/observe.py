@@ -32,7 +32,7 @@ def companion_paths(out: str | Path) -> dict[str, Path]:
 def _cmd_observe(args) -> int:
     import numpy as np
 
-    from ..camera import save_calibration_json
+    from ..calibration import save_calibration_json
     from ..config import load_rig
     from ..dataset import build_dataset, save_npz_atomic
     from ..motion.catalog import find_clip

@@ -19,7 +19,7 @@ EXPORT_FORMATS = {".toml": "anipose TOML", ".json": "mocapbench calibration JSON
 
 def _export(name: str, file: str, clip_name: str) -> int:
     """Write rig `name` framed on `clip_name` as the calibration format of `file`'s extension."""
-    from ..camera import save_calibration
+    from ..calibration import save_calibration
     from ..motion.canonical import to_canonical
     from ..motion.catalog import find_clip
 

@@ -32,7 +32,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
-from ..camera import Rig, load_calibration_json
+from ..calibration import load_calibration_json
+from ..camera import Rig
 from ..config import MarkerDetectorSettings, OracleConfig, observer_label, settings_dataclass
 from ..errors import InputError
 from ..motion.core import Skeleton

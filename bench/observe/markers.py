@@ -428,7 +428,7 @@ def detect_dataset(
     times_s[F] (mid-exposure, from the EXR headers).
     """
     from ..body import marker_colors
-    from ..camera import load_calibration_json
+    from ..calibration import load_calibration_json
     from ..motion import CANONICAL_JOINTS
     from ..render.exr import read_exr
 

@@ -313,7 +313,7 @@ def check_cached_observations(obs_path: Path, rig_path: Path, dataset) -> None:
     the rig a method is handed) do not read whole or do not fit `dataset` (a `bench.dataset.Dataset`:
     frames, cameras)."""
     from ..atomic import CorruptFileError
-    from ..camera import load_calibration_json
+    from ..calibration import load_calibration_json
 
     obs = Observations.load_npz(obs_path)  # CorruptFileError naming it when truncated or unreadable
     rig = load_calibration_json(rig_path)

@@ -70,7 +70,7 @@ class RenderRequest:
 def render_shard(clip: ClipRef, rig_spec: RigSpec, request: RenderRequest, folder: str, shards) -> dict:
     """A Dask task: render some (camera, frames) of a dataset whose partial folder holds its
     calibration. Loads the clip and settings itself, so only plain data travels."""
-    from ..camera import load_calibration_json
+    from ..calibration import load_calibration_json
 
     _limit_threads_to_worker()
     if _WORKER_STATE.get("folder") != folder:  # one dataset at a time per worker: keep what was loaded
