@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -96,20 +96,7 @@ class Camera:
 
     def __post_init__(self):
         validated = validate_camera_fields(
-            dict(
-                name=self.name,
-                K=self.K,
-                dist=self.dist,
-                R=self.R,
-                t=self.t,
-                width_px=self.width_px,
-                height_px=self.height_px,
-                fps=self.fps,
-                exposure_s=self.exposure_s,
-                readout_s=self.readout_s,
-            ),
-            path=None,
-            prefix=f"camera {self.name!r}",
+            {f.name: getattr(self, f.name) for f in fields(self)}, path=None, prefix=f"camera {self.name!r}"
         )
         for key, value in validated.items():
             object.__setattr__(self, key, value)

@@ -9,84 +9,67 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
+
+from ..validation import Count, Finite, NonNegative, Percent, Positive, Unit, WholeNumber, check
+from ..validation import ImagePx as _ImagePx
 
 
-def _float(text: str) -> float:
+def _flag(text: str, number: type, kind: Any, must: str) -> Any:
+    """The flag's text as a `number` of the value type `kind` (`bench.validation`: the ranges the
+    settings and calibration files use); `must` says what the value must be when it is not."""
     try:
-        value = float(text)
+        value = number(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(
+            f"expected {'a whole number' if number is int else 'a number'}, got {text!r}"
+        ) from None
+    if number is float and not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return value
-
-
-def _int(text: str) -> int:
     try:
-        return int(text)
+        return check(kind, value)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"{must}, got {text}") from None
 
 
 def finite(text: str) -> float:
     """Any finite number (no nan, no inf)."""
-    return _float(text)
+    return _flag(text, float, Finite, "must be a finite number")
 
 
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    value = _float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
+    return _flag(text, float, Positive, "must be > 0")
 
 
 def non_negative_float(text: str) -> float:
     """A finite number >= 0."""
-    value = _float(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return value
+    return _flag(text, float, NonNegative, "must be >= 0")
 
 
 def probability(text: str) -> float:
     """A probability: a number in [0, 1]."""
-    value = _float(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be a probability in [0, 1], got {text}")
-    return value
+    return _flag(text, float, Unit, "must be a probability in [0, 1]")
 
 
 def percent(text: str) -> float:
     """A share in per cent: a number in [0, 100]."""
-    value = _float(text)
-    if not 0.0 <= value <= 100.0:
-        raise argparse.ArgumentTypeError(f"must be a percentage in [0, 100], got {text}")
-    return value
+    return _flag(text, float, Percent, "must be a percentage in [0, 100]")
 
 
 def positive_int(text: str) -> int:
     """A whole number >= 1."""
-    value = _int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text}")
-    return value
+    return _flag(text, int, Count, "must be a whole number >= 1")
 
 
 def non_negative_int(text: str) -> int:
     """A whole number >= 0."""
-    value = _int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, got {text}")
-    return value
+    return _flag(text, int, WholeNumber, "must be a whole number >= 0")
 
 
 def pixels(text: str) -> int:
-    """An image size: a whole number of pixels >= 1."""
-    value = _int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number of pixels >= 1, got {text}")
-    return value
+    """An image size: a whole number of pixels, the range a camera's image has (1 to 16,384)."""
+    return _flag(text, int, _ImagePx, "must be a whole number of pixels >= 1 (at most 16,384)")
 
 
 def method_spec(text: str) -> str:
