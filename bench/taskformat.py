@@ -43,7 +43,7 @@ PREDICTION = "prediction.npz"
 
 def write_task(task, folder: Path) -> Path:
     """Write `task` (a `bench.plugins.Task`) into `folder` in the documented format; returns it."""
-    from .camera import save_calibration_json
+    from .calibration import save_calibration_json
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -94,7 +94,7 @@ def write_task(task, folder: Path) -> Path:
 
 def read_task(folder: Path):
     """The `Task` of a task folder written by `write_task`."""
-    from .camera import load_calibration_json
+    from .calibration import load_calibration_json
     from .errors import InputError, read_json_file
     from .motion.core import Skeleton
     from .observe import Observations

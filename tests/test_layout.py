@@ -29,12 +29,25 @@ BENCH = Path(__file__).resolve().parents[1] / "bench"
 #: in the brief, the comment says why.
 STAGES: tuple[tuple[str, ...], ...] = (
     # foundations every stage may use: the InputError family, atomic writes, seed splitting, entry points,
-    # the one spec grammar of plugins and the one registry serving them
-    ("bench", "bench.errors", "bench.atomic", "bench.seeding", "bench.entrypoints", "bench.spec", "bench.registry"),
+    # the one spec grammar of plugins and the one registry serving them, the strict value types and one-line
+    # validation errors (bench.validation: camera, calibration, config and the command line check values with
+    # the same types)
+    (
+        "bench",
+        "bench.errors",
+        "bench.atomic",
+        "bench.seeding",
+        "bench.entrypoints",
+        "bench.spec",
+        "bench.registry",
+        "bench.validation",
+    ),
     # clip -> Motion: the Skeleton / Motion contracts are used by everything (DESIGN's table)
     ("bench.motion",),
-    # Camera / Rig, projection and calibration files
+    # the camera model: Camera / Rig, projection
     ("bench.camera",),
+    # calibration files (mocapbench JSON, anipose TOML) of a Rig
+    ("bench.calibration",),
     # what is filmed, "below render and observe" (DESIGN's layout): geometry only, no settings files
     ("bench.body",),
     # typed settings parsed once: the rig is made by "config via bench.camera"; the oracle's

@@ -64,7 +64,7 @@ def test_specs_carry_typed_settings_and_canonical_labels():
         ("markers(min_chroma='x')", "expected a number"),
         ("markers(fit_iterations=1.5)", "expected an integer"),
         ("markers(1)", "settings are named"),
-        ("markers(min_chroma=nope)", "expected a number, a quoted string"),
+        ("markers(min_chroma=nope)", "expected a number, a quoted string"),  # a bare word is a name (bench.spec)
         ("markers(", "cannot parse"),
         ("no-such-observer", "unknown observer (available: markers, mediapipe, oracle"),
     ],
