@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -43,17 +43,16 @@ def task_id(job) -> str:
 def _task_of(job, with_frames: bool = False):
     """(dataset, task) of a job, its task id the blind one; with_frames: the task carries a rendered
     cell's frames."""
-    from .runner import job_task
+    from .execute import job_task
 
     return job_task(job, task_id(job), with_frames)
 
 
 def _jobs(preset: str, methods: list[str] | None, out: Path, cache):
-    from .runner import expand_preset, prepare
+    from .runner import build_jobs, expand_preset
 
     config = expand_preset(preset, methods)
-    jobs, _, _ = prepare(config, out, cache_dir(cache))
-    return config, jobs
+    return config, build_jobs(config, out, cache_dir(cache))
 
 
 def export_tasks(preset: str, out_dir: str | Path, cache=None) -> dict:
@@ -129,9 +128,11 @@ def _read_index(root: Path) -> dict:
 
 def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, cache=None):
     """Score ``task_dir/predictions`` as method `method` of `preset` into run_dir; returns the table."""
+    from .dataset import save_npz_atomic
     from .plugins import get_method, values_problem
-    from .results import SCHEMA_VERSION, portable_run_info, results_frame, write_results, write_summary
-    from .runner import _failure, _versions, config_record, save_npz_atomic, score_prediction
+    from .results import results_frame
+    from .rundir import run_info, write_run_json, write_tables
+    from .scoring import failure_rows, score_prediction, shape_problem
     from .sealed import prediction_bytes_bound, read_prediction
 
     root, run = Path(task_dir), Path(run_dir)
@@ -148,40 +149,21 @@ def score(task_dir: str | Path, preset: str, method: str, run_dir: str | Path, c
         job = replace(job, predictions_path=str(run / "predictions" / f"{job.job_id}.npz"))
         path = root / "predictions" / f"{task_id(job)}.npz"
         if not os.path.lexists(path):
-            rows += _failure(job, version, f"no prediction submitted ({path.name})")
+            rows += failure_rows(job, version, f"no prediction submitted ({path.name})")
             continue
         dataset, task = _task_of(job)
         try:  # a regular file of bounded size only: a submission folder is untrusted input
             pos = read_prediction(path, prediction_bytes_bound(task.num_frames, task.num_joints))
         except ValueError as exc:
-            rows += _failure(job, version, f"wrong output: {exc}")
+            rows += failure_rows(job, version, f"wrong output: {exc}")
             continue
-        expected = (task.num_frames, task.num_joints, 3)
-        problem = (
-            f"positions_m {pos.shape} {pos.dtype}, expected {expected} float"
-            if pos.shape != expected or not np.issubdtype(pos.dtype, np.floating)
-            else values_problem(pos)
-        )
+        problem = shape_problem(pos, (task.num_frames, task.num_joints, 3)) or values_problem(pos)
         if problem:
-            rows += _failure(job, version, f"bad submission: {problem}")
+            rows += failure_rows(job, version, f"bad submission: {problem}")
             continue
         save_npz_atomic(job.predictions_path, positions_m=pos.astype(np.float64))
         rows += score_prediction(job, version, dataset, task, pos)
     df = results_frame(rows)
-    write_results(df, run)
-    write_summary(df, run)
-    info = {
-        "schema_version": SCHEMA_VERSION,
-        "preset": config.preset,
-        "config": config_record(config),
-        "config_key": content_key(config_record(config)),
-        "versions": _versions(),
-        "submission": str(root),
-        "wall_s": {"total_s": time.perf_counter() - t0},
-        "jobs": [asdict(j) for j in jobs],
-        "failures": int((df["status"] == "failed").sum()),
-    }
-    atomic_write_text(
-        run / "run.json", json.dumps(portable_run_info(info, run), indent=2, sort_keys=True, default=str) + "\n"
-    )
+    write_tables(run, df)
+    write_run_json(run, run_info(config, jobs, df, {"total_s": time.perf_counter() - t0}, submission=str(root)))
     return df

@@ -72,11 +72,11 @@ from .results import (
     SUMMARY_KEYS,
     cell_means,
     condition_key,
-    load_run,
     main_matrix,
     run_values,
     summarize,
 )
+from .rundir import load_run
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.
 DEFAULT_ABS_TOL = {

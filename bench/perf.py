@@ -284,7 +284,7 @@ def render_scaling(
     """The render stage on local Dask clusters of 1 and 2 single-threaded workers: camera-frames/s
     and the speed-up over one worker.
 
-    One started cluster per size (`runner.local_cluster`; each worker has imported Mitsuba),
+    One started cluster per size (`execute.local_cluster`; each worker has imported Mitsuba),
     then ``repeats`` rounds, each rendering the same dataset once on every cluster into a fresh
     cache (all frames rendered, scene and renderers built again on every worker). The figure is
     the best repeat per size (the machine's other load only ever slows a repeat down); the rows
@@ -292,9 +292,9 @@ def render_scaling(
     from distributed import Client
 
     from .config import load_rig
+    from .execute import local_cluster
     from .motion.catalog import find_clip
     from .render import RenderRequest, build_rendered_dataset
-    from .runner import local_cluster
 
     spec = load_rig(rig, overrides={"width_px": width, "height_px": height})
     request = RenderRequest(preset=preset, overrides=dict(overrides or {}))

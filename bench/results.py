@@ -28,16 +28,13 @@ noise, so every summary is per (track, condition, method, metric, joint group) o
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, ValidationError
 
 from .atomic import atomic_path
-from .config import validation_error
-from .errors import InputError, read_json_file
+from .errors import InputError
 from .plugins import MIN_COVERAGE_PCT
 
 #: Version of the results table's columns (and of run.json's jobs), written into run.json and the
@@ -485,182 +482,6 @@ def _kind_fits(series, kind: str) -> bool:
     return (types.is_float_dtype(series.dtype) or types.is_integer_dtype(series.dtype)) and not types.is_bool_dtype(
         series.dtype
     )
-
-
-# --------------------------------------------------------------------------- run.json
-
-
-class _Record(BaseModel):
-    """A record mocapbench writes and reads back: strict types, no unknown keys, frozen."""
-
-    model_config = ConfigDict(strict=True, extra="forbid", frozen=True)
-
-
-@dataclass(frozen=True)
-class Job:
-    """One method run: everything a worker process needs, as plain data (`bench.runner` makes
-    them), and one entry of run.json's ``jobs`` as written, checked by `RunInfo` (strict types,
-    no unknown keys). There, paths inside the run folder are relative to it; `read_run_info`
-    resolves them (`resolve_run_path`)."""
-
-    job_id: str
-    track: str
-    clip: str
-    rig: str
-    cameras: tuple[int, ...]
-    camera_label: str
-    seed: int
-    method: str
-    dataset_dir: str
-    observations_path: str
-    task_rig_path: str
-    time_limit_s: float
-    predictions_path: str
-    num_frames: int
-    observer: str = "oracle"
-    memory_limit_gb: float | None = 8.0
-    hidden: tuple[str, ...] = ()  # folders the method's sandbox must not see (cache, run folder)
-    # the observer's settings (`SETTING_COLUMNS`; NaN where one does not apply)
-    box_px: float = float("nan")
-    noise_px: float = float("nan")
-    dropout: float = float("nan")
-    focal_error_pct: float = float("nan")
-    rotation_error_deg: float = float("nan")
-    translation_error_mm: float = float("nan")
-    sweep: str = ""  # the sweep this run belongs to ("" for the main matrix)
-    sweep_value: float = float("nan")  # the swept setting's value (NaN for the main matrix)
-    # a rendered cell: dataset_dir holds the frames a video method may see (a run.json from before
-    # video methods has no such key)
-    has_frames: bool = False
-
-
-class RunConfigRecord(BaseModel):
-    """run.json's ``config``: the expanded preset (`bench.runner.RunConfig`). The fields the
-    report and the gate read are typed; the rest of the settings ride along as written (the
-    gate compares them all)."""
-
-    model_config = ConfigDict(strict=True, extra="allow", frozen=True)
-
-    preset: str
-    clips: tuple[str, ...]
-    rigs: tuple[str, ...]
-    observers: tuple[dict[str, Any], ...]
-    seeds: tuple[int, ...]
-    monocular: tuple[str, ...]
-    multiview: tuple[str, ...]
-
-
-class RunInfo(_Record):
-    """run.json of a run folder (written by `mocapbench run` and `mocapbench score`)."""
-
-    schema_version: int  # `SCHEMA_VERSION` of the folder's tables and jobs
-    preset: str
-    config: RunConfigRecord
-    config_key: str
-    versions: dict[str, str]
-    jobs: tuple[Job, ...]
-    failures: int
-    wall_s: dict[str, float]
-    cache: str | None = None
-    executor: str | None = None
-    submission: str | None = None  # `mocapbench score`: the folder the predictions came from
-    camera_frames: dict[str, Any] = {}  # free-form: the runner's frame counts per stage
-    methods: dict[str, dict[str, Any]] = {}  # free-form: the runner's timings per method
-
-
-#: Fields of a job that name files; inside the run folder they are written relative to it.
-JOB_PATH_FIELDS = ("dataset_dir", "observations_path", "task_rig_path", "predictions_path")
-
-
-def portable_run_info(info: dict, run_dir: str | Path) -> dict:
-    """run.json's document for writing: the jobs' file paths inside the run folder relative to
-    it (``predictions/<job>.npz``), the others absolute, so the folder can be moved or copied
-    and still be read from anywhere."""
-    root = Path(run_dir).resolve()
-
-    def portable(value: str) -> str:
-        p = Path(value).resolve()
-        return p.relative_to(root).as_posix() if p.is_relative_to(root) else str(p)
-
-    jobs = [
-        {**job, **{k: portable(job[k]) for k in JOB_PATH_FIELDS if isinstance(job.get(k), str)}}
-        for job in info.get("jobs", [])
-    ]
-    out = {**info, "jobs": jobs}
-    if isinstance(info.get("cache"), str):
-        out["cache"] = str(Path(info["cache"]).resolve())
-    return out
-
-
-def resolve_run_path(run_dir: str | Path, value: str, *, in_run: str | None = None) -> Path:
-    """A path written in run.json, for reading: a relative path is the run folder's (written by
-    this version) or the working directory's (older run folders); an absolute one is itself.
-    `in_run` names the run sub-folder the file was written into (``predictions``): where an
-    older folder was moved, the file is looked for there. The first that exists, else the
-    first candidate."""
-    run_dir, p = Path(run_dir), Path(value)
-    candidates = [p] if p.is_absolute() else [run_dir / p, p]
-    if in_run:
-        candidates.append(run_dir / in_run / p.name)
-    return next((c for c in candidates if c.exists()), candidates[0])
-
-
-def read_run_info(run_dir: str | Path) -> RunInfo:
-    """run.json of a run folder, schema-checked (`RunInfo`), its jobs' paths resolved
-    (`resolve_run_path`). InputError naming run.json and the dotted field otherwise."""
-    path = Path(run_dir) / "run.json"
-    doc = read_json_file(path, f"no run.json (is {run_dir} a run folder written by `mocapbench run`?)")
-    check_schema_version(doc, path)
-    try:
-        info = RunInfo.model_validate_json(path.read_bytes())
-    except ValidationError as exc:
-        raise validation_error(path, exc, RunInfo, error=InputError) from None
-    jobs = tuple(
-        replace(
-            job,
-            **{
-                k: str(
-                    resolve_run_path(
-                        run_dir, getattr(job, k), in_run="predictions" if k == "predictions_path" else None
-                    )
-                )
-                for k in JOB_PATH_FIELDS
-            },
-        )
-        for job in info.jobs
-    )
-    return info.model_copy(update={"jobs": jobs})
-
-
-def check_schema_version(doc, path: Path) -> None:
-    """InputError (one line, exit 2) when run.json `doc` was written for another `SCHEMA_VERSION`:
-    a run.json without one is from an older mocapbench (schema 1)."""
-    if not isinstance(doc, dict) or ("schema_version" not in doc and "jobs" not in doc):
-        return  # not a run.json at all: the schema check names what is wrong
-    version = doc.get("schema_version", 1)
-    if version == SCHEMA_VERSION:
-        return
-    written_by = doc.get("versions", {}).get("mocapbench") if isinstance(doc.get("versions"), dict) else None
-    if isinstance(version, int) and not isinstance(version, bool) and version > SCHEMA_VERSION:
-        raise InputError(
-            path,
-            "schema_version",
-            f"written by a newer mocapbench{f' ({written_by})' if written_by else ''} (results schema {version}, "
-            f"this version reads {SCHEMA_VERSION}): read it with that version",
-        )
-    raise InputError(
-        path,
-        "schema_version",
-        f"written by an older mocapbench (results schema {version}, this version reads {SCHEMA_VERSION}): "
-        f"re-run it, or read it with mocapbench {written_by or 'of that time'}",
-    )
-
-
-def load_run(run_dir: str | Path) -> tuple[object, RunInfo]:
-    """(results DataFrame, run.json as a `RunInfo`) of a run folder, both schema-checked."""
-    run_dir = Path(run_dir)
-    df = read_results(run_dir)
-    return df, read_run_info(run_dir)
 
 
 # --------------------------------------------------------------------------- summaries

@@ -23,7 +23,8 @@ from bench.motion.catalog import find_clip
 from bench.observe import Observations
 from bench.observe.oracle import OracleConfig
 from bench.render import RenderRequest, build_rendered_dataset
-from bench.runner import _marker_observations, _observations
+from bench.stages import marker_observations as _marker_observations
+from bench.stages import oracle_observations as _observations
 
 TINY = {"width_px": 64, "height_px": 48}
 TESTS = os.path.dirname(__file__)

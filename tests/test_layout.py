@@ -58,6 +58,16 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("bench.results",),
     # degradation curves from the results table's sweep rows (bench.sweeps)
     ("bench.sweeps",),
+    # a run folder: run.json's records (Job, RunInfo) and its one builder, the tables' writers (curves
+    # included); below the runner, since the report and the gate read run.json and never the runner
+    ("bench.rundir",),
+    # the run's steps, in the order `bench.runner.run` calls them but for stages last: plan (the cells),
+    # scoring (an answer into rows), execute (the executors and one job; its progress bar is the one the
+    # build shows for a pool's renders), stages (the cached builders, cells into jobs)
+    ("bench.plan",),
+    ("bench.scoring",),
+    ("bench.execute",),
+    ("bench.stages",),
     # orchestrators: the benchmark matrix and the blind export may import every earlier stage
     ("bench.runner", "bench.blind"),
     # consumers of results (and perf, which times every stage)

@@ -120,7 +120,8 @@ def test_a_rerun_with_fresh_seeds_on_another_cpus_rounding_passes_the_gate_and_a
     from dataclasses import replace
 
     from bench.gate import baseline_from_run, compare
-    from bench.results import load_run, results_frame, write_results
+    from bench.results import results_frame, write_results
+    from bench.rundir import load_run
     from bench.runner import run_job
 
     out, reports, cache = tmp_path / "run", tmp_path / "reports", tmp_path / "cache"

@@ -219,7 +219,7 @@ def test_detector_rows_go_to_their_own_table(tmp_path):
         read_detector,
         write_detector,
     )
-    from bench.runner import _quality_rows
+    from bench.scoring import quality_rows as _quality_rows
 
     class _Ds:  # what `_quality_rows` reads of a `bench.dataset.Dataset`
         clip, rig_name = "kick", "stereo"

@@ -16,7 +16,7 @@ import pytest
 
 from bench.cli import main
 from bench.errors import InputError
-from bench.results import load_run
+from bench.rundir import load_run
 from test_runner import PRESET
 
 TINY = (

@@ -157,7 +157,8 @@ def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small
     # the same run with dlt's code made 3 cm noisier (its jobs re-run as methods_for_tests:NoisyDLT)
     from dataclasses import replace
 
-    from bench.results import load_run, results_frame, write_results
+    from bench.results import results_frame, write_results
+    from bench.rundir import load_run
     from bench.runner import run_job
 
     df, info = load_run(tmp / "out")

@@ -207,7 +207,7 @@ def test_the_gate_passes_a_rerun_with_fresh_seeds_and_fails_a_small_change_on_a_
 
 def test_the_gate_refuses_another_configuration_but_names_the_seeds_it_ignored(tmp_path):
     from bench.gate import ignored_differences, parse_baseline
-    from bench.results import read_run_info
+    from bench.rundir import read_run_info
 
     df = _twelve_cells(np.random.default_rng(1))
     base = baseline_from_run(_run_folder(tmp_path / "base", df, (0, 1, 2)))

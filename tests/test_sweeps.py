@@ -11,7 +11,8 @@ import pytest
 
 from bench.cli import main
 from bench.config import ConfigError, SweepTable, load_preset, parse
-from bench.runner import camera_subset, expand_preset, one_off_sweep, run, sweep_reference
+from bench.plan import camera_subset, expand_preset, one_off_sweep, sweep_reference
+from bench.runner import run
 from bench.sweeps import curves, sweep_summary
 
 

@@ -37,7 +37,7 @@ def _cmd_score(args) -> int:
 
     writable_dir(args.out, "--out")
     writable_dir(cache_dir(args.cache), "--cache")
-    from ..results import read_run_info
+    from ..rundir import read_run_info
 
     df = score(args.dir, args.preset, args.method, args.out, args.cache)
     print_leaderboard(df, config=read_run_info(args.out).config)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from ..atomic import atomic_write_text
 from ..gate import baseline_from_run, compare, ignored_differences, load_baseline, parse_baseline
-from ..results import display_unit, format_interval, read_run_info
+from ..results import display_unit, format_interval
+from ..rundir import read_run_info
 from ._checks import writable_file
 
 

@@ -21,7 +21,8 @@ def _cmd_run(args) -> int:
     df, info = run(
         config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, verify=args.verify
     )
-    from ..results import read_detector, read_run_info
+    from ..results import read_detector
+    from ..rundir import read_run_info
 
     print_leaderboard(df, read_detector(args.out), read_run_info(args.out).config)
     if config.sweeps:

@@ -31,7 +31,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..atomic import atomic_path, atomic_write_text
-from ..results import cell_means, load_run, pairwise, read_detector, reference_condition, summarize
+from ..results import cell_means, pairwise, read_detector, reference_condition, summarize
+from ..rundir import load_run
 from .curves import read_sweep_tables, sweep_figures, sweep_tables
 from .html import render_html
 from .markdown import render_markdown

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..results import PRIMARY_METRIC, TRACKS, RunInfo, condition_label, condition_mask, observer_label
+from ..results import PRIMARY_METRIC, TRACKS, condition_label, condition_mask, observer_label
+from ..rundir import RunInfo
 
 ARTEFACT_METRICS = (
     ("drift_rms", "drift (mm)"),

@@ -19,7 +19,6 @@ from ..results import (
     SETTING_COLUMNS,
     STABILITY_HEADER,
     TRACKS,
-    RunInfo,
     condition_mask,
     condition_matrix,
     detector_quality,
@@ -30,6 +29,7 @@ from ..results import (
     observer_label,
     reference_condition,
 )
+from ..rundir import RunInfo
 from .plots import Figure
 
 

@@ -1,0 +1,331 @@
+"""Method jobs run on one `concurrent.futures.Executor`, whichever it is, into result rows.
+
+Three executors, one path (`execute`): in this process (`SerialExecutor`, ``--jobs 1``), a local
+process pool (``--jobs N``; the renders and frame observers run there too, `bench.stages`), or
+Dask distributed through ``Client.get_executor()`` — an existing cluster (``--scheduler``) or a
+local one (``--workers N``). Every executor gives the same results table.
+
+A job runs its method in the method's sealed worker process (`bench.sealed`, `run_job`) and is
+scored there; a method's fault never raises (it becomes failure rows). On Dask a job whose worker
+dies is re-run elsewhere by the scheduler, up to `DASK_RETRIES` times; a job failing every try
+becomes that job's failure rows, and the run goes on.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import os
+import sys
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import load_calibration_json
+from .dataset import load_dataset, save_npz_atomic
+from .observe import Observations
+from .plugins import get_method, make_task, values_problem
+from .rundir import Job
+from .scoring import failure_rows, score_prediction, shape_problem
+
+#: Tries per method job on Dask: a job whose worker dies is re-run elsewhere by the scheduler;
+#: this bounds re-runs after errors that are not the method's (those become failure rows).
+DASK_RETRIES = 3
+
+
+class SerialExecutor(cf.Executor):
+    """Runs each call at once, in this process: the in-process executor (``--jobs 1``)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        future: cf.Future = cf.Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 - raised again by result(), as a pool's future does
+            future.set_exception(exc)
+        return future
+
+
+@dataclass
+class Executors:
+    """Where a run's work goes: method jobs to `jobs`, renders and frame observers to `stages`."""
+
+    jobs: cf.Executor
+    stages: cf.Executor = field(default_factory=SerialExecutor)
+    label: str = "in-process"  # run.json's ``executor``
+    client: object = None  # Dask: renders shard on its cluster
+    retries: int | None = None  # Dask: a job that raises after these re-runs becomes failure rows
+
+    @property
+    def parallel(self) -> bool:
+        """Whether jobs run beside this process (submitted as soon as their inputs exist)."""
+        return not isinstance(self.jobs, SerialExecutor)
+
+    @property
+    def pooled_stages(self) -> bool:
+        """Whether renders and frame observers run in a pool (queued, waited for)."""
+        return not isinstance(self.stages, SerialExecutor)
+
+
+@contextmanager
+def open_executors(jobs: int = 1, scheduler: str | None = None, workers: int = 0):
+    """The `Executors` of a run: Dask (an existing cluster at `scheduler`, or a local one of
+    `workers` processes), a process pool of `jobs` workers, or this process. On leaving, this
+    process's sealed method workers stop (pool and Dask workers stop their own)."""
+    from .sealed import close_all
+
+    try:
+        if scheduler or workers:
+            client, cluster = _dask_client(scheduler, workers)
+            label = f"dask {scheduler}" if scheduler else f"dask local cluster ({workers} workers)"
+            try:
+                executor = client.get_executor(retries=DASK_RETRIES, pure=False)
+                yield Executors(executor, label=label, client=client, retries=DASK_RETRIES)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        elif jobs > 1:
+            with cf.ProcessPoolExecutor(max_workers=jobs, initializer=_one_metric_thread) as pool:
+                try:
+                    yield Executors(pool, pool, label=f"process pool ({jobs} workers)")
+                except BaseException:
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
+        else:
+            yield Executors(SerialExecutor())
+    finally:
+        close_all()
+
+
+def local_cluster(workers: int):
+    """A local Dask cluster of `workers` single-threaded worker processes, set up for batch work:
+    no dashboard, and the workers' statistical profiler off (it samples every thread 100 times a
+    second, CPU the renders need when every core has a worker)."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set({"distributed.worker.profile.enabled": False}):  # the nannies pass it on
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+
+
+def _dask_client(scheduler: str | None, workers: int):
+    """(Client, LocalCluster or None): an existing cluster, or a local one of `workers` processes."""
+    from distributed import Client
+
+    cluster = None
+    if scheduler is None:
+        cluster = local_cluster(workers)
+    return Client(scheduler or cluster), cluster
+
+
+def _one_metric_thread() -> None:
+    """Pool worker initializer: the pool's processes already fill the cores, so each scores on one
+    thread; and the sealed method workers it starts are stopped (their folders removed) when it exits
+    (a pool process ends without running atexit handlers)."""
+    from multiprocessing.util import Finalize
+
+    from .metrics.base import THREADS_ENV
+    from .sealed import close_all
+
+    os.environ[THREADS_ENV] = "1"
+    Finalize(None, close_all, exitpriority=10)
+
+
+# --------------------------------------------------------------------------- one job
+
+
+def job_task(job: Job, task_id: str, with_frames: bool = False):
+    """(dataset, the `Task` a method gets) of a job: its observations, the calibration it is handed,
+    the skeleton with bone lengths, the initial pose, its cameras; with_frames: the rendered cell's
+    frames too (`bench.task_frames`; a job without frames gets none)."""
+    from .task_frames import TaskFrames
+
+    dataset = load_dataset(job.dataset_dir)
+    frames = TaskFrames.from_dataset(job.dataset_dir) if with_frames and job.has_frames else None
+    task = make_task(
+        Observations.load_npz(job.observations_path),
+        load_calibration_json(job.task_rig_path),
+        dataset.skeleton,
+        dataset.bone_lengths_m,
+        dataset.fps,
+        job.seed,
+        dataset.positions_m[0],
+        list(job.cameras),
+        task_id=task_id,
+        frames=frames,
+    )
+    return dataset, task
+
+
+def run_job(job: Job) -> tuple[list[dict], dict]:
+    """Run one method on its task in the method's sealed worker process (`bench.sealed`) and
+    score it. Returns (result rows, timings in s).
+
+    Never raises for a method's fault: a crash, ``os._exit``, a signal, a run past the time
+    limit, a memory error, a wrong shape, Inf or partly-NaN frames become one failure row with
+    the reason. A method with ``needs_frames`` gets the task's frames (RGB-only copies of the
+    rendered cell's, in its task folder; `bench.task_frames`); no other method does.
+    """
+    from .sealed import Limits, sealed_method
+
+    timings = {"reconstruct_s": 0.0, "evaluate_s": 0.0, "isolation_s": 0.0, "worker_start_s": 0.0}
+    method = get_method(job.method)
+    version = method.version
+    if method.requirements.needs_frames and not job.has_frames:
+        return failure_rows(job, version, "needs the frames, task has none (not a rendered cell)"), timings
+    # only a method that asks gets (and pays for) the video
+    dataset, task = job_task(job, job.job_id, with_frames=method.requirements.needs_frames)
+    worker = sealed_method(job.method, Limits(job.time_limit_s, job.memory_limit_gb), [Path(h) for h in job.hidden])
+    result = worker.run(task)
+    timings["reconstruct_s"], timings["isolation_s"] = result.method_s, result.overhead_s
+    timings["worker_start_s"] = result.start_s
+    if result.positions_m is None:
+        return failure_rows(job, version, result.reason), timings
+    pos = result.positions_m
+    problem = shape_problem(pos, (task.num_frames, task.num_joints, 3))
+    if problem:
+        return failure_rows(job, version, f"wrong output: {problem}"), timings
+    problem = values_problem(pos)
+    if problem:
+        return failure_rows(job, version, f"bad values: {problem}"), timings
+    save_npz_atomic(job.predictions_path, positions_m=pos.astype(np.float64))
+    t1 = time.perf_counter()
+    rows = score_prediction(job, version, dataset, task, pos)
+    timings["evaluate_s"] = time.perf_counter() - t1
+    return rows, timings
+
+
+# --------------------------------------------------------------------------- all of them
+
+
+@dataclass
+class Executed:
+    """What running the jobs gave: the jobs in the order they were built, their rows, the time per
+    method (s, summed over its runs) and the wall time after the last job was built."""
+
+    jobs: list[Job] = field(default_factory=list)
+    rows: list[dict] = field(default_factory=list)
+    method_times: dict[str, dict] = field(default_factory=dict)
+    methods_s: float = 0.0
+
+    def collect(self, job: Job, rows: list[dict], timing: dict) -> None:
+        self.rows.extend(rows)
+        acc = self.method_times.setdefault(
+            job.method,
+            {
+                "reconstruct_s": 0.0,
+                "evaluate_s": 0.0,
+                "isolation_s": 0.0,
+                "worker_start_s": 0.0,
+                "workers_started": 0,
+                "frames": 0,
+                "runs": 0,
+            },
+        )
+        for key in ("reconstruct_s", "evaluate_s", "isolation_s", "worker_start_s"):
+            acc[key] += timing.get(key, 0.0)
+        acc["workers_started"] += int(timing.get("worker_start_s", 0.0) > 0)
+        acc["frames"] += job.num_frames
+        acc["runs"] += 1
+
+
+def execute(batches, executors: Executors) -> Executed:
+    """Run every job of `batches` (lists of jobs, as `bench.stages.Build.jobs` yields them) on
+    `executors.jobs`. A parallel executor gets each batch as it comes, so methods run while later
+    cells are built; in this process the jobs run after the last is built, under one bar."""
+    done = Executed()
+    futures: dict[cf.Future, Job] = {}
+    for batch in batches:
+        done.jobs += batch
+        if executors.parallel:
+            futures.update((executors.jobs.submit(run_job, job), job) for job in batch)
+    t0 = time.perf_counter()
+    with Progress(len(done.jobs), "methods") as bar:  # after the renders' own bars
+        if executors.parallel:
+            finished = ((future, futures[future]) for future in cf.as_completed(futures))
+        else:
+            finished = _one_by_one(done.jobs, executors.jobs)
+        for future, job in finished:
+            done.collect(job, *_outcome(future, job, executors.retries))
+            bar.advance(f"{job.clip} / {job.rig} / {job.method}")
+    done.methods_s = time.perf_counter() - t0
+    return done
+
+
+def _one_by_one(jobs: list[Job], executor: cf.Executor):
+    """(future, job) of each job run in turn."""
+    for job in jobs:
+        yield executor.submit(run_job, job), job
+
+
+def _outcome(future: cf.Future, job: Job, retries: int | None) -> tuple[list[dict], dict]:
+    """A job future's (rows, timings). Where the executor re-runs a failed job (`retries`), an
+    error on every try is the job's failure rows (not the method's fault: `run_job` isolates
+    those); elsewhere it is raised."""
+    try:
+        return future.result()
+    except Exception as exc:
+        if retries is None:
+            raise
+        reason = f"job failed on every try ({retries + 1}): {type(exc).__name__}: {exc}"[:500]
+        return failure_rows(job, get_method(job.method).version, reason), {"reconstruct_s": 0.0, "evaluate_s": 0.0}
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class Progress:
+    """A count of finished items: a bar on a terminal; elsewhere (a CI log) a plain line every
+    10 % of `total` or 30 s, and at the end, so a long run shows it is moving."""
+
+    LINE_EVERY_S = 30.0  # at the latest, a line this often (s)
+
+    def __init__(self, total: int, label: str, stream=None):
+        self.total, self.label, self.done = total, label, 0
+        self.stream = stream if stream is not None else sys.stderr
+        self._bar = None
+        self._t0 = self._last_line_s = time.perf_counter()
+        self._last_line_done = 0
+
+    def __enter__(self) -> Progress:
+        if self.stream.isatty():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._bar = Progress(
+                TextColumn(f"[bold]{self.label}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TextColumn("{task.description}"),
+                transient=False,
+            )
+            self._bar.__enter__()
+            self._task = self._bar.add_task("", total=self.total)
+        return self
+
+    def advance(self, description: str = "") -> None:
+        self.done += 1
+        if self._bar is not None:
+            self._bar.update(self._task, advance=1, description=description)
+            return
+        now = time.perf_counter()
+        step = max(1, -(-self.total // 10))  # a line per tenth, rounded up
+        if (
+            self.done == self.total
+            or self.done - self._last_line_done >= step
+            or now - self._last_line_s >= self.LINE_EVERY_S
+        ):
+            self._last_line_s, self._last_line_done = now, self.done
+            pct = 100.0 * self.done / self.total if self.total else 100.0
+            last = f" ({description})" if description else ""
+            print(
+                f"{self.label}: {self.done}/{self.total} ({pct:.0f} %) in {now - self._t0:.0f} s{last}",
+                file=self.stream,
+                flush=True,
+            )
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
