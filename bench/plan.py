@@ -221,7 +221,9 @@ class Cell:
 
 def plan(config: RunConfig) -> list[Cell]:
     """The run's cells in a fixed order: the main matrix's oracle cells (clip x rig x level), its
-    rendered cells (clip x rig x render table x frame observer), then each sweep's."""
+    rendered cells (clip x rig x render table x frame observer), then each sweep's. Each frame
+    observer is resolved once (`FrameObserver`), for all the cells it films."""
+    observers = {spec: FrameObserver.resolve(spec) for table in config.renders for spec in table.observers}
     cells: list[Cell] = []
     if config.main:
         oracle, rendered = [], []
@@ -230,18 +232,18 @@ def plan(config: RunConfig) -> list[Cell]:
             for rig_name in config.rigs:
                 rig = load_rig(rig_name, overrides=config.camera)
                 oracle += [Cell(clip, rig, level) for level in config.observers]
-                rendered += _rendered_cells(config, clip, rig, config.render_indices(rig_name, clip_name))
+                tables = config.render_indices(rig_name, clip_name)
+                rendered += _rendered_cells(config, clip, rig, tables, observers)
         cells += oracle + rendered
     for sweep in config.sweeps:
-        cells += sweep_cells(config, sweep)
+        cells += sweep_cells(config, sweep, observers)
     return cells
 
 
-def _rendered_cells(config: RunConfig, clip, rig, tables) -> list[Cell]:
-    """A (clip, rig)'s cells through each of `tables` (indices into the renders), one per frame observer."""
-    return [
-        Cell(clip, rig, FrameObserver.resolve(spec), render=t) for t in tables for spec in config.renders[t].observers
-    ]
+def _rendered_cells(config: RunConfig, clip, rig, tables, observers: dict[str, FrameObserver]) -> list[Cell]:
+    """A (clip, rig)'s cells through each of `tables` (indices into the renders), one per frame
+    observer (`observers`: spec -> the resolved observer)."""
+    return [Cell(clip, rig, observers[spec], render=t) for t in tables for spec in config.renders[t].observers]
 
 
 def clip_ref(config: RunConfig, clip_name: str):
@@ -252,8 +254,9 @@ def clip_ref(config: RunConfig, clip_name: str):
     return clip
 
 
-def sweep_cells(config: RunConfig, sweep: SweepTable) -> list[Cell]:
-    """The cells of one sweep: its factor's reference cells, once per swept value."""
+def sweep_cells(config: RunConfig, sweep: SweepTable, observers: dict[str, FrameObserver]) -> list[Cell]:
+    """The cells of one sweep: its factor's reference cells, once per swept value (`observers`: the
+    render tables' frame observers, by spec)."""
     factor = factor_of(sweep)
     cells = []
     for clip_name in sweep.clips or factor.default_clips(config):
@@ -261,7 +264,7 @@ def sweep_cells(config: RunConfig, sweep: SweepTable) -> list[Cell]:
         for rig_name in sweep.rigs or factor.default_rigs(config):
             rig = load_rig(rig_name, overrides=config.camera)
             for value in sweep.values:
-                for cell in factor.reference_cells(config, clip, rig):
+                for cell in factor.reference_cells(config, clip, rig, observers):
                     # the value as the sweep lists it: it is part of the job ids
                     tagged = replace(cell, sweep=sweep.label, sweep_value=value, methods=tuple(sweep.methods))
                     cells.append(factor.apply(tagged, value))
@@ -285,7 +288,8 @@ class Factor(ABC):
     def default_rigs(self, config: RunConfig) -> tuple[str, ...]:
         return config.rigs
 
-    def reference_cells(self, config: RunConfig, clip, rig) -> list[Cell]:
+    def reference_cells(self, config: RunConfig, clip, rig, observers: dict[str, FrameObserver]) -> list[Cell]:
+        """The cells the swept values are applied to, at the preset's reference setting."""
         return [Cell(clip, rig, config.observers[0])]
 
     def check(self, config: RunConfig) -> None:  # noqa: B027 - most factors fit every preset
@@ -335,9 +339,9 @@ class Exposure(Factor):
     def default_rigs(self, config: RunConfig) -> tuple[str, ...]:
         return _union(t.rigs for t in config.renders)
 
-    def reference_cells(self, config: RunConfig, clip, rig) -> list[Cell]:
+    def reference_cells(self, config: RunConfig, clip, rig, observers: dict[str, FrameObserver]) -> list[Cell]:
         tables = config.render_indices(rig.name, clip.name) or tuple(range(len(config.renders)))
-        return _rendered_cells(config, clip, rig, tables)
+        return _rendered_cells(config, clip, rig, tables, observers)
 
     def check(self, config: RunConfig) -> None:
         if not config.renders:

@@ -238,3 +238,50 @@ def test_ctrl_c_leaves_no_half_written_file(tmp_path):
     assert not (out / "results.parquet").exists() and not (out / "results.csv").exists()
     leftovers = [p for p in tmp_path.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
     assert leftovers == []
+
+
+def test_progress_prints_plain_lines_when_not_a_terminal():
+    import io
+
+    from bench.execute import Progress
+
+    log = io.StringIO()  # what a CI log is: no terminal
+    with Progress(25, "methods", stream=log) as bar:
+        for k in range(25):
+            bar.advance(f"job {k}")
+    lines = log.getvalue().splitlines()
+    # a line every tenth (3 of 25, rounded up) and one at the end, counting up
+    assert [line.split()[1] for line in lines] == [f"{n}/25" for n in (3, 6, 9, 12, 15, 18, 21, 24, 25)]
+    assert lines[-1].startswith("methods: 25/25 (100 %) in ") and lines[-1].endswith("(job 24)")
+
+
+def test_a_job_failing_every_dask_try_is_its_failure_row_and_elsewhere_it_raises(tmp_path):
+    from concurrent.futures import Future
+
+    from bench.execute import DASK_RETRIES, _outcome
+    from bench.rundir import Job
+
+    job = Job(
+        job_id="j",
+        track="multi-view",
+        clip="walk",
+        rig="stereo",
+        cameras=(0, 1),
+        camera_label="all",
+        seed=0,
+        method="dlt",
+        dataset_dir=str(tmp_path),
+        observations_path=str(tmp_path / "o.npz"),
+        task_rig_path=str(tmp_path / "rig.json"),
+        time_limit_s=1.0,
+        predictions_path=str(tmp_path / "p.npz"),
+        num_frames=10,
+    )
+    failed: Future = Future()
+    failed.set_exception(OSError("worker lost"))
+    rows, timing = _outcome(failed, job, DASK_RETRIES)
+    assert [(r["metric"], r["status"], r["value"]) for r in rows] == [("failure_rate", "failed", 100.0)]
+    assert rows[0]["reason"] == f"job failed on every try ({DASK_RETRIES + 1}): OSError: worker lost"
+    assert rows[0]["method"] == job.method and timing["reconstruct_s"] == 0.0
+    with pytest.raises(OSError, match="worker lost"):
+        _outcome(failed, job, None)  # a pool or this process: not re-run, so raised
