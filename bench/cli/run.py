@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from ..dataset import cache_dir
-from ..runner import expand_preset, run
+from ..plan import expand_preset
+from ..runner import run
 from ._checks import check_scheduler, writable_dir
 from ._types import method_spec, non_negative_int, positive_int
 

@@ -10,7 +10,8 @@ from ._types import method_spec, non_negative_float, positive_int
 
 def _cmd_sweep(args) -> int:
     from ..config import SweepTable, parse
-    from ..runner import expand_preset, one_off_sweep, run
+    from ..plan import expand_preset, one_off_sweep
+    from ..runner import run
 
     sweep = parse(
         SweepTable,
