@@ -125,6 +125,22 @@ rigs = ["quad"]
 """
 
 
+def test_a_sweep_is_more_cells_each_with_the_factor_set(tmp_path):
+    from bench.plan import plan
+
+    preset = tmp_path / "tiny.toml"
+    preset.write_text(TINY)
+    cells = plan(expand_preset(str(preset)))
+    main = [c for c in cells if not c.sweep]
+    box = [c for c in cells if c.sweep == "box_px"]
+    cams = [c for c in cells if c.sweep == "num_cameras"]
+    assert len(main) == 1 and main[0].observer.box_px == 1.0 and main[0].num_cameras is None
+    # one cell per (clip, rig, value): the oracle at the reference setting but for the swept factor
+    assert [(c.sweep_value, c.observer.box_px, c.observer.noise_px) for c in box] == [(1.0, 1.0, 0.0), (4.0, 4.0, 0.0)]
+    assert [(c.sweep_value, c.num_cameras, c.observer.box_px) for c in cams] == [(2.0, 2, 1.0), (4.0, 4, 1.0)]
+    assert {c.rig.name for c in cells} == {"quad"} and {c.clip.window_s for c in cells} == {(0.3, 0.8)}
+
+
 @pytest.fixture(scope="module")
 def tiny_sweep(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sweep")
