@@ -18,6 +18,7 @@ import json
 import time
 from concurrent.futures import Future, as_completed
 from dataclasses import dataclass, field
+from itertools import groupby
 from pathlib import Path
 
 from .camera import save_calibration_json
@@ -59,31 +60,40 @@ class Build:
     detector_rows: list[dict] = field(default_factory=list)
 
     def jobs(self, cells: list[Cell]):
-        """The method jobs of `cells`, one batch (list) per observation, in the cells' order with the
-        rendered cells after the oracle ones (their renders queued first, so they run beside)."""
-        oracle = [c for c in cells if not c.rendered]
+        """The method jobs of `cells`, one batch (list) per observation, in the cells' order: the
+        main matrix's oracle cells, its rendered cells, each sweep's. The renders are queued first
+        (where the stages run in a pool), so they run beside the oracle cells."""
         renders = self._queue_renders([c for c in cells if c.rendered])
         datasets: dict[tuple[str, str], Dataset] = {}
-        for cell in oracle:
-            for observation in self._oracle_observations(cell, datasets):
+        waited = False
+        for (sweep, rendered), phase in groupby(cells, key=lambda c: (c.sweep, c.rendered)):
+            phase = list(phase)
+            if not rendered:
+                for cell in phase:
+                    for observation in self._oracle_observations(cell, datasets):
+                        yield self.jobs_of(observation)
+                continue
+            if not waited:
+                self._wait_for_renders(renders)
+                waited = True
+            keys = dict.fromkeys(_render_key(c) for c in phase)
+            observations = [
+                self._frame_observation(cell, seed, folder)
+                for key in keys
+                for seed, folder in zip(self.config.seeds, self._rendered(key, renders[key]))
+                for cell in phase
+                if _render_key(cell) == key
+            ]
+            t0 = time.perf_counter()
+            for observation in observations:
+                observation = observation.result() if isinstance(observation, Future) else observation
+                if not sweep:
+                    self.detector_rows += quality_rows(
+                        observation.dataset, observation.quality, observation.seed, observation.cell.observer
+                    )
                 yield self.jobs_of(observation)
-        self._wait_for_renders(renders)
-        observations = [
-            self._frame_observation(cell, seed, folder)
-            for key, built in renders.items()
-            for seed, folder in zip(self.config.seeds, self._rendered(key, built))
-            for cell in self._cells_of(key, cells)
-        ]
-        t0 = time.perf_counter()
-        for observation in observations:
-            observation = observation.result() if isinstance(observation, Future) else observation
-            if not observation.cell.sweep:
-                self.detector_rows += quality_rows(
-                    observation.dataset, observation.quality, observation.seed, observation.cell.observer
-                )
-            yield self.jobs_of(observation)
-        if self.executors.pooled_stages and observations:
-            self.times["detect_wait_s"] = time.perf_counter() - t0  # the detector ran beside the renders
+            if self.executors.pooled_stages and not sweep:
+                self.times["detect_wait_s"] = time.perf_counter() - t0  # the detector ran beside the renders
 
     def _add(self, cell: Cell, key: str, seconds: float) -> None:
         """Stage time: a sweep's all goes to ``sweeps_s``."""
@@ -161,10 +171,6 @@ class Build:
                 self.times["render_s"] = self.times.get("render_s", 0.0) + rendered["render_s"]
                 self._count("render", rendered["rendered"])
         return [folder for folder, _ in built]
-
-    @staticmethod
-    def _cells_of(key, cells: list[Cell]) -> list[Cell]:
-        return [c for c in cells if c.rendered and _render_key(c) == key]
 
     def _frame_observation(self, cell: Cell, seed: int, folder: Path):
         """A frame observer's observation of a rendered dataset: a pool future, or done now."""
