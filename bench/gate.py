@@ -66,7 +66,8 @@ from pydantic import (
 
 from .config import validation_error
 from .errors import InputError, read_json_file
-from .results import load_run, main_matrix
+from .results import main_matrix
+from .rundir import load_run
 from .statistics import CELL_COLUMNS, SUMMARY_GROUPS, SUMMARY_KEYS, cell_means, condition_key, run_values, summarize
 
 #: Default floors: absolute, by unit (what is too small to matter), and relative.

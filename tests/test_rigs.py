@@ -238,9 +238,9 @@ def test_shipped_preset_specs_are_canonical_text():
 
 @pytest.mark.parametrize("spec", ["markers", "markers(circle_fit=false)", "markers(min_chroma=0.3, merge_radius_px=2)"])
 def test_an_observer_label_is_its_spec_text_in_config_and_in_results(spec):
+    from bench.board import condition_label
     from bench.config import observer_label
     from bench.observe import get_observer
-    from bench.board import condition_label
     from bench.results import settings_of
     from bench.spec import parse_spec
 

@@ -11,7 +11,8 @@ import pytest
 
 from bench.cli import main
 from bench.config import ConfigError, SweepTable, load_preset, parse
-from bench.runner import camera_subset, expand_preset, one_off_sweep, run, sweep_reference
+from bench.plan import camera_subset, expand_preset, one_off_sweep, sweep_reference
+from bench.runner import run
 from bench.sweeps import curves, sweep_summary
 
 
@@ -122,6 +123,22 @@ factor = "num_cameras"
 values = [2.0, 4.0]
 rigs = ["quad"]
 """
+
+
+def test_a_sweep_is_more_cells_each_with_the_factor_set(tmp_path):
+    from bench.plan import plan
+
+    preset = tmp_path / "tiny.toml"
+    preset.write_text(TINY)
+    cells = plan(expand_preset(str(preset)))
+    main = [c for c in cells if not c.sweep]
+    box = [c for c in cells if c.sweep == "box_px"]
+    cams = [c for c in cells if c.sweep == "num_cameras"]
+    assert len(main) == 1 and main[0].observer.box_px == 1.0 and main[0].num_cameras is None
+    # one cell per (clip, rig, value): the oracle at the reference setting but for the swept factor
+    assert [(c.sweep_value, c.observer.box_px, c.observer.noise_px) for c in box] == [(1.0, 1.0, 0.0), (4.0, 4.0, 0.0)]
+    assert [(c.sweep_value, c.num_cameras, c.observer.box_px) for c in cams] == [(2.0, 2, 1.0), (4.0, 4, 1.0)]
+    assert {c.rig.name for c in cells} == {"quad"} and {c.clip.window_s for c in cells} == {(0.3, 0.8)}
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from ..dataset import cache_dir
-from ..runner import expand_preset, run
+from ..plan import expand_preset
+from ..runner import run
 from ._checks import check_scheduler, writable_dir
 from ._types import method_spec, non_negative_int, positive_int
 
@@ -21,7 +22,8 @@ def _cmd_run(args) -> int:
     df, info = run(
         config, args.out, args.cache, jobs=args.jobs, scheduler=args.scheduler, workers=args.workers, verify=args.verify
     )
-    from ..results import read_detector, read_run_info
+    from ..results import read_detector
+    from ..rundir import read_run_info
 
     print_leaderboard(df, read_detector(args.out), read_run_info(args.out).config)
     if config.sweeps:

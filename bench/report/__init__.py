@@ -32,7 +32,8 @@ from pathlib import Path
 
 from ..atomic import atomic_path, atomic_write_text
 from ..board import reference_condition
-from ..results import load_run, read_detector
+from ..results import read_detector
+from ..rundir import load_run
 from ..statistics import cell_means, pairwise, summarize
 from .curves import read_sweep_tables, sweep_figures, sweep_tables
 from .html import render_html

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..board import PRIMARY_METRIC, condition_label, observer_label
-from ..results import TRACKS, RunInfo
+from ..results import TRACKS
+from ..rundir import RunInfo
 from ..statistics import condition_mask
 
 ARTEFACT_METRICS = (

@@ -22,7 +22,8 @@ from ..board import (
     reference_condition,
 )
 from ..plugins import MIN_COVERAGE_PCT
-from ..results import MARKER_QUALITY, SETTING_COLUMNS, TRACKS, RunInfo, main_matrix
+from ..results import MARKER_QUALITY, SETTING_COLUMNS, TRACKS, main_matrix
+from ..rundir import RunInfo
 from ..statistics import CELL_COLUMNS, MIN_CELLS, condition_mask
 from .plots import Figure
 
