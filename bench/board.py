@@ -291,3 +291,161 @@ def detector_quality(detector):
         return rows
     table = rows.pivot_table(index=["observer", "clip_name", "rig"], columns="metric", values="value", aggfunc="mean")
     return table[[m for m in MARKER_QUALITY if m in table.columns]]
+
+
+# --------------------------------------------------------------------------- the rendered cells' boards
+
+#: How a 2D method's pipeline is named on a rendered-cells board: ``seed-constraint-limits · mediapipe``.
+PIPELINE_SEPARATOR = " · "
+#: What a rendered-cells board's caption says (`RenderedBoard.caption` adds its performer and cells).
+RENDERED_NOTE = (
+    "pipelines on the same video: the video methods (which read the frames) and each frame observer feeding "
+    "each 2D method (method · observer), all on the same cells (clip, rig, cameras) and seeds of one render, "
+    "the same performer. The observers are rows here, not pooled conditions: this table compares pipelines "
+    "(detector + method) on one video; each observer's own board is its column of the per-condition matrix. A "
+    "video method ignores the observations: it runs once per render, seed and cameras, on the render's first "
+    "frame observer's cell (its rows carry that observer's name). Statistics as the main board's: the mean over "
+    "cells of the replicate means, intervals over cells, ranks from the Holm-corrected paired sign-flip tests"
+)
+
+
+@dataclass(frozen=True)
+class RenderedBoard:
+    """One track's board of one render's cells: `board` ranks the pipelines (its methods are the
+    pipeline labels), on the cells (``clip / rig / cameras``) every pipeline has, with the seeds
+    every pipeline has there."""
+
+    board: Board
+    render: int  # index into the run's render tables
+    body: str  # the performer the render films (`bench.body.performer.BODY_MODELS`), or the table's name
+    cells: tuple[str, ...]
+    seeds: tuple[int, ...]
+    video_methods: tuple[str, ...]  # the pipelines that are video methods
+
+    @property
+    def title(self) -> str:
+        return f"{self.board.track} track — rendered cells, {self.body} performer ({', '.join(self.cells)})"
+
+    @property
+    def caption(self) -> str:
+        return f"{RENDERED_NOTE}. Cells: {', '.join(self.cells)}; seeds {list(self.seeds)}" + (
+            f"; too few cells for an interval (fewer than {MIN_CELLS}): MPJPE lists its per-cell values"
+            if self.board.too_few_cells
+            else ""
+        )
+
+
+def is_video_method(spec: str) -> bool:
+    """Whether the method `spec` reads the frames (``Requirements.needs_frames``); False where it
+    does not load here (a run folder read where the method is not installed: its rows still show,
+    named with their observer)."""
+    from .plugins import get_method
+
+    try:
+        return bool(get_method(spec).requirements.needs_frames)
+    except Exception:  # noqa: BLE001 - any plugin failure: shown as a 2D method
+        return False
+
+
+def _render_tables(config) -> list[dict]:
+    """The run's render tables as mappings (run.json's ``config.renders``, or a `RunConfig`'s)."""
+    renders = getattr(config, "renders", None)
+    if renders is None:
+        extra = getattr(config, "model_extra", None) or {}
+        renders = extra.get("renders") or ()
+    out = []
+    for table in renders:
+        if isinstance(table, dict):
+            out.append(table)
+        else:
+            out.append({k: getattr(table, k) for k in ("rigs", "clips", "scene", "preset", "overrides", "observers")})
+    return out
+
+
+def _body_name(table: dict, index: int) -> str:
+    """The performer a render table films (its resolved ``body``); ``render <n> (<scene>/<preset>)``
+    where the scene file does not resolve here."""
+    from .config import load_scene, render_settings
+
+    overrides = table.get("overrides") or {}
+    if not isinstance(overrides, dict):
+        overrides = overrides.items()
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    try:
+        return str(render_settings(load_scene(table.get("scene", "studio")), table.get("preset"), **overrides).body)
+    except Exception:  # noqa: BLE001 - a moved run folder whose scene is gone: name the table
+        return f"render {index + 1} ({table.get('scene')}/{table.get('preset')})"
+
+
+def _observer_labels(specs) -> list[str]:
+    """The labels the rows of frame observers `specs` carry (the spec itself where it does not load)."""
+    from .observe import get_observer
+
+    out = []
+    for spec in specs:
+        try:
+            out.append(get_observer(spec).label)
+        except Exception:  # noqa: BLE001 - not installed here: its rows carry the spec's name as a rule
+            out.append(str(spec))
+    return out
+
+
+def rendered_boards(df, config, track: str) -> list[RenderedBoard]:
+    """Per render table of the run (`config`: run.json's ``config`` or a `RunConfig`), the board of
+    `track`'s pipelines on its cells (main matrix): the video methods by name and each 2D method
+    fed by each of the render's frame observers (``method · observer``), restricted to the (clip,
+    rig, cameras, seed) every pipeline has, then summarized, compared and ranked as the main board
+    (`bench.statistics`: cell means, intervals over cells, pairwise sign-flip tests + Holm, ranks;
+    too few cells: per-cell values). A render's rows are those of its (clip, rig) cells and its
+    observers (an observer films a cell once). Renders with no rows on `track` give no board."""
+    from .statistics import cell_means, pairwise, summarize
+
+    rows = main_matrix(df)
+    rows = rows[(rows["track"] == track) & (rows["observer"] != "oracle")]
+    tables = _render_tables(config)
+    if rows.empty or not tables:
+        return []
+    clips = tuple(getattr(config, "clips", ()) or ())
+    video = {m for m in rows["method"].unique() if is_video_method(m)}
+    out = []
+    for index, table in enumerate(tables):
+        labels = _observer_labels(table.get("observers") or ())
+        mine = rows[
+            rows["rig"].isin(tuple(table.get("rigs") or ()))
+            & rows["clip_name"].isin(tuple(table.get("clips") or clips))
+            & rows["observer"].isin(labels)
+        ]
+        if mine.empty:
+            continue
+        pipeline = [
+            m if m in video else f"{m}{PIPELINE_SEPARATOR}{o}" for m, o in zip(mine["method"], mine["observer"])
+        ]
+        mine = mine.assign(method=pipeline)
+        keys = ["clip_name", "rig", "cameras", "seed"]
+        runs = mine.drop_duplicates(["method", *keys])
+        n_pipelines = runs["method"].nunique()
+        common = runs.groupby(keys, sort=True)["method"].nunique()
+        common = common[common == n_pipelines].reset_index()[keys]
+        if common.empty:
+            continue
+        mine = mine.merge(common, on=keys)
+        body = _body_name(table, index)
+        condition = {"observer": f"{body} render", **settings_of(None)}
+        mine = mine.assign(observer=condition["observer"], **settings_of(None))
+        cells = cell_means(mine)
+        summary = summarize(mine, pairs=pairwise(mine, cells=cells), cells=cells)
+        board = leaderboard(summary, track, condition, cells)
+        if board.empty:
+            continue
+        cell_names = tuple(dict.fromkeys(" / ".join(map(str, k)) for k in common[CELL_COLUMNS].itertuples(index=False)))
+        out.append(
+            RenderedBoard(
+                board=board,
+                render=index,
+                body=body,
+                cells=cell_names,
+                seeds=tuple(sorted(int(s) for s in common["seed"].unique())),
+                video_methods=tuple(m for m in board.methods if m in video),
+            )
+        )
+    return out

@@ -104,7 +104,12 @@ class Requirements:
     missing observations (NaN uv), and whether it needs the cameras' frames (``Task.frames``:
     an end-to-end video method; it runs only on rendered cells, never on the oracle's), and
     the environment it runs in (``environment``: a `bench.environments.Environment`, its own venv
-    built at set-up; None = the project's; docs/environments.md)."""
+    built at set-up; None = the project's; docs/environments.md). ``bodies``: for a video method,
+    the performers its frames must show for it to see anyone (`bench.body.performer.BODY_MODELS`
+    names, the render setting ``body``; a markerless method: ``("human", "human+markers")``); empty:
+    any. A video method ignores the observations, so it runs once per render, seed and cameras (on
+    the cell of the render's first frame observer, `bench.stages.Build.jobs_of`), not once per
+    frame observer."""
 
     min_cameras: int = 1
     max_cameras: int | None = None
@@ -112,10 +117,13 @@ class Requirements:
     supports_missing: bool = True
     needs_frames: bool = False
     environment: Environment | None = None
+    bodies: tuple[str, ...] = ()
 
-    def fits(self, num_cameras: int, has_initial_pose: bool, has_frames: bool = False) -> tuple[bool, str]:
-        """(True, "") when a task with this many cameras, pose and frames (rendered video) can
-        be given to the method."""
+    def fits(
+        self, num_cameras: int, has_initial_pose: bool, has_frames: bool = False, body: str | None = None
+    ) -> tuple[bool, str]:
+        """(True, "") when a task with this many cameras, pose and frames (rendered video, showing
+        the performer `body`; None: not known) can be given to the method."""
         if num_cameras < self.min_cameras:
             return False, f"needs at least {self.min_cameras} cameras, task has {num_cameras}"
         if self.max_cameras is not None and num_cameras > self.max_cameras:
@@ -124,6 +132,8 @@ class Requirements:
             return False, "needs the initial pose, task has none"
         if self.needs_frames and not has_frames:
             return False, "needs the frames, task has none (not a rendered cell)"
+        if self.needs_frames and self.bodies and body is not None and body not in self.bodies:
+            return False, f"sees only the {', '.join(self.bodies)} performers, the frames show {body}"
         return True, ""
 
     def describe(self) -> str:
@@ -140,7 +150,7 @@ class Requirements:
         if self.needs_initial_pose:
             bits.append("initial pose")
         if self.needs_frames:
-            bits.append("frames")
+            bits.append("frames" + (f" of {'/'.join(self.bodies)}" if self.bodies else ""))
         bits.append("missing obs ok" if self.supports_missing else "no missing obs")
         if self.environment is not None:
             bits.append(f"environment {self.environment.name}")

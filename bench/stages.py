@@ -58,6 +58,7 @@ class Build:
     times: dict[str, float] = field(default_factory=lambda: {"dataset_s": 0.0, "observe_s": 0.0})
     camera_frames: dict[str, int] = field(default_factory=lambda: {"dataset": 0, "observe": 0})
     detector_rows: list[dict] = field(default_factory=list)
+    bodies: dict[int, str] = field(default_factory=dict)  # render table index -> the performer it films
 
     def jobs(self, cells: list[Cell]):
         """The method jobs of `cells`, one batch (list) per observation, in the cells' order: the
@@ -187,11 +188,22 @@ class Build:
         self._add(cell, "detect_s", time.perf_counter() - t0)
         return Observation(cell, seed, dataset, obs_path, rig_path, quality)
 
+    def _body_of(self, render: int) -> str:
+        """The performer render table `render` (an index into the renders) films, resolved once."""
+        if render not in self.bodies:
+            self.bodies[render] = render_body(self.config.renders[render])
+        return self.bodies[render]
+
     def jobs_of(self, observation: Observation) -> list[Job]:
         """The method jobs of one observation: every method of the cell's tracks whose requirements
-        fit (a method that needs the frames: rendered cells only; a camera-count sweep: the multi-view
-        methods on the subset)."""
+        fit (a camera-count sweep: the multi-view methods on the subset). A method that needs the
+        frames (a video method) runs on rendered cells only, on those whose performer it can see
+        (`Requirements.bodies`, the render table's ``body``), and once per render, seed and cameras:
+        it ignores the observations, so only the cell of the render table's first frame observer
+        gets its job (its rows carry that observer's name)."""
         config, cell, dataset = self.config, observation.cell, observation.dataset
+        body = self._body_of(cell.render) if cell.rendered else None
+        first_observer = cell.rendered and cell.observer.spec == config.renders[cell.render].observers[0]
         oracle = cell.observer if isinstance(cell.observer, OracleConfig) else None
         observer = OracleObserver.name if oracle is not None else cell.observer.label
         observed = oracle.as_dict() if oracle is not None else "detector"  # what the job id is keyed by
@@ -209,12 +221,14 @@ class Build:
             if cell.methods and spec not in cell.methods:
                 continue
             requirements = get_method(spec).requirements
-            if not requirements.fits(len(cams), has_initial_pose=True, has_frames=cell.rendered)[0]:
+            if not requirements.fits(len(cams), has_initial_pose=True, has_frames=cell.rendered, body=body)[0]:
                 continue
+            if requirements.needs_frames and not first_observer:
+                continue  # the same video, already given to it on the render's first observer's cell
             job_id = content_key(track, dataset.key, observer, observed, observation.seed, cams, spec, *in_sweep)
             if cell.num_cameras is not None:  # a subset of the rig: its own job id
                 cams = camera_subset(cell.num_cameras, n_cams)
-                if not requirements.fits(len(cams), has_initial_pose=True, has_frames=cell.rendered)[0]:
+                if not requirements.fits(len(cams), has_initial_pose=True, has_frames=cell.rendered, body=body)[0]:
                     continue
                 job_id, label = content_key(job_id, "cameras", cams), f"{len(cams)} of {n_cams}"
             jobs.append(
@@ -243,6 +257,13 @@ class Build:
                 )
             )
         return jobs
+
+
+def render_body(render: RenderRequestTable) -> str:
+    """The performer a render table films (its resolved render setting ``body``, `BODY_MODELS`)."""
+    from .config import load_scene, render_settings
+
+    return render_settings(load_scene(render.scene), render.preset, **render.overrides.items()).body
 
 
 def _render_key(cell: Cell) -> tuple:

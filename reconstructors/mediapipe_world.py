@@ -214,7 +214,12 @@ class MediaPipeWorld(Reconstructor):
     name = "mediapipe-world"
     version = "1"
     requirements = Requirements(
-        min_cameras=1, max_cameras=1, needs_frames=True, supports_missing=True, environment=MEDIAPIPE_ENV
+        min_cameras=1,
+        max_cameras=1,
+        needs_frames=True,
+        supports_missing=True,
+        environment=MEDIAPIPE_ENV,
+        bodies=("human", "human+markers"),  # MediaPipe sees a person, not the marker detector's grey capsules
     )
 
     def __init__(self, min_visibility: float = 0.5):

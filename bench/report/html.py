@@ -11,7 +11,7 @@ STYLE = (
     "body{font-family:sans-serif;margin:2em;max-width:1400px;color:#222;background:#fff}"
     "table{border-collapse:collapse;margin:1em 0}th,td{border:1px solid #ccc;padding:4px 8px;text-align:right}"
     "td.name{text-align:left}td.best{background:#e3f4e1}"
-    "figure img{max-width:100%}figcaption{font-style:italic;font-size:90%}.meta{color:#777;font-size:85%}"
+    "figure img{max-width:100%}figcaption,p.caption{font-style:italic;font-size:90%}.meta{color:#777;font-size:85%}"
 )
 
 
@@ -44,6 +44,7 @@ def table_html(table: Table) -> str:
         + "</tr></thead><tbody>"
         + "".join(rows)
         + "</tbody></table>"
+        + (f'<p class="caption">{html.escape(table.caption)}</p>' if table.caption else "")
     )
 
 

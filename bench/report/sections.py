@@ -20,6 +20,7 @@ from ..board import (
     leaderboard,
     observer_label,
     reference_condition,
+    rendered_boards,
 )
 from ..plugins import MIN_COVERAGE_PCT
 from ..results import MARKER_QUALITY, SETTING_COLUMNS, TRACKS, main_matrix
@@ -42,6 +43,7 @@ class Table:
     best: tuple[tuple[bool, ...], ...] = ()  # per row, per cell
     name_column: int = 0  # the left-aligned name column
     track: str | None = None  # a leaderboard's track
+    caption: str = ""  # printed under the table
 
 
 @dataclass(frozen=True)
@@ -98,33 +100,53 @@ def _numbers(values) -> tuple[str, ...]:
     return tuple(format_value(v) for v in np.asarray(values, float))
 
 
-def track_tables(summary, cells, track: str, higher: dict, reference: dict | None = None) -> list[Table]:
-    """A track's headline board (the reference condition), its per-cell breakdown of the primary
-    metric, and the condition x method matrix of the primary metric (those with rows)."""
-    board = leaderboard(summary, track, reference, cells)
-    if board.empty:
-        return []
+def _board_table(board, title: str, level: int, higher: dict, name: str = "method", **kw) -> Table:
+    """A board (`bench.board.Board`) as a table: rank, name, its columns, stability."""
     headers = dict(COMPACT_COLUMNS)
     table = board.mean
     best = _best_mask(table, higher)
+    return Table(
+        title,
+        level,
+        ("rank", name, *(headers[m] for m in table.columns), STABILITY_HEADER),
+        tuple(
+            (
+                board.rank_label(m),
+                m,
+                *(board.cell(m, c) for c in table.columns),
+                format_value(board.stability_mm[m]),
+            )
+            for m in board.methods
+        ),
+        best=tuple((False, False, *b, False) for b in best.tolist()),
+        name_column=1,
+        **kw,
+    )
+
+
+def rendered_tables(rendered, higher: dict) -> list[Table]:
+    """The rendered-cells boards of a track (`bench.board.rendered_boards`): the pipelines on each
+    render's cells, ranked on the same cells."""
+    return [
+        _board_table(r.board, r.title, 3, higher, name="pipeline", css="rendered", caption=r.caption) for r in rendered
+    ]
+
+
+def track_tables(summary, cells, track: str, higher: dict, reference: dict | None = None, rendered=()) -> list[Table]:
+    """A track's headline board (the reference condition), its per-cell breakdown of the primary
+    metric, the condition x method matrix of the primary metric, and the rendered-cells boards
+    (`rendered`, `bench.board.rendered_boards`; those with rows)."""
+    board = leaderboard(summary, track, reference, cells)
+    if board.empty:
+        return rendered_tables(rendered, higher)
     few = f"; too few cells for an interval (fewer than {MIN_CELLS}): MPJPE lists its per-cell values"
     out = [
-        Table(
+        _board_table(
+            board,
             f"{track} track — {board.label} (reference condition{few if board.too_few_cells else ''})",
             2,
-            ("rank", "method", *(headers[m] for m in table.columns), STABILITY_HEADER),
-            tuple(
-                (
-                    board.rank_label(m),
-                    m,
-                    *(board.cell(m, c) for c in table.columns),
-                    format_value(board.stability_mm[m]),
-                )
-                for m in board.methods
-            ),
+            higher,
             css="leaderboard",
-            best=tuple((False, False, *b, False) for b in best.tolist()),
-            name_column=1,
             track=track,
         )
     ]
@@ -161,7 +183,7 @@ def track_tables(summary, cells, track: str, higher: dict, reference: dict | Non
                 css="observers",
             )
         )
-    return out
+    return out + rendered_tables(rendered, higher)
 
 
 def run_tables(df, detector=None) -> list[Table]:
@@ -269,7 +291,11 @@ def report_content(df, info: RunInfo, summary, figures: list[Figure], detector=N
             "under 2 s, as the quick preset's windows)",
         )
     )
-    tables = [t for track in TRACKS for t in track_tables(summary, cells, track, higher, reference)]
+    tables = [
+        t
+        for track in TRACKS
+        for t in track_tables(summary, cells, track, higher, reference, rendered_boards(df, config, track))
+    ]
     tables += run_tables(df, detector)
     return Report(
         title=f"mocapbench leaderboard — preset {info.preset}",

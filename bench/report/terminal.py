@@ -13,6 +13,7 @@ from ..board import (
     format_value,
     leaderboard,
     reference_condition,
+    rendered_boards,
 )
 from ..plugins import MIN_COVERAGE_PCT
 from ..results import MARKER_QUALITY, TRACKS
@@ -43,28 +44,13 @@ def print_leaderboard(df, detector=None, config=None) -> None:
     summary = summarize(df, SUMMARY_GROUPS[:1], pairs=pairwise(df, SUMMARY_GROUPS[:1], cells=cells), cells=cells)
     reference = reference_condition(config) if config is not None else None
     console = Console(width=max(230, Console().width))  # intervals need room; rows never wrap
-    headers = dict(COMPACT_COLUMNS)
     for track in TRACKS:
         board = leaderboard(summary, track, reference, cells)
         if board.empty:
             continue
         caption = BOARD_NOTE + (f"; {TOO_FEW_CELLS}" if board.too_few_cells else "")
-        out = Table(
-            title=f"{track} track — {board.label} (reference condition) — ranked by MPJPE (mm)", caption=caption
-        )
-        out.add_column("rank", justify="right", no_wrap=True)
-        out.add_column("method", no_wrap=True)
-        for metric in board.mean.columns:
-            out.add_column(headers[metric], justify="right", no_wrap=True)
-        out.add_column(STABILITY_HEADER, justify="right", no_wrap=True)
-        for method in board.methods:
-            out.add_row(
-                board.rank_label(method),
-                method,
-                *[board.cell(method, m) for m in board.mean.columns],
-                format_value(board.stability_mm[method]),
-            )
-        console.print(out)
+        title = f"{track} track — {board.label} (reference condition) — ranked by MPJPE (mm)"
+        console.print(_board_table(board, title, caption))
         matrix = condition_matrix(summary, cells, track, board.condition)
         if matrix.shape[1] > 1:
             out = Table(
@@ -77,6 +63,8 @@ def print_leaderboard(df, detector=None, config=None) -> None:
             for method, row in matrix.iterrows():
                 out.add_row(method, *[format_value(v) for v in row.to_numpy(float)])
             console.print(out)
+        for rendered in rendered_boards(df, config, track) if config is not None else ():
+            console.print(_board_table(rendered.board, f"{rendered.title} — ranked by MPJPE (mm)", rendered.caption))
     quality = detector_quality(detector) if detector is not None else None
     if quality is not None and not quality.empty:
         out = Table(title="detectors vs ground-truth projections (mean over replicates; — = not given)")
@@ -88,3 +76,24 @@ def print_leaderboard(df, detector=None, config=None) -> None:
         for (observer, clip, rig), row in quality.iterrows():
             out.add_row(f"{observer} · {clip} / {rig}", *[format_value(v) for v in np.asarray(row, float)])
         console.print(out)
+
+
+def _board_table(board, title: str, caption: str):
+    """A board (`bench.board.Board`) as a rich table: rank, method (or pipeline), its columns, stability."""
+    from rich.table import Table
+
+    headers = dict(COMPACT_COLUMNS)
+    out = Table(title=title, caption=caption)
+    out.add_column("rank", justify="right", no_wrap=True)
+    out.add_column("method", no_wrap=True)
+    for metric in board.mean.columns:
+        out.add_column(headers[metric], justify="right", no_wrap=True)
+    out.add_column(STABILITY_HEADER, justify="right", no_wrap=True)
+    for method in board.methods:
+        out.add_row(
+            board.rank_label(method),
+            method,
+            *[board.cell(method, m) for m in board.mean.columns],
+            format_value(board.stability_mm[method]),
+        )
+    return out
