@@ -348,8 +348,9 @@ def is_video_method(spec: str) -> bool:
 
 
 def _render_tables(config) -> list[dict]:
-    """The run's render tables as mappings (run.json's ``config.renders``, or a `RunConfig`'s)."""
-    renders = getattr(config, "renders", None)
+    """The run's render tables as mappings (run.json's ``config.renders``, as read (`RunConfigRecord`)
+    or as a mapping, or a `RunConfig`'s)."""
+    renders = config.get("renders") if isinstance(config, dict) else getattr(config, "renders", None)
     if renders is None:
         extra = getattr(config, "model_extra", None) or {}
         renders = extra.get("renders") or ()
@@ -405,7 +406,7 @@ def rendered_boards(df, config, track: str) -> list[RenderedBoard]:
     tables = _render_tables(config)
     if rows.empty or not tables:
         return []
-    clips = tuple(getattr(config, "clips", ()) or ())
+    clips = tuple((config.get("clips") if isinstance(config, dict) else getattr(config, "clips", ())) or ())
     video = {m for m in rows["method"].unique() if is_video_method(m)}
     out = []
     for index, table in enumerate(tables):

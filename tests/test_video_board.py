@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.body.performer import BODY_MODELS
 from bench.board import PIPELINE_SEPARATOR, rendered_boards
+from bench.body.performer import BODY_MODELS
 from bench.dataset import build_dataset
 from bench.plan import plan
 from bench.plugins import Requirements, get_method
@@ -121,7 +121,10 @@ def test_the_report_ranks_the_pipelines_of_each_render_on_the_same_cells(tmp_pat
         ]
     )
     assert human.video_methods == ("mediapipe-world",) and human.seeds == (0, 1)
-    assert human.cells == ("walk / stereo / 0",) and capsules.cells == ("walk / mono-front / 0",)
+    mono = df[df.track == "monocular"]
+    (stereo_cam,) = set(mono[mono.rig == "stereo"].cameras)  # the first camera's name
+    (front_cam,) = set(mono[mono.rig == "mono-front"].cameras)
+    assert human.cells == (f"walk / stereo / {stereo_cam}",) and capsules.cells == (f"walk / mono-front / {front_cam}",)
     # every pipeline on the same cell, each value the mean of its replicates on that render
     assert set(human.board.n_cells) == {1} and human.board.too_few_cells
     rows = df[(df.metric == "mpjpe") & (df.joint_group == "all") & (df.track == "monocular") & (df.status == "ok")]
@@ -132,7 +135,7 @@ def test_the_report_ranks_the_pipelines_of_each_render_on_the_same_cells(tmp_pat
     # the report's markdown and html show the tables, with their caption
     md_path, html_path = build_report(tmp_path / "run", tmp_path / "reports")
     md = md_path.read_text()
-    title = "### monocular track — rendered cells, human+markers performer (walk / stereo / 0)"
+    title = f"### monocular track — rendered cells, human+markers performer (walk / stereo / {stereo_cam})"
     assert title in md and "### monocular track — rendered cells, capsules+markers performer" in md
     table = md[md.index(title) :].split("\n### ")[0]
     assert "| rank | pipeline | MPJPE mm |" in table and "| mediapipe-world |" in table
