@@ -13,8 +13,10 @@ from bench.dataset import build_dataset
 from bench.plan import plan
 from bench.plugins import Requirements, get_method
 from bench.report import build_report
+from bench.results import results_frame
 from bench.runner import expand_preset, run
 from bench.stages import Build, Observation, render_body
+from test_statistics import _row
 
 # Two renders of the walk (an observer films a cell once): the marker detector's capsules through the
 # front camera, and the human wearing the LED markers through the stereo rig, seen by both detectors
@@ -92,6 +94,42 @@ def test_a_video_method_gets_one_job_per_render_seed_and_cameras_where_it_sees_t
     video_jobs = [j for batch in jobs.values() for j in batch if j.method == "mediapipe-world"]
     assert len(video_jobs) == len(config.seeds) == 2 and len({j.job_id for j in video_jobs}) == 2
     assert {j.cameras for j in video_jobs} == {(0,)} and {j.observer for j in video_jobs} == {"markers"}
+
+
+def test_the_pipelines_are_ranked_on_the_cells_and_seeds_they_all_have():
+    rng = np.random.default_rng(0)
+    clips = ("walk", "kick", "run", "jump", "punch", "dance_a")
+    config = {
+        "clips": list(clips),
+        "renders": [
+            {"rigs": ["stereo"], "clips": [], "scene": "studio", "preset": "quick-human", "observers": ["mediapipe"]}
+        ],
+    }
+    rows = []
+    for clip in clips:
+        level = rng.normal(300.0, 40.0)
+        for seed in (0, 1, 2):
+            video = _row("mediapipe-world", clip, "stereo", seed, level - 150 + rng.normal(0, 5), "mediapipe")
+            fed = _row("seed-constraint-limits", clip, "stereo", seed, level + rng.normal(0, 5), "mediapipe")
+            oracle = _row("seed-constraint-limits", clip, "stereo", seed, 20.0)  # the oracle's cells: not here
+            rows += [dict(r, track="monocular", cameras="left") for r in (video, fed, oracle)]
+    rows = [r for r in rows if not (r["clip_name"] == "kick" and r["seed"] == 2 and r["method"] != "mediapipe-world")]
+    (board,) = rendered_boards(results_frame(rows), config, "monocular")
+    assert board.body == "human" and board.seeds == (0, 1, 2) and len(board.cells) == 6
+    fed = f"seed-constraint-limits{PIPELINE_SEPARATOR}mediapipe"
+    assert board.board.methods == ["mediapipe-world", fed] and board.video_methods == ("mediapipe-world",)
+    # 6 cells won by 150 mm: the sign-flip test separates them (p = 2 / 64, Holm over one pair)
+    assert board.board.rank_label("mediapipe-world") == "1" and board.board.rank_label(fed) == "2"
+    assert not board.board.too_few_cells and np.isfinite(board.board.low.at["mediapipe-world", "mpjpe"])
+    # the kick's seed 2, which the 2D pipeline lacks, is left out of the video method's kick cell too
+    kept = [r for r in rows if r["method"] == "mediapipe-world" and not (r["clip_name"] == "kick" and r["seed"] == 2)]
+    per_cell = {}
+    for r in kept:
+        per_cell.setdefault(r["clip_name"], []).append(r["value"])
+    expected = np.mean([np.mean(v) for v in per_cell.values()])
+    assert np.isclose(board.board.mean.at["mediapipe-world", "mpjpe"], expected, rtol=1e-12)
+    every = [r["value"] for r in rows if r["method"] == "mediapipe-world"]
+    assert not np.isclose(np.mean(every), expected, rtol=1e-9)  # the restriction changed it
 
 
 @pytest.mark.slow

@@ -11,6 +11,9 @@
   column marked, and the stability column (median over cells of the replicate SD of MPJPE, mm);
 - a per-cell breakdown of the primary metric, and a condition x method matrix of it (every
   other observer setting and frame observer, each the number of its own board);
+- per track and render, the rendered-cells board (`bench.board.rendered_boards`): the pipelines
+  on that render's video (video methods, and each 2D method fed by each frame observer), ranked
+  on the same cells and seeds with the headline board's statistics;
 - a heat map per track of the paired comparisons of the primary metric (`pairwise`);
 - plots: a joint coordinate over time for the truth and each method at several box
   sizes d (as the seed's Figure 3), the error spectrum per method (where jitter and

@@ -35,8 +35,9 @@ TOO_FEW_CELLS = f"too few cells for an interval (fewer than {MIN_CELLS}): MPJPE 
 def print_leaderboard(df, detector=None, config=None) -> None:
     """The boards of a results table (its main matrix): per track, the headline board of the
     reference condition (`bench.board.reference_condition` of run.json's `config`; without
-    one the first oracle condition) and the condition x method matrix of MPJPE; given the
-    detector table (`bench.results.read_detector`), the detector's quality."""
+    one the first oracle condition), the condition x method matrix of MPJPE and, given the
+    `config`, the rendered-cells boards (`bench.board.rendered_boards`: the pipelines on each
+    render's cells); given the detector table (`bench.results.read_detector`), the detector's quality."""
     from rich.console import Console
     from rich.table import Table
 
