@@ -90,8 +90,9 @@ method-envs: $(STAMP)
 	$(VENV)/bin/python -m bench.env_setup build --all || echo "warning: a method environment could not be built; its methods' runs will fail, naming it"
 
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
-# Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment.
-demo: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe
+# Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment, and
+# by the video method mediapipe-world, which runs in its own method environment (method-envs).
+demo: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs
 	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
 
 test: $(DEV_STAMP) llvm sandbox mediapipe method-envs
