@@ -23,11 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_write_text
 from .calibration import load_calibration_json
 from .dataset import load_dataset, save_npz_atomic
 from .observe import Observations
 from .plugins import get_method, make_task, values_problem
-from .rundir import Job
+from .rundir import Job, failure_log_path
 from .scoring import failure_rows, score_prediction, shape_problem
 
 #: Tries per method job on Dask: a job whose worker dies is re-run elsewhere by the scheduler;
@@ -182,12 +183,12 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
     timings["reconstruct_s"], timings["isolation_s"] = result.method_s, result.overhead_s
     timings["worker_start_s"] = result.start_s
     if result.positions_m is None:
-        return failure_rows(job, version, result.reason), timings
+        return failure_rows(job, version, _with_log(job, result)), timings
     pos = result.positions_m
     problem = shape_problem(pos, (task.num_frames, task.num_joints, 3))
     if problem:
         return failure_rows(job, version, f"wrong output: {problem}"), timings
-    problem = values_problem(pos)
+    problem = values_problem(pos, task)
     if problem:
         return failure_rows(job, version, f"bad values: {problem}"), timings
     save_npz_atomic(job.predictions_path, positions_m=pos.astype(np.float64))
@@ -195,6 +196,17 @@ def run_job(job: Job) -> tuple[list[dict], dict]:
     rows = score_prediction(job, version, dataset, task, pos)
     timings["evaluate_s"] = time.perf_counter() - t1
     return rows, timings
+
+
+def _with_log(job: Job, result) -> str:
+    """The failure reason, naming the run folder's ``failures/<job>.log`` where the run's full story
+    (`bench.sealed.SealedResult.log`: its traceback and stderr) was written."""
+    if not result.log:
+        return result.reason
+    path = failure_log_path(job)
+    path.parent.mkdir(exist_ok=True)
+    atomic_write_text(path, result.log)
+    return f"{result.reason} (traceback and log: failures/{path.name})"
 
 
 # --------------------------------------------------------------------------- all of them

@@ -110,6 +110,12 @@ class RunInfo(_Record):
 JOB_PATH_FIELDS = ("dataset_dir", "observations_path", "task_rig_path", "predictions_path")
 
 
+def failure_log_path(job: Job) -> Path:
+    """``<run>/failures/<job_id>.log``: a failed run's traceback and worker log, beside the run
+    folder's ``predictions/`` (where `Job.predictions_path` lies)."""
+    return Path(job.predictions_path).parent.parent / "failures" / f"{job.job_id}.log"
+
+
 def portable_run_info(info: dict, run_dir: str | Path) -> dict:
     """run.json's document for writing: the jobs' file paths inside the run folder relative to
     it (``predictions/<job>.npz``), the others absolute, so the folder can be moved or copied

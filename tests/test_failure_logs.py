@@ -28,3 +28,18 @@ def test_a_successful_run_has_no_failure_log():
     finally:
         sealed.close()
     assert result.reason == "" and result.log == ""
+
+
+def test_a_run_folder_keeps_each_failed_runs_log_and_its_reason_names_it(tmp_path):
+    from bench.runner import expand_preset, run
+    from test_runner import write_preset
+
+    config = expand_preset(str(write_preset(tmp_path, ["methods_for_tests:RaisesDeepInside"])))
+    df, _ = run(config, tmp_path / "out", tmp_path / "cache")
+    failed = df[df.status == "failed"].drop_duplicates("reason")
+    assert len(failed) >= 1
+    for reason in failed.reason:
+        assert reason.endswith(".log)") and "failures/" in reason
+        log = tmp_path / "out" / "failures" / reason.rsplit("failures/", 1)[1].rstrip(")")
+        text = log.read_text()
+        assert "Traceback" in text and "_stack_frames" in text and "diagnostic: solving 1 camera" in text
