@@ -203,7 +203,7 @@ def test_mocapbench_sweep_runs_one_factor_and_names_bad_flags(tmp_path, capsys, 
     results = pd.read_parquet(out / "results.parquet")
     assert set(results["sweep"]) == {"noise_px"}  # a one-off sweep runs the sweep cells only
     for bad, needle in [
-        (["--values", "1"], "--factor/--values.values"),
+        (["--values", "1"], "--values: expected at least 2"),  # the flag the user typed, not the table's field
         (["--values", "2", "1"], "ascending"),
         (["--values", "0", "1", "--clip", "walk"], "--clip"),
         (["--values", "0", "-1"], "--values"),
@@ -211,7 +211,7 @@ def test_mocapbench_sweep_runs_one_factor_and_names_bad_flags(tmp_path, capsys, 
         argv = ["sweep", "--preset", str(preset), "--factor", "noise_px", *bad, "--out", str(tmp_path / "x")]
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and needle in err[0], err
+        assert len(err) == 1 and needle in err[0] and "/--" not in err[0], err
         assert not (tmp_path / "x").exists()
 
 

@@ -51,9 +51,11 @@ def register_cli(subparsers) -> None:
         description="Expand a preset (scenes/presets/NAME.toml: clips x rigs x observers x seeds x methods) and "
         "run it: datasets and observations are cached by content in $MOCAPBENCH_CACHE (default .mocapbench/), "
         "every method run is isolated (a crash, bad output or time-out becomes failure rows). Writes "
-        "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units; columns in the "
-        "README's Results table), OUT/detector.parquet (the marker detector's quality), OUT/summary.parquet, "
-        "OUT/run.json and prints the leaderboard.",
+        "OUT/results.parquet, OUT/results.csv (one row per run x metric x joint group, with units; columns in "
+        "docs/results.md), "
+        "OUT/detector.parquet (each frame observer's detections against the projected truth: error, misses, "
+        "swaps, per rendered cell), OUT/summary.parquet, OUT/pairwise.parquet, OUT/run.json, failures/<job>.log "
+        "for each failed run, and prints each track's board.",
     )
     p.add_argument("--preset", default="quick", help="preset name or TOML path (default: quick)")
     p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")

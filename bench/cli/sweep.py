@@ -2,10 +2,23 @@
 
 from __future__ import annotations
 
+import re
+
 from ..config import SWEEP_FACTORS
 from ..dataset import cache_dir
+from ..errors import InputError
 from ._checks import writable_dir
 from ._types import method_spec, non_negative_float, positive_int
+
+#: The flag a sweep table's field comes from, for errors that name what the user typed.
+FLAG_OF_FIELD = {
+    "factor": "--factor",
+    "values": "--values",
+    "name": "--name",
+    "clips": "--clip",
+    "rigs": "--rig",
+    "methods": "--method",
+}
 
 
 def _cmd_sweep(args) -> int:
@@ -13,19 +26,19 @@ def _cmd_sweep(args) -> int:
     from ..plan import expand_preset, one_off_sweep
     from ..runner import run
 
-    sweep = parse(
-        SweepTable,
-        {
-            "factor": args.factor,
-            "values": list(args.values),
-            "name": args.name or "",
-            "clips": list(args.clip or ()),
-            "rigs": list(args.rig or ()),
-            "methods": list(args.method or ()),
-        },
-        None,
-        "--factor/--values",
-    )
+    table = {
+        "factor": args.factor,
+        "values": list(args.values),
+        "name": args.name or "",
+        "clips": list(args.clip or ()),
+        "rigs": list(args.rig or ()),
+        "methods": list(args.method or ()),
+    }
+    try:
+        sweep = parse(SweepTable, table, None)
+    except InputError as exc:  # name the flag the user typed, not the table's field
+        key = re.split(r"[.\[]", exc.field or "", maxsplit=1)[0]
+        raise InputError(None, FLAG_OF_FIELD.get(key, exc.field), exc.cause) from None
     writable_dir(args.out, "--out")
     writable_dir(cache_dir(args.cache), "--cache")
     config = one_off_sweep(expand_preset(args.preset), sweep)
@@ -50,7 +63,7 @@ def register_cli(subparsers) -> None:
         help="sweep one factor (box size, noise, calibration error, exposure, cameras) into degradation curves",
         description="Run a preset's cells once per value of one factor, everything else at the preset's reference "
         "setting (the first value of each [observer] list, the rig's own exposure, all its cameras), and write "
-        "OUT/curves.csv|parquet (each metric's mean and 95 %% interval per method and value), "
+        "OUT/curves.csv|parquet (each metric's mean and 95 % interval per method and value), "
         "OUT/sweep_summary.csv (per method: the breaking point, where MPJPE exceeds twice its reference value, and "
         "the slope near the reference, mm per unit) and the report with one plot per factor. "
         f"Factors: {factors}. A preset's [[sweeps]] tables do the same inside `mocapbench run`.",
