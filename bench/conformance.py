@@ -24,7 +24,7 @@ class CheckResult:
     detail: str
 
 
-def _synthetic_problem(num_cameras: int, dropout: float, seed: int):
+def synthetic_problem(num_cameras: int, dropout: float, seed: int):
     """A small real problem: the DeepMimic walk (39 frames at 30 fps, 18 joints) filmed by
     `num_cameras` 320x240 cameras in a ring 4 m around the performer, 1-px oracle boxes."""
     from .camera import Camera, Rig, intrinsics_from_fov
@@ -51,7 +51,7 @@ def conformance_task(method: Reconstructor, dropout: float = 0.0, seed: int = 0)
     (kept by the kit, never given to the method)."""
     req = method.requirements
     cams = max(req.min_cameras, 1 if req.max_cameras == 1 else 2)
-    result, motion = _synthetic_problem(cams, dropout, seed)
+    result, motion = synthetic_problem(cams, dropout, seed)
     task = task_from_observer(result, motion, seed=seed, with_initial_pose=True, task_id="conformance/walk")
     return task, result.gt_positions_m
 

@@ -260,7 +260,7 @@ def execute(batches, executors: Executors) -> Executed:
         else:
             finished = _one_by_one(done.jobs, executors.jobs)
         for future, job in finished:
-            done.collect(job, *_outcome(future, job, executors.retries))
+            done.collect(job, *outcome(future, job, executors.retries))
             bar.advance(f"{job.clip} / {job.rig} / {job.method}")
     done.methods_s = time.perf_counter() - t0
     return done
@@ -272,7 +272,7 @@ def _one_by_one(jobs: list[Job], executor: cf.Executor):
         yield executor.submit(run_job, job), job
 
 
-def _outcome(future: cf.Future, job: Job, retries: int | None) -> tuple[list[dict], dict]:
+def outcome(future: cf.Future, job: Job, retries: int | None) -> tuple[list[dict], dict]:
     """A job future's (rows, timings). Where the executor re-runs a failed job (`retries`), an
     error on every try is the job's failure rows (not the method's fault: `run_job` isolates
     those); elsewhere it is raised."""

@@ -68,7 +68,7 @@ def bwrap_path() -> str | None:
     return path
 
 
-def _readable_by_others(path: Path) -> bool:
+def readable_by_others(path: Path) -> bool:
     """Whether a uid with no relation to the owner can reach `path` (x on every parent, r on it)."""
     path = path.resolve()
     try:
@@ -86,7 +86,7 @@ def sandbox_uid(binds: list[Path]) -> int | None:
     path is readable by it; None (stay as we are) otherwise."""
     if os.geteuid() != 0:
         return None
-    return SANDBOX_UID if all(_readable_by_others(p) for p in binds) else None
+    return SANDBOX_UID if all(readable_by_others(p) for p in binds) else None
 
 
 def sandbox_command(

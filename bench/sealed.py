@@ -240,7 +240,7 @@ def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: b
     """After the task's tree is dead: send the outbox's status and answer, then wipe."""
     try:
         try:
-            status = _flat_status(json.loads(read_regular_file(outbox / STATUS, STATUS_BYTES)))
+            status = flat_status(json.loads(read_regular_file(outbox / STATUS, STATUS_BYTES)))
         except FileNotFoundError:
             status = {"status": "error", "reason": ""}  # the process ended before it said anything
         except (OSError, ValueError, RecursionError) as exc:  # RecursionError: JSON nested past the stack
@@ -264,7 +264,7 @@ def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: b
         os._exit(0)
 
 
-def _flat_status(raw: object) -> dict:
+def flat_status(raw: object) -> dict:
     """The fields of a status file the runner reads, each of its type and capped in length: the
     method's process can write that file, so nothing nested, huge or of another type goes up."""
     if not isinstance(raw, dict):
@@ -615,7 +615,7 @@ class SealedMethod:
 
     def failure_log(self, reason: str, status: dict, log_start: int) -> str:
         """A failed run's full story, for ``failures/<task>.log`` in the run folder: the reason, the
-        method's traceback when it raised (capped by `_flat_status`) and what the worker wrote to its
+        method's traceback when it raised (capped by `flat_status`) and what the worker wrote to its
         stderr since byte `log_start` of its log (the last `FAILURE_LOG_BYTES`). The log is the runner's
         own file (the worker holds only its fd), opened without following links and read bounded."""
         parts = [f"reason: {reason}"]

@@ -2,7 +2,7 @@
 
 The foundation of every validated input: the settings files (`bench.config`), calibration files
 (`bench.calibration`), a `bench.camera.Camera` built in code and the command line's flags
-(`bench.cli._types`) check their values with the types here, so a range is written once and a bad
+(`bench.cli.argtypes`) check their values with the types here, so a range is written once and a bad
 value reads the same wherever it comes from.
 
 `parse` validates data as a dataclass, a model or a type and raises one `InputError` (of the

@@ -42,10 +42,10 @@ def render_human_dataset(
     from bench.motion.canonical import to_canonical
     from bench.motion.deepmimic import clip_paths, read_deepmimic
     from bench.render.exr import write_exr
-    from bench.render.raster_backend import DISPLAY_GAMMA, _import_pyrender, opencv_to_opengl_pose
+    from bench.render.raster_backend import DISPLAY_GAMMA, import_pyrender, opencv_to_opengl_pose
     from bench.rigs import frame_rig
 
-    pyrender = _import_pyrender()
+    pyrender = import_pyrender()
     import trimesh
 
     folder = Path(folder)

@@ -23,8 +23,7 @@ from bench.motion.catalog import find_clip
 from bench.observe import Observations
 from bench.observe.oracle import OracleConfig
 from bench.render import RenderRequest, build_rendered_dataset
-from bench.stages import marker_observations as _marker_observations
-from bench.stages import oracle_observations as _observations
+from bench.stages import marker_observations, oracle_observations
 
 TINY = {"width_px": 64, "height_px": 48}
 TESTS = os.path.dirname(__file__)
@@ -60,9 +59,9 @@ def race_rounds(root: str, rounds: int) -> None:
     for k in range(rounds):
         cache = Path(root) / str(k)
         ds = build_dataset(clip, spec, cache)
-        obs, obs_rig = _observations(ds, OracleConfig(), 0, cache)
+        obs, obs_rig = oracle_observations(ds, OracleConfig(), 0, cache)
         rendered, timing = build_rendered_dataset(clip, spec, RenderRequest(), cache, progress=False)
-        markers, _, quality = _marker_observations(rendered.path, cache)
+        markers, _, quality = marker_observations(rendered.path, cache)
         print(
             json.dumps(
                 {
@@ -242,8 +241,8 @@ def test_truncated_observations_are_named_and_observed_again(reference, tmp_path
     shutil.copytree(ref_cache, cache)
     dataset = load_dataset(cache / "datasets" / oracle.path.name)
     paths = [
-        _observations(dataset, OracleConfig(), 0, cache)[0],
-        _marker_observations(cache / "datasets" / short.path.name, cache)[0],
+        oracle_observations(dataset, OracleConfig(), 0, cache)[0],
+        marker_observations(cache / "datasets" / short.path.name, cache)[0],
     ]
     good = [p.read_bytes() for p in paths]
     for p, data in zip(paths, good):
@@ -251,8 +250,8 @@ def test_truncated_observations_are_named_and_observed_again(reference, tmp_path
         with pytest.raises(CorruptFileError) as info:
             Observations.load_npz(p)
         assert info.value.path == str(p) and str(p) in str(info.value)
-    assert _observations(dataset, OracleConfig(), 0, cache)[0] == paths[0]
-    assert _marker_observations(cache / "datasets" / short.path.name, cache)[0] == paths[1]
+    assert oracle_observations(dataset, OracleConfig(), 0, cache)[0] == paths[0]
+    assert marker_observations(cache / "datasets" / short.path.name, cache)[0] == paths[1]
     assert [p.read_bytes() for p in paths] == good
     assert leftovers(cache) == []
 

@@ -68,7 +68,7 @@ def test_only_the_commands_module_is_imported():
         "import sys\nfrom bench.cli import main\nassert main(['clips']) == 0\n"
         "loaded = sorted(m for m in sys.modules if m.split('.')[:2] in (['bench', 'render'], ['bench', 'runner'], "
         "['bench', 'report'], ['bench', 'gate'], ['bench', 'perf']) or (m.startswith('bench.cli.') and m not in "
-        "('bench.cli.clips', 'bench.cli._checks', 'bench.cli._types')))\n"
+        "('bench.cli.clips', 'bench.cli.checks', 'bench.cli.argtypes')))\n"
         "print('LOADED', loaded)\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
@@ -209,7 +209,7 @@ def test_unreachable_scheduler_fails_fast(tmp_path, capsys):
 
 
 def test_scheduler_check_accepts_a_listening_address():
-    from bench.cli._checks import check_scheduler
+    from bench.cli.checks import check_scheduler
 
     with socket.socket() as server:
         server.bind(("127.0.0.1", 0))
@@ -304,7 +304,7 @@ def test_file_errors_reaching_the_top_are_one_line(exc, needles, monkeypatch, ca
     def fails(args):
         raise exc
 
-    monkeypatch.setattr("bench.cli.rigs._rigs_command", fails)
+    monkeypatch.setattr("bench.cli.rigs.rigs_command", fails)
     assert main(["rigs"]) == 2
     one_error_line(capsys, "mocapbench rigs: error:", *needles)
 
@@ -313,7 +313,7 @@ def test_an_os_error_without_a_file_keeps_its_traceback(monkeypatch):
     def fails(args):
         raise PermissionError("no file named")
 
-    monkeypatch.setattr("bench.cli.rigs._rigs_command", fails)
+    monkeypatch.setattr("bench.cli.rigs.rigs_command", fails)
     with pytest.raises(PermissionError):
         main(["rigs"])
 
@@ -322,7 +322,7 @@ def test_keyboard_interrupt(monkeypatch, capsys):
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("bench.cli.rigs._rigs_command", interrupted)
+    monkeypatch.setattr("bench.cli.rigs.rigs_command", interrupted)
     assert main(["rigs"]) == 130
     assert capsys.readouterr().err.strip() == "interrupted"
 

@@ -703,7 +703,7 @@ def test_smooth_runs_equals_lowpass_runs_bitwise():
 
 def test_count_below_equals_searchsorted():
     """The AUC's threshold count is np.searchsorted(side="left"), also at and next to every threshold."""
-    from bench.metrics.position import _count_below
+    from bench.metrics.position import count_below
 
     rng = np.random.default_rng(2)
     for steps, top in ((31, 150.0), (2, 1.0), (7, 0.3), (101, 149.99)):
@@ -717,7 +717,7 @@ def test_count_below_equals_searchsorted():
                 [-1e300, 1e300, 0.0, -0.0],
             ]
         )
-        np.testing.assert_array_equal(_count_below(thr, v), np.searchsorted(thr, v, side="left"))
+        np.testing.assert_array_equal(count_below(thr, v), np.searchsorted(thr, v, side="left"))
 
 
 def test_valid_windows_are_the_valid_frame_windows():

@@ -148,10 +148,10 @@ def test_a_missing_environment_fails_loudly(tmp_path):
 
 
 def test_srgb_matches_the_render_previews():
-    from bench.render.pipeline import _to_preview
+    from bench.render.pipeline import to_preview
 
     rgb = np.random.default_rng(3).uniform(-0.1, 1.3, (7, 9, 3)).astype(np.float32)
-    np.testing.assert_array_equal(P.to_srgb_u8(rgb), _to_preview(rgb))
+    np.testing.assert_array_equal(P.to_srgb_u8(rgb), to_preview(rgb))
 
 
 # ---- MediaPipe on the skinned human ---------------------------------------------------------------

@@ -341,10 +341,10 @@ def _walk_task(num_cameras=2, source_order=False):
     ``source_order``: the observations' joints permuted (a task whose joint axis is not the skeleton's)."""
     from dataclasses import replace
 
-    from bench.conformance import _synthetic_problem
+    from bench.conformance import synthetic_problem
     from bench.plugins import task_from_observer
 
-    result, motion = _synthetic_problem(num_cameras, 0.0, 0)
+    result, motion = synthetic_problem(num_cameras, 0.0, 0)
     task = task_from_observer(result, motion, seed=0, with_initial_pose=True)
     if source_order:
         perm = np.roll(np.arange(task.num_joints), 3)

@@ -150,12 +150,12 @@ def test_select_variant_unknown_and_fallback(monkeypatch):
 
 
 def test_find_libllvm_is_recent():
-    from bench.render.mitsuba_backend import _llvm_major, find_libllvm
+    from bench.render.mitsuba_backend import find_libllvm, llvm_major
 
     lib = find_libllvm()
     if lib is None:
         pytest.skip("no libLLVM >= 17 on this machine")
-    assert _llvm_major(lib) >= 17
+    assert llvm_major(lib) >= 17
 
 
 @pytest.fixture(scope="module")

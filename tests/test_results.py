@@ -209,13 +209,13 @@ def test_detector_rows_go_to_their_own_table(tmp_path):
     from bench.board import detector_quality
     from bench.report.sections import run_tables
     from bench.results import DETECTOR_COLUMNS, MARKER_QUALITY, detector_frame, read_detector, write_detector
-    from bench.scoring import quality_rows as _quality_rows
+    from bench.scoring import quality_rows
 
-    class _Ds:  # what `_quality_rows` reads of a `bench.dataset.Dataset`
+    class _Ds:  # what `quality_rows` reads of a `bench.dataset.Dataset`
         clip, rig_name = "kick", "stereo"
 
     quality = {key: 1.5 for key, _ in MARKER_QUALITY.values()}
-    rows = _quality_rows(_Ds(), quality, seed=0) + _quality_rows(_Ds(), {**quality, "median_px": 2.5}, seed=1)
+    rows = quality_rows(_Ds(), quality, seed=0) + quality_rows(_Ds(), {**quality, "median_px": 2.5}, seed=1)
     write_detector(detector_frame(rows), tmp_path)
     back = read_detector(tmp_path)
     assert list(back.columns) == DETECTOR_COLUMNS and len(back) == 2 * len(MARKER_QUALITY)
@@ -225,7 +225,7 @@ def test_detector_rows_go_to_their_own_table(tmp_path):
     titles = [t.title for t in run_tables(results_frame(_rows("m", {"walk": [1.0]})), back)]
     assert "Detectors vs ground-truth projections" in titles
     # a markerless detector's per-joint errors are rows of their own joint group, outside the summary table
-    per_joint = _quality_rows(_Ds(), {"median_px": 2.0, "median_px_left_knee": 3.5}, seed=0)
+    per_joint = quality_rows(_Ds(), {"median_px": 2.0, "median_px_left_knee": 3.5}, seed=0)
     assert [(r["joint_group"], r["value"]) for r in per_joint] == [("all", 2.0), ("left_knee", 3.5)]
     assert list(detector_quality(detector_frame(per_joint)).columns) == ["detection_median_error"]
     assert read_detector(tmp_path / "nothing").empty  # a run that rendered nothing

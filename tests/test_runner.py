@@ -263,7 +263,7 @@ def test_progress_prints_plain_lines_when_not_a_terminal():
 def test_a_job_failing_every_dask_try_is_its_failure_row_and_elsewhere_it_raises(tmp_path):
     from concurrent.futures import Future
 
-    from bench.execute import DASK_RETRIES, _outcome
+    from bench.execute import DASK_RETRIES, outcome
     from bench.rundir import Job
 
     job = Job(
@@ -284,9 +284,9 @@ def test_a_job_failing_every_dask_try_is_its_failure_row_and_elsewhere_it_raises
     )
     failed: Future = Future()
     failed.set_exception(OSError("worker lost"))
-    rows, timing = _outcome(failed, job, DASK_RETRIES)
+    rows, timing = outcome(failed, job, DASK_RETRIES)
     assert [(r["metric"], r["status"], r["value"]) for r in rows] == [("failure_rate", "failed", 100.0)]
     assert rows[0]["reason"] == f"job failed on every try ({DASK_RETRIES + 1}): OSError: worker lost"
     assert rows[0]["method"] == job.method and timing["reconstruct_s"] == 0.0
     with pytest.raises(OSError, match="worker lost"):
-        _outcome(failed, job, None)  # a pool or this process: not re-run, so raised
+        outcome(failed, job, None)  # a pool or this process: not re-run, so raised

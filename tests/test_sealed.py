@@ -221,13 +221,13 @@ def test_work_folders_of_dead_processes_are_swept(tmp_path):
 def test_only_the_status_fields_the_runner_reads_go_up_flat_and_capped():
     """The method's process can write its status file: nesting, other types and long strings stop
     at the courier (a nested reason used to reach the runner's json.loads and str())."""
-    from bench.sealed import REASON_CHARS, _flat_status
+    from bench.sealed import REASON_CHARS, flat_status
 
     nested = [[[1]]] * 3
     raw = {"status": "ok", "reason": nested, "method_s": True, "traceback": "x" * 20000, "bytes": 10**12}
-    assert _flat_status(raw) == {"status": "ok", "traceback": "x" * 8000}
+    assert flat_status(raw) == {"status": "ok", "traceback": "x" * 8000}
     raw = {"status": ["ok"], "reason": "r" * 10**5, "method_s": float("nan")}
-    assert _flat_status(raw) == {"status": "error", "reason": "r" * (8 * REASON_CHARS)}
-    assert _flat_status({"status": "ok", "method_s": 1})["method_s"] == 1.0
+    assert flat_status(raw) == {"status": "error", "reason": "r" * (8 * REASON_CHARS)}
+    assert flat_status({"status": "ok", "method_s": 1})["method_s"] == 1.0
     with pytest.raises(ValueError):
-        _flat_status([1])
+        flat_status([1])

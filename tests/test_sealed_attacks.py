@@ -232,12 +232,12 @@ def test_processes_are_limited(attacked):
 def test_the_attacks_hold_for_an_unprivileged_runner(tmp_path):
     """The same sandbox when the runner is not root: the zip bomb and the symlinked answer, run by
     uid 65534 through the command line."""
-    from bench.sandbox import SANDBOX_UID, _readable_by_others
+    from bench.sandbox import SANDBOX_UID, readable_by_others
 
     if os.geteuid() != 0:
         pytest.skip("this run is unprivileged already: the tests above are that case")
     needed = [Path(sys.base_prefix), Path(sys.prefix), Path(__file__).parent, Path(np.__file__).parent]
-    if not all(_readable_by_others(p) for p in needed):
+    if not all(readable_by_others(p) for p in needed):
         pytest.skip(f"the Python installation ({sys.base_prefix}) is not readable by an unprivileged user here")
     import subprocess
 

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from ..analysis import format_table, save_csv, sweep
-from ._checks import writable_file
-from ._types import finite, positive_float, positive_int
+from .argtypes import finite, positive_float, positive_int
+from .checks import writable_file
 
 
 def _analyze_command(args) -> int:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 from ..blind import export_tasks, score, solve_tasks
 from ..dataset import cache_dir
-from ._checks import writable_dir
-from ._types import method_spec, positive_float
+from .argtypes import method_spec, positive_float
+from .checks import writable_dir
 
 
 def _cmd_export(args) -> int:

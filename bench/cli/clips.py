@@ -9,7 +9,7 @@ from ..motion.bvh import write_bvh
 from ..motion.canonical import to_canonical
 from ..motion.catalog import ENV_CLIPS, catalog, load_clip, summarize
 from ..motion.glitches import glitch_report
-from ._checks import writable_file
+from .checks import writable_file
 
 
 def _cmd_clips(args: argparse.Namespace) -> int:

@@ -9,7 +9,7 @@ from ..atomic import atomic_write_text
 from ..board import display_unit, format_interval
 from ..gate import baseline_from_run, compare, ignored_differences, load_baseline, parse_baseline
 from ..rundir import read_run_info
-from ._checks import writable_file
+from .checks import writable_file
 
 
 def _interval(stats: dict | None) -> str:

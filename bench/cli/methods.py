@@ -5,8 +5,8 @@ from __future__ import annotations
 from ..conformance import check_plugin
 from ..plugins import METHODS, MIN_COVERAGE_PCT, Requirements, get_method
 from ..registry import PluginLoadError
-from ._checks import print_verdicts
-from ._types import checkable_spec, percent, positive_float
+from .argtypes import checkable_spec, percent, positive_float
+from .checks import print_verdicts
 
 _plugin_spec = checkable_spec(get_method, PluginLoadError)
 

@@ -11,8 +11,8 @@ import json
 from pathlib import Path
 
 from ..dataset import cache_dir
-from ._checks import writable_dir, writable_file
-from ._types import non_negative_float, pixels, probability
+from .argtypes import non_negative_float, pixels, probability
+from .checks import writable_dir, writable_file
 
 #: The files written beside OUT (``x.npz`` -> ``x.calibration.json``, ...), and what each holds.
 COMPANION_FILES = {

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from ..observe.registry import OBSERVERS, get_observer
 from ..registry import PluginLoadError
-from ._checks import print_verdicts
-from ._types import checkable_spec
+from .argtypes import checkable_spec
+from .checks import print_verdicts
 
 _observer_spec = checkable_spec(get_observer, PluginLoadError)
 

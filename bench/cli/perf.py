@@ -6,7 +6,7 @@ import json
 
 from ..atomic import atomic_write_text
 from ..perf import perf_report
-from ._checks import writable_file
+from .checks import writable_file
 
 
 def _cmd_perf(args) -> int:

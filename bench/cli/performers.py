@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ._checks import writable_file
+from .checks import writable_file
 
 #: Contact-sheet camera: in front of the performer (who faces +Z), aimed at 1.0 m, its focal
 #: length framing 2.2 m of height in a tile, the same for every performer so heights compare.

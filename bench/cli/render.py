@@ -7,8 +7,8 @@ import time
 from ..config import BACKENDS
 from ..dataset import cache_dir
 from ..render import RenderError, RenderRequest, build_rendered_dataset
-from ._checks import writable_dir
-from ._types import pixels
+from .argtypes import pixels
+from .checks import writable_dir
 
 
 def _parse_overrides(items: list[str] | None) -> dict:

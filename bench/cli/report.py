@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..report import build_report
-from ._checks import writable_dir
+from .checks import writable_dir
 
 
 def headlines(markdown: str) -> str:

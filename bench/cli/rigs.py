@@ -9,7 +9,7 @@ import numpy as np
 from ..config import PRESETS_DIR, RIGS_DIR, list_presets, list_rigs, load_preset, load_rig
 from ..errors import InputError
 from ..rigs import frame_rig
-from ._checks import writable_file
+from .checks import writable_file
 
 #: The clip `--export` frames a rig on when no --clip is given.
 DEFAULT_EXPORT_CLIP = "walk"
@@ -46,7 +46,7 @@ def _export(name: str, file: str, clip_name: str) -> int:
     return 0
 
 
-def _rigs_command(args) -> int:
+def rigs_command(args) -> int:
     if args.export:
         return _export(*args.export, args.clip or DEFAULT_EXPORT_CLIP)
     if args.clip:
@@ -133,4 +133,4 @@ def register_cli(subparsers) -> None:
         help=f"with --export: the clip (name or file) to frame the rig on (default: the embedded "
         f"{DEFAULT_EXPORT_CLIP!r})",
     )
-    p.set_defaults(func=_rigs_command)
+    p.set_defaults(func=rigs_command)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from ..dataset import cache_dir
 from ..plan import expand_preset
 from ..runner import run
-from ._checks import check_scheduler, writable_dir
-from ._types import method_spec, non_negative_int, positive_int
+from .argtypes import method_spec, non_negative_int, positive_int
+from .checks import check_scheduler, writable_dir
 
 
 def _cmd_run(args) -> int:

@@ -7,8 +7,8 @@ import re
 from ..config import SWEEP_FACTORS
 from ..dataset import cache_dir
 from ..errors import InputError
-from ._checks import writable_dir
-from ._types import method_spec, non_negative_float, positive_int
+from .argtypes import method_spec, non_negative_float, positive_int
+from .checks import writable_dir
 
 #: The flag a sweep table's field comes from, for errors that name what the user typed.
 FLAG_OF_FIELD = {

@@ -347,7 +347,7 @@ def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     return _mean_mm(ws, "n_mpjpe", err, joints)
 
 
-def _count_below(thresholds: np.ndarray, values: np.ndarray) -> np.ndarray:
+def count_below(thresholds: np.ndarray, values: np.ndarray) -> np.ndarray:
     """int[...]: how many of the evenly spaced, increasing ``thresholds`` lie strictly below each
     value, i.e. ``np.searchsorted(thresholds, values, side="left")``, exactly, without a search:
     the arithmetic estimate ceil((v - t0) / step) is off by at most one where v is within
@@ -392,7 +392,7 @@ def auc_pck3d(ws: Workspace, joints: np.ndarray) -> float:
         s = ws.settings
         thresholds = np.linspace(0.0, s.auc_max_mm, s.auc_steps)
         # mean over thresholds of [err <= thr] = share of thresholds at or above the error
-        above = s.auc_steps - _count_below(thresholds, root_errors(ws) * MM - TOL_MM)
+        above = s.auc_steps - count_below(thresholds, root_errors(ws) * MM - TOL_MM)
         return above / s.auc_steps
 
     sums, n = _per_joint(ws, "auc_pck3d", err)

@@ -17,7 +17,7 @@ why and how to build it (never an empty result).
 
 **Images.** Each camera-frame's linear RGB (``frames/<cam>/<frame>.exr``) becomes the 8-bit
 sRGB a camera would deliver, exactly as the render previews are made
-(`bench.render.pipeline._to_preview`: clip at 1, sRGB transfer curve, round).
+(`bench.render.pipeline.to_preview`: clip at 1, sRGB transfer curve, round).
 
 **The 33 landmarks onto the canonical 18** (BlazePose indices; L/R are the performer's own sides,
 as in `bench.motion.CANONICAL_JOINTS`):
@@ -209,7 +209,7 @@ def worker_python(settings: MediaPipeSettings = MediaPipeSettings()) -> Path:
 
 
 def to_srgb_u8(rgb: np.ndarray) -> np.ndarray:
-    """uint8[..., 3] sRGB of linear radiance, as the render previews (`bench.render.pipeline._to_preview`)."""
+    """uint8[..., 3] sRGB of linear radiance, as the render previews (`bench.render.pipeline.to_preview`)."""
     x = np.clip(np.nan_to_num(np.asarray(rgb, dtype=np.float64), nan=0.0), 0.0, 1.0)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     return np.round(255 * srgb).astype(np.uint8)

@@ -75,7 +75,7 @@ MIN_LLVM_MAJOR = 17
 _fallback_warned = False
 
 
-def _llvm_major(path: str) -> int | None:
+def llvm_major(path: str) -> int | None:
     m = re.search(r"libLLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path))
     if m is None:
         m = re.search(r"llvm-(\d+)", path)
@@ -88,12 +88,12 @@ def find_libllvm(min_major: int = MIN_LLVM_MAJOR) -> str | None:
     ``DRJIT_LIBLLVM_PATH`` wins when it names an existing file of a good version.
     """
     env = os.environ.get("DRJIT_LIBLLVM_PATH")
-    if env and os.path.isfile(env) and (_llvm_major(env) or 0) >= min_major:
+    if env and os.path.isfile(env) and (llvm_major(env) or 0) >= min_major:
         return env
     found = []
     for pattern in LLVM_SEARCH_GLOBS:
         for path in glob.glob(pattern):
-            major = _llvm_major(path)
+            major = llvm_major(path)
             if major is not None and major >= min_major and os.path.isfile(path):
                 found.append((major, path))
     if not found:

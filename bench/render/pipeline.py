@@ -102,7 +102,7 @@ def _render_one(
     return renderer.render_exposure(poses, seed=seeds)
 
 
-def _to_preview(rgb: np.ndarray) -> np.ndarray:
+def to_preview(rgb: np.ndarray) -> np.ndarray:
     """uint8[H, W, 3] sRGB preview of linear radiance (clipped at 1)."""
     x = np.clip(rgb, 0.0, 1.0)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
@@ -214,7 +214,7 @@ def render_frames(
                 prev_dir.mkdir(parents=True, exist_ok=True)
                 with atomic_path(prev_dir / f"{i:06d}.png") as tmp:
                     # Pillow directly: imageio's PNG path was 5x slower for these small previews
-                    Image.fromarray(_to_preview(rgb)).save(tmp, format="PNG", compress_level=3)
+                    Image.fromarray(to_preview(rgb)).save(tmp, format="PNG", compress_level=3)
                 write_exr(
                     folders[r] / "frames" / cam.name / f"{i:06d}.exr",
                     rgb,

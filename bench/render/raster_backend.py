@@ -7,7 +7,7 @@ at 1), ``depth_m`` float32[H, W] camera z (m, inf where nothing is hit), ``part_
 uint32[H, W] from pyrender's segmentation pass (each part drawn in a flat colour
 encoding its id, the floor in colour 0 so that it occludes), 0 = background.
 Rasterisation samples each pixel at its centre (single-sample framebuffer, see
-`_import_pyrender`), like the Mitsuba backend's id/depth rays; the rgb preview is
+`import_pyrender`), like the Mitsuba backend's id/depth rays; the rgb preview is
 therefore not antialiased.
 
 The studio, approximated for a rasteriser (`_studio_lights`, `_checker_floor`):
@@ -54,7 +54,7 @@ if TYPE_CHECKING:
 DISPLAY_GAMMA = 2.2
 
 
-def _import_pyrender():
+def import_pyrender():
     """Import pyrender for headless EGL rendering.
 
     pyrender 0.1.45 still uses ``np.infty``, an alias that numpy 2 removed; restore the
@@ -187,7 +187,7 @@ class RasterRenderer:
         z_near_m: float = 0.05,
         z_far_m: float = 100.0,
     ):
-        pyrender = _import_pyrender()
+        pyrender = import_pyrender()
         import trimesh
 
         self._pr = pyrender

@@ -129,7 +129,7 @@ def _render_on_dask(client, clip, rig_spec, request, partial: Path, motion, rig,
         for c, cam in enumerate(rig)
         for f0 in range(0, frame_count(motion, cam), shard_frames)
     ]
-    homes = _shard_homes(sorted(client.scheduler_info()["workers"]), len(shards))
+    homes = shard_homes(sorted(client.scheduler_info()["workers"]), len(shards))
     # priority: in shard order (a worker runs its restricted tasks newest first otherwise, which
     # measured 10-20 % slower per frame on one worker)
     futures = [
@@ -156,7 +156,7 @@ def _render_on_dask(client, clip, rig_spec, request, partial: Path, motion, rig,
     return total
 
 
-def _shard_homes(workers: list[str], n_shards: int) -> list[list[str] | None]:
+def shard_homes(workers: list[str], n_shards: int) -> list[list[str] | None]:
     """A preferred worker per shard: the camera-major shard list cut into one contiguous run per
     worker, so a worker renders few cameras and builds few renderers (a renderer per camera and
     worker). Only a preference (``allow_other_workers``): Dask's work stealing still evens out
