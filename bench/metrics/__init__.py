@@ -1,11 +1,7 @@
-"""Metrics: position, skeleton, temporal (accel, jerk, pops), bands (drift; jitter and wobble as
-added motion, damping as removed motion; the error-band powers), contact (foot-slide) and
-ambiguity (wrong forks, reprojection, failures, coverage), in one registry. Failed frames
-hold the last answered pose and are scored like any other (`bench.metrics.base`).
+"""Metrics: position, skeleton, temporal, bands, contact and ambiguity families in one registry.
 
-``evaluate(gt, pred, context)`` is what the runner calls; ``REGISTRY`` holds every metric's
-declaration (name, unit, higher-is-better, needs, groups). Importing this package
-registers all metrics.
+``evaluate(gt, pred, context)`` is what the runner calls; ``REGISTRY`` holds every metric's declaration.
+Importing this package registers all metrics. Definitions: docs/metrics.md.
 """
 
 # Import order is registry (and report) order: position, temporal (and bands), contact, then skeleton/ambiguity.

@@ -1,9 +1,6 @@
 """Skeleton and ambiguity metrics: bone lengths, wrong forks, reprojection error, failures and coverage.
 
-The seed's point (section 4-5): a reconstruction can reproject perfectly and still put a
-limb on the wrong side of its joint along the camera ray (a wrong "fork"). So the fork rate
-is scored against the 3D truth and reprojection against the observations, side by side.
-A bone belongs to the group of its child joint.
+Definitions: docs/metrics.md#skeleton-and-ambiguity.
 """
 
 from __future__ import annotations

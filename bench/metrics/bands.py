@@ -1,40 +1,7 @@
 """Zero-phase band decomposition of a signal (an error, a truth, a prediction) into drift, wobble
-and jitter bands.
+and jitter bands, with band powers that add up to the signal's power.
 
-Bands (defaults in `MetricSettings`): drift below ``drift_cutoff_hz`` (1 Hz), wobble between
-it and ``jitter_cutoff_hz`` (6 Hz), jitter above. Two zero-phase Butterworth low-passes
-(``scipy.signal.sosfiltfilt``'s algorithm, order ``filter_order`` each way) at the two cut-offs give
-
-    low  = L1(e)             (drift band signal)
-    mid  = L6(e) - L1(e)     (wobble band signal)
-    high = e - L6(e)         (jitter band signal)
-
-so ``low + mid + high = e`` exactly. Band *power* is the band's share of the error power,
-``P_band = <e, band(e)>`` (sum over samples and axes): a zero-phase filter has a real,
-non-negative response G(f), so ``<e, L(e)> = ∫ G(f) |E(f)|² df`` weighs the power spectrum
-by the filters, and G_low + G_mid + G_high = 1 makes ``P_low + P_mid + P_high = ‖e‖²``
-for any signal. That is the identity drift² + wobble² + jitter² = MSE. (The squared norms
-of the band signals, ``‖band‖²``, would not add up: at a cut-off each side passes amplitude
-1/2, so a tone there would lose half its power.) Inside a band (G ≈ 1) the band power
-equals the power of the band-passed signal, i.e. band RMS is the RMS of the error in
-that band.
-
-Short runs: a run shorter than two periods of a cut-off (``MIN_PERIODS``), or than
-sosfiltfilt's edge padding,
-cannot resolve that cut-off; filtering it anyway lets edge transients dominate, and band
-powers go negative (a 17-frame random walk put -33 % of its power in drift and 129 % in
-wobble). Such a run's low-pass is its mean instead (an orthogonal projection, so powers
-stay non-negative; on random walks, white noise and tones of 1-2000 frames the most
-negative band share left is -0.8 %, inside the identity's 3 % tolerance): at 60 fps a run under 180 frames has
-drift = its mean error, the rest
-split at 6 Hz when it has at least 30 frames, otherwise all jitter above its mean. A
-cut-off at or above Nyquist leaves the bands above it empty.
-
-Every step is linear in the signal (the short-run mean too), so the bands of an error are
-the prediction's bands minus the truth's: ``band(pred - gt) = band(pred) - band(gt)`` run by
-run. `bench.metrics.temporal` uses that to split each band of a prediction into the part that
-follows the truth's band signal and the rest (added versus removed motion); `run_lowpasses`
-gives it the band signals of many runs and channels at once.
+Definitions, the power identity and the short-run rule: docs/metrics.md#frequency-bands.
 """
 
 from __future__ import annotations

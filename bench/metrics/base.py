@@ -1,41 +1,9 @@
 """The metric registry, the evaluation context and the shared per-evaluation workspace.
 
-A metric (TrackEval style) is a declaration plus a function:
-
-- ``name``, ``unit`` (ASCII: mm, mm/frame^2, m/s^2, m/s^3, mm/s, mm/frame, deg, px, %, 1/min;
-  `bench.results.display_unit` gives the printed form, m/s²), ``higher_is_better``,
-- ``needs``: the inputs beyond gt/pred it cannot do without (``fps``, ``contacts``,
-  ``cameras``, ``observations``),
-- ``groups``: the joint groups it reports (names from ``MetricContext.groups``),
-- ``compute(ws, joints) -> value`` or ``(value, detail)``: ``ws`` is the `Workspace` of one
-  evaluation (it caches what several metrics share, e.g. the band decomposition),
-  ``joints`` the int indices of one group.
-
-Inputs everywhere: ``gt[F, J, 3]`` and ``pred[F, J, 3]`` world positions in metres
-(Y up). pred NaN rows are the frames a method gave up on.
-
-Failed frames — one policy for every score. A frame is *answered* when every joint of the
-prediction is finite; any other frame (a NaN row, or a row with any non-finite coordinate)
-*failed*. A failed frame is never free: it is scored as an animation would show it, holding
-the last answered pose until the method answers again (frames before the first answer hold
-the first answered pose), and that held pose is scored like any other frame by every metric
-— MPJPE and its alignments, PCK, the temporal and band metrics, pops, foot-slide, forks,
-reprojection. Beside them ``mpjpe_answered`` keeps the raw MPJPE over the answered frames
-only, ``coverage`` reports the answered share (%) and ``failure_rate`` its complement. A
-prediction that answers no frame scores NaN on every metric but those two (coverage 0 %).
-
-What holds do to the temporal metrics (intended: it is what a viewer sees): a hold is a
-still pose, so while the truth moves away the error grows smoothly (drift, wobble; not a
-pop, the held joint does not move); the truth's band motion during the hold is missing
-(damping); when the method answers again the pose jumps to it, which is a pop when the jump
-is large and isolated, and high-band energy that does not follow the truth (jitter).
-
-A frame is *valid* (scored) when its ground truth is finite and the method answered at least
-one frame; frames without a finite truth are excluded (nothing to compare with) and split
-the clip into runs: temporal metrics use only windows of consecutive valid frames. The
-temporal families (`TEMPORAL_FAMILIES`) also leave out the truth's one-frame glitches and one
-frame either side (`bench.motion.glitches`; `Workspace.temporal`): there the truth is wrong,
-and a prediction that does not copy its glitch is right.
+A metric is a declaration (name, unit, direction, needs, groups) plus a function of a `Workspace`; one
+failed-frame policy holds for every score (the last answered pose is held and scored).
+Definitions: docs/metrics.md#the-registry-a-declaration-plus-a-function and
+docs/metrics.md#failed-frames-one-policy-for-every-score.
 """
 
 from __future__ import annotations

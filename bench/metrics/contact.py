@@ -1,29 +1,7 @@
-"""Foot-slide: how much the predicted feet move while the ground-truth feet are planted.
+"""Foot-slide: how much the predicted feet move while the ground-truth feet are planted
+(``foot_slide``, ``foot_slide_abs``, ``foot_slide_per_frame``).
 
-Contact labels come from the ground truth (``MetricContext.contacts``, bool[F, K] per foot
-joint — by default ankles and toes — from height and speed thresholds in m and m/s).
-Horizontal = the world x and z axes (Y is up). Each foot joint is scored on its own
-contact frames. Reported over the foot joints (group "all").
-
-- ``foot_slide`` (mm/s): horizontal speed of the predicted foot joint *relative to the
-  ground-truth foot* on its contact frames, i.e. how fast the prediction slides away from
-  where the planted foot really is. Relative, because ground-truth feet under
-  threshold-based contact labels still roll and creep (about 0.1 m/s on CMU walking): an
-  absolute speed would give a perfect method that much "slide", and a slide along the
-  walking direction would partly cancel the foot's own motion. Both trajectories'
-  difference is low-passed first (zero-phase, ``foot_slide_cutoff_hz``, default 2 Hz) within
-  each valid run, so a foot that trembles in place is counted by the jitter metrics and a
-  foot that *slides* is counted here; speed by central differences.
-- ``foot_slide_abs`` (mm/s): the absolute horizontal speed of the predicted foot on contact
-  frames (same low-pass), the form used where there is no ground truth; a perfect method
-  scores the ground truth's own value.
-- Both are taken after removing the feet's delay (`bench.metrics.temporal.lag_frames` of the foot
-  joints): the prediction is compared with the truth delayed by it, on the contact frames delayed
-  by it (whole frames). A late foot plants late, and does not slide (a prediction one frame behind
-  the 30 fps spinkick scored foot_slide 368 mm/s).
-- ``foot_slide_per_frame`` (mm/frame): the literature's form, the mean horizontal
-  displacement ‖x_h[t+1] - x_h[t]‖ of the raw prediction between consecutive frames that
-  are both contact frames (it depends on the frame rate and includes jitter).
+Definitions: docs/metrics.md#foot-slide.
 """
 
 from __future__ import annotations

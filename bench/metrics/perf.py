@@ -1,9 +1,6 @@
 """Throughput of the whole metric suite, in joint-frames per second (feeds ``mocapbench perf``).
 
-The workload: F frames of the canonical 18 joints (a DeepMimic walk cycle repeated, moving
-forward), a prediction with noise, a 3 Hz wobble and 1 % failed frames (scored holding the last
-answered pose), ground-truth foot contacts, and two pinhole cameras with observations, so every
-registered metric runs.
+The workload: docs/metrics.md#throughput.
 """
 
 from __future__ import annotations

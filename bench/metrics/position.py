@@ -1,12 +1,6 @@
 """Position metrics: MPJPE (world and root-aligned), PA-MPJPE, N-MPJPE, PCK3D and its AUC.
 
-All on the scored frames: failed frames hold the last answered pose and count like any other
-(`bench.metrics.base` states the policy); ``mpjpe_answered`` alone leaves them out. Per-(frame,
-joint) errors are averaged over the frames and the group's joints. Alignments (root,
-Procrustes, scale) are solved per frame on *all* joints, then the group's joints are scored,
-so a group's number does not depend on which group it is reported for. Root = mid-point of
-the two hips (the canonical pelvis) in both gt and pred, so a method's own pelvis definition
-does not matter.
+Definitions: docs/metrics.md#position-metrics.
 """
 
 from __future__ import annotations

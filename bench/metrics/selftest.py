@@ -1,37 +1,6 @@
 """Proof by injection: each artefact of the seed (section 2.1) moves its own metric.
 
-A real clip's ground truth, shipped with the package — the DeepMimic ``spin`` (4.4 s, the
-longest embedded clip; bench.motion.catalog.find_clip), re-sampled to 120 fps — is
-corrupted one artefact at a time:
-
-==========  ==============================================================  ===============
-artefact    injection (`Injection` defaults)                                 own metric
-==========  ==============================================================  ===============
-pop         right wrist displaced for one frame (mid-clip) by twice the      pops_per_min
-            smallest error jump that pops (2 x 3 cm)
-jitter      white noise, 2.5 mm standard deviation per axis, every joint     jitter_rms
-wobble      3 Hz sinusoid of 90 mm amplitude (sideways, x) on both knees,    wobble_rms
-            faded in and out over 0.25 s
-foot_slide  left ankle and toe slide 0.3 m/s along x for the central 0.2 s   foot_slide
-            of each ground-truth contact, easing back in between
-offset      constant 100 mm along x, every joint                             drift_rms
-lowpass     the truth low-passed at 3 Hz (2nd-order Butterworth, zero        damping
-            phase: scipy filtfilt), the seed's over-filtering
-==========  ==============================================================  ===============
-
-Response = metric(corrupted) - metric(ground truth itself), group "all". The normalised
-matrix divides each own-metric column by its own artefact's response, so a row reads
-"how much this artefact moves that metric, in units of the artefact the metric is for".
-Asserted: every off-diagonal entry of the normalised matrix is at most 1 / DOMINANCE
-(each artefact moves its own metric at least DOMINANCE = 5 times more than any other
-artefact moves it: one threshold, on every clip) — except where the seed says one artefact
-causes another (`CAUSES`: over-filtering causes foot-slide, "the all-too-well-known foot-slide
-problem"; a 3 Hz low-pass moves foot_slide by about half the slide artefact on the spin, 0.87
-of it on CMU walking), which is reported and required to show instead; the offset leaves every temporal metric,
-root-aligned and Procrustes error at zero, the low-pass leaves pops at zero (a smooth motion
-never pops, however far it lags), and the largest pop is reported at the popped frame and
-joint. A clip must span two periods of the drift cut-off (2 s at 1 Hz): a shorter one has
-no resolved drift band, so band metrics cannot be told apart on it (ValueError).
+The injections, the dominance rule and its one documented exception: docs/metrics.md#self-test-proof-by-injection.
 """
 
 from __future__ import annotations

@@ -1,82 +1,8 @@
-"""Temporal metrics: acceleration error, jerk, the artefact bands (drift; wobble and jitter as
+"""Temporal metrics: acceleration error, jerk, lag, the artefact bands (drift; wobble and jitter as
 *added* motion, damping as *removed* motion) and pops.
 
-Failed frames hold the last answered pose (`bench.metrics.base`); frames without a finite truth
-split the clip into valid runs. Only windows of consecutive valid frames are used: a finite
-difference spanning such a gap is dropped, and the band filters run on each run separately.
-Error signal e[t, j] = pred[t, j] - gt[t, j] (m).
-
-Bands (`bench.metrics.bands`, zero-phase Butterworth): for a signal x, per run, ``low`` (drift
-band, below ``drift_cutoff_hz`` = 1 Hz), ``mid`` (wobble band, 1-6 Hz) and ``high`` (jitter
-band, above ``jitter_cutoff_hz`` = 6 Hz), with low + mid + high = x. The filters are linear,
-so the error's band signal is the prediction's minus the truth's: e_b = pred_b - gt_b.
-
-Error-band powers (m², per joint-frame): drift_rms² + wobble_error_rms² + jitter_error_rms² =
-error_rms², exactly (``P_b = <e, e_b>``; `bench.metrics.bands` shows why), asserted on every
-evaluation. These say *where* the error is, not whether motion was added or lost.
-
-Added versus removed, per band b (wobble, jitter), per joint and valid run:
-
-    pred_b = q_b + r_b,    q_b = Σ_k α_k (ĝ_b[t - kΔ] + ĝ_b[t + kΔ])    (k = 0 … K, one term for k = 0)
-
-q_b, the part that *follows the truth*, is the truth's band signal gt_b passed through the
-zero-phase kernel α_k that fits pred_b best (least squares over the run's frames and all
-three axes); ĝ_b is gt_b extended past the run's ends by odd reflection (as the band filters
-and ``filtfilt`` extend a signal), and r_b, orthogonal to every term, is the rest. With K = 0
-this is the single gain pred_b = α·gt_b + r_b; K = ``follow_taps`` (4) taps a side, Δ one frame
-in the jitter band and 1/16 s in the wobble band (``follow_wobble_tap_hz``), let q_b take the
-truth's band motion through any smooth zero-phase filter — a low-pass whose gain falls across
-the band, not only a uniform gain — so that over-filtering reads as motion removed, not as
-motion added: with a single α, a 10 Hz low-pass of the 30 fps kick put 64 % of the jitter of
-5 mm white noise into r_b, with the kernel 1.4 %. One kernel for all three axes (shared, not
-per axis): a filter, or a method's smoothing, acts on every axis alike, a shared kernel
-keeps the split independent of how the world axes are turned (per-axis gains would change
-under a rotation of the frame), and three times the data per coefficient absorbs three
-times less of an added noise into q_b. A run too short for the kernel (under 4 K Δ frames)
-uses fewer taps, down to the single α.
-
-Then ``‖q_b‖`` against ``‖gt_b‖`` (norms over the run's frames and axes, m):
-
-    added_b²   = ‖r_b‖² + (‖q_b‖ - ‖gt_b‖)₊²     motion the truth does not explain, and any
-                                               amplification of the truth's own band motion
-    removed_b² = (‖gt_b‖ - ‖q_b‖)₊²             band amplitude the prediction lost
-    reshaped_b² = ‖q_b - gt_b‖² - (‖q_b‖ - ‖gt_b‖)²   the truth's motion at its own amplitude, changed
-                                               in shape (a spectral tilt at equal energy)
-
-and ``‖e_b‖² = added_b² + removed_b² + reshaped_b²`` exactly (r_b ⟂ q_b - gt_b: q_b is an
-orthogonal projection; the reverse triangle inequality makes reshaped_b² >= 0), tested against
-an explicit least squares. ‖e_b‖² is the energy of the band-passed error (it equals the band
-power P_b inside a band, not at its edges).
-
-- ``jitter_rms``, ``wobble_rms`` (mm): RMS of the added part per joint-frame, sqrt(Σ added_b² /
-  (frames x joints)) over the group's joints and the valid runs, b = jitter / wobble band.
-- ``damping`` (%), the seed's over-filtering ("a damped look that lacks the crispness"):
-  100 x sqrt(Σ removed² / Σ ‖gt_b‖²) in the jitter band, the RMS share of the truth's
-  high-band motion the prediction lost (a prediction keeping a uniform share G of it scores
-  100 (1 - G)); ``damping_mid`` (%) the same in the wobble band. 0 when the truth has no
-  motion in the band (below 1 µm RMS): nothing to lose.
-- White noise adds and removes nothing of the truth: r_b takes it (jitter, wobble). A finite
-  run's noise correlates with the truth by chance, which moves ‖q_b‖ by about one noise
-  standard deviation along the truth's direction either way: uncorrected, 5 mm noise scored
-  damping 2.1-7.7 % on average over 20 draws (up to 14.6 %) on the kick, walk and spin at 30 and
-  120 fps. damping subtracts that
-  chance loss, chance² = ‖r_b‖² / (3 m ρ_b - K - 1) per joint and run (the residual's power per
-  degree of freedom of the band; ρ_b the band filter's mean power response), from removed²
-  before the square root (clipped at 0): 5 mm noise then scores 0 %, a 6 Hz low-pass still 64-81 %.
-- "Follows" means in phase: the kernel is zero-phase, so a prediction *late* by τ would keep
-  only cos(2π f τ) of each band frequency in phase with the truth (a method one frame behind the
-  30 fps kick scored damping 48 % and wobble 53 mm). Late crispness is the truth's crispness,
-  late: the split therefore compares the prediction with the truth delayed by the group's lag
-  (`lag_ms`; the truth delayed, run by run, by `delay_runs`), so a pure delay scores lag and
-  nothing else.
-- Bands need time: a band metric needs a valid run of two periods of its band's lowest edge and
-  more frames than the filter's edge padding (`band_min_frames`: wobble, drift and damping_mid
-  2 s; jitter, damping and jitter_error 1/3 s and 22 frames); it is summed over the runs that
-  long, and NaN, with the reason in its detail, when there is none (a 24-frame window cannot tell a
-  slow ramp from wobble).
-- The temporal view (`Workspace.temporal`) leaves the truth's one-frame glitches out: the bands
-  are filtered over the whole truth (its glitches repaired) and the prediction, and the frames
-  left out are dropped from the sums (`follow_split`'s weight), so leaving them out cuts no run.
+Definitions and identities: docs/metrics.md#temporal-metrics and
+docs/metrics.md#added-and-removed-motion-jitter-wobble-damping.
 """
 
 from __future__ import annotations
