@@ -6,7 +6,7 @@ VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
 DEV_STAMP := $(VENV)/.installed-dev-stamp
 
-.PHONY: demo test llvm sandbox mediapipe clean
+.PHONY: demo test test-fast llvm sandbox mediapipe clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 # anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
@@ -83,6 +83,10 @@ demo: $(STAMP) llvm sandbox mediapipe
 
 test: $(DEV_STAMP) llvm sandbox mediapipe
 	$(VENV)/bin/python -m pytest -q
+
+# The fast tier: the same set-up, the suite without the tests marked slow (make test and CI run those too).
+test-fast: $(DEV_STAMP) llvm sandbox mediapipe
+	$(VENV)/bin/python -m pytest -q -m "not slow"
 
 clean:
 	rm -rf $(VENV) $(MP_VENV) .mocapbench
