@@ -1,11 +1,95 @@
-"""Shared fixtures: real clips from the embedded DeepMimic set and, when present, CMU BVH files."""
+"""Shared fixtures: real clips from the embedded DeepMimic set and, when present, CMU BVH files; a builder
+of small valid presets (`make_preset`)."""
 
+import json
+import re
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 CMU_DIR = REPO.parent / "shared" / "mocap" / "cmu"
+
+# The smallest preset the suite runs: one clip, 0.4 s of it, one camera, 64x48 px, one method, one replicate.
+# A `render` table, when a test adds one, takes scenes/studio.toml's quick settings (4 spp) by default.
+TINY_PRESET = {
+    "description": "test: one short clip, one camera, tiny images",
+    "clips": ["walk"],
+    "rigs": ["mono-front"],
+    "clip_windows": {"walk": [0.0, 0.4]},
+    "camera": {"width_px": 64, "height_px": 48},
+    "observer": {"box_px": 1.0},
+    "methods": {"monocular": ["taylor"], "multiview": []},
+    "run": {"replicates": 1},
+}
+
+
+def _toml_key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float | str):
+        return json.dumps(value)  # a JSON number or ASCII string is the same TOML value
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"no TOML form for {value!r}")
+
+
+def _toml_table(header: str, table: dict) -> list[str]:
+    """`table` as `[header]` with its scalar keys first and its sub-tables as `[header.key]`."""
+    subtables = {k: v for k, v in table.items() if isinstance(v, dict)}
+    lines = [f"[{header}]"] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items() if k not in subtables]
+    for key, sub in subtables.items():
+        lines += _toml_table(f"{header}.{_toml_key(key)}", sub)
+    return lines
+
+
+def preset_toml(**overrides) -> str:
+    """TINY_PRESET with `overrides` as TOML text. A dict merges into the table of its name (a key set to
+    None is removed); None removes a top-level key; a list of dicts is an array of tables (`render=[...]`
+    writes `[[render]]` tables); any other value replaces the key."""
+    doc = {k: dict(v) if isinstance(v, dict) else v for k, v in TINY_PRESET.items()}
+    for key, value in overrides.items():
+        if value is None:
+            doc.pop(key, None)
+        elif isinstance(value, dict) and isinstance(doc.get(key), dict):
+            doc[key].update(value)
+            doc[key] = {k: v for k, v in doc[key].items() if v is not None}
+        else:
+            doc[key] = value
+    scalars = {k: v for k, v in doc.items() if not isinstance(v, dict) and not _is_table_array(v)}
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in scalars.items()]
+    for key, value in doc.items():
+        if isinstance(value, dict):
+            lines += _toml_table(key, value)
+        elif _is_table_array(value):
+            for table in value:
+                lines.append(f"[[{key}]]")
+                lines += _toml_table(key, table)[1:]
+    return "\n".join(lines) + "\n"
+
+
+def _is_table_array(value) -> bool:
+    return isinstance(value, list | tuple) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
+def write_preset(tmp_path: Path, name: str = "p.toml", **overrides) -> Path:
+    """Write `preset_toml(**overrides)` to tmp_path / name and return its path."""
+    path = Path(tmp_path) / name
+    path.write_text(preset_toml(**overrides))
+    return path
+
+
+@pytest.fixture(scope="session")
+def make_preset():
+    """`make_preset(tmp_path, name="p.toml", **overrides)`: a small valid preset file (see `preset_toml`).
+    Session-scoped, so module-scoped fixtures can use it too."""
+    return write_preset
 
 
 @pytest.fixture

@@ -265,33 +265,11 @@ def test_atomic_writes_leave_nothing_when_they_fail(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-RACE_PRESET = """
-description = "two runs on one cold cache"
-clips = ["walk"]
-rigs = ["mono-front"]
-[clip_windows]
-walk = [0.0, 0.4]
-[camera]
-width_px = 64
-height_px = 48
-[observer]
-box_px = 1.0
-[methods]
-monocular = ["taylor"]
-multiview = []
-[run]
-replicates = 1
-[render]
-rigs = ["mono-front"]
-"""
-
-
 @pytest.mark.slow
-def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times(tmp_path):
+def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times(tmp_path, make_preset):
     """`mocapbench run` twice at once on a cold cache (rendered and oracle datasets, observations,
     the marker detector), five rounds: both exit 0 with byte-identical results tables."""
-    preset = tmp_path / "race.toml"
-    preset.write_text(RACE_PRESET)
+    preset = make_preset(tmp_path, "race.toml", description="two runs, one cold cache", render={"rigs": ["mono-front"]})
     env = dict(os.environ, PYTHONPATH=TESTS)
     for k in range(5):
         cache = tmp_path / f"cache{k}"

@@ -362,3 +362,32 @@ def test_broken_pipe_exits_quietly():
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("rigs (") and proc.stdout.count("\n") == 1
     assert proc.stderr == "", proc.stderr
+
+
+# ---- the tests' preset builder (tests/conftest.py) ----------------------------------------------
+
+
+def test_make_preset_writes_a_valid_tiny_preset_with_overrides(tmp_path, make_preset):
+    from bench.config import load_preset
+
+    tiny = load_preset(make_preset(tmp_path))
+    assert (tiny.clips, tiny.rigs, tiny.clip_windows) == (("walk",), ("mono-front",), {"walk": (0.0, 0.4)})
+    assert (tiny.camera.width_px, tiny.camera.height_px, tiny.seeds, tiny.renders) == (64, 48, (0,), ())
+    path = make_preset(
+        tmp_path,
+        "q.toml",
+        rigs=["stereo"],
+        description=None,
+        run={"replicates": 2},
+        observer={"noise_px": [0.0, 1.0]},
+        methods={"multiview": None},
+        render=[{"rigs": ["stereo"], "overrides": {"subframes": 1}}, {"rigs": ["stereo"], "preset": "quick-human"}],
+    )
+    assert path == tmp_path / "q.toml"
+    preset = load_preset(path)
+    assert preset.rigs == ("stereo",) and preset.seeds == (0, 1) and preset.camera.width_px == 64  # merged, kept
+    assert tiny.description and preset.description == ""  # removed: the default
+    assert preset.observer.noise_px == (0.0, 1.0) and preset.methods.monocular == ("taylor",)
+    assert preset.methods.multiview == ()
+    assert [r.preset for r in preset.renders] == ["quick", "quick-human"] and not preset.single_render
+    assert preset.renders[0].overrides.subframes == 1

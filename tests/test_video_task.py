@@ -18,28 +18,6 @@ from bench.runner import expand_preset, run
 from bench.sealed import read_task, write_task
 from bench.task_frames import TaskFrames
 
-PRESET = """
-description = "test: video methods on a tiny rendered stereo cell"
-clips = ["walk"]
-rigs = ["stereo"]
-[clip_windows]
-walk = [0.0, 0.2]
-[camera]                # at 64x48 three markers are never seen by both cameras: dlt gives up every frame
-width_px = 160
-height_px = 120
-[observer]
-box_px = 1.0
-[methods]
-monocular = []
-multiview = ["dlt", "methods_for_tests:VideoDLT", "methods_for_tests:VideoCheat"]
-[run]
-replicates = 1
-time_limit_s = 60.0
-[render]
-rigs = ["stereo"]
-preset = "quick"
-"""
-
 
 def _synthetic_frames(tmp_path, task):
     """Full renderer-style EXRs (RGB, Z, id, K in the header) for every camera-frame of `task`."""
@@ -123,10 +101,19 @@ def test_frames_must_be_the_observations_cameras(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def video_run(tmp_path_factory):
+def video_run(tmp_path_factory, make_preset):
     tmp = tmp_path_factory.mktemp("video")
-    preset = tmp / "video.toml"
-    preset.write_text(PRESET)
+    preset = make_preset(
+        tmp,
+        "video.toml",
+        description="test: video methods on a tiny rendered stereo cell",
+        rigs=["stereo"],
+        clip_windows={"walk": [0.0, 0.2]},
+        camera={"width_px": 160, "height_px": 120},  # at 64x48 three markers are never seen by both cameras
+        methods={"monocular": [], "multiview": ["dlt", "methods_for_tests:VideoDLT", "methods_for_tests:VideoCheat"]},
+        run={"time_limit_s": 60.0},
+        render={"rigs": ["stereo"], "preset": "quick"},
+    )
     df, info = run(expand_preset(str(preset)), tmp / "out", tmp / "cache")
     return tmp, preset, df, info
 
