@@ -74,6 +74,7 @@ def test_boundary_sampling_converges():
         np.testing.assert_allclose(coarse.theta_z_deg, fine.theta_z_deg, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_theta_bounds_a_monte_carlo_sample_of_the_feasible_set():
     a, b = link_at_orientation(0.25, 1.5, 20.0)
     f, d = 800.0, 1.0

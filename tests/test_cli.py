@@ -63,6 +63,7 @@ def test_stage_modules_keep_no_cli():
         importlib.import_module("bench.observe.cli")
 
 
+@pytest.mark.slow
 def test_only_the_commands_module_is_imported():
     code = (
         "import sys\nfrom bench.cli import main\nassert main(['clips']) == 0\n"
@@ -76,6 +77,7 @@ def test_only_the_commands_module_is_imported():
     assert "LOADED []" in proc.stdout, proc.stdout
 
 
+@pytest.mark.slow
 def test_python_dash_m_runs_the_cli():
     proc = subprocess.run(
         [sys.executable, "-m", "bench.cli", "--version"], capture_output=True, text=True, cwd=ROOT, timeout=60
@@ -347,6 +349,7 @@ def test_broken_pipe_in_process(monkeypatch, capsys):
     assert capsys.readouterr().err == ""
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not MOCAPBENCH.exists(), reason="the mocapbench script is not installed in this environment")
 def test_broken_pipe_exits_quietly():
     # unbuffered: every line is its own write, so the pipe closes while the command still prints

@@ -2,6 +2,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from bench.cli import main
 from bench.motion.bvh import read_bvh
@@ -34,6 +35,7 @@ def test_export_writes_a_readable_bvh(tmp_path, capsys):
     assert "JOINT head_top" not in out.read_text() and out.read_text().count("End Site") == 5
 
 
+@pytest.mark.slow
 def test_bad_input_prints_one_line_and_exits_2(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()

@@ -329,6 +329,7 @@ def test_run_add_method_reaches_the_matrix(preset, tmp_path, monkeypatch):
     assert seen["config"].multiview == ("dlt", "taylor", "lowpass(dlt, 6)")
 
 
+@pytest.mark.slow
 def test_gate_against_the_plain_preset_names_the_added_method(tmp_path, capsys):
     from bench.runner import run
 

@@ -106,6 +106,7 @@ def stereo_render(tmp_path_factory):
     return ds
 
 
+@pytest.mark.slow
 def test_rendered_detection_quality_and_dlt(stereo_render):
     from bench.plugins import get_method, make_task
 

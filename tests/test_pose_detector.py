@@ -125,6 +125,7 @@ def test_srgb_matches_the_render_previews():
 # ---- MediaPipe on the skinned human ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("size,limb_bound_px", SIZES, ids=["160x120", "640x480"])
 def test_detects_the_skinned_human(mediapipe_python, tmp_path, size, limb_bound_px):
     frames = render_human_dataset(tmp_path / "human", *size)

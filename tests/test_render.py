@@ -34,6 +34,7 @@ def rendered(tmp_path_factory):
     return cache, dataset, timing
 
 
+@pytest.mark.slow
 def test_every_camera_frame_is_an_exr_with_its_metadata(rendered):
     _, ds, timing = rendered
     manifest = json.loads((ds.path / "manifest.json").read_text())
@@ -54,6 +55,7 @@ def test_every_camera_frame_is_an_exr_with_its_metadata(rendered):
     assert manifest["render"]["spp"] == 4 and manifest["versions"]["variant"] in ("llvm_ad_rgb", "scalar_rgb")
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes(rendered, tmp_path):
     cache, ds, _ = rendered
     again, _ = render(tmp_path)
@@ -62,6 +64,7 @@ def test_same_seed_same_bytes(rendered, tmp_path):
     assert a == b
 
 
+@pytest.mark.slow
 def test_replicates_rendered_together_are_the_bytes_of_each_rendered_alone(rendered, tmp_path):
     """The replicate batch shares each sub-frame's pose update, never the seed's samples."""
     from dataclasses import replace
@@ -81,6 +84,7 @@ def test_replicates_rendered_together_are_the_bytes_of_each_rendered_alone(rende
     assert windowed.num_frames < alone0.num_frames and windowed.path != alone0.path
 
 
+@pytest.mark.slow
 def test_a_second_call_uses_the_cache(rendered):
     cache, ds, _ = rendered
     again, timing = render(cache)

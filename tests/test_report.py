@@ -35,6 +35,7 @@ def report(tmp_path_factory):
     return tmp, df, paths
 
 
+@pytest.mark.slow
 def test_markdown_has_a_ranked_table_per_track_with_units(report):
     tmp, df, (md_path, html_path) = report
     md = md_path.read_text()
@@ -62,6 +63,7 @@ def test_markdown_has_a_ranked_table_per_track_with_units(report):
         assert (tmp / "reports" / "figures" / f"{fig}.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_worst_moments_name_clip_time_and_joint(report):
     _, df, _ = report
     moments = worst_moments(df, top=3)
@@ -70,6 +72,7 @@ def test_worst_moments_name_clip_time_and_joint(report):
     assert 0 <= moments[0]["time_s"] <= 1.3
 
 
+@pytest.mark.slow
 def test_html_is_self_contained(report):
     html = report[2][1].read_text()
     assert html.count("data:image/png;base64,") == 4  # trajectories, spectrum, artefacts, monocular pairwise

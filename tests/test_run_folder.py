@@ -110,6 +110,7 @@ def test_an_old_run_folder_with_cwd_relative_or_stale_absolute_paths_still_reads
         assert Path(job.predictions_path).exists()
 
 
+@pytest.mark.slow
 def test_the_report_and_the_gate_never_import_the_runner(tiny_run, tmp_path):
     code = (
         f"import sys; from bench.report import build_report; from bench.gate import baseline_from_run, compare; "

@@ -66,6 +66,7 @@ def test_matrix_runs_methods_where_they_fit(small_run):
     assert set(info["wall_s"]) == {"dataset_s", "observe_s", "methods_s", "total_s"}
 
 
+@pytest.mark.slow
 def test_same_seed_gives_byte_identical_tables_and_the_cache_is_reused(small_run, tmp_path):
     tmp, config, df, info = small_run
     before = sorted(p.name for p in (tmp / "cache" / "datasets").iterdir())
@@ -77,12 +78,14 @@ def test_same_seed_gives_byte_identical_tables_and_the_cache_is_reused(small_run
     assert info2["wall_s"]["dataset_s"] < info["wall_s"]["dataset_s"]
 
 
+@pytest.mark.slow
 def test_process_pool_gives_the_same_table(small_run, tmp_path):
     tmp, config, _, _ = small_run
     run(config, tmp_path / "pool", tmp / "cache", jobs=2)
     assert (tmp_path / "pool" / "results.csv").read_bytes() == (tmp / "out" / "results.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_broken_methods_cost_only_their_own_rows(small_run, tmp_path):
     tmp, _, good, _ = small_run
     broken = [
@@ -105,6 +108,7 @@ def test_broken_methods_cost_only_their_own_rows(small_run, tmp_path):
     assert info["failures"] == len(failed)
 
 
+@pytest.mark.slow
 def test_failed_runs_show_in_the_summary(tmp_path, small_run):
     tmp = small_run[0]
     config = expand_preset(str(write_preset(tmp_path, ["methods_for_tests:Raises", "methods_for_tests:Hold"])))
@@ -114,6 +118,7 @@ def test_failed_runs_show_in_the_summary(tmp_path, small_run):
     assert fail["methods_for_tests:Raises"] == 100.0 and fail["methods_for_tests:Hold"] == 0.0
 
 
+@pytest.mark.slow
 def test_a_method_that_gives_up_after_frame_zero_ranks_last(tmp_path, small_run):
     """Failed frames are never free: held at the last answered pose, they are scored; and a method
     below the coverage threshold ranks after every method above it (taylor's extrapolation is worse
@@ -148,6 +153,7 @@ def test_bad_presets_are_user_errors(tmp_path):
         expand_preset(str(tmp_path / "b.toml"))
 
 
+@pytest.mark.slow
 def test_gate_passes_on_a_rerun_and_fails_when_a_shipped_method_gets_worse(small_run, tmp_path, monkeypatch):
     tmp, config, _, _ = small_run
     baseline = baseline_from_run(tmp / "out")
@@ -211,6 +217,7 @@ def test_gate_cli_exit_codes_and_update(small_run, tmp_path, capsys):
     assert main(["gate", str(tmp / "out"), "--baseline", str(tmp_path / "none.json")]) == 2
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_no_half_written_file(tmp_path):
     import os
     import signal

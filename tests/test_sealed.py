@@ -76,6 +76,7 @@ def misbehaving_run(tmp_path_factory):
     return tmp, df, info
 
 
+@pytest.mark.slow
 def test_exit_and_a_cancelled_timer_become_failure_rows_and_the_run_goes_on(misbehaving_run):
     _, df, _ = misbehaving_run
     failed = df[df.status == "failed"]
@@ -86,6 +87,7 @@ def test_exit_and_a_cancelled_timer_become_failure_rows_and_the_run_goes_on(misb
     assert (df[df.method == "seed-constraint-p0"].status == "ok").all()
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbehaving_run):
     tmp, df, info = misbehaving_run
@@ -119,6 +121,7 @@ def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbeh
         )
 
 
+@pytest.mark.slow
 def test_check_plugin_runs_the_method_sealed_under_the_same_limits(capsys):
     from bench.cli import main
 
@@ -130,6 +133,7 @@ def test_check_plugin_runs_the_method_sealed_under_the_same_limits(capsys):
     assert main(["check-plugin", "dlt"]) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["dlt", "seed-constraint-p0", "taylor"])
 def test_export_tasks_then_score_gives_the_run_table(tmp_path, method):
     """Blind submission: tasks without truth out, predictions in, the same table as `run`."""

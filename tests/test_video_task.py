@@ -118,6 +118,7 @@ def video_run(tmp_path_factory, make_preset):
     return tmp, preset, df, info
 
 
+@pytest.mark.slow
 def test_a_video_method_runs_on_the_rendered_cell_only_and_matches_dlt_on_the_detector(video_run):
     _, _, df, info = video_run
     video = df[df.method == "methods_for_tests:VideoDLT"]
@@ -135,6 +136,7 @@ def test_a_video_method_runs_on_the_rendered_cell_only_and_matches_dlt_on_the_de
     assert np.isfinite(own) and abs(own - dlt) < 1.0, (own, dlt)  # mm: the same blobs, the same triangulation
 
 
+@pytest.mark.slow
 def test_a_video_cheat_sees_only_rgb_frames_and_no_truth(video_run):
     _, _, df, _ = video_run
     cheat = df[df.method == "methods_for_tests:VideoCheat"]
@@ -148,6 +150,7 @@ def test_a_video_cheat_sees_only_rgb_frames_and_no_truth(video_run):
     assert seen["frame_files"] == 2 * 6 and "frames.json" in seen["files"]  # stereo x 6 frames (0.2 s at 30 fps)
 
 
+@pytest.mark.slow
 def test_export_tasks_carry_the_rendered_cells_frames_and_solve_tasks_runs_the_video_method(video_run, tmp_path):
     from bench.blind import export_tasks, score, solve_tasks
 
