@@ -18,28 +18,6 @@ from bench.runner import expand_preset, run
 from bench.task_frames import TaskFrames
 from bench.taskformat import read_task, write_task
 
-PRESET = """
-description = "test: video methods on a tiny rendered stereo cell"
-clips = ["walk"]
-rigs = ["stereo"]
-[clip_windows]
-walk = [0.0, 0.2]
-[camera]                # at 64x48 three markers are never seen by both cameras: dlt gives up every frame
-width_px = 160
-height_px = 120
-[observer]
-box_px = 1.0
-[methods]
-monocular = []
-multiview = ["dlt", "methods_for_tests:VideoDLT", "methods_for_tests:VideoCheat"]
-[run]
-replicates = 1
-time_limit_s = 60.0
-[render]
-rigs = ["stereo"]
-preset = "quick"
-"""
-
 
 def _synthetic_frames(tmp_path, task):
     """Full renderer-style EXRs (RGB, Z, id, K in the header) for every camera-frame of `task`."""
@@ -123,14 +101,24 @@ def test_frames_must_be_the_observations_cameras(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def video_run(tmp_path_factory):
+def video_run(tmp_path_factory, make_preset):
     tmp = tmp_path_factory.mktemp("video")
-    preset = tmp / "video.toml"
-    preset.write_text(PRESET)
+    preset = make_preset(
+        tmp,
+        "video.toml",
+        description="test: video methods on a tiny rendered stereo cell",
+        rigs=["stereo"],
+        clip_windows={"walk": [0.0, 0.2]},
+        camera={"width_px": 160, "height_px": 120},  # at 64x48 three markers are never seen by both cameras
+        methods={"monocular": [], "multiview": ["dlt", "methods_for_tests:VideoDLT", "methods_for_tests:VideoCheat"]},
+        run={"time_limit_s": 60.0},
+        render={"rigs": ["stereo"], "preset": "quick"},
+    )
     df, info = run(expand_preset(str(preset)), tmp / "out", tmp / "cache")
     return tmp, preset, df, info
 
 
+@pytest.mark.slow
 def test_a_video_method_runs_on_the_rendered_cell_only_and_matches_dlt_on_the_detector(video_run):
     _, _, df, info = video_run
     video = df[df.method == "methods_for_tests:VideoDLT"]
@@ -148,6 +136,7 @@ def test_a_video_method_runs_on_the_rendered_cell_only_and_matches_dlt_on_the_de
     assert np.isfinite(own) and abs(own - dlt) < 1.0, (own, dlt)  # mm: the same blobs, the same triangulation
 
 
+@pytest.mark.slow
 def test_a_video_cheat_sees_only_rgb_frames_and_no_truth(video_run):
     _, _, df, _ = video_run
     cheat = df[df.method == "methods_for_tests:VideoCheat"]
@@ -161,6 +150,7 @@ def test_a_video_cheat_sees_only_rgb_frames_and_no_truth(video_run):
     assert seen["frame_files"] == 2 * 6 and "frames.json" in seen["files"]  # stereo x 6 frames (0.2 s at 30 fps)
 
 
+@pytest.mark.slow
 def test_export_tasks_carry_the_rendered_cells_frames_and_solve_tasks_runs_the_video_method(video_run, tmp_path):
     from bench.blind import export_tasks, score, solve_tasks
 
