@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -313,3 +314,106 @@ def limit_child(tree: TreeLimits, memory_bytes: int | None, uid: int | None, npr
         os.setgroups([])
         os.setgid(uid)
         os.setuid(uid)
+
+
+# --------------------------------------------------------------------------- ending a task, inside the sandbox
+# (run by the sealed worker's zygote and courier after each task: `bench.sealed`)
+
+
+def own_children() -> list[int]:
+    """The pids of this process's children (``/proc/self/task/*/children``, else a scan of /proc)."""
+    tasks = list(Path("/proc/self/task").glob("*/children"))
+    if tasks:
+        return [int(pid) for t in tasks for pid in t.read_text().split()]
+    me, out = os.getpid(), []
+    for stat_file in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat_file.read_text().rsplit(")", 1)[1].split()[1]) == me:
+                out.append(int(stat_file.parent.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
+def end_the_tree(child: int, own_pid_namespace: bool) -> None:
+    """Kill the task's child and everything it started, and reap them all (so their CPU time counts)."""
+    try:
+        os.kill(child, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    if own_pid_namespace:
+        try:
+            os.kill(-1, signal.SIGKILL)  # every process here but init and the zygote (it is sandbox-wide)
+        except ProcessLookupError:
+            pass  # nobody else was left
+    else:  # unsealed: orphans come to us (subreaper); kill our children until none is left
+        for _ in range(1000):
+            kids = own_children()
+            if not kids:
+                break
+            for kid in kids:
+                try:
+                    os.kill(kid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            for kid in kids:  # reaped, they leave the list (and their children come to us)
+                try:
+                    os.waitpid(kid, 0)
+                except ChildProcessError:
+                    pass
+    reap()
+
+
+def reap() -> None:
+    """Wait for every child left (all were killed)."""
+    while True:
+        try:
+            os.waitpid(-1, 0)
+        except ChildProcessError:
+            return
+
+
+def wipe(folder: Path) -> None:
+    """Empty `folder` without following anything in it. The method's uid owns what it made and may
+    have locked it (a folder of mode 0 keeps its files from a plain rmtree): each folder is made
+    listable before it is emptied. Every process of the task is dead, so nothing changes meanwhile."""
+    try:
+        if not os.access(folder, os.R_OK | os.W_OK | os.X_OK):
+            os.chmod(folder, 0o700)
+        entries = list(os.scandir(folder))
+    except OSError:
+        return
+    for entry in entries:
+        path = Path(entry.path)
+        if entry.is_dir(follow_symlinks=False):
+            wipe(path)
+            try:
+                path.rmdir()
+            except OSError:
+                pass
+        else:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+
+
+def remove_sysv_ipc() -> None:
+    """Remove the SysV shared memory, semaphores and queues a task left (the IPC namespace is the
+    sandbox's own, so everything there is the method's)."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    for kind, remove in (
+        ("shm", lambda i: libc.shmctl(i, 0, None)),
+        ("sem", lambda i: libc.semctl(i, 0, 0)),
+        ("msg", lambda i: libc.msgctl(i, 0, None)),
+    ):
+        try:
+            lines = Path(f"/proc/sysvipc/{kind}").read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if len(fields) > 1 and fields[1].lstrip("-").isdigit():
+                remove(int(fields[1]))

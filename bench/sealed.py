@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .sandbox import end_the_tree, remove_sysv_ipc, wipe
 from .taskformat import (
     PREDICTION,
     parse_prediction,
@@ -137,105 +138,6 @@ def _child(method, folder: Path, outbox: Path, cpu_s: float, reply_fd: int, read
     os._exit(0)
 
 
-def _own_children() -> list[int]:
-    """The pids of this process's children (``/proc/self/task/*/children``, else a scan of /proc)."""
-    tasks = list(Path("/proc/self/task").glob("*/children"))
-    if tasks:
-        return [int(pid) for t in tasks for pid in t.read_text().split()]
-    me, out = os.getpid(), []
-    for stat_file in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            if int(stat_file.read_text().rsplit(")", 1)[1].split()[1]) == me:
-                out.append(int(stat_file.parent.name))
-        except (OSError, IndexError, ValueError):
-            continue
-    return out
-
-
-def _end_the_tree(child: int, own_pid_namespace: bool) -> None:
-    """Kill the task's child and everything it started, and reap them all (so their CPU time counts)."""
-    try:
-        os.kill(child, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    if own_pid_namespace:
-        try:
-            os.kill(-1, signal.SIGKILL)  # every process here but init and the zygote (it is sandbox-wide)
-        except ProcessLookupError:
-            pass  # nobody else was left
-    else:  # unsealed: orphans come to us (subreaper); kill our children until none is left
-        for _ in range(1000):
-            kids = _own_children()
-            if not kids:
-                break
-            for kid in kids:
-                try:
-                    os.kill(kid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-            for kid in kids:  # reaped, they leave the list (and their children come to us)
-                try:
-                    os.waitpid(kid, 0)
-                except ChildProcessError:
-                    pass
-    _reap()
-
-
-def _reap() -> None:
-    """Wait for every child left (all were killed)."""
-    while True:
-        try:
-            os.waitpid(-1, 0)
-        except ChildProcessError:
-            return
-
-
-def _wipe(folder: Path) -> None:
-    """Empty `folder` without following anything in it. The method's uid owns what it made and may
-    have locked it (a folder of mode 0 keeps its files from a plain rmtree): each folder is made
-    listable before it is emptied. Every process of the task is dead, so nothing changes meanwhile."""
-    try:
-        if not os.access(folder, os.R_OK | os.W_OK | os.X_OK):
-            os.chmod(folder, 0o700)
-        entries = list(os.scandir(folder))
-    except OSError:
-        return
-    for entry in entries:
-        path = Path(entry.path)
-        if entry.is_dir(follow_symlinks=False):
-            _wipe(path)
-            try:
-                path.rmdir()
-            except OSError:
-                pass
-        else:
-            try:
-                path.unlink()
-            except OSError:
-                pass
-
-
-def _remove_sysv_ipc() -> None:
-    """Remove the SysV shared memory, semaphores and queues a task left (the IPC namespace is the
-    sandbox's own, so everything there is the method's)."""
-    import ctypes
-
-    libc = ctypes.CDLL(None, use_errno=True)
-    for kind, remove in (
-        ("shm", lambda i: libc.shmctl(i, 0, None)),
-        ("sem", lambda i: libc.semctl(i, 0, 0)),
-        ("msg", lambda i: libc.msgctl(i, 0, None)),
-    ):
-        try:
-            lines = Path(f"/proc/sysvipc/{kind}").read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            fields = line.split()
-            if len(fields) > 1 and fields[1].lstrip("-").isdigit():
-                remove(int(fields[1]))
-
-
 def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: bool) -> None:
     """After the task's tree is dead: send the outbox's status and answer, then wipe."""
     try:
@@ -257,9 +159,9 @@ def _courier(reply, outbox: Path, scratch: list[Path], max_bytes: int, sealed: b
         reply.write(json.dumps(status).encode() + b"\n" + data)  # flat and capped: well under LINE_BYTES
         reply.flush()
         for folder in (outbox, *scratch):
-            _wipe(folder)
+            wipe(folder)
         if sealed:
-            _remove_sysv_ipc()
+            remove_sysv_ipc()
     finally:
         os._exit(0)
 
@@ -328,7 +230,7 @@ def _worker_main() -> int:
         if child == 0:
             _child(method, inbox / name, outbox, float(request["cpu_s"]), reply.fileno(), reader)
         _, code = os.waitpid(child, 0)
-        _end_the_tree(child, sealed and os.getpid() <= 2)  # pid 2: under bwrap's init in its own namespace
+        end_the_tree(child, sealed and os.getpid() <= 2)  # pid 2: under bwrap's init in its own namespace
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         used = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
         exit_code = -os.WTERMSIG(code) if os.WIFSIGNALED(code) else os.WEXITSTATUS(code)

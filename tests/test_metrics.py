@@ -561,7 +561,7 @@ def test_selftest_passes_on_cmu_walking_with_the_same_threshold(cmu_dir):
 
 def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
     """The selftest must notice a metric that stops responding to its artefact."""
-    import bench.metrics.temporal as temporal
+    import bench.metrics.pops as pops
     from bench.metrics.base import REGISTRY as registry
     from bench.metrics.selftest import selftest_result
 
@@ -570,7 +570,7 @@ def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
     )
     monkeypatch.setitem(registry, "pops_per_min", blind)
     assert not selftest_result().passed
-    assert temporal.pops_per_min  # the real function is untouched
+    assert pops.pops_per_min  # the real function is untouched
 
 
 def test_selftest_fails_when_damping_is_blind(monkeypatch):
@@ -743,7 +743,7 @@ def test_valid_windows_are_the_valid_frame_windows():
     np.testing.assert_array_equal(ws.pred, held)
     jumps = np.linalg.norm(np.diff(held - gt, axis=0), axis=-1)  # the error jumps, by their definition
     jumps[~ws.window_valid(2)] = 0.0
-    from bench.metrics.temporal import pop_steps
+    from bench.metrics.pops import pop_steps
 
     no_delay = np.arange(0)  # an empty group: no delay removed
     np.testing.assert_allclose(pop_steps(ws, no_delay)[1], jumps, rtol=1e-14, atol=0)

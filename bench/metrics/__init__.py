@@ -4,8 +4,9 @@
 Importing this package registers all metrics. Definitions: docs/metrics.md.
 """
 
-# Import order is registry (and report) order: position, temporal (and bands), contact, then skeleton/ambiguity.
-from . import position, temporal, contact, ambiguity  # noqa: F401, I001 - registration side effects
+# Import order is registry (and report) order: position, temporal (and bands), pops, contact, then
+# skeleton/ambiguity.
+from . import position, temporal, pops, contact, ambiguity  # noqa: F401, I001 - registration side effects
 from .bands import band_powers, band_signals, zero_phase_lowpass
 from .base import (
     REGISTRY,

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import MM, Workspace, group_mean, register
-from .position import _dot3, _norm3
+from .position import _dot3, norm3
 
 
 def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
@@ -30,7 +30,7 @@ def bone_lengths(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
 
     def fn():
         gt, pred = bone_vectors_components(ws)
-        return _norm3(gt).T, _norm3(pred).T
+        return norm3(gt).T, norm3(pred).T
 
     return ws.memo("bone_lengths", fn)
 

@@ -37,7 +37,7 @@ def root_aligned_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
 _EINSUM_MIN = 256
 
 
-def _norm3(x: np.ndarray) -> np.ndarray:
+def norm3(x: np.ndarray) -> np.ndarray:
     """float[...]: Euclidean norm over the first axis of x[3, ...] (component layout): one einsum
     pass accumulating x² + y², + z² (the same rounding as adding the squares plane by plane), sqrt
     in place."""
@@ -272,7 +272,7 @@ def _mean_mm(ws: Workspace, key: str, errors_fn, joints: np.ndarray) -> float:
 @register("mpjpe", "mm", family="position", description="mean per-joint position error in world coordinates, mm")
 def mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
-        return _norm3(ws.valid_error_components()).T  # [n, J]
+        return norm3(ws.valid_error_components()).T  # [n, J]
 
     return _mean_mm(ws, "mpjpe", err, joints)
 
@@ -300,7 +300,7 @@ def root_errors(ws: Workspace) -> np.ndarray:
 
     def fn():
         gt, pred = root_aligned_components(ws)
-        return _norm3(pred - gt).T
+        return norm3(pred - gt).T
 
     return ws.memo("root_errors", fn)
 
@@ -336,7 +336,7 @@ def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
         num = np.einsum("ajn,ajn->n", pred, gt)
         den = np.einsum("ajn,ajn->n", pred, pred)
         scale = np.divide(num, den, out=np.ones_like(num), where=den > 0)
-        return _norm3(scale * pred - gt).T
+        return norm3(scale * pred - gt).T
 
     return _mean_mm(ws, "n_mpjpe", err, joints)
 
