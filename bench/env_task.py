@@ -2,16 +2,16 @@
 library only.
 
 A method that runs in its own environment (``Requirements.environment``) gets its `Task` from
-`read_task_light`, which reads the same task folder `bench.sealed.write_task` writes (format 2,
-documented in `bench.sealed`) without scipy, pydantic or any later stage of mocapbench, so the
+`read_task_light`, which reads the same task folder `bench.taskformat.write_task` writes (format 2,
+docs/tasks.md) with `bench.taskformat.read_task` and readers of its own, without scipy, pydantic or any later stage of mocapbench, so the
 method's interpreter needs only numpy (and OpenEXR, to read frames). The `Task` is
 `bench.plugins.Task`, with two light stand-ins for its heavier fields:
 
 - ``observations``: `LightObservations`, the fields of `bench.observe.Observations` (uv_px, d_px,
   confidence, occluded, times_s, camera_names, joint_names, noise_px), arrays as stored;
-- ``rig``: a tuple of `LightCamera` (name, K, dist, R, t, width_px, height_px, fps, exposure_s,
-  readout_s: the calibration file's fields, OpenCV convention, ``x_cam = R x_world + t``, m) with
-  `LightCamera.project` (pinhole plus Brown-Conrady, as `bench.camera`);
+- ``rig``: a tuple of `bench.pinhole.CameraModel`, the model `bench.camera.Camera` validates (name,
+  K, dist, R, t, width_px, height_px, fps, exposure_s, readout_s; OpenCV convention,
+  ``x_cam = R x_world + t``, m) with all its geometry (``project``, ``undistort_points``, ...);
 - ``skeleton`` is `bench.motion.core.Skeleton` and ``frames`` `bench.task_frames.TaskFrames`
   (numpy only; reading a frame imports OpenEXR).
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-READ_FORMATS = (1, 2)
+from .pinhole import CameraModel
 
 
 @dataclass(frozen=True)
@@ -44,35 +44,6 @@ class LightObservations:
     noise_px: float = 0.0
 
 
-@dataclass(frozen=True, eq=False)
-class LightCamera:
-    """A calibrated camera of ``calibration.json`` (`bench.camera.Camera`'s fields and convention)."""
-
-    name: str
-    K: np.ndarray
-    dist: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
-    width_px: int
-    height_px: int
-    fps: float = 30.0
-    exposure_s: float = 1.0 / 60.0
-    readout_s: float = 0.0
-
-    def project(self, points_m: np.ndarray) -> np.ndarray:
-        """float[..., 2] pixels of world points float[..., 3] (NaN behind the camera)."""
-        x = np.asarray(points_m, dtype=np.float64) @ self.R.T + self.t
-        z = np.where(x[..., 2] > 0, x[..., 2], np.nan)
-        a, b = x[..., 0] / z, x[..., 1] / z
-        k1, k2, p1, p2, k3 = self.dist
-        r2 = a * a + b * b
-        radial = 1 + k1 * r2 + k2 * r2**2 + k3 * r2**3
-        xd = a * radial + 2 * p1 * a * b + p2 * (r2 + 2 * a * a)
-        yd = b * radial + p1 * (r2 + 2 * b * b) + 2 * p2 * a * b
-        fx, s, cx, fy, cy = self.K[0, 0], self.K[0, 1], self.K[0, 2], self.K[1, 1], self.K[1, 2]
-        return np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=-1)
-
-
 def _matrix(value, shape: tuple[int, ...], where: str) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != shape or not np.isfinite(arr).all():
@@ -80,7 +51,7 @@ def _matrix(value, shape: tuple[int, ...], where: str) -> np.ndarray:
     return arr
 
 
-def read_calibration(path: Path) -> tuple[LightCamera, ...]:
+def read_calibration(path: Path) -> tuple[CameraModel, ...]:
     """The cameras of a mocapbench calibration JSON (`bench.camera`'s format)."""
     doc = json.loads(Path(path).read_text())
     if not isinstance(doc, dict) or doc.get("format") != "mocapbench.calibration":
@@ -89,7 +60,7 @@ def read_calibration(path: Path) -> tuple[LightCamera, ...]:
     for k, c in enumerate(doc["cameras"]):
         where = f"{path}: cameras[{k}]"
         cams.append(
-            LightCamera(
+            CameraModel(
                 name=str(c["name"]),
                 K=_matrix(c["K"], (3, 3), f"{where}.K"),
                 dist=_matrix(c.get("dist", [0.0] * 5), (5,), f"{where}.dist"),
@@ -105,19 +76,10 @@ def read_calibration(path: Path) -> tuple[LightCamera, ...]:
     return tuple(cams)
 
 
-def read_task_light(folder: Path):
-    """The `bench.plugins.Task` of a task folder, read with numpy and the standard library (module
-    docstring); ValueError naming the file on a malformed one."""
-    from .motion.core import Skeleton
-    from .plugins import Task
-    from .task_frames import read_task_frames
-
-    folder = Path(folder)
-    doc = json.loads((folder / "task.json").read_text())
-    if not isinstance(doc, dict) or doc.get("format") not in READ_FORMATS:
-        raise ValueError(f"{folder / 'task.json'}: not a task folder of format {READ_FORMATS}")
-    with np.load(folder / "observations.npz", allow_pickle=False) as z:
-        obs = LightObservations(
+def read_observations(path: Path) -> LightObservations:
+    """``observations.npz`` (`bench.observe.Observations.save_npz`'s keys) as `LightObservations`."""
+    with np.load(path, allow_pickle=False) as z:
+        return LightObservations(
             uv_px=np.asarray(z["uv_px"], dtype=np.float64),
             d_px=np.asarray(z["d_px"], dtype=np.float64),
             confidence=np.asarray(z["confidence"], dtype=np.float64),
@@ -127,19 +89,11 @@ def read_task_light(folder: Path):
             joint_names=tuple(str(s) for s in z["joint_names"]),
             noise_px=float(z["noise_px"]),
         )
-    initial = None
-    if (folder / "initial_pose.npz").exists():
-        with np.load(folder / "initial_pose.npz", allow_pickle=False) as z:
-            initial = np.asarray(z["initial_pose_m"], dtype=np.float64)
-    sk = doc["skeleton"]
-    return Task(
-        observations=obs,
-        rig=read_calibration(folder / "calibration.json"),
-        skeleton=Skeleton(tuple(sk["joint_names"]), np.asarray(sk["parents"]), np.asarray(sk["offsets_m"])),
-        bone_lengths_m=np.asarray(doc["bone_lengths_m"], dtype=np.float64),
-        fps=float(doc["fps"]),
-        seed=int(doc["seed"]),
-        initial_pose_m=initial,
-        task_id=str(doc.get("task_id", "")),
-        frames=read_task_frames(folder),
-    )
+
+
+def read_task_light(folder: Path):
+    """The `bench.plugins.Task` of a task folder, read with numpy and the standard library (module
+    docstring): `bench.taskformat.read_task` with this module's readers."""
+    from .taskformat import read_task
+
+    return read_task(folder, read_observations, read_calibration)

@@ -92,14 +92,22 @@ def write_task(task, folder: Path) -> Path:
     return folder
 
 
-def read_task(folder: Path):
-    """The `Task` of a task folder written by `write_task`."""
-    from .calibration import load_calibration_json
+def read_task(folder: Path, read_observations=None, read_calibration=None):
+    """The `Task` of a task folder written by `write_task`. `read_observations` (path -> observations)
+    and `read_calibration` (path -> rig) read ``observations.npz`` and ``calibration.json``: by default
+    `bench.observe.Observations.load_npz` and `bench.calibration.load_calibration_json`; the worker of
+    a method's own environment passes readers that need numpy only (`bench.env_task`)."""
     from .errors import InputError, read_json_file
     from .motion.core import Skeleton
-    from .observe import Observations
     from .plugins import Task
     from .task_frames import read_task_frames
+
+    if read_observations is None:
+        from .observe import Observations
+
+        read_observations = Observations.load_npz
+    if read_calibration is None:
+        from .calibration import load_calibration_json as read_calibration
 
     folder = Path(folder)
     path = folder / "task.json"
@@ -116,8 +124,8 @@ def read_task(folder: Path):
         with np.load(folder / "initial_pose.npz", allow_pickle=False) as z:
             initial = z["initial_pose_m"]
     return Task(
-        observations=Observations.load_npz(folder / "observations.npz"),
-        rig=load_calibration_json(folder / "calibration.json"),
+        observations=read_observations(folder / "observations.npz"),
+        rig=read_calibration(folder / "calibration.json"),
         skeleton=Skeleton(tuple(sk["joint_names"]), np.asarray(sk["parents"]), np.asarray(sk["offsets_m"])),
         bone_lengths_m=np.asarray(doc["bone_lengths_m"], dtype=np.float64),
         fps=float(doc["fps"]),

@@ -117,7 +117,7 @@ class Probe(Reconstructor):
             beside = os.listdir(os.path.dirname(self.env_dir))
             if beside != [os.path.basename(self.env_dir)]:
                 wrong.append(f"sees {beside} beside its environment")
-        if type(task.rig[0]).__name__ != "LightCamera" or task.rig[0].K.shape != (3, 3):
+        if type(task.rig[0]).__name__ != "CameraModel" or task.rig[0].K.shape != (3, 3):
             wrong.append(f"rig of {type(task.rig[0]).__name__}")
         if wrong:
             raise RuntimeError("; ".join(wrong))

@@ -32,44 +32,37 @@ def _flag(text: str, number: type, kind: Any, must: str) -> Any:
         raise argparse.ArgumentTypeError(f"{must}, got {text}") from None
 
 
-def finite(text: str) -> float:
-    """Any finite number (no nan, no inf)."""
-    return _flag(text, float, Finite, "must be a finite number")
+def _flag_type(name: str, number: type, kind, must: str, doc: str):
+    """An argparse type: `number` parsed from the flag's text, checked against the validator `kind`
+    (the range the settings files use), one line ``<must>, got <text>`` otherwise."""
+
+    def parse(text: str):
+        return _flag(text, number, kind, must)
+
+    parse.__name__, parse.__doc__ = name, doc
+    return parse
 
 
-def positive_float(text: str) -> float:
-    """A finite number > 0."""
-    return _flag(text, float, Positive, "must be > 0")
-
-
-def non_negative_float(text: str) -> float:
-    """A finite number >= 0."""
-    return _flag(text, float, NonNegative, "must be >= 0")
-
-
-def probability(text: str) -> float:
-    """A probability: a number in [0, 1]."""
-    return _flag(text, float, Unit, "must be a probability in [0, 1]")
-
-
-def percent(text: str) -> float:
-    """A share in per cent: a number in [0, 100]."""
-    return _flag(text, float, Percent, "must be a percentage in [0, 100]")
-
-
-def positive_int(text: str) -> int:
-    """A whole number >= 1."""
-    return _flag(text, int, Count, "must be a whole number >= 1")
-
-
-def non_negative_int(text: str) -> int:
-    """A whole number >= 0."""
-    return _flag(text, int, WholeNumber, "must be a whole number >= 0")
-
-
-def pixels(text: str) -> int:
-    """An image size: a whole number of pixels, the range a camera's image has (1 to 16,384)."""
-    return _flag(text, int, _ImagePx, "must be a whole number of pixels >= 1 (at most 16,384)")
+finite = _flag_type("finite", float, Finite, "must be a finite number", "Any finite number (no nan, no inf).")
+positive_float = _flag_type("positive_float", float, Positive, "must be > 0", "A finite number > 0.")
+non_negative_float = _flag_type("non_negative_float", float, NonNegative, "must be >= 0", "A finite number >= 0.")
+probability = _flag_type(
+    "probability", float, Unit, "must be a probability in [0, 1]", "A probability: a number in [0, 1]."
+)
+percent = _flag_type(
+    "percent", float, Percent, "must be a percentage in [0, 100]", "A share in per cent: a number in [0, 100]."
+)
+positive_int = _flag_type("positive_int", int, Count, "must be a whole number >= 1", "A whole number >= 1.")
+non_negative_int = _flag_type(
+    "non_negative_int", int, WholeNumber, "must be a whole number >= 0", "A whole number >= 0."
+)
+pixels = _flag_type(
+    "pixels",
+    int,
+    _ImagePx,
+    "must be a whole number of pixels >= 1 (at most 16,384)",
+    "An image size: a whole number of pixels, the range a camera's image has (1 to 16,384).",
+)
 
 
 def method_spec(text: str) -> str:
