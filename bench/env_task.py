@@ -3,12 +3,12 @@ library only.
 
 A method that runs in its own environment (``Requirements.environment``) gets its `Task` from
 `read_task_light`, which reads the same task folder `bench.taskformat.write_task` writes (format 2,
-docs/tasks.md) with `bench.taskformat.read_task` and readers of its own, without scipy, pydantic or any later stage of mocapbench, so the
+docs/tasks.md) with `bench.taskformat.read_task` and readers of its own, without scipy, pydantic or
+any later stage of mocapbench, so the
 method's interpreter needs only numpy (and OpenEXR, to read frames). The `Task` is
 `bench.plugins.Task`, with two light stand-ins for its heavier fields:
 
-- ``observations``: `LightObservations`, the fields of `bench.observe.Observations` (uv_px, d_px,
-  confidence, occluded, times_s, camera_names, joint_names, noise_px), arrays as stored;
+- ``observations``: `bench.observations.Observations` itself (numpy only);
 - ``rig``: a tuple of `bench.pinhole.CameraModel`, the model `bench.camera.Camera` validates (name,
   K, dist, R, t, width_px, height_px, fps, exposure_s, readout_s; OpenCV convention,
   ``x_cam = R x_world + t``, m) with all its geometry (``project``, ``undistort_points``, ...);
@@ -22,26 +22,12 @@ malformed one raises: the task folder is the runner's, the method is the one tha
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .observations import Observations
 from .pinhole import CameraModel
-
-
-@dataclass(frozen=True)
-class LightObservations:
-    """`bench.observe.Observations`' fields (its docstring), without its validation code."""
-
-    uv_px: np.ndarray
-    d_px: np.ndarray
-    confidence: np.ndarray
-    occluded: np.ndarray
-    times_s: np.ndarray
-    camera_names: tuple[str, ...]
-    joint_names: tuple[str, ...]
-    noise_px: float = 0.0
 
 
 def _matrix(value, shape: tuple[int, ...], where: str) -> np.ndarray:
@@ -76,24 +62,9 @@ def read_calibration(path: Path) -> tuple[CameraModel, ...]:
     return tuple(cams)
 
 
-def read_observations(path: Path) -> LightObservations:
-    """``observations.npz`` (`bench.observe.Observations.save_npz`'s keys) as `LightObservations`."""
-    with np.load(path, allow_pickle=False) as z:
-        return LightObservations(
-            uv_px=np.asarray(z["uv_px"], dtype=np.float64),
-            d_px=np.asarray(z["d_px"], dtype=np.float64),
-            confidence=np.asarray(z["confidence"], dtype=np.float64),
-            occluded=np.asarray(z["occluded"], dtype=bool),
-            times_s=np.asarray(z["times_s"], dtype=np.float64),
-            camera_names=tuple(str(s) for s in z["camera_names"]),
-            joint_names=tuple(str(s) for s in z["joint_names"]),
-            noise_px=float(z["noise_px"]),
-        )
-
-
 def read_task_light(folder: Path):
     """The `bench.plugins.Task` of a task folder, read with numpy and the standard library (module
     docstring): `bench.taskformat.read_task` with this module's readers."""
     from .taskformat import read_task
 
-    return read_task(folder, read_observations, read_calibration)
+    return read_task(folder, Observations.load_npz, read_calibration)

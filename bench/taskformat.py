@@ -47,20 +47,7 @@ def write_task(task, folder: Path) -> Path:
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    obs = task.observations
-    with atomic_path(folder / "observations.npz") as tmp, open(tmp, "wb") as fh:
-        # `Observations.save_npz`'s keys, uncompressed: the folder is read once, right away
-        np.savez(
-            fh,
-            uv_px=obs.uv_px,
-            d_px=obs.d_px,
-            confidence=obs.confidence,
-            occluded=obs.occluded,
-            times_s=obs.times_s,
-            camera_names=np.array(obs.camera_names),
-            joint_names=np.array(obs.joint_names),
-            noise_px=np.array(obs.noise_px),
-        )
+    task.observations.save_npz(folder / "observations.npz", compressed=False)  # read once, right away
     save_calibration_json(task.rig, folder / "calibration.json")
     if task.frames is not None:
         from .task_frames import write_task_frames

@@ -44,8 +44,9 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ),
     # clip -> Motion: the Skeleton / Motion contracts are used by everything (DESIGN's table)
     ("bench.motion",),
-    # the camera model's geometry in numpy only (a method's own environment reads cameras with it)
-    ("bench.pinhole",),
+    # the camera model's geometry and the Observations contract, in numpy only (a method's own
+    # environment reads its task with them)
+    ("bench.pinhole", "bench.observations"),
     # the camera model: Camera (the pinhole model, validated) / Rig, projection
     ("bench.camera",),
     # calibration files (mocapbench JSON, anipose TOML) of a Rig
