@@ -8,7 +8,7 @@ results table) and this module turns those rows into:
 
 - **curves** (`curves`): per (sweep, track, observer, method, metric), the metric's mean over
   the runs at each value (clips x rigs x replicates) with its 95 % percentile-bootstrap
-  interval (`bench.results.bootstrap_intervals`, the same as the summaries'); written as
+  interval (`bench.statistics.bootstrap_intervals`, the same as the summaries'); written as
   ``curves.parquet`` / ``curves.csv`` beside the results table;
 - **summary figures** (`sweep_summary`), per method and sweep:
   - the *breaking point*: the smallest swept value at which the method's MPJPE exceeds

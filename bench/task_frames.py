@@ -7,7 +7,7 @@ channel ``id`` — and the true intrinsics ``K`` in its header (the task's calib
 perturbed one); none of that reaches a method:
 
 - `read` returns the ``R G B`` channels only, whatever file it reads;
-- a task folder (`bench.sealed.write_task`, what every sealed run and ``export-tasks`` write) holds
+- a task folder (`bench.taskformat.write_task`, what every sealed run and ``export-tasks`` write) holds
   RGB-only copies, ``frames/<camera>/<frame:06d>.exr``: the half ``R G B`` channels exactly as
   rendered (no re-quantisation), lossless PIZ compression, and a header of ``frame`` (int), ``time_s``
   (double vector, 1 element, mid-exposure s) and ``camera`` (string) only; ``frames.json`` lists

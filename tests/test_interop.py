@@ -1,6 +1,6 @@
 """Interop: our files read by independent implementations give the same numbers.
 
-- aniposelib loads our anipose TOML (`bench.camera.save_calibration`): its projection equals
+- aniposelib loads our anipose TOML (`bench.calibration.save_calibration`): its projection equals
   `Camera.project` (1e-9 px) and its triangulation of our observations equals the `dlt`
   reconstructor (1e-6 mm), with lens distortion and in metres or millimetres;
 - bvhio reads our BVH export (`bench.motion.bvh.write_bvh`): world joint and End Site

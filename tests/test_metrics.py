@@ -486,7 +486,7 @@ def test_foot_slide_relative_to_a_moving_truth():
 def test_registry_declarations():
     units = {m.unit for m in REGISTRY.values()}
     assert units <= {"mm", "mm/frame^2", "m/s^2", "m/s^3", "mm/s", "mm/frame", "deg", "px", "%", "1/min", "ms"}
-    assert all(unit.isascii() for unit in units)  # the results table's units are ASCII (display: results.display_unit)
+    assert all(unit.isascii() for unit in units)  # the results table's units are ASCII (display: board.display_unit)
     assert REGISTRY["pck3d_150"].higher_is_better and not REGISTRY["mpjpe"].higher_is_better
     assert REGISTRY["foot_slide"].needs == {"fps", "contacts"}
     assert REGISTRY["reprojection_error"].needs == {"cameras", "observations"}

@@ -2,7 +2,7 @@
 error spectrum per method, and the artefact metrics per observer with interval error bars.
 
 The trajectory and spectrum plots read each job's prediction (``predictions/<job>.npz`` in the
-run folder) and its dataset's ground truth; `bench.results.load_run` has resolved those paths
+run folder) and its dataset's ground truth; `bench.rundir.load_run` has resolved those paths
 against the run folder, so a moved or copied run folder plots the same."""
 
 from __future__ import annotations
