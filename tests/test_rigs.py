@@ -287,3 +287,28 @@ def test_render_names_come_from_their_owners():
     hints = typing.get_type_hints(RenderSettings)
     assert typing.get_args(hints["body"]) == BODY_MODELS
     assert typing.get_args(hints["albedo"]) == tuple(ALBEDO_SETS)
+
+
+def test_rigs_export_with_a_preset_writes_the_calibration_its_cell_films_with(tmp_path):
+    from bench.calibration import load_calibration
+    from bench.cli import main
+    from bench.config import load_rig
+    from bench.dataset import build_dataset
+    from bench.plan import clip_ref, expand_preset
+
+    out = tmp_path / "stereo.json"
+    assert main(["rigs", "--export", "stereo", str(out), "--preset", "quick", "--clip", "walk"]) == 0
+    config = expand_preset("quick")
+    dataset = build_dataset(clip_ref(config, "walk"), load_rig("stereo", overrides=config.camera), tmp_path / "cache")
+    exported, filmed = load_calibration(out), dataset.rig
+    assert [c.image_size for c in exported] == [c.image_size for c in filmed] == [(160, 120)] * 2
+    for a, b in zip(exported, filmed):
+        assert np.allclose(a.K, b.K) and np.allclose(a.R, b.R) and np.allclose(a.t, b.t)
+    assert main(["rigs", "--export", "quad", str(tmp_path / "q.json"), "--preset", "quick"]) == 2  # not quick's
+
+
+def test_rigs_preset_without_export_is_a_usage_error(capsys):
+    from bench.cli import main
+
+    assert main(["rigs", "--preset", "quick"]) == 2
+    assert "--preset: only with --export" in capsys.readouterr().err

@@ -17,8 +17,9 @@ DEFAULT_EXPORT_CLIP = "walk"
 EXPORT_FORMATS = {".toml": "anipose TOML", ".json": "mocapbench calibration JSON"}
 
 
-def _export(name: str, file: str, clip_name: str) -> int:
-    """Write rig `name` framed on `clip_name` as the calibration format of `file`'s extension."""
+def _export(name: str, file: str, clip_name: str, preset: str | None = None) -> int:
+    """Write rig `name` framed on `clip_name` as the calibration format of `file`'s extension; with
+    `preset`, the rig and clip as that preset's cells film them (its camera overrides, its window)."""
     from ..calibration import save_calibration
     from ..motion.canonical import to_canonical
     from ..motion.catalog import find_clip
@@ -34,23 +35,35 @@ def _export(name: str, file: str, clip_name: str) -> int:
     writable_file(path, "--export")
     if name not in list_rigs() and not Path(name).is_file():
         raise InputError(None, "--export", f"unknown rig {name!r} (have: {', '.join(list_rigs())}; or a rig TOML file)")
-    spec = load_rig(name)
+    if preset is not None:
+        from ..plan import clip_ref, expand_preset
+
+        config = expand_preset(preset)
+        for flag, value, have in (("--export", name, config.rigs), ("--clip", clip_name, config.clips)):
+            if value not in have:
+                raise InputError(None, flag, f"{value!r} is not one of preset {config.preset!r}'s ({', '.join(have)})")
+        spec = load_rig(name, overrides=config.camera)
+    else:
+        spec = load_rig(name)
     try:
-        clip = find_clip(clip_name)
+        clip = clip_ref(config, clip_name) if preset is not None else find_clip(clip_name)
         motion = to_canonical(clip.load())
     except InputError as exc:
         raise InputError(exc.path, "--clip", exc.cause, line=exc.line) from None
     rig = frame_rig(spec, motion)
     save_calibration(rig, path)
-    print(f"wrote {path}: rig {spec.name} framed on clip {clip.name}, {len(rig)} cameras")
+    what = f" as preset {preset!r} films it ({rig[0].width_px}x{rig[0].height_px} px)" if preset else ""
+    print(f"wrote {path}: rig {spec.name} framed on clip {clip.name}{what}, {len(rig)} cameras")
     return 0
 
 
 def rigs_command(args) -> int:
     if args.export:
-        return _export(*args.export, args.clip or DEFAULT_EXPORT_CLIP)
+        return _export(*args.export, args.clip or DEFAULT_EXPORT_CLIP, args.preset)
     if args.clip:
         raise InputError(None, "--clip", "only with --export (to frame every rig for the listing: --frame CLIP)")
+    if args.preset:
+        raise InputError(None, "--preset", "only with --export (the calibration of a preset's cell)")
     print(f"rigs ({RIGS_DIR})")
     header = (
         f"  {'name':<12} {'cams':>4}  {'resolution':>11}  {'fps':>5}  {'hfov':>5}  {'exposure':>9}  {'readout':>8}"
@@ -132,5 +145,13 @@ def register_cli(subparsers) -> None:
         default=None,
         help=f"with --export: the clip (name or file) to frame the rig on (default: the embedded "
         f"{DEFAULT_EXPORT_CLIP!r})",
+    )
+    p.add_argument(
+        "--preset",
+        metavar="P",
+        default=None,
+        help="with --export: the calibration a cell of preset P films with (its camera overrides: resolution, "
+        "exposure ...; the clip's window as the preset cuts it, for the framing); the rig and --clip must be the "
+        "preset's. The true rig: an oracle condition with calibration error hands a method a perturbed copy",
     )
     p.set_defaults(func=rigs_command)
