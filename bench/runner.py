@@ -22,10 +22,11 @@ joint group, sorted, so the same seed and inputs give byte-identical tables; col
 `bench.results.RESULT_COLUMNS`), ``detector.parquet`` and ``detector.csv`` (each frame
 observer's quality per rendered cell and replicate), ``summary.parquet``
 and ``summary.csv`` (per track, condition, method, metric and joint group: mean over cells, 95 %
-interval over cells, replicate spread, ranks; `bench.results`), ``pairwise.parquet`` and
+interval over cells, replicate spread, ranks; `bench.statistics`), ``pairwise.parquet`` and
 ``pairwise.csv`` (every pair of methods on their common cells), ``run.json``
 (expanded config, versions, wall time per stage, the jobs) and ``predictions/<job>.npz``
-(per-frame positions, for the report's plots); with sweeps, ``curves`` and ``sweep_summary``
+(per-frame positions, for the report's plots), ``failures/<job>.log`` (a failed run's traceback and
+worker log, `bench.rundir.failure_log_path`); with sweeps, ``curves`` and ``sweep_summary``
 (`bench.sweeps`).
 
 ``from bench.runner import expand_preset, run`` is the way in; the other names of `__all__` are
