@@ -42,7 +42,7 @@ from pydantic.dataclasses import dataclass
 from .atomic import atomic_write_text, check_writable_dir
 from .body.performer import BODY_MODELS
 from .dataset import cache_dir, content_key
-from .errors import InputError, read_json_file
+from .errors import InputError
 from .plugins import Prediction, Reconstructor, Requirements
 from .spec import parse_spec
 from .validation import STRICT_CONFIG, Bool, Name, parse
@@ -284,9 +284,25 @@ def solve_tasks(task_dir: str | Path, method: str, time_limit_s: float = 60.0, m
     return failures
 
 
+#: The most bytes index.json may take: it comes back with a submission (untrusted input).
+INDEX_MAX_BYTES = 16 * 1024 * 1024
+
+
 def _read_index(root: Path) -> dict:
+    """index.json, read as untrusted input (a regular file of bounded size, not through a symbolic
+    link); InputError naming it otherwise."""
+    from .taskformat import read_regular_file
+
     path = root / "index.json"
-    index = read_json_file(path, "no task index (write one with `mocapbench export-tasks`)")
+    try:
+        index = json.loads(read_regular_file(path, INDEX_MAX_BYTES))
+    except FileNotFoundError:
+        raise InputError(path, None, "no task index (write one with `mocapbench export-tasks`)") from None
+    except OSError as exc:
+        why = "a symbolic link" if exc.errno == errno.ELOOP else (exc.strerror or str(exc))
+        raise InputError(path, None, f"cannot read the task index ({why})") from None
+    except (ValueError, UnicodeDecodeError) as exc:  # too big, not a regular file, not JSON
+        raise InputError(path, None, f"not a task index ({exc})"[:300]) from None
     if (
         not isinstance(index, dict)
         or index.get("format") not in READ_INDEX_FORMATS

@@ -304,3 +304,17 @@ def test_the_docs_reader_runs_outside_the_project_on_an_export_and_its_answer_sc
     (folder / SUBMISSION).write_text(MANIFEST.format(more=""))
     df = score(folder, str(preset), None, tmp_path / "scored", cache)
     assert (df.status == "ok").all() and set(df.observer) == {"oracle", "markers"}
+
+
+def test_an_index_that_is_a_symlink_or_not_json_is_named(tmp_path, capsys):
+    real = tmp_path / "real.json"
+    real.write_text(json.dumps({"format": 2, "tasks": []}))
+    (tmp_path / "linked").mkdir()
+    (tmp_path / "linked" / "index.json").symlink_to(real)
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "index.json").write_text("{not json")
+    for folder, cause in (("linked", "cannot read the task index (a symbolic link)"), ("broken", "not a task index")):
+        argv = ["score", str(tmp_path / folder), "--method", "dlt", "--out", str(tmp_path / "out")]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"{tmp_path / folder / 'index.json'}: {cause}" in err, err
