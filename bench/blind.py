@@ -36,11 +36,12 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import AfterValidator, Field
 from pydantic.dataclasses import dataclass
 
 from .atomic import atomic_write_text, check_writable_dir
 from .body.performer import BODY_MODELS
+from .config.types import _unique
 from .dataset import cache_dir, content_key
 from .errors import InputError
 from .plugins import Prediction, Reconstructor, Requirements
@@ -58,7 +59,8 @@ TRACKS = ("monocular", "multi-view")
 
 MethodName = Annotated[Name, Field(max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.+\-]*$")]
 Version = Annotated[Name, Field(max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.+\-]*$")]
-Unique = Annotated[tuple[Name, ...], Field(max_length=100)]
+Bodies = Annotated[tuple[Literal[BODY_MODELS], ...], AfterValidator(_unique)]
+Labels = Annotated[tuple[Name, ...], Field(max_length=100), AfterValidator(_unique)]
 
 
 @dataclass(frozen=True, config=STRICT_CONFIG)
@@ -80,8 +82,8 @@ class Submission:
     track: Literal["monocular", "multi-view"]
     video: Bool = False
     units: Literal["m"] = "m"
-    bodies: tuple[Literal[BODY_MODELS], ...] = ()
-    observers: Unique = ()
+    bodies: Bodies = ()
+    observers: Labels = ()
 
     def answers(self, performer: str, observer: str) -> bool:
         """Whether a task of this performer ("" unrendered) and observer is one the method answers."""
@@ -326,14 +328,14 @@ def score(task_dir: str | Path, preset: str, method: str | Submission | None, ru
 
     root, run = Path(task_dir), Path(run_dir)
     _read_index(root)
+    where = root / SUBMISSION if method is None else None  # the manifest a declaration error names
+    if method is None:
+        method = read_submission(root / SUBMISSION)
     try:
         check_writable_dir(run)
     except OSError as exc:
         raise InputError(run, None, f"run folder is not writable ({exc.strerror})") from None
     t0 = time.perf_counter()
-    where = root / SUBMISSION if method is None else None  # the manifest a declaration error names
-    if method is None:
-        method = read_submission(root / SUBMISSION)
     if isinstance(method, Submission):
         submission = method
         config, built = _jobs(preset, [submission.standin], run, cache)

@@ -217,6 +217,7 @@ def test_an_index_of_format_1_still_scores(exported):
         ('method = "lowpass(dlt, 6)"\nversion = "1"\ntrack = "monocular"\n', "method", ""),
         ('method = "m"\nversion = "1"\ntrack = "monocular"\nbodies = ["humans"]\n', "bodies[0]", "'human'"),
         ('method = "m"\nversion = 1\ntrack = "monocular"\n', "version", ""),
+        ('method = "m"\nversion = "1"\ntrack = "monocular"\nobservers = ["oracle", "oracle"]\n', "observers", "twice"),
         ("method = \n", None, "not valid TOML"),
     ],
 )
