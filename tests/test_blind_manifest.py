@@ -88,6 +88,7 @@ def metrics(df: pd.DataFrame) -> pd.DataFrame:
     return df.drop(columns=["method", "version"]).sort_values(keys).reset_index(drop=True)
 
 
+@pytest.mark.slow
 def test_index_says_each_tasks_performer_observer_and_video(exported):
     _, _, _, tasks = exported
     index = json.loads((tasks / "index.json").read_text())
@@ -103,6 +104,7 @@ def test_index_says_each_tasks_performer_observer_and_video(exported):
         assert (tasks / "tasks" / entry["task_id"] / "frames.json").exists() == entry["video"]
 
 
+@pytest.mark.slow
 def test_the_template_parses_and_names_this_exports_performers(exported):
     _, _, _, tasks = exported
     text = (tasks / SUBMISSION).read_text()
@@ -119,6 +121,7 @@ def test_the_template_parses_and_names_this_exports_performers(exported):
         (tasks / SUBMISSION).write_text(text)
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_a_declared_method_scores_as_the_installed_one_labelled_with_its_name(exported):
     tmp, preset, cache, tasks = exported
@@ -144,6 +147,7 @@ def test_a_declared_method_scores_as_the_installed_one_labelled_with_its_name(ex
     pd.testing.assert_frame_equal(flags, declared)
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_filters_leave_tasks_out_and_a_kept_task_without_prediction_fails(exported):
     tmp, preset, cache, tasks = exported
@@ -173,6 +177,7 @@ def test_filters_leave_tasks_out_and_a_kept_task_without_prediction_fails(export
     assert exc.value.path == str(sub / SUBMISSION) and exc.value.field == "bodies"
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_a_monocular_declaration_scores_the_one_camera_tasks(exported):
     tmp, preset, cache, tasks = exported
@@ -184,6 +189,7 @@ def test_a_monocular_declaration_scores_the_one_camera_tasks(exported):
     assert df.drop_duplicates(RUN_KEYS).shape[0] == 2  # the oracle's and the marker detector's
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_millimetres_are_refused_naming_the_unit(exported):
     tmp, preset, cache, tasks = exported
@@ -194,6 +200,7 @@ def test_millimetres_are_refused_naming_the_unit(exported):
     assert "millimetres" in answered.reason.iloc[0] and answered.reason.iloc[0].startswith("bad submission:")
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_an_index_of_format_1_still_scores(exported):
     tmp, preset, cache, tasks = exported
@@ -275,6 +282,7 @@ def doc_snippet() -> str:
     return text.split(marker, 1)[1].split("\n```", 1)[0]
 
 
+@pytest.mark.slow
 def test_the_docs_reader_runs_outside_the_project_on_an_export_and_its_answer_scores(exported, tmp_path):
     from bench.observe.pose_detector import to_srgb_u8
     from bench.task_frames import read_rgb
