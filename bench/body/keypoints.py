@@ -30,25 +30,11 @@ import numpy as np
 from ..atomic import atomic_write_bytes
 from .human import HumanBody, anny_data_dir, read_obj
 
-COCO_KEYPOINTS = (
-    "nose",
-    "left_eye",
-    "right_eye",
-    "left_ear",
-    "right_ear",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
-)
+#: COCO's arm and leg keypoints, left then right per joint: the names and order MediaPipe's BlazePose
+#: landmarks share (`bench.observe.pose_detector.LANDMARKS`).
+COCO_ARMS = ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")
+COCO_LEGS = ("left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
+COCO_KEYPOINTS = ("nose", "left_eye", "right_eye", "left_ear", "right_ear", *COCO_ARMS, *COCO_LEGS)
 #: Where `make` writes the converted regressor (inside the venv that holds the anny wheel).
 COCO_NPZ = Path(sys.prefix) / "share" / "mocapbench" / "coco17.npz"
 

@@ -71,7 +71,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..body.keypoints import COCO_KEYPOINTS
+from ..body.keypoints import COCO_ARMS, COCO_KEYPOINTS, COCO_LEGS
 from ..config import Bool, NonNegative, Positive, Str, Unit, settings_dataclass
 from ..motion import CANONICAL_JOINTS
 from .base import FrameSource, Observer
@@ -100,24 +100,14 @@ LANDMARKS: tuple[str, ...] = (
     "right_ear",
     "mouth_left",
     "mouth_right",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
+    *COCO_ARMS,
     "left_pinky",
     "right_pinky",
     "left_index",
     "right_index",
     "left_thumb",
     "right_thumb",
-    "left_hip",
-    "right_hip",
-    "left_knee",
-    "right_knee",
-    "left_ankle",
-    "right_ankle",
+    *COCO_LEGS,
     "left_heel",
     "right_heel",
     "left_foot_index",
