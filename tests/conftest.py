@@ -1,11 +1,10 @@
 """Shared fixtures: real clips from the embedded DeepMimic set and, when present, CMU BVH files; a builder
 of small valid presets (`make_preset`)."""
 
-import json
-import re
 from pathlib import Path
 
 import pytest
+import tomli_w
 
 REPO = Path(__file__).resolve().parents[1]
 CMU_DIR = REPO.parent / "shared" / "mocap" / "cmu"
@@ -24,31 +23,6 @@ TINY_PRESET = {
 }
 
 
-def _toml_key(key: str) -> str:
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float | str):
-        return json.dumps(value)  # a JSON number or ASCII string is the same TOML value
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
-    raise TypeError(f"no TOML form for {value!r}")
-
-
-def _toml_table(header: str, table: dict) -> list[str]:
-    """`table` as `[header]` with its scalar keys first and its sub-tables as `[header.key]`."""
-    subtables = {k: v for k, v in table.items() if isinstance(v, dict)}
-    lines = [f"[{header}]"] + [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in table.items() if k not in subtables]
-    for key, sub in subtables.items():
-        lines += _toml_table(f"{header}.{_toml_key(key)}", sub)
-    return lines
-
-
 def preset_toml(**overrides) -> str:
     """TINY_PRESET with `overrides` as TOML text. A dict merges into the table of its name (a key set to
     None is removed); None removes a top-level key; a list of dicts is an array of tables (`render=[...]`
@@ -62,20 +36,7 @@ def preset_toml(**overrides) -> str:
             doc[key] = {k: v for k, v in doc[key].items() if v is not None}
         else:
             doc[key] = value
-    scalars = {k: v for k, v in doc.items() if not isinstance(v, dict) and not _is_table_array(v)}
-    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in scalars.items()]
-    for key, value in doc.items():
-        if isinstance(value, dict):
-            lines += _toml_table(key, value)
-        elif _is_table_array(value):
-            for table in value:
-                lines.append(f"[[{key}]]")
-                lines += _toml_table(key, table)[1:]
-    return "\n".join(lines) + "\n"
-
-
-def _is_table_array(value) -> bool:
-    return isinstance(value, list | tuple) and bool(value) and all(isinstance(v, dict) for v in value)
+    return tomli_w.dumps(doc)
 
 
 def write_preset(tmp_path: Path, name: str = "p.toml", **overrides) -> Path:

@@ -15,6 +15,7 @@ from bench.blind import INDEX_FORMAT, SUBMISSION, export_tasks, read_submission,
 from bench.cli import main
 from bench.errors import InputError
 from bench.results import RUN_KEYS
+from conftest import preset_toml
 
 needs_bwrap = pytest.mark.skipif(
     shutil.which("bwrap") is None, reason="bubblewrap (bwrap) is not installed (make installs it as root)"
@@ -24,29 +25,15 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "tasks.md"
 
 # a stereo rig, 3 frames at 64x48: one oracle cell (dlt answers it) and one rendered (capsules+markers, the marker
 # detector; at 64x48 dlt gives up every frame there)
-PRESET = """
-description = "test: blind submissions, a tiny stereo cell, oracle and rendered"
-clips = ["walk"]
-rigs = ["stereo"]
-[clip_windows]
-walk = [0.0, 0.1]
-[camera]
-width_px = 64
-height_px = 48
-[observer]
-box_px = 1.0
-noise_px = 0.0
-occlusion = "flag"
-[methods]
-monocular = ["seed-constraint-p0"]
-multiview = ["dlt"]
-[run]
-replicates = 1
-time_limit_s = 20.0
-[render]
-rigs = ["stereo"]
-preset = "quick"
-"""
+PRESET = preset_toml(
+    description="test: blind submissions, a tiny stereo cell, oracle and rendered",
+    rigs=["stereo"],
+    clip_windows={"walk": [0.0, 0.1]},
+    observer={"noise_px": 0.0, "occlusion": "flag"},
+    methods={"monocular": ["seed-constraint-p0"], "multiview": ["dlt"]},
+    run={"time_limit_s": 20.0},
+    render={"rigs": ["stereo"], "preset": "quick"},
+)
 
 MANIFEST = """
 method = "outside"

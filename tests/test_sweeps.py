@@ -14,6 +14,7 @@ from bench.config import ConfigError, SweepTable, load_preset, parse
 from bench.plan import camera_subset, expand_preset, one_off_sweep, sweep_reference
 from bench.runner import run
 from bench.sweeps import curves, sweep_summary
+from conftest import preset_toml
 
 
 def _rows(method: str, values: dict[float, list[float]], sweep: str = "box_px") -> list[dict]:
@@ -97,32 +98,21 @@ def test_camera_subsets_are_evenly_spaced():
     assert camera_subset(2, 3) == (0, 2) and camera_subset(2, 4) == (0, 1)
 
 
-TINY = """
-description = "tiny sweep"
-clips = ["kick"]
-rigs = ["quad"]
-[clip_windows]
-kick = [0.3, 0.8]
-[camera]
-width_px = 160
-height_px = 120
-[observer]
-box_px = 1.0
-noise_px = 0.0
-occlusion = "flag"
-[methods]
-monocular = ["seed-constraint-p0"]
-multiview = ["dlt"]
-[run]
-replicates = 2
-[[sweeps]]
-factor = "box_px"
-values = [1.0, 4.0]
-[[sweeps]]
-factor = "num_cameras"
-values = [2.0, 4.0]
-rigs = ["quad"]
-"""
+TINY_FIELDS = dict(
+    description="tiny sweep",
+    clips=["kick"],
+    rigs=["quad"],
+    clip_windows={"walk": None, "kick": [0.3, 0.8]},
+    camera={"width_px": 160, "height_px": 120},
+    observer={"noise_px": 0.0, "occlusion": "flag"},
+    methods={"monocular": ["seed-constraint-p0"], "multiview": ["dlt"]},
+    run={"replicates": 2},
+    sweeps=[
+        {"factor": "box_px", "values": [1.0, 4.0]},
+        {"factor": "num_cameras", "values": [2.0, 4.0], "rigs": ["quad"]},
+    ],
+)
+TINY = preset_toml(**TINY_FIELDS)
 
 
 def test_a_sweep_is_more_cells_each_with_the_factor_set(tmp_path):
@@ -191,7 +181,7 @@ def test_the_report_has_one_sweep_plot_per_factor_and_the_breaking_points(tiny_s
 
 def test_mocapbench_sweep_runs_one_factor_and_names_bad_flags(tmp_path, capsys, monkeypatch):
     preset = tmp_path / "tiny.toml"
-    preset.write_text(TINY.split("[[sweeps]]")[0])
+    preset.write_text(preset_toml(**{**TINY_FIELDS, "sweeps": None}))
     out = tmp_path / "sweep"
     args = ["sweep", "--preset", str(preset), "--factor", "noise_px", "--values", "0", "1", "--out", str(out)]
     assert main(args + ["--cache", str(tmp_path / "cache"), "--method", "dlt"]) == 0
