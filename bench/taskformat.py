@@ -47,20 +47,7 @@ def write_task(task, folder: Path) -> Path:
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    obs = task.observations
-    with atomic_path(folder / "observations.npz") as tmp, open(tmp, "wb") as fh:
-        # `Observations.save_npz`'s keys, uncompressed: the folder is read once, right away
-        np.savez(
-            fh,
-            uv_px=obs.uv_px,
-            d_px=obs.d_px,
-            confidence=obs.confidence,
-            occluded=obs.occluded,
-            times_s=obs.times_s,
-            camera_names=np.array(obs.camera_names),
-            joint_names=np.array(obs.joint_names),
-            noise_px=np.array(obs.noise_px),
-        )
+    task.observations.save_npz(folder / "observations.npz", compressed=False)  # read once, right away
     save_calibration_json(task.rig, folder / "calibration.json")
     if task.frames is not None:
         from .task_frames import write_task_frames
@@ -92,14 +79,22 @@ def write_task(task, folder: Path) -> Path:
     return folder
 
 
-def read_task(folder: Path):
-    """The `Task` of a task folder written by `write_task`."""
-    from .calibration import load_calibration_json
+def read_task(folder: Path, read_observations=None, read_calibration=None):
+    """The `Task` of a task folder written by `write_task`. `read_observations` (path -> observations)
+    and `read_calibration` (path -> rig) read ``observations.npz`` and ``calibration.json``: by default
+    `bench.observe.Observations.load_npz` and `bench.calibration.load_calibration_json`; the worker of
+    a method's own environment passes readers that need numpy only (`bench.env_task`)."""
     from .errors import InputError, read_json_file
     from .motion.core import Skeleton
-    from .observe import Observations
     from .plugins import Task
     from .task_frames import read_task_frames
+
+    if read_observations is None:
+        from .observe import Observations
+
+        read_observations = Observations.load_npz
+    if read_calibration is None:
+        from .calibration import load_calibration_json as read_calibration
 
     folder = Path(folder)
     path = folder / "task.json"
@@ -116,8 +111,8 @@ def read_task(folder: Path):
         with np.load(folder / "initial_pose.npz", allow_pickle=False) as z:
             initial = z["initial_pose_m"]
     return Task(
-        observations=Observations.load_npz(folder / "observations.npz"),
-        rig=load_calibration_json(folder / "calibration.json"),
+        observations=read_observations(folder / "observations.npz"),
+        rig=read_calibration(folder / "calibration.json"),
         skeleton=Skeleton(tuple(sk["joint_names"]), np.asarray(sk["parents"]), np.asarray(sk["offsets_m"])),
         bone_lengths_m=np.asarray(doc["bone_lengths_m"], dtype=np.float64),
         fps=float(doc["fps"]),

@@ -23,8 +23,7 @@ from bench.motion.catalog import find_clip
 from bench.observe import Observations
 from bench.observe.oracle import OracleConfig
 from bench.render import RenderRequest, build_rendered_dataset
-from bench.stages import marker_observations as _marker_observations
-from bench.stages import oracle_observations as _observations
+from bench.stages import marker_observations, oracle_observations
 
 TINY = {"width_px": 64, "height_px": 48}
 TESTS = os.path.dirname(__file__)
@@ -60,9 +59,9 @@ def race_rounds(root: str, rounds: int) -> None:
     for k in range(rounds):
         cache = Path(root) / str(k)
         ds = build_dataset(clip, spec, cache)
-        obs, obs_rig = _observations(ds, OracleConfig(), 0, cache)
+        obs, obs_rig = oracle_observations(ds, OracleConfig(), 0, cache)
         rendered, timing = build_rendered_dataset(clip, spec, RenderRequest(), cache, progress=False)
-        markers, _, quality = _marker_observations(rendered.path, cache)
+        markers, _, quality = marker_observations(rendered.path, cache)
         print(
             json.dumps(
                 {
@@ -242,8 +241,8 @@ def test_truncated_observations_are_named_and_observed_again(reference, tmp_path
     shutil.copytree(ref_cache, cache)
     dataset = load_dataset(cache / "datasets" / oracle.path.name)
     paths = [
-        _observations(dataset, OracleConfig(), 0, cache)[0],
-        _marker_observations(cache / "datasets" / short.path.name, cache)[0],
+        oracle_observations(dataset, OracleConfig(), 0, cache)[0],
+        marker_observations(cache / "datasets" / short.path.name, cache)[0],
     ]
     good = [p.read_bytes() for p in paths]
     for p, data in zip(paths, good):
@@ -251,8 +250,8 @@ def test_truncated_observations_are_named_and_observed_again(reference, tmp_path
         with pytest.raises(CorruptFileError) as info:
             Observations.load_npz(p)
         assert info.value.path == str(p) and str(p) in str(info.value)
-    assert _observations(dataset, OracleConfig(), 0, cache)[0] == paths[0]
-    assert _marker_observations(cache / "datasets" / short.path.name, cache)[0] == paths[1]
+    assert oracle_observations(dataset, OracleConfig(), 0, cache)[0] == paths[0]
+    assert marker_observations(cache / "datasets" / short.path.name, cache)[0] == paths[1]
     assert [p.read_bytes() for p in paths] == good
     assert leftovers(cache) == []
 
@@ -266,33 +265,11 @@ def test_atomic_writes_leave_nothing_when_they_fail(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-RACE_PRESET = """
-description = "two runs on one cold cache"
-clips = ["walk"]
-rigs = ["mono-front"]
-[clip_windows]
-walk = [0.0, 0.4]
-[camera]
-width_px = 64
-height_px = 48
-[observer]
-box_px = 1.0
-[methods]
-monocular = ["taylor"]
-multiview = []
-[run]
-replicates = 1
-[render]
-rigs = ["mono-front"]
-"""
-
-
 @pytest.mark.slow
-def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times(tmp_path):
+def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times(tmp_path, make_preset):
     """`mocapbench run` twice at once on a cold cache (rendered and oracle datasets, observations,
     the marker detector), five rounds: both exit 0 with byte-identical results tables."""
-    preset = tmp_path / "race.toml"
-    preset.write_text(RACE_PRESET)
+    preset = make_preset(tmp_path, "race.toml", description="two runs, one cold cache", render={"rigs": ["mono-front"]})
     env = dict(os.environ, PYTHONPATH=TESTS)
     for k in range(5):
         cache = tmp_path / f"cache{k}"

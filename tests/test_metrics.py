@@ -486,7 +486,7 @@ def test_foot_slide_relative_to_a_moving_truth():
 def test_registry_declarations():
     units = {m.unit for m in REGISTRY.values()}
     assert units <= {"mm", "mm/frame^2", "m/s^2", "m/s^3", "mm/s", "mm/frame", "deg", "px", "%", "1/min", "ms"}
-    assert all(unit.isascii() for unit in units)  # the results table's units are ASCII (display: results.display_unit)
+    assert all(unit.isascii() for unit in units)  # the results table's units are ASCII (display: board.display_unit)
     assert REGISTRY["pck3d_150"].higher_is_better and not REGISTRY["mpjpe"].higher_is_better
     assert REGISTRY["foot_slide"].needs == {"fps", "contacts"}
     assert REGISTRY["reprojection_error"].needs == {"cameras", "observations"}
@@ -561,7 +561,7 @@ def test_selftest_passes_on_cmu_walking_with_the_same_threshold(cmu_dir):
 
 def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
     """The selftest must notice a metric that stops responding to its artefact."""
-    import bench.metrics.temporal as temporal
+    import bench.metrics.pops as pops
     from bench.metrics.base import REGISTRY as registry
     from bench.metrics.selftest import selftest_result
 
@@ -570,7 +570,7 @@ def test_selftest_fails_when_a_metric_is_blind(monkeypatch):
     )
     monkeypatch.setitem(registry, "pops_per_min", blind)
     assert not selftest_result().passed
-    assert temporal.pops_per_min  # the real function is untouched
+    assert pops.pops_per_min  # the real function is untouched
 
 
 def test_selftest_fails_when_damping_is_blind(monkeypatch):
@@ -703,7 +703,7 @@ def test_smooth_runs_equals_lowpass_runs_bitwise():
 
 def test_count_below_equals_searchsorted():
     """The AUC's threshold count is np.searchsorted(side="left"), also at and next to every threshold."""
-    from bench.metrics.position import _count_below
+    from bench.metrics.position import count_below
 
     rng = np.random.default_rng(2)
     for steps, top in ((31, 150.0), (2, 1.0), (7, 0.3), (101, 149.99)):
@@ -717,7 +717,7 @@ def test_count_below_equals_searchsorted():
                 [-1e300, 1e300, 0.0, -0.0],
             ]
         )
-        np.testing.assert_array_equal(_count_below(thr, v), np.searchsorted(thr, v, side="left"))
+        np.testing.assert_array_equal(count_below(thr, v), np.searchsorted(thr, v, side="left"))
 
 
 def test_valid_windows_are_the_valid_frame_windows():
@@ -743,7 +743,7 @@ def test_valid_windows_are_the_valid_frame_windows():
     np.testing.assert_array_equal(ws.pred, held)
     jumps = np.linalg.norm(np.diff(held - gt, axis=0), axis=-1)  # the error jumps, by their definition
     jumps[~ws.window_valid(2)] = 0.0
-    from bench.metrics.temporal import pop_steps
+    from bench.metrics.pops import pop_steps
 
     no_delay = np.arange(0)  # an empty group: no delay removed
     np.testing.assert_allclose(pop_steps(ws, no_delay)[1], jumps, rtol=1e-14, atol=0)

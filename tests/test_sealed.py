@@ -78,6 +78,7 @@ def misbehaving_run(tmp_path_factory):
     return tmp, df, info
 
 
+@pytest.mark.slow
 def test_exit_and_a_cancelled_timer_become_failure_rows_and_the_run_goes_on(misbehaving_run):
     _, df, _ = misbehaving_run
     failed = df[df.status == "failed"]
@@ -88,6 +89,7 @@ def test_exit_and_a_cancelled_timer_become_failure_rows_and_the_run_goes_on(misb
     assert (df[df.method == "seed-constraint-p0"].status == "ok").all()
 
 
+@pytest.mark.slow
 @needs_bwrap
 def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbehaving_run):
     tmp, df, info = misbehaving_run
@@ -121,6 +123,7 @@ def test_the_cheats_score_like_an_honest_method_that_holds_the_first_pose(misbeh
         )
 
 
+@pytest.mark.slow
 def test_check_plugin_runs_the_method_sealed_under_the_same_limits(capsys):
     from bench.cli import main
 
@@ -132,6 +135,7 @@ def test_check_plugin_runs_the_method_sealed_under_the_same_limits(capsys):
     assert main(["check-plugin", "dlt"]) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["dlt", "seed-constraint-p0", "taylor"])
 def test_export_tasks_then_score_gives_the_run_table(tmp_path, method):
     """Blind submission: tasks without truth out, predictions in, the same table as `run`."""
@@ -221,13 +225,13 @@ def test_work_folders_of_dead_processes_are_swept(tmp_path):
 def test_only_the_status_fields_the_runner_reads_go_up_flat_and_capped():
     """The method's process can write its status file: nesting, other types and long strings stop
     at the courier (a nested reason used to reach the runner's json.loads and str())."""
-    from bench.sealed import REASON_CHARS, _flat_status
+    from bench.sealed import REASON_CHARS, flat_status
 
     nested = [[[1]]] * 3
     raw = {"status": "ok", "reason": nested, "method_s": True, "traceback": "x" * 20000, "bytes": 10**12}
-    assert _flat_status(raw) == {"status": "ok", "traceback": "x" * 8000}
+    assert flat_status(raw) == {"status": "ok", "traceback": "x" * 8000}
     raw = {"status": ["ok"], "reason": "r" * 10**5, "method_s": float("nan")}
-    assert _flat_status(raw) == {"status": "error", "reason": "r" * (8 * REASON_CHARS)}
-    assert _flat_status({"status": "ok", "method_s": 1})["method_s"] == 1.0
+    assert flat_status(raw) == {"status": "error", "reason": "r" * (8 * REASON_CHARS)}
+    assert flat_status({"status": "ok", "method_s": 1})["method_s"] == 1.0
     with pytest.raises(ValueError):
-        _flat_status([1])
+        flat_status([1])

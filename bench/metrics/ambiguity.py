@@ -1,9 +1,6 @@
 """Skeleton and ambiguity metrics: bone lengths, wrong forks, reprojection error, failures and coverage.
 
-The seed's point (section 4-5): a reconstruction can reproject perfectly and still put a
-limb on the wrong side of its joint along the camera ray (a wrong "fork"). So the fork rate
-is scored against the 3D truth and reprojection against the observations, side by side.
-A bone belongs to the group of its child joint.
+Definitions: docs/metrics.md#skeleton-and-ambiguity.
 """
 
 from __future__ import annotations
@@ -11,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import MM, Workspace, group_mean, register
-from .position import _dot3, _norm3
+from .position import _dot3, norm3
 
 
 def bone_vectors_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
@@ -33,7 +30,7 @@ def bone_lengths(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
 
     def fn():
         gt, pred = bone_vectors_components(ws)
-        return _norm3(gt).T, _norm3(pred).T
+        return norm3(gt).T, norm3(pred).T
 
     return ws.memo("bone_lengths", fn)
 

@@ -1,12 +1,6 @@
 """Position metrics: MPJPE (world and root-aligned), PA-MPJPE, N-MPJPE, PCK3D and its AUC.
 
-All on the scored frames: failed frames hold the last answered pose and count like any other
-(`bench.metrics.base` states the policy); ``mpjpe_answered`` alone leaves them out. Per-(frame,
-joint) errors are averaged over the frames and the group's joints. Alignments (root,
-Procrustes, scale) are solved per frame on *all* joints, then the group's joints are scored,
-so a group's number does not depend on which group it is reported for. Root = mid-point of
-the two hips (the canonical pelvis) in both gt and pred, so a method's own pelvis definition
-does not matter.
+Definitions: docs/metrics.md#position-metrics.
 """
 
 from __future__ import annotations
@@ -43,7 +37,7 @@ def root_aligned_components(ws: Workspace) -> tuple[np.ndarray, np.ndarray]:
 _EINSUM_MIN = 256
 
 
-def _norm3(x: np.ndarray) -> np.ndarray:
+def norm3(x: np.ndarray) -> np.ndarray:
     """float[...]: Euclidean norm over the first axis of x[3, ...] (component layout): one einsum
     pass accumulating x² + y², + z² (the same rounding as adding the squares plane by plane), sqrt
     in place."""
@@ -278,7 +272,7 @@ def _mean_mm(ws: Workspace, key: str, errors_fn, joints: np.ndarray) -> float:
 @register("mpjpe", "mm", family="position", description="mean per-joint position error in world coordinates, mm")
 def mpjpe(ws: Workspace, joints: np.ndarray) -> float:
     def err():
-        return _norm3(ws.valid_error_components()).T  # [n, J]
+        return norm3(ws.valid_error_components()).T  # [n, J]
 
     return _mean_mm(ws, "mpjpe", err, joints)
 
@@ -306,7 +300,7 @@ def root_errors(ws: Workspace) -> np.ndarray:
 
     def fn():
         gt, pred = root_aligned_components(ws)
-        return _norm3(pred - gt).T
+        return norm3(pred - gt).T
 
     return ws.memo("root_errors", fn)
 
@@ -342,12 +336,12 @@ def n_mpjpe(ws: Workspace, joints: np.ndarray) -> float:
         num = np.einsum("ajn,ajn->n", pred, gt)
         den = np.einsum("ajn,ajn->n", pred, pred)
         scale = np.divide(num, den, out=np.ones_like(num), where=den > 0)
-        return _norm3(scale * pred - gt).T
+        return norm3(scale * pred - gt).T
 
     return _mean_mm(ws, "n_mpjpe", err, joints)
 
 
-def _count_below(thresholds: np.ndarray, values: np.ndarray) -> np.ndarray:
+def count_below(thresholds: np.ndarray, values: np.ndarray) -> np.ndarray:
     """int[...]: how many of the evenly spaced, increasing ``thresholds`` lie strictly below each
     value, i.e. ``np.searchsorted(thresholds, values, side="left")``, exactly, without a search:
     the arithmetic estimate ceil((v - t0) / step) is off by at most one where v is within
@@ -392,7 +386,7 @@ def auc_pck3d(ws: Workspace, joints: np.ndarray) -> float:
         s = ws.settings
         thresholds = np.linspace(0.0, s.auc_max_mm, s.auc_steps)
         # mean over thresholds of [err <= thr] = share of thresholds at or above the error
-        above = s.auc_steps - _count_below(thresholds, root_errors(ws) * MM - TOL_MM)
+        above = s.auc_steps - count_below(thresholds, root_errors(ws) * MM - TOL_MM)
         return above / s.auc_steps
 
     sums, n = _per_joint(ws, "auc_pck3d", err)
