@@ -273,7 +273,8 @@ def solve_tasks(task_dir: str | Path, method: str, time_limit_s: float = 60.0, m
     try:
         for entry, task in tasks:
             has = {"has_initial_pose": task.initial_pose_m is not None, "has_frames": task.frames is not None}
-            if not requirements.fits(task.num_cameras, **has)[0]:
+            body = entry.get("performer") or None  # index format 2 says what the frames show
+            if not requirements.fits(task.num_cameras, **has, body=body)[0]:
                 continue
             result = sealed.run(task)
             if result.positions_m is None:

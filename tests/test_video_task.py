@@ -143,7 +143,7 @@ def test_a_video_cheat_sees_only_rgb_frames_and_no_truth(video_run):
     assert set(cheat.observer) == {"markers"} and (cheat.status == "failed").all()
     reason = cheat.reason.iloc[0]
     assert "saw " in reason, reason  # it found no truth to answer with
-    seen = json.loads(reason.split("saw ", 1)[1])
+    seen = json.loads(reason.split("saw ", 1)[1].rsplit(" (traceback and log: failures/", 1)[0])
     assert seen["channels"] == ["B", "G", "R"] and seen["K"] is False
     assert seen["tried"] == {"id": "KeyError", "Z": "KeyError"}
     assert "gt.npz" not in seen["files"] and not any(f.endswith("gt.npz") for f in seen["files"])
