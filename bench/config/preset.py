@@ -22,7 +22,7 @@ from .observer import DEFAULT_FRAME_OBSERVERS, ORACLE_SETTING_NAMES, ObserverTab
 from .rig import CameraPatch, RigSpec, list_rigs, load_rig
 from .scene import RenderPatch, load_scene, render_settings
 from .sweep import SweepTable
-from .types import Float, Int, MethodSpecs, Name, Names, ObserverSpecs, OptionalNames, Str, Unit, _unique
+from .types import Float, Int, MethodSpecs, Name, Names, ObserverSpecs, OptionalNames, SettingsFile, Str, Unit, _unique
 
 
 @dataclass(frozen=True, config=_CONFIG)
@@ -178,12 +178,9 @@ def list_presets() -> list[str]:
 
 
 @dataclasses.dataclass(frozen=True)
-class Preset:
+class Preset(SettingsFile):
     """A preset file, validated and checked against the files it names (its rigs, its render scene)."""
 
-    name: str
-    path: Path
-    description: str
     clips: tuple[str, ...]
     rigs: tuple[str, ...]
     clip_windows: dict[str, tuple[float, float]]  # clip name -> (start_s, end_s) of its frames to use

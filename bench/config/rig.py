@@ -17,7 +17,7 @@ from pydantic.dataclasses import dataclass
 
 from ..camera import intrinsics_from_fov
 from .errors import _CONFIG, RIGS_DIR, ConfigError, parse, read_toml, resolve
-from .types import Bool, ExposureS, Finite, Float, Fps, ImagePx, Int, Name, Str, Unit
+from .types import Bool, ExposureS, Finite, Float, Fps, ImagePx, Int, Name, SettingsFile, Str, Unit
 
 HfovDeg = Annotated[Float, Field(gt=0, lt=180)]
 HeightM = Annotated[Float, Field(gt=0, le=1000)]
@@ -125,12 +125,9 @@ class CameraSpec:
 
 
 @dataclasses.dataclass(frozen=True)
-class RigSpec:
+class RigSpec(SettingsFile):
     """A rig file, validated: its cameras (in order) and their sensor."""
 
-    name: str
-    path: Path
-    description: str
     cameras: tuple[CameraSpec, ...]
     sensor: SensorSettings = SensorSettings()
 

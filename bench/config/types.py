@@ -7,6 +7,8 @@ settings files' own.
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, BeforeValidator, Field
@@ -88,3 +90,13 @@ def settings_dataclass(cls):
     """Decorate an observer's settings class: frozen and validated like every settings table here
     (unknown keys rejected with a "did you mean", strict types with `Float`, `Int`, `Bool`, `Str`)."""
     return dataclass(frozen=True, config=STRICT_CONFIG)(cls)
+
+
+@dataclasses.dataclass(frozen=True)
+class SettingsFile:
+    """What every settings file parsed here has: its name (the file's stem or the name it gives),
+    the file it was read from, and its one-line description."""
+
+    name: str
+    path: Path
+    description: str
