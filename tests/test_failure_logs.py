@@ -1,5 +1,7 @@
 """A failed method run is debuggable: its traceback and its stderr are kept, not only a one-line reason."""
 
+import pytest
+
 from bench.conformance import conformance_task
 from bench.plugins import get_method
 from bench.sealed import Limits, SealedMethod
@@ -30,6 +32,7 @@ def test_a_successful_run_has_no_failure_log():
     assert result.reason == "" and result.log == ""
 
 
+@pytest.mark.slow
 def test_a_run_folder_keeps_each_failed_runs_log_and_its_reason_names_it(tmp_path):
     from bench.runner import expand_preset, run
     from test_runner import write_preset

@@ -263,6 +263,7 @@ def test_coco_keypoints_of_a_rendered_frame_fall_inside_the_silhouette():
 # ---------------------------------------------------------------- the command
 
 
+@pytest.mark.slow
 def test_the_performers_command_lists_and_draws_the_cast(tmp_path):
     from PIL import Image
 

@@ -416,6 +416,7 @@ def test_mediapipe_world_maps_landmarks_as_the_observer_does():
     assert xyz.shape == (4, 18, 3) and np.isfinite(xyz).all()
 
 
+@pytest.mark.slow
 def test_mediapipe_world_on_a_rendered_human(tmp_path):
     """Sealed, in the mediapipe environment, on 19 frames of the walk on the skinned human at 160x120
     (pyrender): every frame answered, MPJPE 126 mm measured (the bound leaves room for another CPU's

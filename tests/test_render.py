@@ -146,6 +146,7 @@ def test_a_clip_with_nan_frames_is_refused(tmp_path):
         )
 
 
+@pytest.mark.slow
 def test_render_cli_renders_resumes_and_reports_bad_settings(tmp_path, capsys):
     from bench.cli import main
 

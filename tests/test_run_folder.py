@@ -68,6 +68,7 @@ def test_run_json_names_the_files_in_the_run_folder_relative_to_it(tiny_run):
     assert Path(doc["cache"]).is_absolute()
 
 
+@pytest.mark.slow
 def test_a_moved_run_folder_reports_with_its_predictions_from_another_directory(tiny_run, tmp_path, monkeypatch):
     from bench.report import build_report
     from bench.report.plots import load_pair

@@ -167,6 +167,7 @@ def test_the_board_is_the_main_matrix_only(tiny_sweep):
     assert summarize(df).equals(summarize(df[df["sweep"] == ""]))
 
 
+@pytest.mark.slow
 def test_the_report_has_one_sweep_plot_per_factor_and_the_breaking_points(tiny_sweep, tmp_path):
     from bench.report import build_report
 
@@ -179,6 +180,7 @@ def test_the_report_has_one_sweep_plot_per_factor_and_the_breaking_points(tiny_s
     assert "Sweep &#x27;box_px&#x27;: each metric against box_px" in html.read_text()  # the figure, embedded
 
 
+@pytest.mark.slow
 def test_mocapbench_sweep_runs_one_factor_and_names_bad_flags(tmp_path, capsys, monkeypatch):
     preset = tmp_path / "tiny.toml"
     preset.write_text(preset_toml(**{**TINY_FIELDS, "sweeps": None}))
