@@ -1,6 +1,7 @@
 """Shared fixtures: real clips from the embedded DeepMimic set and, when present, CMU BVH files; a builder
 of small valid presets (`make_preset`)."""
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -65,3 +66,9 @@ def walk():
     from bench.motion.deepmimic import clip_paths, read_deepmimic
 
     return read_deepmimic(clip_paths()["walk"])
+
+
+def cli_argv(*args) -> list[str]:
+    """``python -m bench.cli ARGS...`` (each arg as text) for a test that runs the command line in its own
+    process, as a user's shell would."""
+    return [sys.executable, "-m", "bench.cli", *map(str, args)]

@@ -24,6 +24,7 @@ from bench.observe import Observations
 from bench.observe.oracle import OracleConfig
 from bench.render import RenderRequest, build_rendered_dataset
 from bench.stages import marker_observations, oracle_observations
+from conftest import cli_argv
 
 TINY = {"width_px": 64, "height_px": 48}
 TESTS = os.path.dirname(__file__)
@@ -275,10 +276,7 @@ def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times
         cache = tmp_path / f"cache{k}"
         procs = [
             subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "bench.cli",
+                cli_argv(
                     "run",
                     "--preset",
                     str(preset),
@@ -286,7 +284,7 @@ def test_two_runs_on_one_cold_cache_both_complete_with_identical_results_5_times
                     str(cache),
                     "--out",
                     str(tmp_path / f"run{k}-{n}"),
-                ],
+                ),
                 env=env,
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,

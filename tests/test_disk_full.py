@@ -7,12 +7,12 @@ where the cache or the run folder goes, then grows the tmpfs (``remount,size=``)
 import os
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from conftest import cli_argv
 from test_runner import write_preset
 
 pytestmark = pytest.mark.slow
@@ -38,7 +38,7 @@ def _run_full_then_freed(tmp_path: Path, full: str) -> tuple[subprocess.Complete
     mount.mkdir()
     cache = mount / "cache" if full == "cache" else tmp_path / "cache"
     out = mount / "out" if full == "out" else tmp_path / "out"
-    cli = [sys.executable, "-m", "bench.cli", "run", "--preset", str(preset), "--out", str(out), "--cache", str(cache)]
+    cli = cli_argv("run", "--preset", preset, "--out", out, "--cache", cache)
     if full == "out":  # the cache is built beforehand: only the run folder's writes meet the full disk
         subprocess.run([*cli[:-4], "--out", str(tmp_path / "warm"), "--cache", str(cache)], check=True)
     script = (
@@ -74,10 +74,7 @@ def test_a_full_disk_is_one_line_and_the_rerun_after_freeing_space_completes(tmp
     reference = tmp_path / "reference"
     preset = tmp_path / "p.toml"
     subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bench.cli",
+        cli_argv(
             "run",
             "--preset",
             str(preset),
@@ -85,7 +82,7 @@ def test_a_full_disk_is_one_line_and_the_rerun_after_freeing_space_completes(tmp
             str(reference),
             "--cache",
             str(tmp_path / "reference-cache"),
-        ],
+        ),
         check=True,
         capture_output=True,
         env=dict(os.environ, PYTHONPATH=str(Path(__file__).parent)),

@@ -13,6 +13,7 @@ from bench.motion import CANONICAL_JOINTS
 from bench.report import build_report, worst_moments
 from bench.runner import expand_preset, run
 from bench.statistics import summarize
+from conftest import cli_argv
 from test_runner import write_preset
 
 BASELINE = Path(__file__).resolve().parents[1] / "reports" / "baseline.json"
@@ -137,10 +138,7 @@ def test_a_rerun_with_fresh_seeds_on_another_cpus_rounding_passes_the_gate_and_a
     preset.write_text(text.replace("\nreplicates = 3 ", "\nseeds = [3, 4, 5] "))
     env = dict(os.environ, OPENBLAS_CORETYPE=_another_blas_kernel())
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bench.cli",
+        cli_argv(
             "run",
             "--preset",
             str(preset),
@@ -152,7 +150,7 @@ def test_a_rerun_with_fresh_seeds_on_another_cpus_rounding_passes_the_gate_and_a
             str(cache),
             "--report",
             str(reports),
-        ],
+        ),
         env=env,
         capture_output=True,
         text=True,

@@ -15,6 +15,7 @@ import pytest
 from bench.runner import expand_preset, run
 from bench.sandbox import TreeLimits
 from bench.statistics import summarize
+from conftest import cli_argv
 from test_runner import write_preset
 
 pytestmark = [
@@ -251,10 +252,7 @@ def test_the_attacks_hold_for_an_unprivileged_runner(tmp_path):
         os.setuid(SANDBOX_UID)
 
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "bench.cli",
+        cli_argv(
             "run",
             "--preset",
             str(preset),
@@ -262,7 +260,7 @@ def test_the_attacks_hold_for_an_unprivileged_runner(tmp_path):
             str(tmp_path / "o"),
             "--cache",
             str(tmp_path / "c"),
-        ],
+        ),
         env=dict(os.environ, PYTHONPATH=str(Path(__file__).parent), HOME=str(tmp_path)),
         preexec_fn=drop,
         capture_output=True,
