@@ -241,6 +241,9 @@ def test_ctrl_c_leaves_no_half_written_file(tmp_path):
         env=env,
         stderr=subprocess.PIPE,
         text=True,
+        # As a terminal's foreground job has it. A shell without job control starts background jobs
+        # (a CI script run with `&`) with SIGINT ignored, and Python then never raises KeyboardInterrupt.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 60
     while not list(cache.glob("observations/*.npz")) and time.time() < deadline:
