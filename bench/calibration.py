@@ -61,7 +61,6 @@ from typing import Any, Literal
 import numpy as np
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
-from scipy.spatial.transform import Rotation
 
 from .atomic import atomic_write_text
 from .camera import CalibrationError, Camera, Rig, check_rotation, checked_array, checked_value, validate_camera_fields
@@ -227,6 +226,8 @@ def anipose_keys(count: int) -> list[str]:
 
 def rig_to_anipose_toml(rig: Rig, length_unit_m: float = 1.0) -> str:
     """The rig in aniposelib's ``CameraGroup.dump`` layout (translation in units of ``length_unit_m``)."""
+    from scipy.spatial.transform import Rotation  # here: a sealed worker reads rigs without it (0.7 s of imports)
+
     doc: dict = {}
     for key, cam in zip(anipose_keys(len(rig.cameras)), rig.cameras):
         doc[key] = {
@@ -292,6 +293,8 @@ def rig_from_anipose_toml(
         dist = checked_array(dl, (len(dl),), path, f"{key}.distortions")
         if dist.shape == (4,):
             dist = np.append(dist, 0.0)
+        from scipy.spatial.transform import Rotation  # here: see rig_to_anipose_toml
+
         R = Rotation.from_rotvec(checked_array(sec.rotation, (3,), path, f"{key}.rotation")).as_matrix()
         if sec.rotation_matrix is not None:
             R_exact = checked_array(sec.rotation_matrix, (3, 3), path, f"{key}.rotation_matrix")

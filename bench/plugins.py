@@ -38,7 +38,7 @@ from .task_frames import TaskFrames
 
 if TYPE_CHECKING:  # imported for annotations only: plugins must not pull in later stages
     from .camera import Rig
-    from .observe import Observations
+    from .observations import Observations
 
 ENTRY_POINT_GROUP = "mocapbench.reconstructors"
 
@@ -235,7 +235,7 @@ def make_task(
     frames are not the observations' cameras and frame count.
     """
     from .camera import Rig
-    from .observe import Observations
+    from .observations import Observations
 
     obs = observations
     if tuple(obs.joint_names) != tuple(skeleton.joint_names):

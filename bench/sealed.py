@@ -184,7 +184,7 @@ def flat_status(raw: object) -> dict:
 def _import_what_a_task_needs() -> None:
     """Import, once in the zygote, the modules `read_task` and `write_prediction` use, so that no
     task's fork pays for them (they hold no task data)."""
-    from . import calibration, camera, observe, task_frames  # noqa: F401
+    from . import calibration, camera, observations, task_frames  # noqa: F401
     from .motion import core  # noqa: F401
 
 

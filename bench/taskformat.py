@@ -82,7 +82,7 @@ def write_task(task, folder: Path) -> Path:
 def read_task(folder: Path, read_observations=None, read_calibration=None):
     """The `Task` of a task folder written by `write_task`. `read_observations` (path -> observations)
     and `read_calibration` (path -> rig) read ``observations.npz`` and ``calibration.json``: by default
-    `bench.observe.Observations.load_npz` and `bench.calibration.load_calibration_json`; the worker of
+    `bench.observations.Observations.load_npz` and `bench.calibration.load_calibration_json`; the worker of
     a method's own environment passes readers that need numpy only (`bench.env_task`)."""
     from .errors import InputError, read_json_file
     from .motion.core import Skeleton
@@ -90,7 +90,7 @@ def read_task(folder: Path, read_observations=None, read_calibration=None):
     from .task_frames import read_task_frames
 
     if read_observations is None:
-        from .observe import Observations
+        from .observations import Observations
 
         read_observations = Observations.load_npz
     if read_calibration is None:
