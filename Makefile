@@ -93,7 +93,7 @@ method-envs: $(STAMP)
 # Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment, and
 # by the video method mediapipe-world, which runs in its own method environment (method-envs).
 demo: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs
-	$(VENV)/bin/mocapbench run --preset quick --jobs 2 --out .mocapbench/runs/demo --report reports
+	$(VENV)/bin/mocapbench run --preset quick --out .mocapbench/runs/demo --report reports
 
 test: $(DEV_STAMP) llvm sandbox mediapipe method-envs
 	$(VENV)/bin/python -m pytest -q

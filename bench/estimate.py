@@ -27,7 +27,6 @@ time is the larger of the main process's work and the pool's work over its proce
 
 from __future__ import annotations
 
-import os
 import tempfile
 import time
 from dataclasses import dataclass, field, replace
@@ -35,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cores import usable_cores
 from .plan import Cell, RunConfig, plan
 
 #: Probe sizes, in video frames: a dataset or render is probed at two lengths to split its fixed
@@ -324,11 +324,9 @@ def mean_costs(runs: list[Costs]) -> Costs:
 def measure_costs_side_by_side(config: RunConfig, work: Work, scratch: Path, processes: int) -> Costs:
     """`measure_costs` in `processes` pool processes at once (set up as a run's pool is, each with
     its own scratch cache), the prices averaged: what each stage costs beside the others' load."""
-    import concurrent.futures as cf
+    from .execute import process_pool
 
-    from .execute import _one_metric_thread
-
-    with cf.ProcessPoolExecutor(max_workers=processes, initializer=_one_metric_thread) as pool:
+    with process_pool(processes) as pool:
         futures = [pool.submit(measure_costs, config, work, scratch / f"process-{i}") for i in range(processes)]
         return mean_costs([f.result() for f in futures])
 
@@ -416,7 +414,7 @@ def predict_total_s(rows: list[Row], jobs: int = 1) -> float:
     longer (each pool process starting its own sealed workers and paying its own warm-ups)."""
     if jobs <= 1:
         return sum(r.predicted_s for r in rows)
-    processes = max(1, min(jobs, os.cpu_count() or 1))
+    processes = max(1, min(jobs, usable_cores()))
     main = sum(r.predicted_s for r in rows if not r.pooled)
     per_process = ("workers", "warm-ups")  # paid again in every pool process
     pool = sum(r.predicted_s * (processes if r.unit in per_process else 1) for r in rows if r.pooled)
@@ -431,7 +429,7 @@ def estimate(preset: str, jobs: int = 1, scratch: str | Path | None = None) -> t
 
     config = expand_preset(preset)
     work = count_work(config)
-    processes = max(1, min(jobs, os.cpu_count() or 1))
+    processes = max(1, min(jobs, usable_cores()))
     with tempfile.TemporaryDirectory(prefix="mocapbench-estimate-", dir=scratch) as tmp:
         if processes == 1:
             costs = measure_costs(config, work, Path(tmp))

@@ -88,16 +88,28 @@ def open_executors(jobs: int = 1, scheduler: str | None = None, workers: int = 0
                 if cluster is not None:
                     cluster.close()
         elif jobs > 1:
-            with cf.ProcessPoolExecutor(max_workers=jobs, initializer=_one_metric_thread) as pool:
+            with process_pool(jobs) as pool:
                 try:
                     yield Executors(pool, pool, label=f"process pool ({jobs} workers)")
-                except BaseException:
-                    pool.shutdown(wait=False, cancel_futures=True)
+                except BaseException:  # Ctrl-C included: running work stops, queued work is dropped
+                    pool.interrupt_running()
+                    pool.shutdown(wait=True, cancel_futures=True)
                     raise
         else:
             yield Executors(SerialExecutor())
     finally:
         close_all()
+
+
+def _pool_context():
+    """The pool's start method: fork (the workers start at once, with this process's imports) unless
+    this process has loaded drjit: a forked child keeps only the forking thread, and drjit's thread
+    pool (alive after a render here, as in a test session) would wait on threads that are not there;
+    spawn then. (numpy's OpenBLAS threads are fork-safe: OpenBLAS rebuilds its pool in the child.)"""
+    import multiprocessing
+    import sys
+
+    return multiprocessing.get_context("spawn" if "drjit" in sys.modules else "fork")
 
 
 def local_cluster(workers: int):
@@ -121,16 +133,73 @@ def _dask_client(scheduler: str | None, workers: int):
     return Client(scheduler or cluster), cluster
 
 
-def _one_metric_thread() -> None:
+def process_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """A run's local process pool of `workers` processes (`_Pool`, started as `_pool_context` says,
+    each worker set up by `_pool_worker_setup`)."""
+    return _Pool(max_workers=workers, mp_context=_pool_context(), initializer=_pool_worker_setup)
+
+
+class _Pool(cf.ProcessPoolExecutor):
+    """The process pool, whose work can be interrupted: on SIGINT a worker's running call raises
+    KeyboardInterrupt (its atomic writes clean up as in this process), and the worker refuses the
+    calls it gets after it (those the pool had queued to it already, which shutdown cannot cancel)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        return super().submit(_interruptible, fn, *args, **kwargs)
+
+    def interrupt_running(self) -> None:
+        """SIGINT to each worker: the running calls stop; the workers then exit at the shutdown."""
+        import multiprocessing
+        import signal
+
+        for child in multiprocessing.active_children():  # this pool's workers (the only children here)
+            try:
+                os.kill(child.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass  # it exited meanwhile
+
+
+# In a pool worker: whether a call runs (SIGINT interrupts it then, and only then), and whether a
+# SIGINT came (every later call is refused).
+_IN_CALL = False
+_INTERRUPTED = False
+
+
+def _interruptible(fn, /, *args, **kwargs):
+    global _IN_CALL
+    if _INTERRUPTED:
+        raise KeyboardInterrupt
+    _IN_CALL = True
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        _IN_CALL = False
+
+
+def _interrupt_call(signum, frame) -> None:
+    """A pool worker's SIGINT handler: KeyboardInterrupt in a running call, once; an idle worker
+    (waiting for work) only notes it, and exits at the pool's shutdown printing no traceback."""
+    global _IN_CALL, _INTERRUPTED
+    _INTERRUPTED = True
+    if _IN_CALL:
+        _IN_CALL = False
+        raise KeyboardInterrupt
+
+
+def _pool_worker_setup() -> None:
     """Pool worker initializer: the pool's processes already fill the cores, so each scores on one
-    thread; and the sealed method workers it starts are stopped (their folders removed) when it exits
-    (a pool process ends without running atexit handlers)."""
+    thread; SIGINT stops a running call only (`_interrupt_call`: a terminal's Ctrl-C reaches the whole
+    process group, and the main process forwards it too); and the sealed method workers it starts
+    are stopped (their folders removed) when it exits (a pool process ends without running atexit
+    handlers)."""
+    import signal
     from multiprocessing.util import Finalize
 
     from .metrics.base import THREADS_ENV
     from .sealed import close_all
 
     os.environ[THREADS_ENV] = "1"
+    signal.signal(signal.SIGINT, _interrupt_call)
     Finalize(None, close_all, exitpriority=10)
 
 

@@ -23,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from . import __version__
 from .atomic import atomic_write_text
 from .config import validation_error
+from .cores import usable_cores
 from .dataset import content_key
 from .errors import InputError, read_json_file
 from .results import SCHEMA_VERSION, detector_frame, read_results, write_detector, write_results
@@ -250,7 +251,7 @@ def machine() -> dict:
     except OSError:
         pass
     out.setdefault("cpu_model", platform.processor() or "unknown")
-    out["cpus_usable"] = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    out["cpus_usable"] = usable_cores()
     out["cpus_host"] = os.cpu_count()
     try:
         out["memory_gib"] = round(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**30, 1)

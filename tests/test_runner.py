@@ -1,4 +1,5 @@
 import json
+import os
 
 import pandas as pd
 import pytest
@@ -244,18 +245,25 @@ def test_ctrl_c_leaves_no_half_written_file(tmp_path):
         # As a terminal's foreground job has it. A shell without job control starts background jobs
         # (a CI script run with `&`) with SIGINT ignored, and Python then never raises KeyboardInterrupt.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        start_new_session=True,  # its own process group: what is left of it after it exits is seen
     )
     deadline = time.time() + 60
     while not list(cache.glob("observations/*.npz")) and time.time() < deadline:
         time.sleep(0.2)
-    time.sleep(1.0)  # inside the sleeping method now
-    proc.send_signal(signal.SIGINT)
+    time.sleep(1.0)  # inside the sleeping methods now (the default run: a pool, one per core)
+    interrupted = time.monotonic()
+    proc.send_signal(signal.SIGINT)  # to the main process only: it stops the pool's work itself
     try:
         code = proc.wait(timeout=60)
     except subprocess.TimeoutExpired:  # say where it hangs: SIGABRT makes faulthandler dump the stacks
         proc.send_signal(signal.SIGABRT)
         pytest.fail("the run went on 60 s after Ctrl-C; its stderr:\n" + proc.communicate(timeout=30)[1][-6000:])
+    stopped_s = time.monotonic() - interrupted
     assert code == 130, proc.stderr.read()
+    # on purpose a time: a run that waits for its running and queued methods takes 30 s per sleep
+    assert stopped_s < 20, f"Ctrl-C took {stopped_s:.1f} s: the running methods were not stopped"
+    with pytest.raises(ProcessLookupError):  # no pool worker outlives the run
+        os.killpg(proc.pid, 0)
     assert not (out / "results.parquet").exists() and not (out / "results.csv").exists()
     leftovers = [p for p in tmp_path.rglob("*") if p.name.startswith(".") or p.suffix == ".tmp"]
     assert leftovers == []
@@ -306,3 +314,30 @@ def test_a_job_failing_every_dask_try_is_its_failure_row_and_elsewhere_it_raises
     assert rows[0]["method"] == job.method and timing["reconstruct_s"] == 0.0
     with pytest.raises(OSError, match="worker lost"):
         outcome(failed, job, None)  # a pool or this process: not re-run, so raised
+
+
+def test_a_run_defaults_to_one_worker_process_per_core_and_jobs_1_stays_in_process(monkeypatch):
+    from bench.cli import build_parser
+    from bench.cores import usable_cores
+    from bench.execute import open_executors
+
+    for argv in (["run"], ["perf"], ["sweep", "--factor", "noise_px", "--values", "0", "1"]):
+        assert build_parser(argv[0]).parse_args(argv).jobs == usable_cores()
+    with open_executors(jobs=2) as executors:  # what the default is on a machine of two cores or more
+        assert executors.parallel and executors.pooled_stages and executors.label == "process pool (2 workers)"
+        assert executors.jobs.submit(os.getpid).result() != os.getpid()
+    with open_executors(jobs=1) as executors:
+        assert executors.label == "in-process" and executors.jobs.submit(os.getpid).result() == os.getpid()
+
+
+def test_the_pool_forks_unless_drjit_is_loaded_here(monkeypatch):
+    import sys
+    import types
+
+    from bench.execute import _pool_context
+
+    monkeypatch.delitem(sys.modules, "drjit", raising=False)
+    assert _pool_context().get_start_method() == "fork"
+    # after a render here drjit's thread pool lives; a forked child would wait on its missing threads
+    monkeypatch.setitem(sys.modules, "drjit", types.ModuleType("drjit"))
+    assert _pool_context().get_start_method() == "spawn"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from ..atomic import atomic_write_text
+from ..cores import default_jobs, usable_cores
 from ..perf import perf_report
 from .argtypes import positive_int
 from .checks import writable_file
@@ -12,8 +13,6 @@ from .checks import writable_file
 
 def _cmd_estimate(args) -> int:
     """``--estimate PRESET``: the predicted wall time, nothing of the preset run."""
-    import os
-
     from rich.console import Console
     from rich.table import Table
 
@@ -28,7 +27,7 @@ def _cmd_estimate(args) -> int:
     table.add_row("total (wall)", f"{len(work.jobs):,} method runs", "", f"{total_s:.1f}", style="bold")
     Console(width=max(120, Console().width)).print(table)
     if args.jobs > 1:
-        processes = min(args.jobs, os.cpu_count() or 1)
+        processes = min(args.jobs, usable_cores())
         model = (
             f"pool model: max(main process: datasets + oracle, pool work / {processes} processes); every pool "
             "process starts its own sealed worker per method"
@@ -86,8 +85,10 @@ def register_cli(subparsers) -> None:
     p.add_argument(
         "--jobs",
         type=positive_int,
-        default=1,
-        help="with --estimate: the `mocapbench run --jobs` to predict for (default 1: in-process)",
+        default=default_jobs(),
+        metavar="N",
+        help="with --estimate: the `mocapbench run --jobs` to predict for (default: one per core, as run's, "
+        f"{default_jobs()} here)",
     )
     p.add_argument(
         "--dask-scaling",

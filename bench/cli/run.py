@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..cores import default_jobs
 from ..dataset import cache_dir
 from ..plan import expand_preset
 from ..runner import run
@@ -69,7 +70,12 @@ def register_cli(subparsers) -> None:
     p.add_argument("--out", default=".mocapbench/runs/latest", help="run folder (default .mocapbench/runs/latest)")
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
     p.add_argument(
-        "--jobs", type=positive_int, default=1, help="worker processes for method runs (default 1: in-process)"
+        "--jobs",
+        type=positive_int,
+        default=default_jobs(),
+        metavar="N",
+        help="worker processes for the renders, detectors and method runs (default: one per core, "
+        f"{default_jobs()} here; 1: everything in this process, one cell at a time)",
     )
     p.add_argument(
         "--scheduler",

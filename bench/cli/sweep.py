@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 from ..config import SWEEP_FACTORS
+from ..cores import default_jobs
 from ..dataset import cache_dir
 from ..errors import InputError
 from .argtypes import method_spec, non_negative_float, positive_int
@@ -91,5 +92,11 @@ def register_cli(subparsers) -> None:
     )
     p.add_argument("--out", default=".mocapbench/runs/sweep", help="run folder (default .mocapbench/runs/sweep)")
     p.add_argument("--cache", default=None, help="cache folder (default $MOCAPBENCH_CACHE or .mocapbench)")
-    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes for method runs (default 1)")
+    p.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=default_jobs(),
+        metavar="N",
+        help=f"worker processes (default: one per core, {default_jobs()} here; 1: in this process)",
+    )
     p.set_defaults(func=_cmd_sweep)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.cores import usable_cores
 from bench.motion.canonical import CANONICAL_JOINTS, CANONICAL_PARENTS, FOOT_JOINTS, JOINT_GROUPS
 from bench.motion.glitches import excluded_frames, glitch_frames, repaired
 from bench.motion.series import true_runs
@@ -485,7 +486,7 @@ def default_threads() -> int:
             return 1
         except ValueError:  # not inside a worker
             pass
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cpus = usable_cores()
     return max(1, min(cpus, 4))
 
 

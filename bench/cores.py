@@ -1,0 +1,19 @@
+"""The cores this process may run on, and the worker count the commands default to (light: the
+command line reads it when it builds its help)."""
+
+from __future__ import annotations
+
+import os
+
+
+def usable_cores() -> int:
+    """The logical CPUs this process may run on (its affinity mask; a container's or ``taskset``'s
+    limit), not the host's count."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def default_jobs() -> int:
+    """``mocapbench run``'s default worker count: one process per usable core. Processes, not
+    threads, fill the cores: a render's tracer gains only 1.3x from a second thread (measured with
+    `mocapbench perf --estimate`'s probes), and the detectors and methods run one thread each."""
+    return usable_cores()
