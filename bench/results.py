@@ -33,16 +33,11 @@ SCHEMA_METADATA_KEY = b"mocapbench.schema_version"
 SETTING_COLUMNS = list(ORACLE_SETTING_NAMES)  # the oracle settings a condition is told apart by (OracleConfig's fields)
 #: A sweep's name ("" for the main matrix) and the swept setting's value there (NaN for the main matrix).
 SWEEP_COLUMNS = ["sweep", "sweep_value"]
+#: What a run was filmed and observed in (the cell without its method), in column order.
+_CONDITION = ["track", "clip_name", "rig", "cameras", "performer", "observer", *SETTING_COLUMNS, *SWEEP_COLUMNS]
 #: Columns of the results table, in order (README "Results table" documents each).
 RESULT_COLUMNS = [
-    "track",
-    "clip_name",
-    "rig",
-    "cameras",
-    "performer",
-    "observer",
-    *SETTING_COLUMNS,
-    *SWEEP_COLUMNS,
+    *_CONDITION,
     "method",
     "version",
     "seed",
@@ -56,18 +51,7 @@ RESULT_COLUMNS = [
     "detail",
 ]
 #: What identifies one method run (a cell and a replicate seed) and one cell.
-RUN_KEYS = [
-    "track",
-    "clip_name",
-    "rig",
-    "cameras",
-    "performer",
-    "observer",
-    *SETTING_COLUMNS,
-    *SWEEP_COLUMNS,
-    "method",
-    "seed",
-]
+RUN_KEYS = [*_CONDITION, "method", "seed"]
 CELL_KEYS = [k for k in RUN_KEYS if k != "seed"]
 SORT_KEYS = [*RUN_KEYS, "metric", "joint_group"]
 TRACKS = ("monocular", "multi-view")

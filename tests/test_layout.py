@@ -31,7 +31,7 @@ STAGES: tuple[tuple[str, ...], ...] = (
     # foundations every stage may use: the InputError family, atomic writes, seed splitting, entry points,
     # the one spec grammar of plugins and the one registry serving them, the strict value types and one-line
     # validation errors (bench.validation: camera, calibration, config and the command line check values with
-    # the same types)
+    # the same types), the cores a process may use (bench.cores: the workers' default count)
     (
         "bench",
         "bench.errors",
@@ -41,6 +41,7 @@ STAGES: tuple[tuple[str, ...], ...] = (
         "bench.spec",
         "bench.registry",
         "bench.validation",
+        "bench.cores",
     ),
     # clip -> Motion: the Skeleton / Motion contracts are used by everything (DESIGN's table)
     ("bench.motion",),
@@ -94,7 +95,7 @@ STAGES: tuple[tuple[str, ...], ...] = (
     # orchestrators: the benchmark matrix and the blind export may import every earlier stage
     ("bench.runner", "bench.blind"),
     # consumers of results (and perf and its estimate, which time every stage)
-    ("bench.report", "bench.gate", "bench.analysis", "bench.perf", "bench.estimate"),
+    ("bench.report", "bench.gate", "bench.analysis", "bench.perf", "bench.perf_render", "bench.estimate"),
     # the command line sits on top of everything
     ("bench.cli",),
 )

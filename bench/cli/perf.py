@@ -42,12 +42,64 @@ def _cmd_estimate(args) -> int:
     return 0
 
 
+def _cmd_render_configs(args) -> int:
+    """``--render-configs``: speed, image quality and detector error of each render configuration."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from ..perf_render import FRAMES_S, OLD, REFERENCE_SPP, render_configurations
+
+    if args.json:
+        writable_file(args.json, "--json")
+    rows = render_configurations(progress=lambda text: print(text, flush=True))
+    table = Table(
+        title=f"render configurations: the walk's first {FRAMES_S[1] - FRAMES_S[0]:.1f} s, mono-front 320x240, "
+        f"sensor off, against {REFERENCE_SPP} spp of the same sub-frames"
+    )
+    columns = (
+        "body",
+        "configuration",
+        "ms / camera-frame",
+        "speed-up",
+        "PSNR (dB)",
+        "SSIM",
+        "detector",
+        "error vs truth, median / p95 (px)",
+        "shift vs reference, median / p95 (px)",
+    )
+    for col in columns:
+        table.add_column(col, justify="left" if col in ("body", "configuration", "detector") else "right")
+    for r in rows:
+        table.add_row(
+            r["body"],
+            r["label"],
+            f"{r['ms_per_camera_frame']:.0f}",
+            f"{r['speedup']:.2f}x",
+            f"{r['psnr_db']:.2f}",
+            f"{r['ssim']:.4f}",
+            r["detector"],
+            f"{r['truth_median_px']:.2f} / {r['truth_p95_px']:.2f}",
+            f"{r['shift_median_px']:.2f} / {r['shift_p95_px']:.2f} ({r['reported']} kp)",
+        )
+    Console(width=max(170, Console().width)).print(table)
+    print(
+        "error vs truth: the detector table's (markers: the LED-derived joints; mediapipe: COCO-17). "
+        f"speed-up: over the body's '{OLD}' row. Equal quality is the detector's: a configuration whose detector "
+        "shift is no larger than the old row's gives the detector the same data."
+    )
+    if args.json:
+        atomic_write_text(args.json, json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
 def _cmd_perf(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
     if args.estimate:
         return _cmd_estimate(args)
+    if args.render_configs:
+        return _cmd_render_configs(args)
     if args.json:
         writable_file(args.json, "--json")
     rows = perf_report(args.preset, scaling=args.dask_scaling)
@@ -89,6 +141,15 @@ def register_cli(subparsers) -> None:
         metavar="N",
         help="with --estimate: the `mocapbench run --jobs` to predict for (default: one per core, as run's, "
         f"{default_jobs()} here)",
+    )
+    p.add_argument(
+        "--render-configs",
+        action="store_true",
+        help="instead: render the walk through mono-front at 320x240 with each render configuration (the old "
+        "64 spp / 4 sub-frames, the leaderboard's per-body settings, OIDN on and off) and against a 1024-spp "
+        "reference print ms per camera-frame, the speed-up over the old setting, PSNR and SSIM, and the "
+        "detector's error and shift (LED markers on the capsules, MediaPipe on the human; median and p95 px); about 7 "
+        "minutes",
     )
     p.add_argument(
         "--dask-scaling",
