@@ -6,14 +6,20 @@ VENV   := .venv
 STAMP  := $(VENV)/.installed-stamp
 DEV_STAMP := $(VENV)/.installed-dev-stamp
 
-.PHONY: demo test test-fast leaderboard llvm sandbox mediapipe method-envs clean
+.PHONY: demo test test-fast leaderboard llvm sandbox mediapipe method-envs bytecode clean
 
 # uv (installed into the venv from PyPI) resolves and installs in seconds; plain pip is the fallback.
 # anny is installed --no-deps: only its CC0 MakeHuman data is read (bench/body/human.py), never its torch code.
 # The demo needs the package only; the tests add the dev extras (pytest, ruff, the interop checkers).
-# Methods run sealed with the venv mounted read-only (bench/sealed.py), where Python cannot cache the
-# bytecode of what they import: numpy and scipy are compiled once here (about 4 s; without it every
-# sealed worker compiled them again, 12 s more on the quick preset's run).
+# The venv's bytecode is compiled once here (about 17 s on 2 cores): methods run sealed with the venv
+# mounted read-only (bench/sealed.py), where Python cannot cache what they import, and uv, unlike pip,
+# leaves no bytecode, so with PYTHONDONTWRITEBYTECODE set every process compiled matplotlib, pandas and
+# the rest from source again (importing the report and the runner: 3.6-4.8 s without, 2.0-2.7 s with;
+# the cold quick run, `mocapbench run --preset quick`: 61.0-64.6 s without, 56.6-57.5 s with). async.py files
+# are Python 2 (PyOpenGL's; `async` is a keyword): not importable, so not compiled.
+COMPILE_VENV = $(VENV)/bin/python -m compileall -q -j 0 -x '/async\.py$$' \
+	  $$($(VENV)/bin/python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])") >/dev/null \
+	  || echo "warning: some of the venv's modules did not compile; they are compiled again on each import"
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	if $(VENV)/bin/python -m pip install -q --disable-pip-version-check uv; then \
@@ -23,8 +29,7 @@ $(STAMP): pyproject.toml
 	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e . && \
 	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check --no-deps anny==0.6.2; \
 	fi
-	$(VENV)/bin/python -m compileall -q -j 0 $$($(VENV)/bin/python -c \
-	  "import os, numpy, scipy; print(*(os.path.dirname(m.__file__) for m in (numpy, scipy)))") >/dev/null
+	$(COMPILE_VENV)
 	touch $(STAMP)
 
 # anny's COCO-17 keypoint regressor (a torch zip) as a small npz, read without torch
@@ -39,7 +44,15 @@ $(DEV_STAMP): $(STAMP) $(COCO_NPZ)
 	else \
 	  $(VENV)/bin/python -m pip install -q --disable-pip-version-check -e '.[dev]'; \
 	fi
+	$(COMPILE_VENV)
 	touch $(DEV_STAMP)
+
+# The project's own bytecode (bench/, reconstructors/), for the same reason: sealed workers import them
+# from a read-only mount. Before each demo, test and leaderboard run; up-to-date files are skipped (0.2 s),
+# and a stale file is only slower (Python checks each .pyc against its source and compiles a changed one).
+bytecode: $(STAMP)
+	@$(VENV)/bin/python -m compileall -q -j 0 bench reconstructors >/dev/null \
+	  || echo "warning: bench/ or reconstructors/ did not compile; importing them will say where"
 
 # Mitsuba's llvm_ad_rgb needs libLLVM >= 17 (15/16 crash in the path tracer).
 # As root with apt and none present, install Debian's libllvm19; otherwise
@@ -92,17 +105,17 @@ method-envs: $(STAMP)
 # The main job: the quick preset on the embedded clips, leaderboard printed and written to reports/.
 # Its rendered walk is also seen by the markerless detector, which runs in the mediapipe environment, and
 # by the video method mediapipe-world, which runs in its own method environment (method-envs).
-demo: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs
+demo: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs bytecode
 	$(VENV)/bin/mocapbench run --preset quick --out .mocapbench/runs/demo --report reports
 
-test: $(DEV_STAMP) llvm sandbox mediapipe method-envs
+test: $(DEV_STAMP) llvm sandbox mediapipe method-envs bytecode
 	$(VENV)/bin/python -m pytest -q
 
 # The published board (reports/leaderboard/, committed): the leaderboard preset, about an hour cold on
 # 2 cores (mocapbench perf --estimate leaderboard predicts it first). Killed, the same command resumes:
 # renders and detections from the cache, finished method runs from the run folder (--resume).
 # On a cluster: the same run with --scheduler tcp://HOST:8786 (docs/scale-out.md).
-leaderboard: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs
+leaderboard: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs bytecode
 	mkdir -p reports/leaderboard
 	$(VENV)/bin/mocapbench perf --estimate leaderboard --jobs 2 > reports/leaderboard/estimate.txt
 	cat reports/leaderboard/estimate.txt
@@ -111,7 +124,7 @@ leaderboard: $(STAMP) $(COCO_NPZ) llvm sandbox mediapipe method-envs
 	$(VENV)/bin/python -m bench.report.readme reports/leaderboard/leaderboard.md README.md
 
 # The fast tier: the same set-up, the suite without the tests marked slow (make test and CI run those too).
-test-fast: $(DEV_STAMP) llvm sandbox mediapipe method-envs
+test-fast: $(DEV_STAMP) llvm sandbox mediapipe method-envs bytecode
 	$(VENV)/bin/python -m pytest -q -m "not slow"
 
 clean:

@@ -25,6 +25,7 @@ import numpy as np
 
 from .atomic import atomic_write_text
 from .calibration import load_calibration_json
+from .cores import pool_context
 from .dataset import load_dataset, save_npz_atomic
 from .observe import Observations
 from .plugins import get_method, make_task, values_problem
@@ -101,17 +102,6 @@ def open_executors(jobs: int = 1, scheduler: str | None = None, workers: int = 0
         close_all()
 
 
-def _pool_context():
-    """The pool's start method: fork (the workers start at once, with this process's imports) unless
-    this process has loaded drjit: a forked child keeps only the forking thread, and drjit's thread
-    pool (alive after a render here, as in a test session) would wait on threads that are not there;
-    spawn then. (numpy's OpenBLAS threads are fork-safe: OpenBLAS rebuilds its pool in the child.)"""
-    import multiprocessing
-    import sys
-
-    return multiprocessing.get_context("spawn" if "drjit" in sys.modules else "fork")
-
-
 def local_cluster(workers: int):
     """A local Dask cluster of `workers` single-threaded worker processes, set up for batch work:
     no dashboard, and the workers' statistical profiler off (it samples every thread 100 times a
@@ -134,9 +124,9 @@ def _dask_client(scheduler: str | None, workers: int):
 
 
 def process_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """A run's local process pool of `workers` processes (`_Pool`, started as `_pool_context` says,
+    """A run's local process pool of `workers` processes (`_Pool`, started as `bench.cores.pool_context` says,
     each worker set up by `_pool_worker_setup`)."""
-    return _Pool(max_workers=workers, mp_context=_pool_context(), initializer=_pool_worker_setup)
+    return _Pool(max_workers=workers, mp_context=pool_context(), initializer=_pool_worker_setup)
 
 
 class _Pool(cf.ProcessPoolExecutor):

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 from bench.errors import InputError
 from bench.motion.series import filtfilt_padlen, true_runs
@@ -25,6 +24,9 @@ ORDER = 4
 
 def lowpass_positions(positions_m: np.ndarray, fps: float, hz: float) -> np.ndarray:
     """float[F, J, 3] -> the same filtered along F per valid run (module docstring)."""
+    # imported here: scipy.signal takes 0.8 s, paid by every command that lists the methods
+    from scipy.signal import butter, sosfiltfilt
+
     if not 0 < hz < fps / 2:
         raise ValueError(f"lowpass cut-off must be in (0, {fps / 2}) Hz (Nyquist at {fps} fps), got {hz}")
     sos = butter(ORDER, hz, btype="low", fs=fps, output="sos")

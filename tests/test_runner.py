@@ -334,10 +334,10 @@ def test_the_pool_forks_unless_drjit_is_loaded_here(monkeypatch):
     import sys
     import types
 
-    from bench.execute import _pool_context
+    from bench.cores import pool_context
 
     monkeypatch.delitem(sys.modules, "drjit", raising=False)
-    assert _pool_context().get_start_method() == "fork"
+    assert pool_context().get_start_method() == "fork"
     # after a render here drjit's thread pool lives; a forked child would wait on its missing threads
     monkeypatch.setitem(sys.modules, "drjit", types.ModuleType("drjit"))
-    assert _pool_context().get_start_method() == "spawn"
+    assert pool_context().get_start_method() == "spawn"

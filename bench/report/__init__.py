@@ -38,7 +38,7 @@ from ..board import reference_condition
 from ..results import read_detector
 from ..rundir import load_run
 from ..statistics import cell_means, pairwise, summarize
-from .curves import read_sweep_tables, sweep_figures, sweep_tables
+from .curves import read_sweep_tables, sweep_tables
 from .html import render_html
 from .markdown import render_markdown
 from .plots import (
@@ -81,10 +81,8 @@ def build_report(run_dir: str | Path, out_dir: str | Path = "reports") -> list[P
     cells = cell_means(df)
     pairs = pairwise(df, cells=cells)
     summary = summarize(df, pairs=pairs, cells=cells)
-    figures = report_figures(info, summary, pairs, reference_condition(info.config))
     curve_table, sweep_summary = read_sweep_tables(run_dir)  # the sweeps' curves and breaking points
-    if curve_table is not None:
-        figures = list(figures) + sweep_figures(curve_table)
+    figures = report_figures(info, summary, pairs, reference_condition(info.config), curve_table)
     for fig in figures:
         with atomic_path(out / "figures" / f"{fig.name}.png") as tmp:
             tmp.write_bytes(fig.png)

@@ -106,14 +106,19 @@ def make_figure(fig, name: str, caption: str) -> Figure:
     )
 
 
-def _rc():
-    """The figures' font sizes (`FONT_PT`) as a matplotlib rc context."""
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (files, no display)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    return plt.rc_context(
+    return plt
+
+
+def _rc():
+    """The figures' font sizes (`FONT_PT`) as a matplotlib rc context."""
+    return _pyplot().rc_context(
         {
             "font.size": FONT_PT["label"],
             "axes.titlesize": FONT_PT["title"],
@@ -464,11 +469,36 @@ def figure_pairwise(pairs, track: str, condition: dict, metric: str = PRIMARY_ME
         return make_figure(fig, f"pairwise-{track}", caption)
 
 
-def report_figures(info: RunInfo, summary, pairs=None, reference: dict | None = None) -> list[Figure]:
+def report_figures(info: RunInfo, summary, pairs=None, reference: dict | None = None, curve_table=None) -> list[Figure]:
     """The figures of a run's report (those with something to show); with the pairwise table
-    (`bench.statistics.pairwise`) and the reference condition, one paired-comparison heat map per track."""
+    (`bench.statistics.pairwise`) and the reference condition, one paired-comparison heat map per
+    track; with the sweeps' curve table (`bench.sweeps.curves`), one figure per sweep."""
     _dataset.cache_clear()  # datasets may have been rebuilt since the last report
-    made = [figure_trajectories(info), figure_spectrum(info), figure_artefacts(summary)]
+    jobs = [(figure_trajectories, (info,)), (figure_spectrum, (info,)), (figure_artefacts, (summary,))]
     if pairs is not None and reference is not None:
-        made += [figure_pairwise(pairs, track, reference) for track in TRACKS]
+        jobs += [(figure_pairwise, (pairs, track, reference)) for track in TRACKS]
+    if curve_table is not None:
+        from .curves import sweep_figures
+
+        jobs.append((sweep_figures, (curve_table,)))
+    made = []
+    for result in _drawn(jobs):
+        made += result if isinstance(result, list) else [result]
     return [fig for fig in made if fig is not None]
+
+
+def _drawn(jobs: list[tuple]) -> list:
+    """Each ``(function, args)`` job's result, in order. The figures are independent and matplotlib
+    draws on one thread, so where this process may use several cores they are drawn in a pool of
+    processes, one per core (the quick run's figures: about 6 s one after another)."""
+    import concurrent.futures as cf
+
+    from ..cores import pool_context, usable_cores
+
+    workers = min(usable_cores(), len(jobs))
+    if workers < 2:
+        return [function(*args) for function, args in jobs]
+    _pyplot()  # imported once here: a forked worker starts with it (about 0.5 s each otherwise)
+    with cf.ProcessPoolExecutor(workers, mp_context=pool_context()) as pool:
+        futures = [pool.submit(function, *args) for function, args in jobs]
+        return [future.result() for future in futures]
