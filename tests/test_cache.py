@@ -133,7 +133,8 @@ build_rendered_dataset(replace(find_clip("walk"), window_s=(0.0, 0.6)), load_rig
 @pytest.mark.slow
 def test_a_render_killed_7_times_resumes_to_the_uninterrupted_bytes(reference, tmp_path):
     """SIGKILL 7 times at seeded random moments: a few frames into an attempt, or at a random
-    time in its start-up (ground truth written, scene loading). The resumed render has the
+    time in its start-up (ground truth written, scene loading), at the latest when it writes its
+    first frame (so an attempt never finishes, however fast the machine). The resumed render has the
     uninterrupted render's SHA-256 for every file, manifest and GIFs included, and leaves or
     lists no temporary file (the ones a kill in the middle of a write leaves are planted too, so
     the check does not depend on where the kills land)."""
@@ -151,7 +152,11 @@ def test_a_render_killed_7_times_resumes_to_the_uninterrupted_bytes(reference, t
         target, at = before + rng.randint(1, 3), time.time() + rng.uniform(1.0, 3.5)
         proc = subprocess.Popen([sys.executable, "-c", code])
         deadline = time.time() + 120
-        while proc.poll() is None and time.time() < deadline and (exrs() < target if mid_render else time.time() < at):
+        while (
+            proc.poll() is None
+            and time.time() < deadline
+            and (exrs() < target if mid_render else time.time() < at and exrs() == before)
+        ):
             time.sleep(0.01)
         if mid_render:
             time.sleep(rng.uniform(0.0, 0.15))
